@@ -1,0 +1,59 @@
+"""torch-effort: batched least-effort motion (R. M. L. Evans, 2025) in PyTorch.
+
+The front door. Define an animal by its Lagrangian (:class:`LagrangianModel`), describe a batch of
+boundary-value problems (:class:`ProblemBatch`), choose the finite problem (:class:`Transcription`)
+and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts, statuses and can
+evaluate the motion at any time.
+"""
+
+from torch_effort import models
+from torch_effort.effort import (
+    ActivePower,
+    BreakingStrength,
+    CallablePower,
+    CallableRate,
+    EffortRate,
+    FullPower,
+    PaperPower,
+    Power,
+    PowerPolynomial,
+    PowerSquared,
+    WeightedPower,
+)
+from torch_effort.model import FunctionModel, LagrangianModel
+from torch_effort.problem import ProblemBatch
+from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
+from torch_effort.result import Solution, SolveError, Status
+from torch_effort.solver import AugmentedLagrangian, BacktrackingLineSearch, Newton, solve
+from torch_effort.transcription import Transcription
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "models",
+    "LagrangianModel",
+    "FunctionModel",
+    "ProblemBatch",
+    "Transcription",
+    "GaussLegendre",
+    "Simpson",
+    "Quadrature",
+    "Power",
+    "FullPower",
+    "ActivePower",
+    "PaperPower",
+    "WeightedPower",
+    "CallablePower",
+    "EffortRate",
+    "PowerSquared",
+    "PowerPolynomial",
+    "BreakingStrength",
+    "CallableRate",
+    "AugmentedLagrangian",
+    "Newton",
+    "BacktrackingLineSearch",
+    "solve",
+    "Solution",
+    "SolveError",
+    "Status",
+]

@@ -1,0 +1,265 @@
+"""Power expressions and effort rates.
+
+The effort is ``F = integral f dt`` (Eq. 5). Here the effort rate is a function of the power ``P``
+and, optionally, of the generalized force ``A`` (the breaking-strength term of section XIV).
+
+Power (what ``P`` means at a node), chosen by ``Transcription(power=...)``:
+
+* ``"full"`` (default): ``P = Qdot . A`` over all coordinates (Eq. 26). For a conservative model this
+  is ``dE/dt`` identically (Appendix C).
+* ``"active"``: ``P = alpha_dot . A_a``, equal to the above wherever ``A_p = 0`` (e.g. Eq. 69).
+* ``"paper"``: the model's own expression from the paper (Eq. 54 for toy 2, Eq. 69 for the monkey).
+  Off the collocation nodes these forms differ; the paper's numbers need its form.
+* :class:`WeightedPower`: ``P = Qdot . W . A`` with a diagonal weight per coordinate (section XIV).
+* any callable ``power(Q, Qdot, Qddot, A, p) -> 0-d tensor``.
+
+Effort rates: :class:`PowerSquared` (``f = P^2``, Eq. 38, default), :class:`PowerPolynomial`
+(asymmetric ``c2 P^2 + c3 P^3 + c4 P^4``, section X), :class:`BreakingStrength` (adds
+``(A . B . A)^n``), and :class:`CallableRate` for any ``f(P)``.
+
+The paper requires (Eqs. 7-8) ``f(0) = 0``, ``f(P) > 0`` for ``P != 0``, and ``f'(P)`` with the sign
+of ``P``. :meth:`EffortRate.check_properties` tests these on a grid of powers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import torch
+
+from torch_effort.model import LagrangianModel, Params
+
+__all__ = [
+    "Power",
+    "FullPower",
+    "ActivePower",
+    "PaperPower",
+    "WeightedPower",
+    "CallablePower",
+    "make_power",
+    "EffortRate",
+    "PowerSquared",
+    "PowerPolynomial",
+    "BreakingStrength",
+    "CallableRate",
+]
+
+
+# ---- power --------------------------------------------------------------------------------
+class Power:
+    """How the power ``P`` is computed at one node; subclasses implement :meth:`__call__`."""
+
+    def bind(self, model: LagrangianModel) -> Power:
+        """Check the expression against ``model``; return the object to use."""
+        return self
+
+    def __call__(self, Q, Qdot, Qddot, A, p: Params) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class FullPower(Power):
+    """``P = Qdot . A`` (Eq. 26)."""
+
+    def __call__(self, Q, Qdot, Qddot, A, p):
+        return (Qdot * A).sum()
+
+
+@dataclass
+class ActivePower(Power):
+    """``P = alpha_dot . A_a``: only the active coordinates (equal to Eq. 26 on physical paths)."""
+
+    n_passive: int = 0
+
+    def bind(self, model):
+        return ActivePower(model.n_passive)
+
+    def __call__(self, Q, Qdot, Qddot, A, p):
+        return (Qdot[self.n_passive :] * A[self.n_passive :]).sum()
+
+
+@dataclass
+class PaperPower(Power):
+    """The model's :meth:`~torch_effort.LagrangianModel.paper_power` (Eq. 54 / Eq. 69)."""
+
+    model: LagrangianModel | None = None
+
+    def bind(self, model):
+        if type(model).paper_power is LagrangianModel.paper_power:
+            raise ValueError(f"power: 'paper' needs a model with a paper expression; {type(model).__name__} has none")
+        return PaperPower(model)
+
+    def __call__(self, Q, Qdot, Qddot, A, p):
+        return self.model.paper_power(Q, Qdot, Qddot, A, p)
+
+
+@dataclass
+class WeightedPower(Power):
+    """``P = Qdot . W . A`` with diagonal ``W`` (section XIV).
+
+    Args:
+        weights: a mapping coordinate name -> weight (others 1), or a sequence of ``D`` weights.
+    """
+
+    weights: Mapping[str, float] | Sequence[float]
+    _vector: tuple[float, ...] = field(default=(), repr=False)
+
+    def bind(self, model):
+        if isinstance(self.weights, Mapping):
+            vec = [1.0] * model.n_coordinates
+            for name, w in self.weights.items():
+                vec[model.index(name)] = float(w)
+        else:
+            vec = [float(w) for w in self.weights]
+            if len(vec) != model.n_coordinates:
+                raise ValueError(
+                    f"WeightedPower.weights: expected {model.n_coordinates} weights, got {len(vec)}"
+                )
+        return WeightedPower(self.weights, tuple(vec))
+
+    def __call__(self, Q, Qdot, Qddot, A, p):
+        w = torch.tensor(self._vector, dtype=Qdot.dtype, device=Qdot.device)
+        return (Qdot * w * A).sum()
+
+
+@dataclass
+class CallablePower(Power):
+    """A user expression ``fn(Q, Qdot, Qddot, A, p) -> 0-d tensor``."""
+
+    fn: Callable[..., torch.Tensor]
+
+    def __call__(self, Q, Qdot, Qddot, A, p):
+        return self.fn(Q, Qdot, Qddot, A, p)
+
+
+_POWERS = {"full": FullPower, "active": ActivePower, "paper": PaperPower}
+
+
+def make_power(power: str | Power | Callable, model: LagrangianModel) -> Power:
+    """Resolve a ``power`` argument for ``model``.
+
+    Raises:
+        ValueError: unknown name, or ``"paper"`` for a model without a paper expression.
+    """
+    if isinstance(power, str):
+        try:
+            power = _POWERS[power]()
+        except KeyError:
+            raise ValueError(f"power: expected one of {sorted(_POWERS)}, a Power or a callable; got {power!r}") from None
+    elif not isinstance(power, Power):
+        if not callable(power):
+            raise ValueError(f"power: expected a name, a Power or a callable; got {power!r}")
+        power = CallablePower(power)
+    return power.bind(model)
+
+
+# ---- effort rates -------------------------------------------------------------------------
+class EffortRate:
+    """An effort rate ``f(P, A, p)``; subclasses implement :meth:`__call__`."""
+
+    def __call__(self, P: torch.Tensor, A: torch.Tensor, p: Params) -> torch.Tensor:  # pragma: no cover
+        raise NotImplementedError
+
+    def check_properties(self, powers: torch.Tensor | None = None, force_dim: int = 1) -> None:
+        """Check Eqs. 7-8 (with ``A = 0``) on a grid of powers.
+
+        Args:
+            powers: 1-D powers to test; default 401 points in ``[-10, 10]``.
+            force_dim: size of the zero force passed to the rate.
+
+        Raises:
+            ValueError: naming the first power where ``f(0) != 0``, ``f(P) <= 0`` or ``f'(P)`` has the
+                wrong sign.
+        """
+        if powers is None:
+            powers = torch.linspace(-10, 10, 401, dtype=torch.float64)
+        zero_force = torch.zeros(force_dim, dtype=powers.dtype)
+
+        def rate(P):
+            return self(P, zero_force, {})
+
+        values = torch.func.vmap(rate)(powers)
+        slopes = torch.func.vmap(torch.func.grad(rate))(powers)
+        f0 = rate(powers.new_zeros(()))
+        if abs(float(f0)) > 1e-14:
+            raise ValueError(f"{type(self).__name__}: f(0) must be 0 (Eq. 7), got {float(f0)!r}")
+        nonzero = powers != 0
+        bad = nonzero & ~(values > 0)
+        if bad.any():
+            P = float(powers[bad][0])
+            raise ValueError(f"{type(self).__name__}: f(P) must be > 0 for P != 0 (Eq. 7); f({P}) = {float(values[bad][0])}")
+        bad = nonzero & ~(slopes * torch.sign(powers) > 0)
+        if bad.any():
+            P = float(powers[bad][0])
+            raise ValueError(
+                f"{type(self).__name__}: f'(P) must have the sign of P (Eq. 8); f'({P}) = {float(slopes[bad][0])}"
+            )
+
+
+@dataclass(frozen=True)
+class PowerSquared(EffortRate):
+    """``f = P^2`` (Eq. 38)."""
+
+    def __call__(self, P, A, p):
+        return P * P
+
+
+@dataclass(frozen=True)
+class PowerPolynomial(EffortRate):
+    """``f = sum_n c_n P^n`` over ``coefficients = {n: c_n}``, e.g. ``{2: 1, 3: 1, 4: 1}`` (section X).
+
+    Raises:
+        ValueError: for a power ``n < 2`` (it would break Eq. 7 or 8 at ``P = 0``).
+    """
+
+    coefficients: Mapping[int, float] = field(default_factory=lambda: {2: 1.0})
+
+    def __post_init__(self):
+        for n in self.coefficients:
+            if int(n) != n or n < 2:
+                raise ValueError(f"PowerPolynomial.coefficients: powers must be integers >= 2, got {n!r}")
+
+    def __call__(self, P, A, p):
+        total = P * 0.0
+        for n, c in self.coefficients.items():
+            total = total + float(c) * P ** int(n)
+        return total
+
+
+@dataclass(frozen=True)
+class BreakingStrength(EffortRate):
+    """``f = base(P) + (A . B . A)^n`` (section XIV) with diagonal ``B``.
+
+    Args:
+        strengths: ``D`` diagonal entries of ``B``.
+        exponent: ``n > 0``; ``n >= 1`` keeps the rate twice differentiable at ``A = 0``.
+        base: the power-dependent part (default :class:`PowerSquared`).
+    """
+
+    strengths: Sequence[float]
+    exponent: float = 1.0
+    base: EffortRate = field(default_factory=PowerSquared)
+
+    def __post_init__(self):
+        if not self.exponent > 0:
+            raise ValueError(f"BreakingStrength.exponent: expected > 0, got {self.exponent!r}")
+
+    def __call__(self, P, A, p):
+        b = torch.tensor(list(self.strengths), dtype=A.dtype, device=A.device)
+        if b.shape != A.shape:
+            raise ValueError(f"BreakingStrength.strengths: expected {A.shape[0]} entries, got {b.shape[0]}")
+        return self.base(P, A, p) + ((A * b * A).sum()) ** self.exponent
+
+    def check_properties(self, powers=None, force_dim=None):
+        super().check_properties(powers, force_dim=len(self.strengths))
+
+
+@dataclass(frozen=True)
+class CallableRate(EffortRate):
+    """Any ``fn(P) -> f`` written with torch operations."""
+
+    fn: Callable[[torch.Tensor], torch.Tensor]
+
+    def __call__(self, P, A, p):
+        return self.fn(P)

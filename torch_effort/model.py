@@ -1,0 +1,205 @@
+"""Models: an animal defined by its Lagrangian.
+
+A model names its coordinates (passive first, then active: ``Q = (q; alpha)``), gives the kinetic
+energy ``T(Q, Qdot)`` and potential energy ``U(Q)`` (or a full Lagrangian ``L(Q, Qdot)``) as torch
+functions of **one** configuration (``Q`` and ``Qdot`` have shape ``(D,)``; parameters arrive as a
+dict of 0-d tensors), and optionally a non-conservative generalized force ``g(Q, Qdot)`` (friction,
+paper section XIV: ``A = A_other - g``).
+
+Everything else comes from autograd: the generalized force applied by the coordinates
+(Eqs. 20, 30)::
+
+    A = d/dt dL/dQdot - dL/dQ - g  =  (d^2L/dQdot^2) Qddot + (d^2L/dQdot dQ) Qdot - dL/dQ - g
+
+is formed with ``torch.func`` (a Jacobian-vector product of ``dL/dQdot`` along ``(Qdot, Qddot)``), and
+the power is ``P = Qdot . A`` (Eq. 26). The functions are batched by ``torch.func.vmap``, so they must
+be written without Python control flow on tensor values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+
+import torch
+from torch.func import grad, jvp
+
+__all__ = ["LagrangianModel", "FunctionModel"]
+
+Params = Mapping[str, torch.Tensor]
+
+
+class LagrangianModel:
+    """Base class for a mechanical model of an animal.
+
+    Subclasses set the class attributes ``passive`` and ``active`` (coordinate names) and
+    ``default_parameters`` (name -> float), and implement :meth:`kinetic_energy` and
+    :meth:`potential_energy`, or :meth:`lagrangian` directly.
+
+    Args:
+        **parameters: overrides of ``default_parameters``. A parameter may also be given per batch
+            element in :class:`~torch_effort.ProblemBatch`.
+
+    Raises:
+        ValueError: on an unknown parameter name or a non-finite value.
+    """
+
+    passive: tuple[str, ...] = ()
+    active: tuple[str, ...] = ()
+    default_parameters: Mapping[str, float] = {}
+
+    def __init__(self, **parameters: float) -> None:
+        merged = dict(self.default_parameters)
+        for name, value in parameters.items():
+            if name not in merged:
+                raise ValueError(
+                    f"{type(self).__name__}: unknown parameter {name!r}; expected one of {sorted(merged)}"
+                )
+            merged[name] = value
+        for name, value in merged.items():
+            if not torch.isfinite(torch.as_tensor(value, dtype=torch.float64)).all():
+                raise ValueError(f"{type(self).__name__}: parameter {name!r} must be finite, got {value!r}")
+        self.parameters: dict[str, float] = merged
+        self._check_names()
+
+    def _check_names(self) -> None:
+        names = self.coordinates
+        if len(set(names)) != len(names):
+            raise ValueError(f"{type(self).__name__}: coordinate names must be unique, got {names}")
+        if not self.active:
+            raise ValueError(f"{type(self).__name__}: a model needs at least one active coordinate")
+
+    # ---- structure -------------------------------------------------------------------------
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        """All coordinate names in ``Q`` order: passive first, then active."""
+        return tuple(self.passive) + tuple(self.active)
+
+    @property
+    def n_passive(self) -> int:
+        """``D_p``."""
+        return len(self.passive)
+
+    @property
+    def n_active(self) -> int:
+        """``D_a``."""
+        return len(self.active)
+
+    @property
+    def n_coordinates(self) -> int:
+        """``D = D_p + D_a``."""
+        return self.n_passive + self.n_active
+
+    def index(self, name: str) -> int:
+        """Position of coordinate ``name`` in ``Q``.
+
+        Raises:
+            ValueError: if the model has no such coordinate.
+        """
+        try:
+            return self.coordinates.index(name)
+        except ValueError:
+            raise ValueError(
+                f"{type(self).__name__}: unknown coordinate {name!r}; expected one of {self.coordinates}"
+            ) from None
+
+    # ---- physics written by the user --------------------------------------------------------
+    def kinetic_energy(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        """``T(Q, Qdot)`` for one configuration (0-d tensor)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement kinetic_energy or lagrangian")
+
+    def potential_energy(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        """``U(Q)`` for one configuration (0-d tensor). Zero by default."""
+        return Q.sum() * 0.0
+
+    def lagrangian(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        """``L = T - U`` (Eq. 3) unless overridden."""
+        return self.kinetic_energy(Q, Qdot, p) - self.potential_energy(Q, p)
+
+    def energy(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        """``E = T + U`` (Eq. 4); only meaningful when ``T`` and ``U`` are defined."""
+        return self.kinetic_energy(Q, Qdot, p) + self.potential_energy(Q, p)
+
+    def nonconservative_force(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor | None:
+        """Generalized friction force ``g`` *on* the coordinates, shape ``(D,)``; ``None`` if absent."""
+        return None
+
+    def paper_power(
+        self, Q: torch.Tensor, Qdot: torch.Tensor, Qddot: torch.Tensor, A: torch.Tensor, p: Params
+    ) -> torch.Tensor:
+        """The paper's own simplified power expression, where it gives one (``power="paper"``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no paper-specific power expression")
+
+    # ---- derived by autograd ---------------------------------------------------------------
+    def generalized_force(self, Q: torch.Tensor, Qdot: torch.Tensor, Qddot: torch.Tensor, p: Params) -> torch.Tensor:
+        """``A = d/dt dL/dQdot - dL/dQ - g`` (Eqs. 20, 30), shape ``(D,)``, by autograd."""
+
+        def momentum(q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
+            return grad(self.lagrangian, argnums=1)(q, qd, p)
+
+        _, dmomentum_dt = jvp(momentum, (Q, Qdot), (Qdot, Qddot))
+        force = dmomentum_dt - grad(self.lagrangian, argnums=0)(Q, Qdot, p)
+        friction = self.nonconservative_force(Q, Qdot, p)
+        if friction is not None:
+            force = force - friction
+        return force
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(passive={self.passive}, active={self.active}, parameters={self.parameters})"
+
+
+class FunctionModel(LagrangianModel):
+    """A model built from plain functions instead of a subclass.
+
+    Args:
+        passive: passive coordinate names.
+        active: active coordinate names.
+        kinetic_energy: ``T(Q, Qdot, p)``; with ``potential_energy`` ``U(Q, p)`` (optional).
+        lagrangian: ``L(Q, Qdot, p)``, instead of ``kinetic_energy``/``potential_energy``.
+        nonconservative_force: optional ``g(Q, Qdot, p) -> (D,)``.
+        parameters: parameter names and default values.
+
+    Example::
+
+        cart_pole = FunctionModel(
+            passive=["theta"], active=["x"],
+            kinetic_energy=lambda Q, Qd, p: ...,
+            potential_energy=lambda Q, p: ...,
+            parameters={"m": 1.0})
+    """
+
+    def __init__(
+        self,
+        passive: Sequence[str],
+        active: Sequence[str],
+        *,
+        kinetic_energy: Callable[..., torch.Tensor] | None = None,
+        potential_energy: Callable[..., torch.Tensor] | None = None,
+        lagrangian: Callable[..., torch.Tensor] | None = None,
+        nonconservative_force: Callable[..., torch.Tensor] | None = None,
+        parameters: Mapping[str, float] | None = None,
+    ) -> None:
+        if lagrangian is None and kinetic_energy is None:
+            raise ValueError("FunctionModel: give kinetic_energy (and potential_energy) or lagrangian; got neither")
+        if lagrangian is not None and (kinetic_energy is not None or potential_energy is not None):
+            raise ValueError("FunctionModel: give either lagrangian or kinetic/potential energy, not both")
+        self.passive = tuple(passive)
+        self.active = tuple(active)
+        self.default_parameters = dict(parameters or {})
+        self._T, self._U, self._L, self._g = kinetic_energy, potential_energy, lagrangian, nonconservative_force
+        super().__init__()
+
+    def kinetic_energy(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        if self._T is None:
+            raise NotImplementedError("FunctionModel was built from a Lagrangian; kinetic energy is not defined")
+        return self._T(Q, Qdot, p)
+
+    def potential_energy(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        return super().potential_energy(Q, p) if self._U is None else self._U(Q, p)
+
+    def lagrangian(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        if self._L is not None:
+            return self._L(Q, Qdot, p)
+        return super().lagrangian(Q, Qdot, p)
+
+    def nonconservative_force(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor | None:
+        return None if self._g is None else self._g(Q, Qdot, p)

@@ -1,0 +1,194 @@
+"""Boundary-value problems: a batch of start/end postures and velocities, durations and parameters."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import torch
+
+from torch_effort.model import LagrangianModel
+
+__all__ = ["ProblemBatch"]
+
+
+def _as_batch(name: str, value, batch: int | None, width: int, dtype, device) -> torch.Tensor:
+    t = torch.as_tensor(value, dtype=dtype, device=device)
+    if t.ndim == 1 and width and t.shape[0] == width and (batch is None or batch == 1):
+        t = t[None]
+    if t.ndim != 2 or t.shape[1] != width or (batch is not None and t.shape[0] != batch):
+        expected = f"({batch if batch is not None else 'B'}, {width})"
+        raise ValueError(f"{name}: expected shape {expected}, got {tuple(t.shape)}")
+    return t
+
+
+@dataclass
+class ProblemBatch:
+    """``B`` least-effort problems for one model, batched on dimension 0.
+
+    Positions and velocities are in ``Q`` order (passive first, then active), shape ``(B, D)``;
+    a ``(D,)`` tensor is a batch of one. Times are scalars or ``(B,)``. ``parameters`` maps model
+    parameter names to scalars or ``(B,)`` tensors (others keep the model's values).
+
+    Non-finite values are allowed here and recorded in :attr:`finite`; the solver raises on them by
+    default (``throw=True``) or gives those elements the ``NONFINITE_INPUT`` status.
+
+    Raises:
+        ValueError: wrong shapes, ``t1 <= t0``, or an unknown parameter name.
+    """
+
+    model: LagrangianModel
+    start_position: torch.Tensor
+    end_position: torch.Tensor
+    start_velocity: torch.Tensor | None = None
+    end_velocity: torch.Tensor | None = None
+    t0: torch.Tensor | float = 0.0
+    t1: torch.Tensor | float = 1.0
+    parameters: Mapping[str, torch.Tensor | float] = field(default_factory=dict)
+    dtype: torch.dtype = torch.float64
+    device: torch.device | str | None = None
+
+    def __post_init__(self) -> None:
+        D = self.model.n_coordinates
+        dt, dev = self.dtype, self.device
+        x0 = _as_batch("start_position", self.start_position, None, D, dt, dev)
+        B = x0.shape[0]
+        dev = x0.device
+        self.device = dev
+        self.start_position = x0
+        self.end_position = _as_batch("end_position", self.end_position, B, D, dt, dev)
+        zeros = torch.zeros(B, D, dtype=dt, device=dev)
+        self.start_velocity = zeros if self.start_velocity is None else _as_batch(
+            "start_velocity", self.start_velocity, B, D, dt, dev
+        )
+        self.end_velocity = zeros.clone() if self.end_velocity is None else _as_batch(
+            "end_velocity", self.end_velocity, B, D, dt, dev
+        )
+        for name in ("t0", "t1"):
+            t = torch.as_tensor(getattr(self, name), dtype=dt, device=dev)
+            if t.ndim == 0:
+                t = t.expand(B).clone()
+            if t.shape != (B,):
+                raise ValueError(f"{name}: expected a scalar or shape ({B},), got {tuple(t.shape)}")
+            setattr(self, name, t)
+        ok = ~(self.t1 > self.t0) & torch.isfinite(self.t0) & torch.isfinite(self.t1)
+        if ok.any():
+            i = int(ok.nonzero()[0])
+            raise ValueError(
+                f"t1: expected t1 > t0 for every element, got t0={float(self.t0[i])}, t1={float(self.t1[i])} at element {i}"
+            )
+        params = {}
+        for name, default in self.model.parameters.items():
+            value = self.parameters.get(name, default)
+            t = torch.as_tensor(value, dtype=dt, device=dev)
+            if t.ndim == 0:
+                t = t.expand(B).clone()
+            if t.shape != (B,):
+                raise ValueError(f"parameters[{name!r}]: expected a scalar or shape ({B},), got {tuple(t.shape)}")
+            params[name] = t
+        unknown = set(self.parameters) - set(self.model.parameters)
+        if unknown:
+            raise ValueError(
+                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; expected {sorted(self.model.parameters)}"
+            )
+        self.parameters = params
+
+    # ---- construction by coordinate name -----------------------------------------------------
+    @classmethod
+    def from_named(
+        cls,
+        model: LagrangianModel,
+        start: Mapping[str, object],
+        end: Mapping[str, object],
+        start_velocity: Mapping[str, object] | None = None,
+        end_velocity: Mapping[str, object] | None = None,
+        **kwargs,
+    ) -> ProblemBatch:
+        """Build from dicts ``coordinate name -> value (scalar or (B,))``; missing velocities are 0.
+
+        Raises:
+            ValueError: unknown or missing coordinate names.
+        """
+        dtype = kwargs.get("dtype", torch.float64)
+
+        def stack(label, values, required):
+            values = dict(values or {})
+            unknown = set(values) - set(model.coordinates)
+            if unknown:
+                raise ValueError(f"{label}: unknown coordinates {sorted(unknown)}; expected {model.coordinates}")
+            missing = [n for n in model.coordinates if n not in values]
+            if required and missing:
+                raise ValueError(f"{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+            cols = [torch.as_tensor(values.get(n, 0.0), dtype=dtype) for n in model.coordinates]
+            B = max([c.numel() if c.ndim else 1 for c in cols])
+            return torch.stack([c.expand(B) if c.ndim == 0 else c.reshape(-1) for c in cols], dim=1)
+
+        return cls(
+            model,
+            stack("start", start, True),
+            stack("end", end, True),
+            stack("start_velocity", start_velocity, False),
+            stack("end_velocity", end_velocity, False),
+            **kwargs,
+        )
+
+    # ---- batch helpers ---------------------------------------------------------------------
+    @property
+    def batch_size(self) -> int:
+        return self.start_position.shape[0]
+
+    def __len__(self) -> int:
+        return self.batch_size
+
+    @property
+    def duration(self) -> torch.Tensor:
+        """``(B,)`` ``t1 - t0``."""
+        return self.t1 - self.t0
+
+    @property
+    def finite(self) -> torch.Tensor:
+        """``(B,)`` bool: every boundary value, time and parameter of the element is finite."""
+        parts = [self.start_position, self.end_position, self.start_velocity, self.end_velocity]
+        ok = torch.stack([torch.isfinite(p).all(dim=1) for p in parts]).all(dim=0)
+        ok &= torch.isfinite(self.t0) & torch.isfinite(self.t1)
+        for v in self.parameters.values():
+            ok &= torch.isfinite(v)
+        return ok
+
+    def take(self, index: torch.Tensor) -> ProblemBatch:
+        """A new batch of the elements ``index`` (a 1-D index tensor)."""
+        return ProblemBatch(
+            self.model,
+            self.start_position[index],
+            self.end_position[index],
+            self.start_velocity[index],
+            self.end_velocity[index],
+            self.t0[index],
+            self.t1[index],
+            {k: v[index] for k, v in self.parameters.items()},
+            dtype=self.dtype,
+            device=self.device,
+        )
+
+    def repeat_interleave(self, repeats: int) -> ProblemBatch:
+        """Each problem ``repeats`` times in a row (for multi-start solves)."""
+        idx = torch.arange(self.batch_size, device=self.device).repeat_interleave(repeats)
+        return self.take(idx)
+
+    def to(self, dtype: torch.dtype | None = None, device=None) -> ProblemBatch:
+        """The same problems in another dtype/device."""
+        dtype = dtype or self.dtype
+        device = device or self.device
+        cast = {"dtype": dtype, "device": device}
+        return ProblemBatch(
+            self.model,
+            self.start_position.to(**cast),
+            self.end_position.to(**cast),
+            self.start_velocity.to(**cast),
+            self.end_velocity.to(**cast),
+            self.t0.to(**cast),
+            self.t1.to(**cast),
+            {k: v.to(**cast) for k, v in self.parameters.items()},
+            dtype=dtype,
+            device=device,
+        )

@@ -1,0 +1,215 @@
+"""The result of a batched solve: per-element numbers, statuses and trajectory evaluation."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from torch_effort.problem import ProblemBatch
+
+__all__ = ["Status", "Solution", "SolveError"]
+
+
+class Status(enum.IntEnum):
+    """Outcome of one batch element."""
+
+    RUNNING = -1
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    NONFINITE_INPUT = 2
+    NONFINITE = 3
+    INFEASIBLE = 4
+    STALLED = 5
+    NOT_A_MINIMUM = 6
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.RUNNING: "still running (internal)",
+    Status.CONVERGED: "converged: constraints and stationarity within tolerance, reduced Hessian not negative",
+    Status.MAX_ITERATIONS: "stopped at the iteration limit before converging",
+    Status.NONFINITE_INPUT: "non-finite boundary values, times or parameters; not solved",
+    Status.NONFINITE: "effort, constraints or derivatives became non-finite during the solve",
+    Status.INFEASIBLE: "the penalty reached its limit without satisfying the physics; the problem may have no solution",
+    Status.STALLED: "the line search made no progress (stalled) before converging",
+    Status.NOT_A_MINIMUM: "stationary and feasible, but the reduced Hessian has a negative eigenvalue (a saddle)",
+}
+
+
+class SolveError(RuntimeError):
+    """Raised by ``throw=True`` when some elements did not converge; carries the solution."""
+
+    def __init__(self, message: str, solution: Solution) -> None:
+        super().__init__(message)
+        self.solution = solution
+
+
+@dataclass
+class Solution:
+    """Per-element result of :func:`torch_effort.solve` (all tensors batched on dim 0).
+
+    Attributes:
+        coefficients: ``(B, n)`` basis coefficients (layout in :mod:`torch_effort.transcription`).
+        multipliers: ``(B, m)`` Lagrange multipliers of the constraints.
+        effort: ``(B,)`` effort under the quadrature the solve used.
+        effort_converged: ``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule.
+        constraint_violation: ``(B,)`` ``max |C|`` (at the collocation nodes: ``max |A_p(t_i)|``).
+        stationarity: ``(B,)`` ``|| grad_x (F + lambda . C) ||_inf``.
+        iterations: ``(B,)`` Newton iterations.
+        status: ``(B,)`` integer :class:`Status` codes.
+        penalty: ``(B,)`` final augmented-Lagrangian penalty.
+        reduced_hessian_min_eigenvalue: ``(B,)`` smallest eigenvalue of the Hessian of the Lagrangian
+            on the constraints' null space (negative: a saddle, not a minimum).
+        wall_time: seconds for the whole batch.
+    """
+
+    transcription: Any
+    problems: ProblemBatch
+    coefficients: torch.Tensor
+    multipliers: torch.Tensor
+    effort: torch.Tensor
+    effort_converged: torch.Tensor
+    constraint_violation: torch.Tensor
+    stationarity: torch.Tensor
+    iterations: torch.Tensor
+    status: torch.Tensor
+    penalty: torch.Tensor
+    reduced_hessian_min_eigenvalue: torch.Tensor
+    wall_time: float = 0.0
+    data: Any = field(default=None, repr=False)
+
+    # ---- status ------------------------------------------------------------------------------
+    @property
+    def batch_size(self) -> int:
+        return self.coefficients.shape[0]
+
+    @property
+    def converged(self) -> torch.Tensor:
+        """``(B,)`` bool mask of converged elements."""
+        return self.status == Status.CONVERGED
+
+    def statuses(self) -> list[Status]:
+        return [Status(int(s)) for s in self.status.tolist()]
+
+    def failure_message(self, limit: int = 10) -> str | None:
+        """A readable list of failed elements, or None if all converged."""
+        bad = (~self.converged).nonzero().squeeze(1).tolist()
+        if not bad:
+            return None
+        lines = [f"{len(bad)} of {self.batch_size} problems did not converge:"]
+        for i in bad[:limit]:
+            st = Status(int(self.status[i]))
+            lines.append(
+                f"  element {i}: {st.name} ({st.message}); violation={float(self.constraint_violation[i]):.3e}, "
+                f"stationarity={float(self.stationarity[i]):.3e}, iterations={int(self.iterations[i])}"
+            )
+        if len(bad) > limit:
+            lines.append(f"  ... and {len(bad) - limit} more")
+        return "\n".join(lines)
+
+    def error_if_failed(self) -> Solution:
+        """Raise :class:`SolveError` naming the failed elements; return self otherwise."""
+        msg = self.failure_message()
+        if msg is not None:
+            raise SolveError(msg + "\n(pass throw=False to inspect per-element statuses)", self)
+        return self
+
+    # ---- trajectories ------------------------------------------------------------------------
+    def evaluate(self, times: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Positions, velocities, accelerations, generalized forces and power at physical times.
+
+        Args:
+            times: ``(N,)`` times shared by all elements, or ``(B, N)`` per element, each within its
+                ``[t0, t1]``.
+
+        Returns:
+            dict: ``position``, ``velocity``, ``acceleration``, ``force`` of shape ``(B, N, D)``;
+            ``power`` ``(B, N)`` (the transcription's power expression).
+        """
+        tr = self.transcription
+        t = torch.as_tensor(times, dtype=tr.dtype, device=tr.device)
+        B = self.batch_size
+        t0, T = self.problems.t0.to(t), self.problems.duration.to(t)
+        if t.ndim == 1:
+            t = t.expand(B, -1)
+        if t.ndim != 2 or t.shape[0] != B:
+            raise ValueError(f"times: expected shape (N,) or ({B}, N), got {tuple(t.shape)}")
+        s = (t - t0[:, None]) / T[:, None]
+        if s.shape[1] and (s.amin() < -1e-12 or s.amax() > 1 + 1e-12):
+            raise ValueError("times: expected every time within its element's [t0, t1]")
+        if bool((s == s[:1]).all()):
+            return tr.evaluate(self.data, self.coefficients, s[0])
+        # per-element times: evaluate each element's row through a batch of one-row problems
+        out = [tr.evaluate(self.data.take(torch.tensor([i])), self.coefficients[i : i + 1], s[i]) for i in range(B)]
+        return {k: torch.cat([o[k] for o in out]) for k in out[0]}
+
+    def uniform_times(self, n: int) -> torch.Tensor:
+        """``(B, n)`` equally spaced physical times over each element's interval."""
+        u = torch.linspace(0, 1, n, dtype=self.problems.t0.dtype, device=self.problems.t0.device)
+        return self.problems.t0[:, None] + u[None, :] * self.problems.duration[:, None]
+
+    # ---- reporting ---------------------------------------------------------------------------
+    def summary_rows(self) -> list[dict[str, Any]]:
+        """One dict per element: status, effort, converged effort, violation, stationarity, iterations."""
+        per = self.wall_time / max(1, self.batch_size)
+        rows = []
+        for i in range(self.batch_size):
+            rows.append(
+                {
+                    "element": i,
+                    "status": Status(int(self.status[i])).name,
+                    "effort": float(self.effort[i]),
+                    "effort_converged": float(self.effort_converged[i]),
+                    "violation": float(self.constraint_violation[i]),
+                    "stationarity": float(self.stationarity[i]),
+                    "iterations": int(self.iterations[i]),
+                    "min_reduced_eig": float(self.reduced_hessian_min_eigenvalue[i]),
+                    "time_share_s": per,
+                }
+            )
+        return rows
+
+    def format_table(self, limit: int | None = 50) -> str:
+        """A plain-text table of :meth:`summary_rows` (first ``limit`` rows)."""
+        rows = self.summary_rows()
+        head = f"{'#':>5} {'status':<15} {'effort':>14} {'effort(conv)':>14} {'violation':>10} {'stationar.':>10} {'iter':>5}"
+        lines = [head, "-" * len(head)]
+        for r in rows[:limit] if limit else rows:
+            lines.append(
+                f"{r['element']:>5} {r['status']:<15} {r['effort']:>14.8f} {r['effort_converged']:>14.8f} "
+                f"{r['violation']:>10.2e} {r['stationarity']:>10.2e} {r['iterations']:>5}"
+            )
+        if limit and len(rows) > limit:
+            lines.append(f"... {len(rows) - limit} more rows")
+        n_ok = int(self.converged.sum())
+        lines.append(f"converged {n_ok}/{self.batch_size}; wall time {self.wall_time:.2f} s for the batch")
+        return "\n".join(lines)
+
+    def __getitem__(self, index) -> Solution:
+        """The sub-batch ``index`` (int, slice or index tensor)."""
+        if isinstance(index, int):
+            index = [index]
+        idx = torch.arange(self.batch_size)[index]
+        idx = idx.reshape(-1).to(self.coefficients.device)
+        return Solution(
+            self.transcription,
+            self.problems.take(idx),
+            self.coefficients[idx],
+            self.multipliers[idx],
+            self.effort[idx],
+            self.effort_converged[idx],
+            self.constraint_violation[idx],
+            self.stationarity[idx],
+            self.iterations[idx],
+            self.status[idx],
+            self.penalty[idx],
+            self.reduced_hessian_min_eigenvalue[idx],
+            self.wall_time,
+            self.data.take(idx) if self.data is not None else None,
+        )

@@ -1,0 +1,452 @@
+"""Transcription: the effort and the physics constraints as functions of the basis coefficients.
+
+Coefficient layout (documented contract): for a batch, ``x`` has shape ``(B, n)`` with
+``n = D_p N_p + D_a N_a``, coordinate-major in ``Q`` order::
+
+    x = [b_{q_1,1..N_p}, ..., b_{q_Dp,1..N_p}, b_{alpha_1,1..N_a}, ..., b_{alpha_Da,1..N_a}]
+
+Constraints ``C`` have shape ``(B, m)``, node-major: ``C[(i, p)]`` is passive component ``p`` at
+constraint ``i`` (``m = D_p (N_p + 2)``).
+
+* ``constraints="collocation"`` (default, Eq. 18): ``C_i = A_p(t_i)`` at ``N_p + 2`` equally spaced
+  times including both ends.
+* ``constraints="fourier"`` (Eq. 16): ``C_i = (1/T) integral e_i(t) A_p dt`` with ``e_0 = 1`` then
+  ``sin, cos(2 pi k t'/T)``, ``k = 1, 2, ...``, ``N_p + 2`` functions in all, integrated by the
+  effort quadrature.
+
+Derivatives exploit the structure of the problem: node states ``y_j = (Q, Qdot, Qddot)(t_j)`` are
+linear in ``x`` through fixed basis matrices, so only small per-node derivatives (a gradient and a
+``3D x 3D`` Hessian of the effort rate, a Jacobian and Hessians of ``A_p``) are taken with
+``torch.func``, and the coefficient-space gradient, Jacobian and Hessian are contracted from them with
+the basis matrices (a few large matrix products, no dense autograd Jacobians).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.func import grad_and_value, jacfwd, jacrev, vmap
+
+from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
+from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
+from torch_effort.model import LagrangianModel
+from torch_effort.problem import ProblemBatch
+from torch_effort.quadrature import Quadrature, converged_quadrature, default_quadrature
+
+__all__ = ["Transcription", "ProblemData", "Derivatives"]
+
+# Node-batched derivative passes are split into chunks of at most this many nodes (memory bound).
+_NODE_CHUNK = 1 << 16
+
+
+@dataclass
+class ProblemData:
+    """Per-element data the transcription needs, all with leading dimension ``B``."""
+
+    duration: torch.Tensor  # (B,)
+    scales: torch.Tensor  # (B, 3): 1, 1/T, 1/T^2
+    boundary: torch.Tensor  # (B, 4, D) Eq. A1 coefficients in solver coordinates
+    parameters: dict[str, torch.Tensor]  # name -> (B,)
+    base_effort: torch.Tensor  # (B, Ne, 3, D) boundary part at effort nodes, s-units
+    base_constraint: torch.Tensor  # (B, Nc, 3, D)
+
+    def take(self, index: torch.Tensor) -> ProblemData:
+        return ProblemData(
+            self.duration[index],
+            self.scales[index],
+            self.boundary[index],
+            {k: v[index] for k, v in self.parameters.items()},
+            self.base_effort[index],
+            self.base_constraint[index],
+        )
+
+    @property
+    def batch_size(self) -> int:
+        return self.duration.shape[0]
+
+
+@dataclass
+class Derivatives:
+    """Values and coefficient-space first derivatives, plus node Hessians for assembly."""
+
+    effort: torch.Tensor  # (B,)
+    constraints: torch.Tensor  # (B, m)
+    effort_gradient: torch.Tensor  # (B, n)
+    jacobian: torch.Tensor  # (B, m, n)
+    effort_node_hessian: torch.Tensor  # (B, Ne, 3, D, 3, D), scaled to coefficient units
+    force_node_hessian: torch.Tensor  # (B, Nc, Dp, 3, D, 3, D), scaled
+
+
+class Transcription:
+    """The finite-dimensional problem: basis, quadrature, constraints, power and effort rate.
+
+    Args:
+        model: the animal.
+        n_active_modes: ``N_a >= 1`` modes per active coordinate.
+        n_passive_modes: ``N_p >= N_a`` modes per passive coordinate; default ``10 N_a`` (section V.B).
+        quadrature: effort quadrature; default Gauss-Legendre with ``2 (N_p + 2)`` nodes (converged on
+            the reference tasks). ``Simpson(2 * N_a)`` reproduces the paper's code.
+        constraints: ``"collocation"`` (Eq. 18) or ``"fourier"`` (Eq. 16).
+        power: ``"full"``, ``"active"``, ``"paper"``, a :class:`~torch_effort.effort.Power` or a callable
+            (see :mod:`torch_effort.effort`).
+        effort_rate: an :class:`~torch_effort.effort.EffortRate`; default ``P^2``. Built-in and user
+            rates are checked against Eqs. 7-8 on construction.
+        joint_limits: ``{active name: (lower, upper)}``; such a coordinate is solved through
+            ``alpha = lower + (upper - lower) cos^2 x`` (section XIII), so it stays inside the limits.
+        dtype, device: of every tensor the transcription makes (float64 by default).
+
+    Raises:
+        ValueError: bad mode counts, unknown names, limits on a passive coordinate, ``lower >= upper``,
+            an effort rate violating Eqs. 7-8.
+    """
+
+    def __init__(
+        self,
+        model: LagrangianModel,
+        n_active_modes: int,
+        n_passive_modes: int | None = None,
+        *,
+        quadrature: Quadrature | None = None,
+        constraints: str = "collocation",
+        power: str | Power = "full",
+        effort_rate: EffortRate | None = None,
+        joint_limits: Mapping[str, tuple[float, float]] | None = None,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+    ) -> None:
+        if not isinstance(model, LagrangianModel):
+            raise ValueError(f"model: expected a LagrangianModel, got {type(model).__name__}")
+        if int(n_active_modes) != n_active_modes or n_active_modes < 1:
+            raise ValueError(f"n_active_modes: expected an integer >= 1, got {n_active_modes!r}")
+        if n_passive_modes is None:
+            n_passive_modes = 10 * int(n_active_modes)
+        if int(n_passive_modes) != n_passive_modes or (model.n_passive and n_passive_modes < n_active_modes):
+            raise ValueError(
+                f"n_passive_modes: expected an integer >= n_active_modes = {n_active_modes}, got {n_passive_modes!r}"
+            )
+        if constraints not in ("collocation", "fourier"):
+            raise ValueError(f"constraints: expected 'collocation' or 'fourier', got {constraints!r}")
+        if dtype not in (torch.float64, torch.float32):
+            raise ValueError(f"dtype: expected torch.float64 or torch.float32, got {dtype}")
+        self.model = model
+        self.n_active_modes = int(n_active_modes)
+        self.n_passive_modes = int(n_passive_modes)
+        self.quadrature = quadrature if quadrature is not None else default_quadrature(
+            self.n_passive_modes, self.n_active_modes
+        )
+        if not isinstance(self.quadrature, Quadrature):
+            raise ValueError(f"quadrature: expected a Quadrature, got {self.quadrature!r}")
+        self.constraint_kind = constraints
+        self.power = make_power(power, model)
+        self.effort_rate = effort_rate if effort_rate is not None else PowerSquared()
+        if not isinstance(self.effort_rate, EffortRate):
+            raise ValueError(f"effort_rate: expected an EffortRate, got {self.effort_rate!r}")
+        self.effort_rate.check_properties(force_dim=model.n_coordinates)
+        self.dtype = dtype
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.joint_limits = self._check_limits(joint_limits or {})
+
+        Dp, Da = model.n_passive, model.n_active
+        self.n_passive = Dp
+        self.n_active = Da
+        self.n_coordinates = Dp + Da
+        self.n_variables = Dp * self.n_passive_modes + Da * self.n_active_modes
+        self.n_constraint_functions = (self.n_passive_modes + 2) if Dp else 0
+        self.n_constraints = Dp * self.n_constraint_functions
+        # groups of coordinates sharing a mode count: (first coord, last coord, modes, x slice)
+        groups = []
+        if Dp:
+            groups.append((0, Dp, self.n_passive_modes, slice(0, Dp * self.n_passive_modes)))
+        groups.append((Dp, Dp + Da, self.n_active_modes, slice(Dp * self.n_passive_modes, self.n_variables)))
+        self._groups = groups
+        self._build_nodes()
+
+    # ---- set-up ----------------------------------------------------------------------------
+    def _check_limits(self, limits):
+        out = {}
+        for name, bounds in limits.items():
+            i = self.model.index(name)
+            if i < self.model.n_passive:
+                raise ValueError(f"joint_limits: {name!r} is passive; limits apply to active coordinates only")
+            lo, hi = (float(b) for b in bounds)
+            if not lo < hi:
+                raise ValueError(f"joint_limits[{name!r}]: expected lower < upper, got ({lo}, {hi})")
+            out[i] = (lo, hi)
+        return out
+
+    def _tensor(self, a) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(a), dtype=self.dtype, device=self.device)
+
+    def _build_nodes(self) -> None:
+        K = max(self.n_passive_modes, self.n_active_modes)
+        s_e, w_e = self.quadrature.nodes_and_weights()
+        self.effort_nodes = self._tensor(s_e)
+        self.effort_weights = self._tensor(w_e)
+        self.phi_effort = mode_matrices(self.effort_nodes, K)
+        self.psi_effort = boundary_matrices(self.effort_nodes)
+        if self.n_passive == 0:
+            s_c = np.zeros(0)
+            self.constraint_matrix = None
+        elif self.constraint_kind == "collocation":
+            s_c = np.linspace(0.0, 1.0, self.n_constraint_functions)
+            self.constraint_matrix = None
+        else:
+            s_c = s_e
+            self.constraint_matrix = self._fourier_matrix(s_e, w_e)
+        self.constraint_nodes = self._tensor(s_c)
+        self.phi_constraint = mode_matrices(self.constraint_nodes, K)
+        self.psi_constraint = boundary_matrices(self.constraint_nodes)
+
+    def _fourier_matrix(self, s, w) -> torch.Tensor:
+        rows = [np.ones_like(s)]
+        k = 1
+        while len(rows) < self.n_constraint_functions:
+            rows.append(np.sin(2 * math.pi * k * s))
+            if len(rows) < self.n_constraint_functions:
+                rows.append(np.cos(2 * math.pi * k * s))
+            k += 1
+        return self._tensor(np.stack(rows) * w[None, :])
+
+    # ---- coordinates with joint limits ------------------------------------------------------
+    def _to_physical(self, X, Xd, Xdd):
+        """Map solver coordinates to model coordinates (identity without joint limits)."""
+        if not self.joint_limits:
+            return X, Xd, Xdd
+        Q, Qd, Qdd = list(X.unbind(-1)), list(Xd.unbind(-1)), list(Xdd.unbind(-1))
+        for i, (lo, hi) in self.joint_limits.items():
+            x, xd, xdd = X[..., i], Xd[..., i], Xdd[..., i]
+            span = hi - lo
+            Q[i] = lo + span * torch.cos(x) ** 2
+            Qd[i] = -span * torch.sin(2 * x) * xd
+            Qdd[i] = -span * (2 * torch.cos(2 * x) * xd**2 + torch.sin(2 * x) * xdd)
+        return torch.stack(Q, -1), torch.stack(Qd, -1), torch.stack(Qdd, -1)
+
+    def _boundary_to_solver(self, problems: ProblemBatch):
+        x0, x1 = problems.start_position.clone(), problems.end_position.clone()
+        v0, v1 = problems.start_velocity.clone(), problems.end_velocity.clone()
+        for i, (lo, hi) in self.joint_limits.items():
+            name = self.model.coordinates[i]
+            for label, pos, vel in (("start", x0, v0), ("end", x1, v1)):
+                a = pos[:, i]
+                inside = (a > lo) & (a < hi) | ~torch.isfinite(a)
+                if not inside.all():
+                    j = int((~inside).nonzero()[0])
+                    raise ValueError(
+                        f"{label}_position[{j}, {name!r}]: expected strictly inside the joint limits "
+                        f"({lo}, {hi}), got {float(a[j])}"
+                    )
+                span = hi - lo
+                x = torch.arccos(torch.sqrt((a - lo) / span))
+                pos[:, i] = x
+                vel[:, i] = vel[:, i] / (-span * torch.sin(2 * x))
+        return x0, x1, v0, v1
+
+    # ---- problem data ------------------------------------------------------------------------
+    def prepare(self, problems: ProblemBatch) -> ProblemData:
+        """Check ``problems`` against this transcription and precompute per-element data.
+
+        Raises:
+            ValueError: if the batch is for another model or outside joint limits.
+        """
+        if problems.model is not self.model and type(problems.model) is not type(self.model):
+            raise ValueError(
+                f"problems.model: expected {type(self.model).__name__}, got {type(problems.model).__name__}"
+            )
+        problems = problems.to(self.dtype, self.device)
+        x0, x1, v0, v1 = self._boundary_to_solver(problems)
+        T = problems.duration
+        boundary = boundary_coefficients(x0, x1, v0, v1, T)
+        scales = torch.stack([torch.ones_like(T), 1 / T, 1 / T**2], dim=1)
+        base_e = torch.einsum("jrc,bcd->bjrd", self.psi_effort, boundary)
+        base_c = torch.einsum("jrc,bcd->bjrd", self.psi_constraint, boundary)
+        return ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+
+    # ---- trajectory at nodes -----------------------------------------------------------------
+    def split(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Coefficients per group: ``[(B, D_p, N_p), (B, D_a, N_a)]`` (passive group absent if D_p = 0)."""
+        B = x.shape[0]
+        return [x[:, sl].reshape(B, d1 - d0, K) for d0, d1, K, sl in self._groups]
+
+    def _states(self, x, base, phi, scales) -> torch.Tensor:
+        """Physical node states ``(B, N, 3, D)`` in solver coordinates."""
+        parts = [torch.einsum("jrk,bdk->bjrd", phi[:, :, :K], c) for (_, _, K, _), c in zip(self._groups, self.split(x))]
+        return (base + torch.cat(parts, dim=-1)) * scales[:, None, :, None]
+
+    def states_at(self, data: ProblemData, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """Solver-coordinate states ``(B, N, 3, D)`` at normalised times ``s`` of shape ``(N,)``."""
+        K = max(self.n_passive_modes, self.n_active_modes)
+        base = torch.einsum("jrc,bcd->bjrd", boundary_matrices(s), data.boundary)
+        return self._states(x, base, mode_matrices(s, K), data.scales)
+
+    # ---- per-node physics (one node; batched by vmap) -------------------------------------------
+    def node_physics(self, y: torch.Tensor, p) -> tuple[torch.Tensor, ...]:
+        """``(Q, Qdot, Qddot, A, P)`` at one node from its solver state ``y`` of shape ``(3, D)``."""
+        Q, Qd, Qdd = self._to_physical(y[0], y[1], y[2])
+        A = self.model.generalized_force(Q, Qd, Qdd, p)
+        P = self.power(Q, Qd, Qdd, A, p)
+        return Q, Qd, Qdd, A, P
+
+    def _node_rate(self, y, p):
+        _, _, _, A, P = self.node_physics(y, p)
+        return self.effort_rate(P, A, p)
+
+    def _node_passive_force(self, y, p):
+        Q, Qd, Qdd = self._to_physical(y[0], y[1], y[2])
+        return self.model.generalized_force(Q, Qd, Qdd, p)[: self.n_passive]
+
+    def _node_rate_derivatives(self, y, p):
+        def inner(yy):
+            g, v = grad_and_value(self._node_rate)(yy, p)
+            return g, (g, v)
+
+        h, (g, v) = jacfwd(inner, has_aux=True)(y)
+        return v, g, h
+
+    def _node_force_derivatives(self, y, p):
+        def jac_and_value(yy):
+            def f(z):
+                a = self._node_passive_force(z, p)
+                return a, a
+
+            jac, a = jacrev(f, has_aux=True)(yy)
+            return jac, (jac, a)
+
+        h, (j, a) = jacfwd(jac_and_value, has_aux=True)(y)
+        return a, j, h
+
+    def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor]):
+        """Apply a one-node function over ``(B, N, 3, D)`` states, chunked over the batch."""
+        B, N = Y.shape[:2]
+        batched = vmap(vmap(fn, in_dims=(0, None)), in_dims=(0, 0))
+        if B * N <= _NODE_CHUNK or B == 1:
+            return batched(Y, params)
+        step = max(1, _NODE_CHUNK // N)
+        outs = [batched(Y[i : i + step], {k: v[i : i + step] for k, v in params.items()}) for i in range(0, B, step)]
+        if isinstance(outs[0], tuple):
+            return tuple(torch.cat(parts) for parts in zip(*outs))
+        return torch.cat(outs)
+
+    # ---- objective and constraints -----------------------------------------------------------
+    def effort(self, data: ProblemData, x: torch.Tensor, quadrature: Quadrature | None = None) -> torch.Tensor:
+        """``(B,)`` effort ``F`` under this transcription's rule, or under ``quadrature``."""
+        if quadrature is None:
+            s, w = self.effort_nodes, self.effort_weights
+            Y = self._states(x, data.base_effort, self.phi_effort, data.scales)
+        else:
+            s_np, w_np = quadrature.nodes_and_weights()
+            s, w = self._tensor(s_np), self._tensor(w_np)
+            Y = self.states_at(data, x, s)
+        f = self._map_nodes(self._node_rate, Y, data.parameters)
+        return data.duration * (f * w).sum(dim=1)
+
+    def converged_effort(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule."""
+        return self.effort(data, x, converged_quadrature(self.n_passive_modes, self.n_active_modes))
+
+    def constraints(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
+        """``(B, m)`` constraint values (see module docstring for the layout)."""
+        B = x.shape[0]
+        if self.n_constraints == 0:
+            return x.new_zeros(B, 0)
+        Y = self._states(x, data.base_constraint, self.phi_constraint, data.scales)
+        a = self._map_nodes(self._node_passive_force, Y, data.parameters)  # (B, Nc, Dp)
+        if self.constraint_matrix is not None:
+            a = torch.einsum("ci,bip->bcp", self.constraint_matrix, a)
+        return a.reshape(B, -1)
+
+    def objective_and_constraints(self, data: ProblemData, x: torch.Tensor):
+        """``(F (B,), C (B, m))`` values only (used by line searches)."""
+        return self.effort(data, x), self.constraints(data, x)
+
+    # ---- derivatives -------------------------------------------------------------------------
+    def _contract_gradient(self, phi, G) -> torch.Tensor:
+        """Coefficient gradient ``(B, n)`` from scaled node gradients ``G (B, N, 3, D)``."""
+        B = G.shape[0]
+        return torch.cat(
+            [torch.einsum("jrk,bjrd->bdk", phi[:, :, :K], G[..., d0:d1]).reshape(B, -1) for d0, d1, K, _ in self._groups],
+            dim=1,
+        )
+
+    def derivatives(self, data: ProblemData, x: torch.Tensor) -> Derivatives:
+        """Values, gradient of ``F``, Jacobian of ``C`` and node Hessians at ``x``."""
+        B = x.shape[0]
+        sc = data.scales  # (B, 3)
+        T = data.duration
+        Ye = self._states(x, data.base_effort, self.phi_effort, sc)
+        f, g, h = self._map_nodes(self._node_rate_derivatives, Ye, data.parameters)
+        w = self.effort_weights
+        effort = T * (f * w).sum(dim=1)
+        weight = (T[:, None] * w[None, :])[:, :, None, None]
+        G = g * weight * sc[:, None, :, None]
+        H = h * weight[..., None, None] * (sc[:, None, :, None, None, None] * sc[:, None, None, None, :, None])
+        grad = self._contract_gradient(self.phi_effort, G)
+        n, m = self.n_variables, self.n_constraints
+        D = self.n_coordinates
+        if m == 0:
+            return Derivatives(effort, x.new_zeros(B, 0), grad, x.new_zeros(B, 0, n), H, x.new_zeros(B, 0, 0, 3, D, 3, D))
+        Yc = self._states(x, data.base_constraint, self.phi_constraint, sc)
+        a, ja, ha = self._map_nodes(self._node_force_derivatives, Yc, data.parameters)
+        # ja: (B, Nc, Dp, 3, D); ha: (B, Nc, Dp, 3, D, 3, D)
+        ja = ja * sc[:, None, None, :, None]
+        ha = ha * (sc[:, None, None, :, None, None, None] * sc[:, None, None, None, None, :, None])
+        phi = self.phi_constraint
+        Ja = torch.cat(
+            [torch.einsum("irk,biprd->bipdk", phi[:, :, :K], ja[..., d0:d1]).flatten(-2) for d0, d1, K, _ in self._groups],
+            dim=-1,
+        )  # (B, Nc, Dp, n)
+        if self.constraint_matrix is not None:
+            a = torch.einsum("ci,bip->bcp", self.constraint_matrix, a)
+            Ja = torch.einsum("ci,bipn->bcpn", self.constraint_matrix, Ja)
+        return Derivatives(effort, a.reshape(B, m), grad, Ja.reshape(B, m, n), H, ha)
+
+    def _assemble(self, phi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """``sum_j M_j^T h_j M_j`` as ``(B, n, n)`` from node Hessians ``h (B, N, 3, D, 3, D)``."""
+        B = h.shape[0]
+        n = self.n_variables
+        out = h.new_zeros(B, n, n)
+        N = phi.shape[0]
+        for gi, (a0, a1, Ka, sa) in enumerate(self._groups):
+            for b0, b1, Kb, sb in self._groups[gi:]:
+                hb = h[:, :, :, a0:a1, :, b0:b1]
+                step = max(1, (1 << 23) // max(1, N * 3 * (a1 - a0) * (b1 - b0) * Kb))
+                for i in range(0, B, step):  # chunks bound memory; each chunk is one batched product
+                    V = torch.einsum("bjrdse,jsl->bjrdel", hb[i : i + step], phi[:, :, :Kb])
+                    blk = torch.einsum("jrk,bjrdel->bdkel", phi[:, :, :Ka], V).reshape(V.shape[0], (a1 - a0) * Ka, -1)
+                    out[i : i + step, sa, sb] = blk
+                    if sa != sb:
+                        out[i : i + step, sb, sa] = blk.mT
+        return out
+
+    def lagrangian_hessian(self, data: ProblemData, d: Derivatives, multipliers: torch.Tensor) -> torch.Tensor:
+        """``(B, n, n)`` Hessian of ``F + multipliers . C`` in coefficient space."""
+        H = d.effort_node_hessian
+        if self.n_constraints == 0:
+            return self._assemble(self.phi_effort, H)
+        B = multipliers.shape[0]
+        nu = multipliers.reshape(B, self.n_constraint_functions, self.n_passive)
+        if self.constraint_matrix is not None:
+            nu = torch.einsum("ci,bcp->bip", self.constraint_matrix, nu)
+            hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
+            return self._assemble(self.phi_effort, H + hc)
+        hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
+        phi = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
+        return self._assemble(phi, torch.cat([H, hc], dim=1))
+
+    # ---- evaluation at arbitrary times -------------------------------------------------------
+    def evaluate(self, data: ProblemData, x: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Model quantities at normalised times.
+
+        Args:
+            times: ``(N,)`` normalised times in ``[0, 1]``.
+
+        Returns:
+            dict with ``position``, ``velocity``, ``acceleration``, ``force`` ``(B, N, D)`` and
+            ``power`` ``(B, N)``, in model coordinates.
+        """
+        Y = self.states_at(data, x, times)
+        Q, Qd, Qdd, A, P = self._map_nodes(self.node_physics, Y, data.parameters)
+        return {"position": Q, "velocity": Qd, "acceleration": Qdd, "force": A, "power": P}
