@@ -59,7 +59,8 @@ def shifted_cholesky_solve(
     """
     B, n = rhs.shape
     eye = torch.eye(n, dtype=H.dtype, device=H.device)
-    delta = torch.where(previous > 0, previous / 3, torch.zeros_like(previous))
+    # start from a third of the last shift; below the first tried shift, start from none
+    delta = torch.where(previous / 3 >= first, previous / 3, torch.zeros_like(previous))
     dx = rhs / scale[:, None]
     ok = torch.zeros(B, dtype=torch.bool, device=H.device)
     todo = torch.arange(B, device=H.device)

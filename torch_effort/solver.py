@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
-from torch_effort._linalg import reduced_hessian_min_eigenvalue, shifted_cholesky_solve
+from torch_effort._linalg import lapack_threads, reduced_hessian_min_eigenvalue, shifted_cholesky_solve
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
 from torch_effort.transcription import ProblemData, Transcription
@@ -71,7 +71,7 @@ class SolverState:
     lam: torch.Tensor  # (B, m) multiplier estimates inside L_A
     mu: torch.Tensor  # (B,) penalty
     omega: torch.Tensor  # (B,) inner stationarity target
-    eta: torch.Tensor  # (B,) feasibility target for a multiplier update
+    eta: torch.Tensor  # (B,) violation at the previous outer update
     shift: torch.Tensor  # (B,) last relative Hessian shift
     inner: torch.Tensor  # (B,) Newton steps since the last outer update
     failures: torch.Tensor  # (B,) consecutive failed line searches
@@ -82,6 +82,7 @@ class SolverState:
     violation: torch.Tensor  # (B,)
     stationarity: torch.Tensor  # (B,)
     multipliers: torch.Tensor  # (B, m) lambda + mu C at the last evaluation
+    step_length: torch.Tensor  # (B,) accepted line-search step (0: rejected)
 
     def take(self, idx: torch.Tensor) -> SolverState:
         return SolverState(**{k: v[idx] for k, v in self.__dict__.items()})
@@ -124,6 +125,7 @@ class AugmentedLagrangian:
     infeasible_after: int = 3
     stall_after: int = 8
     saddle_tolerance: float = 1e-6
+    max_multiplier: float = 1e12
 
     @classmethod
     def for_dtype(cls, dtype: torch.dtype, **overrides) -> AugmentedLagrangian:
@@ -148,8 +150,8 @@ class AugmentedLagrangian:
             x=x0.clone(),
             lam=lam0.clone(),
             mu=mu,
-            omega=1.0 / mu,
-            eta=0.1 / mu**0.1,
+            omega=torch.ones(B, **opts),
+            eta=torch.full((B,), float("inf"), **opts),
             shift=torch.zeros(B, **opts),
             inner=torch.zeros(B, dtype=torch.long, device=x0.device),
             failures=torch.zeros(B, dtype=torch.long, device=x0.device),
@@ -160,6 +162,7 @@ class AugmentedLagrangian:
             violation=nan.clone(),
             stationarity=nan.clone(),
             multipliers=lam0.clone(),
+            step_length=torch.zeros(B, **opts),
         )
 
     def step(self, tr: Transcription, data: ProblemData, st: SolverState) -> SolverState:
@@ -175,33 +178,42 @@ class AugmentedLagrangian:
 
         nu, g = lagrangian_gradient(st.lam)
         viol = C.abs().amax(dim=1) if C.shape[1] else torch.zeros_like(F)
-        stat = g.abs().amax(dim=1)
+        stat = g.abs().amax(dim=1).clone()
         st.effort, st.violation, st.stationarity, st.multipliers = F, viol, stat, nu
 
         finite = torch.isfinite(F) & torch.isfinite(stat) & torch.isfinite(viol)
         st.status[~finite] = int(Status.NONFINITE)
-        done = (viol <= self.constraint_tolerance) & (stat <= self.stationarity_tolerance * torch.clamp(F.abs(), min=1.0))
-        st.status[done & finite] = int(Status.CONVERGED)
+        target = self.stationarity_tolerance * torch.clamp(F.abs(), min=1.0)
+        # Near feasibility, judge stationarity with least-squares multipliers: the noise in
+        # lambda + mu C grows with mu, the projected gradient's does not.
+        cand = ((viol <= self.constraint_tolerance) & (stat > target) & finite).nonzero().squeeze(1)
+        if cand.numel() and C.shape[1]:
+            lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand])
+            better = stat_ls < stat[cand]
+            ci = cand[better]
+            stat[ci] = stat_ls[better]
+            st.multipliers[ci] = lam_ls[better]
+            st.stationarity = stat
+        done = (viol <= self.constraint_tolerance) & (stat <= target) & finite
+        st.status[done] = int(Status.CONVERGED)
 
-        # outer (multiplier / penalty) updates, LANCELOT style
-        outer = ((stat <= st.omega) | (st.inner >= self.max_inner_iterations)) & ~done & finite
-        accept = outer & (viol <= st.eta)
-        raise_mu = outer & ~accept
+        # outer (multiplier / penalty) updates: method of multipliers; the penalty grows when the
+        # violation has not fallen to a quarter of its value at the previous outer update
+        gnorm = g.abs().amax(dim=1)
+        # an inner solve also ends when the last line search found no decrease near the target
+        # (the merit function is then flat to rounding at this lambda, mu)
+        stuck = (st.failures > 0) & (gnorm <= 1e3 * st.omega)
+        outer = (gnorm <= st.omega) | (st.inner >= self.max_inner_iterations) | stuck
+        outer = outer & ~done & finite
+        raise_mu = outer & (viol > 0.25 * st.eta)
         at_cap = st.mu >= self.max_penalty
-        st.capped = torch.where(raise_mu & at_cap, st.capped + 1, torch.where(accept, 0, st.capped))
+        st.capped = torch.where(raise_mu & at_cap, st.capped + 1, torch.where(outer & ~raise_mu, 0, st.capped))
         st.status[(st.capped >= self.infeasible_after) & (st.status == Status.RUNNING)] = int(Status.INFEASIBLE)
-        st.lam = torch.where(accept[:, None], nu, st.lam)
-        mu_new = torch.where(raise_mu, torch.clamp(st.mu * self.penalty_growth, max=self.max_penalty), st.mu)
-        st.eta = torch.where(
-            accept,
-            torch.clamp(st.eta / mu_new**0.9, min=0.1 * self.constraint_tolerance),
-            torch.where(raise_mu, 0.1 / mu_new**0.1, st.eta),
-        )
-        floor = 0.1 * self.stationarity_tolerance * torch.clamp(F.abs(), min=1.0)
-        st.omega = torch.where(
-            accept, torch.clamp(st.omega / mu_new, min=floor), torch.where(raise_mu, torch.clamp(1.0 / mu_new, min=floor), st.omega)
-        )
-        st.mu = mu_new
+        st.lam = torch.where(outer[:, None], torch.clamp(nu, -self.max_multiplier, self.max_multiplier), st.lam)
+        st.mu = torch.where(raise_mu, torch.clamp(st.mu * self.penalty_growth, max=self.max_penalty), st.mu)
+        st.eta = torch.where(outer, viol, st.eta)
+        floor = target
+        st.omega = torch.where(outer, torch.clamp(st.omega * 0.1, min=floor), st.omega)
         st.inner = torch.where(outer, 0, st.inner + 1)
         nu, g = lagrangian_gradient(st.lam)
 
@@ -234,6 +246,7 @@ class AugmentedLagrangian:
 
         phi0 = merit(F[r], C[r], lam_r, mu_r)
         ls = opt.line_search
+        eps = torch.finfo(phi0.dtype).eps
         alpha = torch.ones_like(phi0)
         accepted = torch.zeros_like(phi0, dtype=torch.bool)
         x_r = st.x[r]
@@ -245,12 +258,18 @@ class AugmentedLagrangian:
             trial = x_r[t] + alpha[t, None] * dx[t]
             Ft, Ct = tr.objective_and_constraints(dr.take(t), trial)
             phit = merit(Ft, Ct, lam_r[t], mu_r[t])
-            ok = torch.isfinite(phit) & (phit <= phi0[t] + ls.armijo * alpha[t] * slope[t])
+            # accept decreases predicted below rounding level if the merit does not rise beyond it
+            noise = 10 * eps * torch.clamp(phi0[t].abs(), min=1.0)
+            flat = (alpha[t] * slope[t]).abs() <= noise
+            ok = torch.isfinite(phit) & (
+                (phit <= phi0[t] + ls.armijo * alpha[t] * slope[t]) | (flat & (phit <= phi0[t] + noise))
+            )
             acc = t[ok]
             new_x[acc] = trial[ok]
             accepted[acc] = True
             alpha[t[~ok]] *= ls.shrink
         st.x[r] = new_x
+        st.step_length[r] = torch.where(accepted, alpha, torch.zeros_like(alpha))
         st.failures[r] = torch.where(accepted, 0, st.failures[r] + 1)
         stalled = r[st.failures[r] >= self.stall_after]
         st.status[stalled] = int(Status.STALLED)
@@ -359,6 +378,18 @@ class AugmentedLagrangian:
         if throw:
             sol.error_if_failed()
         return sol
+
+
+def least_squares_multipliers(grad: torch.Tensor, J: torch.Tensor):
+    """Multipliers minimising ``|grad + J^T lam|`` and the resulting ``inf``-norm stationarity."""
+    with lapack_threads():
+        G = J @ J.mT
+        L, info = torch.linalg.cholesky_ex(G)
+        rhs = -(J @ grad[:, :, None])
+        lam = torch.cholesky_solve(rhs, L)[..., 0]
+    stat = (grad + (J.mT @ lam[:, :, None])[..., 0]).abs().amax(dim=1)
+    stat = torch.where(info == 0, stat, torch.full_like(stat, float("inf")))
+    return lam, stat
 
 
 def Derivatives_take(d, idx):
