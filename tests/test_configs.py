@@ -1,0 +1,298 @@
+"""The real configs under configs/ compose, are typed (a misspelt key is an error) and build the
+library objects they describe (lightning-hydra-template's test_configs.py, for our groups)."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException, InstantiationException
+from omegaconf import OmegaConf
+from omegaconf.errors import ConfigKeyError, MissingMandatoryValue, ValidationError
+from problems import (
+    MONKEY_T1,
+    TOY2_END,
+    TOY2_END_VELOCITY,
+    TOY2_START,
+    TOY2_START_VELOCITY,
+    TOY2_T1,
+    toy2_family,
+)
+
+import torch_effort as te
+from torch_effort.cli import CONFIG_PATH
+from torch_effort.config import build_run
+
+SMALL = ["transcription.n_active_modes=2"]  # building a transcription is cheap at N_a = 2
+
+
+def compose_config(overrides=(), config_dir=CONFIG_PATH):
+    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3", job_name="test_configs"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def group_choices(group):
+    return sorted(p.stem for p in (Path(CONFIG_PATH) / group).glob("*.yaml"))
+
+
+def test_config_tree():
+    assert group_choices("model") == ["free_mass", "hanging_chain", "lazy_monkey", "spring_masses"]
+    assert group_choices("problem") == ["explicit", "monkey_handstand", "toy2_paper", "toy2_random"]
+    assert group_choices("solver") == ["default", "float32"]
+    assert group_choices("transcription") == ["default", "paper"]
+    assert group_choices("experiment") == ["handstand", "toy2_batch"]
+
+
+def test_default_config_is_the_papers_toy2():
+    cfg = compose_config()
+    assert cfg.model.name == "spring_masses" and (cfg.model.m, cfg.model.k) == (1.0, 1.0)
+    run = build_run(cfg)
+    pb = run.problems
+    assert isinstance(run.model, te.models.SpringMasses)
+    assert pb.batch_size == 1
+    for got, want in (
+        (pb.start_position, TOY2_START),
+        (pb.end_position, TOY2_END),
+        (pb.start_velocity, TOY2_START_VELOCITY),
+        (pb.end_velocity, TOY2_END_VELOCITY),
+    ):
+        assert got[0].tolist() == want  # exact: the yaml holds the same decimal strings
+    assert pb.t0.tolist() == [0.0] and pb.t1.tolist() == [TOY2_T1]
+    tr = run.transcription
+    assert (tr.n_active_modes, tr.n_passive_modes) == (10, 100)
+    assert tr.quadrature == te.GaussLegendre(2 * (100 + 2))
+    assert tr.constraint_kind == "collocation" and isinstance(tr.power, te.FullPower)
+    assert isinstance(tr.effort_rate, te.PowerSquared)
+    assert tr.dtype == torch.float64 and run.device == torch.device("cpu")
+    assert cfg.verify is False and cfg.throw is False
+
+
+@pytest.mark.parametrize("solver", ["default", "float32"])
+def test_solver_yaml_matches_library_defaults(solver):
+    cfg = compose_config([f"solver={solver}", *SMALL])
+    dtype = {"default": torch.float64, "float32": torch.float32}[solver]
+    run = build_run(cfg)
+    assert run.dtype == dtype and run.transcription.dtype == dtype and run.problems.dtype == dtype
+    # the yaml spells out the library's defaults; they must not drift apart
+    assert run.solver == te.AugmentedLagrangian.for_dtype(dtype)
+
+
+# every model with the problems written for it, plus `explicit` for each model
+COMBINATIONS = {
+    "toy2_paper": ["model=spring_masses", "problem=toy2_paper"],
+    "toy2_random": ["model=spring_masses", "problem=toy2_random", "problem.batch_size=3"],
+    "toy2_explicit": [
+        "model=spring_masses",
+        "problem=explicit",
+        "problem.start={q:0.8,alpha:0.0}",
+        "problem.end={q:0.3,alpha:2.2}",
+        "problem.t1=[1.5,2.0,2.5]",
+        "problem.parameters={k:[1.0,2.0,3.0]}",
+    ],
+    "monkey_handstand": ["model=lazy_monkey", "problem=monkey_handstand"],
+    "monkey_durations": ["model=lazy_monkey", "problem=monkey_handstand", "problem.t1=[55,60,65]"],
+    "monkey_explicit": [
+        "model=lazy_monkey",
+        "problem=explicit",
+        "problem.start={q:0,alpha:0}",
+        "problem.end={q:1.0,alpha:0.5}",
+        "problem.t1=10",
+    ],
+    "free_mass_explicit": [
+        "model=free_mass",
+        "problem=explicit",
+        "problem.start={alpha:0}",
+        "problem.end={alpha:1}",
+        "problem.t1=1",
+    ],
+    "chain_explicit": [
+        "model=hanging_chain",
+        "model.n_links=3",
+        "model.parameters={g:9.81,mass2:0.5}",
+        "problem=explicit",
+        "problem.start={theta1:0,phi2:0,phi3:0}",
+        "problem.end={theta1:0.5,phi2:0.2,phi3:-0.2}",
+        "problem.t1=[2,3]",
+    ],
+}
+BATCH = {"toy2_random": 3, "toy2_explicit": 3, "monkey_durations": 3, "chain_explicit": 2}
+MODEL = {"toy2": te.models.SpringMasses, "monkey": te.models.LazyMonkey, "free": te.models.FreeMass}
+
+
+@pytest.mark.parametrize("solver", ["default", "float32"])
+@pytest.mark.parametrize("name", sorted(COMBINATIONS))
+def test_combinations_build(name, solver):
+    cfg = compose_config([*COMBINATIONS[name], f"solver={solver}", *SMALL])
+    run = build_run(cfg)
+    model_class = MODEL.get(name.split("_")[0], te.models.HangingChain)
+    assert type(run.model) is model_class
+    assert isinstance(run.problems, te.ProblemBatch) and isinstance(run.transcription, te.Transcription)
+    assert isinstance(run.solver, te.AugmentedLagrangian)
+    assert run.problems.batch_size == BATCH.get(name, 1)
+    assert run.problems.dtype == run.transcription.dtype == run.dtype
+    assert run.problems.start_position.shape == (run.problems.batch_size, run.model.n_coordinates)
+    assert bool(run.problems.finite.all())
+
+
+@pytest.mark.parametrize("name", ["toy2_paper", "monkey_handstand"])
+def test_paper_transcription(name):
+    cfg = compose_config([*COMBINATIONS[name], "transcription=paper", "transcription.n_active_modes=3"])
+    tr = build_run(cfg).transcription
+    assert tr.quadrature == te.Simpson(6)  # 2 N_a intervals, the paper's code
+    assert isinstance(tr.power, te.PaperPower)
+
+
+def test_monkey_handstand_boundary_conditions():
+    run = build_run(compose_config(COMBINATIONS["monkey_durations"] + SMALL))
+    pb = run.problems
+    assert pb.start_position.tolist() == [[0.0, 0.0]] * 3
+    assert pb.end_position.tolist() == [[math.pi, 0.0]] * 3
+    assert pb.start_velocity.abs().max() == 0 and pb.end_velocity.abs().max() == 0
+    assert pb.t1.tolist() == [55.0, 60.0, 65.0]
+    assert build_run(compose_config(COMBINATIONS["monkey_handstand"] + SMALL)).problems.t1.tolist() == [MONKEY_T1]
+
+
+def test_toy2_random_draws_the_test_catalogue():
+    cfg = compose_config(["problem=toy2_random", "problem.batch_size=5", "problem.seed=3", *SMALL])
+    got, want = build_run(cfg).problems, toy2_family(5, seed=3)
+    for field in ("start_position", "end_position", "start_velocity", "end_velocity", "t0", "t1"):
+        torch.testing.assert_close(getattr(got, field), getattr(want, field), rtol=0, atol=0)
+    for name in ("m", "k"):
+        torch.testing.assert_close(got.parameters[name], want.parameters[name], rtol=0, atol=0)
+    # the draws do not depend on the dtype
+    cfg32 = compose_config(["problem=toy2_random", "problem.batch_size=5", "problem.seed=3", "solver=float32", *SMALL])
+    torch.testing.assert_close(build_run(cfg32).problems.t1, want.t1.float())
+
+
+def test_experiments():
+    cfg = compose_config(["+experiment=handstand"])
+    assert (cfg.model.name, cfg.problem.t1) == ("lazy_monkey", 60.0)
+    run = build_run(cfg)
+    tr = run.transcription
+    assert (tr.n_active_modes, tr.n_passive_modes) == (12, 120)
+    assert isinstance(tr.power, te.PaperPower) and isinstance(tr.quadrature, te.GaussLegendre)
+    assert run.problems.end_position.tolist() == [[math.pi, 0.0]]
+
+    cfg = compose_config(["+experiment=toy2_batch", *SMALL])
+    run = build_run(cfg)
+    assert cfg.model.name == "spring_masses" and run.problems.batch_size == 64
+    # an experiment is a preset: its values stay overridable
+    assert (
+        build_run(compose_config(["+experiment=toy2_batch", "problem.batch_size=2", *SMALL])).problems.batch_size == 2
+    )
+
+
+def test_transcription_options():
+    cfg = compose_config(
+        [
+            "transcription.n_active_modes=3",
+            "transcription.n_passive_modes=7",
+            "transcription.quadrature.kind=simpson",
+            "transcription.quadrature.intervals=30",
+            "transcription.constraints=fourier",
+            "transcription.power=active",
+            "transcription.effort_rate.kind=polynomial",
+            "transcription.effort_rate.coefficients={2:1.0,3:0.5,4:0.25}",
+            "transcription.joint_limits={alpha:[-1.0,3.0]}",
+        ]
+    )
+    tr = build_run(cfg).transcription
+    assert (tr.n_active_modes, tr.n_passive_modes) == (3, 7)
+    assert tr.quadrature == te.Simpson(30)
+    assert tr.constraint_kind == "fourier" and isinstance(tr.power, te.ActivePower)
+    assert tr.effort_rate == te.PowerPolynomial({2: 1.0, 3: 0.5, 4: 0.25})
+    assert tr.joint_limits == {1: (-1.0, 3.0)}
+    tr = build_run(compose_config(["transcription.quadrature.nodes=17", *SMALL])).transcription
+    assert tr.quadrature == te.GaussLegendre(17)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["model.mm=2"],  # misspelt key
+        ["problem.satrt={q:0,alpha:0}"],
+        ["problem.start={q:0.8,alfa:0.0}"],  # the paper's problem names its coordinates
+        ["problem=toy2_random", "problem.batchsize=3"],
+        ["solver.constraint_tol=1e-9"],
+        ["transcription.quadrature.node=12"],
+        ["transcription.power=ful"],  # unknown choice
+        ["transcription.quadrature.kind=simpsons"],
+        ["transcription.constraints=colocation"],
+        ["solver.dtype=float16"],
+        ["transcription.n_active_modes=ten"],  # wrong type
+        ["model=spring_mass"],  # unknown group option
+    ],
+)
+def test_misspelt_or_invalid_override_is_an_error(overrides):
+    with pytest.raises(ConfigCompositionException):
+        compose_config(overrides)
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("+model.mm=2", "model: unknown keys \\['mm'\\]"),
+        ("+verfy=true", "top level: unknown keys \\['verfy'\\]"),
+        ("+transcription.quadrature.node=3", "transcription.quadrature: unknown keys \\['node'\\]"),
+    ],
+)
+def test_keys_added_with_plus_are_rejected_when_built(override, match):
+    # Hydra lets `+key=value` past a schema; build_run checks the keys against the schemas
+    cfg = compose_config([override, *SMALL])
+    with pytest.raises(ValueError, match=match):
+        build_run(cfg)
+
+
+def test_misspelt_key_in_a_yaml_file_is_an_error(tmp_path):
+    config_dir = tmp_path / "configs"
+    shutil.copytree(CONFIG_PATH, config_dir)
+    (config_dir / "model" / "typo.yaml").write_text("defaults:\n  - spring_masses_schema\n  - _self_\n\nkk: 2.0\n")
+    (config_dir / "solver" / "typo.yaml").write_text("defaults:\n  - default\n  - _self_\n\nmax_iteration: 5\n")
+    assert compose_config(["model=spring_masses"], config_dir).model.k == 1.0
+    for override in ("model=typo", "solver=typo"):
+        with pytest.raises((ConfigCompositionException, ConfigKeyError, ValidationError), match="kk|max_iteration"):
+            compose_config([override], config_dir)
+
+
+def test_required_values_are_required():
+    cfg = compose_config(["problem=explicit", *SMALL])
+    assert OmegaConf.is_missing(cfg.problem, "start") and OmegaConf.is_missing(cfg.problem, "t1")
+    with pytest.raises((InstantiationException, MissingMandatoryValue)):
+        build_run(cfg)
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["model=spring_masses", "problem=monkey_handstand"], "lazy_monkey"),  # problem written for another model
+        (["model=lazy_monkey", "problem=toy2_paper"], "spring_masses"),
+        (["problem=explicit", "problem.start={q:0.8,alfa:0.0}", "problem.end={q:0,alpha:0}", "problem.t1=1"], "alfa"),
+        (["problem.t1=[1.0,2.0,3.0]", "problem.t0=[0.0,0.5]"], "t0"),  # lists of different lengths
+        (["problem.t1=0.0"], "t1"),
+        (["problem=toy2_random", "problem.batch_size=0"], "batch_size"),
+        (["problem=toy2_random", "problem.t1=[1.0,2.0]"], "t1"),
+        (["model=hanging_chain", "model.parameters={mass9:1.0}", "problem=explicit"], "mass9"),
+        (["transcription.quadrature.intervals=4"], "intervals"),
+        (["transcription.quadrature.kind=simpson", "transcription.quadrature.nodes=4"], "nodes"),
+        (["transcription.quadrature.kind=simpson", "transcription.quadrature.intervals=5"], "Simpson"),
+        (["transcription.effort_rate.kind=polynomial"], "coefficients"),
+        (["transcription.effort_rate.coefficients={3:1.0}"], "coefficients"),
+        (["transcription.n_passive_modes=1"], "n_passive_modes"),
+        (["transcription.joint_limits={q:[0.0,1.0]}"], "passive"),
+        (["solver.options={max_penalti:1e8}"], "max_penalti"),
+    ],
+)
+def test_invalid_values_fail_when_built(overrides, match):
+    cfg = compose_config([*overrides, *SMALL])
+    with pytest.raises(InstantiationException, match=match):
+        build_run(cfg)
+
+
+def test_solver_options_pass_through():
+    cfg = compose_config(["solver.max_iterations=7", "solver.options={max_penalty:1e8}", *SMALL])
+    solver = build_run(cfg).solver
+    assert solver.max_iterations == 7 and solver.max_penalty == 1e8

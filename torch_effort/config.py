@@ -1,0 +1,642 @@
+"""Typed configuration of the Hydra entry point (``python -m torch_effort``).
+
+Three layers, kept apart:
+
+* **Schemas**: one dataclass per config (``SpringMassesConfig``, ``NamedProblemsConfig``, ...),
+  registered in Hydra's :class:`~hydra.core.config_store.ConfigStore` by :func:`register_configs` as
+  ``<group>/<name>_schema``. Every yaml file under ``configs/<group>/`` starts its ``defaults:`` list
+  with its schema, so a misspelt key, a wrong type or an unknown choice (``power: ful``) is an error
+  when the config is composed, before anything is solved.
+* **Builders**: plain functions of typed arguments (:func:`build_model`, :func:`named_problems`,
+  :func:`random_problems`, :func:`build_transcription`, :func:`build_solver`) that make library
+  objects. They are the ``_target_`` of the configs and never see a ``DictConfig``.
+* **Assembly**: :func:`build_run` instantiates the four groups of a composed config into a
+  :class:`Run` (the only function here that takes a ``DictConfig``).
+
+The config tree, the options and their defaults are documented in ``docs/cli.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import torch
+from hydra.core.config_store import ConfigStore
+from hydra.utils import instantiate
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+import torch_effort as te
+
+__all__ = [
+    "DType",
+    "QuadratureKind",
+    "Constraints",
+    "PowerKind",
+    "EffortRateKind",
+    "ModelConfig",
+    "SpringMassesConfig",
+    "FreeMassConfig",
+    "LazyMonkeyConfig",
+    "HangingChainConfig",
+    "NamedProblemsConfig",
+    "RandomProblemsConfig",
+    "QuadratureConfig",
+    "EffortRateConfig",
+    "TranscriptionConfig",
+    "SolverConfig",
+    "Config",
+    "register_configs",
+    "build_model",
+    "named_problems",
+    "random_problems",
+    "build_transcription",
+    "build_solver",
+    "Run",
+    "check_keys",
+    "build_run",
+]
+
+
+# ---- choices (an unknown value is a composition error) -------------------------------------------
+class DType(enum.Enum):
+    float64 = "float64"
+    float32 = "float32"
+
+
+class QuadratureKind(enum.Enum):
+    gauss_legendre = "gauss_legendre"
+    simpson = "simpson"
+
+
+class Constraints(enum.Enum):
+    collocation = "collocation"
+    fourier = "fourier"
+
+
+class PowerKind(enum.Enum):
+    full = "full"
+    active = "active"
+    paper = "paper"
+
+
+class EffortRateKind(enum.Enum):
+    p2 = "p2"
+    polynomial = "polynomial"
+
+
+def _choice(value: Any) -> str:
+    """The name of an enum member or the string itself (instantiate may pass either)."""
+    return value.name if isinstance(value, enum.Enum) else str(value)
+
+
+# Free-form maps (coordinate or parameter names, solver options) are typed ``Any`` with a null
+# default: Hydra composes in struct mode, where a typed or empty dict takes no new key from a plain
+# override, while ``problem.start_velocity={q:1.0}`` may replace a null. Their keys are checked by
+# the builders (unknown coordinate, parameter or option names are a ValueError).
+
+
+# ---- model group ----------------------------------------------------------------------------------
+@dataclass
+class ModelConfig:
+    """Base of the ``model`` group: a built-in model by its registry name (``te.models.MODELS``)."""
+
+    _target_: str = "torch_effort.config.build_model"
+    name: str = MISSING
+
+
+@dataclass
+class SpringMassesConfig(ModelConfig):
+    """Toy model 2 (section XII): masses ``m`` joined by a spring of stiffness ``k``."""
+
+    name: str = "spring_masses"
+    m: float = 1.0
+    k: float = 1.0
+
+
+@dataclass
+class FreeMassConfig(ModelConfig):
+    """Toy model 1 (section XI): a free point mass ``m``."""
+
+    name: str = "free_mass"
+    m: float = 1.0
+
+
+@dataclass
+class LazyMonkeyConfig(ModelConfig):
+    """The lazy monkey (section XIII) in the paper's scaled units; no parameters."""
+
+    name: str = "lazy_monkey"
+
+
+@dataclass
+class HangingChainConfig(ModelConfig):
+    """``n_links`` uniform rods hanging from a bar; ``parameters`` overrides ``length<i>``,
+    ``mass<i>`` and ``g`` (names depend on ``n_links`` and are checked by the model)."""
+
+    name: str = "hanging_chain"
+    n_links: int = 3
+    parameters: Any = None
+
+
+# ---- problem group --------------------------------------------------------------------------------
+@dataclass
+class NamedProblemsConfig:
+    """A batch of problems given by coordinate name (:func:`named_problems`).
+
+    Every value (positions, velocities, ``t0``, ``t1``, parameters) is a number or a list of ``B``
+    numbers; numbers are broadcast over the batch. Missing velocities are zero.
+    """
+
+    _target_: str = "torch_effort.config.named_problems"
+    for_model: str | None = None
+    start: Any = MISSING
+    end: Any = MISSING
+    start_velocity: Any = None
+    end_velocity: Any = None
+    t0: Any = 0.0
+    t1: Any = MISSING
+    parameters: Any = None
+
+
+@dataclass
+class RandomProblemsConfig(NamedProblemsConfig):
+    """``batch_size`` problems drawn uniformly within ``+-scale`` of a centre (:func:`random_problems`)."""
+
+    _target_: str = "torch_effort.config.random_problems"
+    batch_size: int = MISSING
+    seed: int = 0
+    position_scale: float = 0.2
+    velocity_scale: float = 0.2
+    duration_scale: float = 0.2
+    parameter_scale: float = 0.2
+
+
+# ---- transcription group --------------------------------------------------------------------------
+@dataclass
+class QuadratureConfig:
+    """``gauss_legendre`` with ``nodes`` (null: the converged default ``2 (N_p + 2)``) or ``simpson``
+    with ``intervals`` (null: ``2 N_a``, the paper's code)."""
+
+    kind: QuadratureKind = QuadratureKind.gauss_legendre
+    nodes: int | None = None
+    intervals: int | None = None
+
+
+@dataclass
+class EffortRateConfig:
+    """``p2`` (``f = P^2``) or ``polynomial`` with ``coefficients`` ``{n: c_n}`` (section X)."""
+
+    kind: EffortRateKind = EffortRateKind.p2
+    coefficients: Any = None
+
+
+@dataclass
+class TranscriptionConfig:
+    """Options of :class:`torch_effort.Transcription` (see its docstring)."""
+
+    _target_: str = "torch_effort.config.build_transcription"
+    n_active_modes: int = MISSING
+    n_passive_modes: int | None = None
+    quadrature: QuadratureConfig = field(default_factory=QuadratureConfig)
+    constraints: Constraints = Constraints.collocation
+    power: PowerKind = PowerKind.full
+    effort_rate: EffortRateConfig = field(default_factory=EffortRateConfig)
+    joint_limits: Any = None
+
+
+# ---- solver group ---------------------------------------------------------------------------------
+@dataclass
+class SolverConfig:
+    """:class:`torch_effort.AugmentedLagrangian` options plus the dtype and device of the run.
+
+    A null option keeps :meth:`~torch_effort.AugmentedLagrangian.for_dtype`'s default for ``dtype``;
+    ``options`` passes further solver fields by name (an unknown name is an error when built).
+    """
+
+    _target_: str = "torch_effort.config.build_solver"
+    dtype: DType = DType.float64
+    device: str = "cpu"
+    constraint_tolerance: float | None = None
+    stationarity_tolerance: float | None = None
+    max_iterations: int | None = None
+    options: Any = None
+
+
+# ---- top level ------------------------------------------------------------------------------------
+@dataclass
+class Config:
+    """The primary config. The groups are typed by their own schemas; this one checks the top level.
+
+    Attributes:
+        verify: also run :func:`torch_effort.verification.verify` on the solution and save its report.
+        throw: exit with an error (after saving the results) when any element did not converge.
+        print_limit: rows of the summary table to print (null: all).
+        save_coefficients: write ``coefficients.pt`` next to ``results.json``.
+    """
+
+    model: Any = MISSING
+    problem: Any = MISSING
+    transcription: Any = MISSING
+    solver: Any = MISSING
+    verify: bool = False
+    throw: bool = False
+    print_limit: int | None = 100
+    save_coefficients: bool = True
+
+
+_SCHEMAS = {
+    ("model", "spring_masses_schema"): SpringMassesConfig,
+    ("model", "free_mass_schema"): FreeMassConfig,
+    ("model", "lazy_monkey_schema"): LazyMonkeyConfig,
+    ("model", "hanging_chain_schema"): HangingChainConfig,
+    ("problem", "named_problems_schema"): NamedProblemsConfig,
+    ("problem", "random_problems_schema"): RandomProblemsConfig,
+    ("transcription", "transcription_schema"): TranscriptionConfig,
+    ("solver", "solver_schema"): SolverConfig,
+}
+
+
+def register_configs() -> None:
+    """Store the schemas in Hydra's ConfigStore (idempotent): ``config_schema`` at the top and
+    ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them."""
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+    for (group, name), node in _SCHEMAS.items():
+        cs.store(group=group, name=name, node=node)
+
+
+# ---- builders (typed arguments in, library objects out) -------------------------------------------
+def build_model(name: str, parameters: Mapping[str, float] | None = None, **kwargs: Any) -> te.LagrangianModel:
+    """A built-in model: ``te.models.make_model(name, **kwargs, **parameters)``.
+
+    Raises:
+        ValueError: unknown model or parameter name.
+    """
+    return te.models.make_model(name, **kwargs, **dict(parameters or {}))
+
+
+def _check_model(model: te.LagrangianModel, for_model: str | None) -> None:
+    if for_model is None:
+        return
+    cls = te.models.MODELS.get(for_model)
+    if cls is None:
+        raise ValueError(f"problem.for_model: unknown model {for_model!r}; expected one of {sorted(te.models.MODELS)}")
+    if type(model) is not cls:
+        raise ValueError(
+            f"problem: these boundary conditions are written for model {for_model!r} ({cls.__name__}), "
+            f"got {type(model).__name__}; choose model={for_model} (or set problem.for_model=null)"
+        )
+
+
+def _column(label: str, value: Any) -> torch.Tensor:
+    t = torch.as_tensor(value, dtype=torch.float64)
+    if t.ndim > 1:
+        raise ValueError(f"{label}: expected a number or a list of numbers, got shape {tuple(t.shape)}")
+    return t
+
+
+def _broadcast(columns: dict[str, torch.Tensor]) -> tuple[int, dict[str, torch.Tensor]]:
+    """Common batch size of scalar/``(B,)`` columns; each column expanded to ``(B,)``."""
+    sizes = {label: t.numel() for label, t in columns.items() if t.ndim == 1}
+    batch = max(sizes.values(), default=1)
+    for label, n in sizes.items():
+        if n not in (1, batch):
+            raise ValueError(f"{label}: expected 1 or {batch} values (the batch size), got {n}")
+    return batch, {label: t.reshape(-1).expand(batch) for label, t in columns.items()}
+
+
+def _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, parameters) -> dict[str, torch.Tensor]:
+    columns: dict[str, torch.Tensor] = {}
+    for label, values, required in (
+        ("start", start, True),
+        ("end", end, True),
+        ("start_velocity", start_velocity, False),
+        ("end_velocity", end_velocity, False),
+    ):
+        values = dict(values or {})
+        unknown = sorted(set(values) - set(model.coordinates))
+        if unknown:
+            raise ValueError(f"{label}: unknown coordinates {unknown}; expected names from {model.coordinates}")
+        missing = [n for n in model.coordinates if n not in values]
+        if required and missing:
+            raise ValueError(f"{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+        for n in model.coordinates:
+            columns[f"{label}.{n}"] = _column(f"{label}.{n}", values.get(n, 0.0))
+    columns["t0"] = _column("t0", t0)
+    columns["t1"] = _column("t1", t1)
+    for n, v in dict(parameters or {}).items():
+        columns[f"parameters.{n}"] = _column(f"parameters.{n}", v)
+    return columns
+
+
+def _assemble(model, columns: dict[str, torch.Tensor], dtype, device) -> te.ProblemBatch:
+    def named(label):
+        return {n: columns[f"{label}.{n}"] for n in model.coordinates}
+
+    params = {k.split(".", 1)[1]: v for k, v in columns.items() if k.startswith("parameters.")}
+    return te.ProblemBatch.from_named(
+        model,
+        start=named("start"),
+        end=named("end"),
+        start_velocity=named("start_velocity"),
+        end_velocity=named("end_velocity"),
+        t0=columns["t0"],
+        t1=columns["t1"],
+        parameters=params,
+        dtype=dtype,
+        device=device,
+    )
+
+
+def named_problems(
+    model: te.LagrangianModel,
+    start: Mapping[str, Any],
+    end: Mapping[str, Any],
+    start_velocity: Mapping[str, Any] | None = None,
+    end_velocity: Mapping[str, Any] | None = None,
+    t0: float | Sequence[float] = 0.0,
+    t1: float | Sequence[float] = 1.0,
+    parameters: Mapping[str, Any] | None = None,
+    *,
+    for_model: str | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device | None = None,
+) -> te.ProblemBatch:
+    """A :class:`~torch_effort.ProblemBatch` from values by coordinate name, broadcast over the batch.
+
+    Args:
+        model: the model the problems are for.
+        start, end: ``{coordinate: value}`` for every coordinate; a value is a number or ``B`` numbers.
+        start_velocity, end_velocity: the same, missing coordinates at rest.
+        t0, t1: a number or ``B`` numbers.
+        parameters: ``{model parameter: number or B numbers}``.
+        for_model: registry name of the model these values are written for; ``None`` for any.
+        dtype, device: of the problem tensors.
+
+    Returns:
+        ``ProblemBatch`` of ``B`` problems, ``B`` the longest list given (1 if none).
+
+    Raises:
+        ValueError: wrong model, unknown or missing coordinates, lists of different lengths, and
+            everything :class:`~torch_effort.ProblemBatch` rejects.
+    """
+    _check_model(model, for_model)
+    columns = _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, parameters)
+    _, columns = _broadcast(columns)
+    return _assemble(model, columns, dtype, device)
+
+
+def random_problems(
+    model: te.LagrangianModel,
+    start: Mapping[str, Any],
+    end: Mapping[str, Any],
+    start_velocity: Mapping[str, Any] | None = None,
+    end_velocity: Mapping[str, Any] | None = None,
+    t0: float = 0.0,
+    t1: float = 1.0,
+    parameters: Mapping[str, Any] | None = None,
+    *,
+    batch_size: int,
+    seed: int = 0,
+    position_scale: float = 0.2,
+    velocity_scale: float = 0.2,
+    duration_scale: float = 0.2,
+    parameter_scale: float = 0.2,
+    for_model: str | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device | None = None,
+) -> te.ProblemBatch:
+    """``batch_size`` problems drawn uniformly within ``+-scale`` of the centre problem given by name.
+
+    Perturbed, in this order from one ``torch.Generator`` seeded with ``seed`` (float64 draws, so the
+    problems do not depend on ``dtype``): start positions, end positions, start velocities, end
+    velocities (each ``(B, D)`` in ``Q`` order), ``t1`` and then each listed parameter. ``t0`` and
+    parameters not listed are not perturbed. With the toy-2 centre this draws the same problems as
+    ``tests/problems.py::toy2_family(batch_size, seed)``.
+
+    Args:
+        model, start, end, start_velocity, end_velocity, t0, t1, parameters, for_model, dtype, device:
+            as in :func:`named_problems`, but every value a number (the centre).
+        batch_size: ``B >= 1``.
+        seed: of the generator.
+        position_scale, velocity_scale, duration_scale, parameter_scale: half-widths of the uniform
+            perturbations (additive).
+
+    Returns:
+        ``ProblemBatch`` of ``batch_size`` problems.
+
+    Raises:
+        ValueError: ``batch_size < 1``, a list where a number is expected, and as :func:`named_problems`.
+    """
+    _check_model(model, for_model)
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size: expected an integer >= 1, got {batch_size!r}")
+    columns = _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, parameters)
+    for label, t in columns.items():
+        if t.ndim:
+            raise ValueError(f"{label}: expected a number (the centre of the random batch), got a list")
+    g = torch.Generator().manual_seed(int(seed))
+
+    def jitter(base: torch.Tensor, scale: float) -> torch.Tensor:
+        return base + scale * (2 * torch.rand(batch_size, *base.shape, generator=g, dtype=torch.float64) - 1)
+
+    out = {"t0": columns["t0"].expand(batch_size)}
+    for label, scale in (
+        ("start", position_scale),
+        ("end", position_scale),
+        ("start_velocity", velocity_scale),
+        ("end_velocity", velocity_scale),
+    ):
+        centre = torch.stack([columns[f"{label}.{n}"] for n in model.coordinates])
+        drawn = jitter(centre, scale)
+        for i, n in enumerate(model.coordinates):
+            out[f"{label}.{n}"] = drawn[:, i]
+    out["t1"] = jitter(columns["t1"], duration_scale)
+    for label, t in columns.items():
+        if label.startswith("parameters."):
+            out[label] = jitter(t, parameter_scale)
+    return _assemble(model, out, dtype, device)
+
+
+def build_transcription(
+    model: te.LagrangianModel,
+    n_active_modes: int,
+    n_passive_modes: int | None = None,
+    quadrature: Mapping[str, Any] | None = None,
+    constraints: str | Constraints = "collocation",
+    power: str | PowerKind = "full",
+    effort_rate: Mapping[str, Any] | None = None,
+    joint_limits: Mapping[str, Sequence[float]] | None = None,
+    *,
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device | None = None,
+) -> te.Transcription:
+    """A :class:`~torch_effort.Transcription` from plain options.
+
+    Args:
+        model: the model.
+        n_active_modes, n_passive_modes: ``N_a``, ``N_p`` (``None``: ``10 N_a``).
+        quadrature: ``{"kind": "gauss_legendre", "nodes": n | None}`` (``None``: the default rule) or
+            ``{"kind": "simpson", "intervals": k | None}`` (``None``: ``2 N_a``, the paper's code).
+        constraints: ``"collocation"`` or ``"fourier"``.
+        power: ``"full"``, ``"active"`` or ``"paper"``.
+        effort_rate: ``{"kind": "p2"}`` or ``{"kind": "polynomial", "coefficients": {n: c_n}}``.
+        joint_limits: ``{active coordinate: [lower, upper]}``.
+        dtype, device: of the transcription.
+
+    Raises:
+        ValueError: an option that does not belong to the chosen kind, and everything
+            :class:`~torch_effort.Transcription` rejects.
+    """
+    quadrature = dict(quadrature or {})
+    kind = _choice(quadrature.get("kind", "gauss_legendre"))
+    nodes, intervals = quadrature.get("nodes"), quadrature.get("intervals")
+    if kind == "gauss_legendre":
+        if intervals is not None:
+            raise ValueError(
+                f"quadrature.intervals: applies to kind simpson only, got {intervals!r} with gauss_legendre"
+            )
+        rule = None if nodes is None else te.GaussLegendre(int(nodes))
+    elif kind == "simpson":
+        if nodes is not None:
+            raise ValueError(f"quadrature.nodes: applies to kind gauss_legendre only, got {nodes!r} with simpson")
+        rule = te.Simpson(2 * int(n_active_modes) if intervals is None else int(intervals))
+    else:
+        raise ValueError(f"quadrature.kind: expected 'gauss_legendre' or 'simpson', got {kind!r}")
+
+    effort_rate = dict(effort_rate or {})
+    rate_kind = _choice(effort_rate.get("kind", "p2"))
+    coefficients = effort_rate.get("coefficients")
+    if rate_kind == "p2":
+        if coefficients is not None:
+            raise ValueError("effort_rate.coefficients: applies to kind polynomial only (p2 is f = P^2)")
+        rate = te.PowerSquared()
+    elif rate_kind == "polynomial":
+        if not coefficients:
+            raise ValueError(
+                "effort_rate.coefficients: kind polynomial needs {power: coefficient}, e.g. {2: 1.0, 3: 1.0}"
+            )
+        rate = te.PowerPolynomial({int(n): float(c) for n, c in coefficients.items()})
+    else:
+        raise ValueError(f"effort_rate.kind: expected 'p2' or 'polynomial', got {rate_kind!r}")
+
+    limits = {}
+    for name, bounds in dict(joint_limits or {}).items():
+        if len(bounds) != 2:
+            raise ValueError(f"joint_limits[{name!r}]: expected [lower, upper], got {list(bounds)}")
+        limits[name] = (float(bounds[0]), float(bounds[1]))
+
+    return te.Transcription(
+        model,
+        n_active_modes,
+        n_passive_modes,
+        quadrature=rule,
+        constraints=_choice(constraints),
+        power=_choice(power),
+        effort_rate=rate,
+        joint_limits=limits or None,
+        dtype=dtype,
+        device=device,
+    )
+
+
+def torch_dtype(dtype: str | DType) -> torch.dtype:
+    """``"float64"``/``"float32"`` (or the enum) as a ``torch.dtype``."""
+    return {"float64": torch.float64, "float32": torch.float32}[_choice(dtype)]
+
+
+def build_solver(
+    dtype: str | DType = "float64",
+    device: str | None = None,
+    constraint_tolerance: float | None = None,
+    stationarity_tolerance: float | None = None,
+    max_iterations: int | None = None,
+    options: Mapping[str, Any] | None = None,
+) -> te.AugmentedLagrangian:
+    """:meth:`AugmentedLagrangian.for_dtype` with the given options (``None`` keeps the dtype's default).
+
+    Args:
+        dtype: the run's dtype; picks the default tolerances.
+        device: the run's device; not a solver option (:func:`build_run` passes it to the
+            transcription and the problems), accepted so the ``solver`` group instantiates whole.
+        constraint_tolerance, stationarity_tolerance, max_iterations: see
+            :class:`~torch_effort.AugmentedLagrangian`.
+        options: further ``AugmentedLagrangian`` fields by name.
+
+    Raises:
+        ValueError: an unknown option name.
+    """
+    overrides = dict(options or {})
+    for name, value in (
+        ("constraint_tolerance", constraint_tolerance),
+        ("stationarity_tolerance", stationarity_tolerance),
+        ("max_iterations", max_iterations),
+    ):
+        if value is not None:
+            overrides[name] = value
+    known = {f.name for f in fields(te.AugmentedLagrangian)} - {"inner"}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(
+            f"solver.options: unknown AugmentedLagrangian options {unknown}; expected names from {sorted(known)}"
+        )
+    base = te.AugmentedLagrangian.for_dtype(torch_dtype(dtype))
+    return replace(base, **overrides)
+
+
+# ---- assembly (the one DictConfig consumer here) ---------------------------------------------------
+@dataclass
+class Run:
+    """The library objects a composed config describes."""
+
+    model: te.LagrangianModel
+    problems: te.ProblemBatch
+    transcription: te.Transcription
+    solver: te.AugmentedLagrangian
+    dtype: torch.dtype
+    device: torch.device
+
+
+def check_keys(cfg: DictConfig, path: str = "") -> None:
+    """Every key of a schema-typed node is a field of its schema.
+
+    Composition already rejects a misspelt key (``model.mm=2``); this also catches keys added
+    explicitly with ``+`` (``+model.mm=2``, ``+verfy=true``), which Hydra lets past a schema.
+
+    Raises:
+        ValueError: naming the unknown key and the expected ones.
+    """
+    schema = OmegaConf.get_type(cfg)
+    if dataclasses.is_dataclass(schema):
+        expected = [f.name for f in fields(schema)]
+        unknown = [k for k in cfg if k not in expected]
+        if unknown:
+            where = path or "the top level"
+            raise ValueError(f"{where}: unknown keys {unknown} for {schema.__name__}; expected keys from {expected}")
+    for key in cfg:
+        if OmegaConf.is_missing(cfg, key):
+            continue
+        value = cfg[key]
+        if isinstance(value, DictConfig):
+            check_keys(value, f"{path}.{key}" if path else str(key))
+
+
+def build_run(cfg: DictConfig) -> Run:
+    """Instantiate ``cfg.model``, ``cfg.problem``, ``cfg.transcription`` and ``cfg.solver``.
+
+    Raises:
+        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
+    """
+    check_keys(cfg)
+    dtype = torch_dtype(cfg.solver.dtype)
+    device = torch.device(cfg.solver.device)
+    model = instantiate(cfg.model, _convert_="all")
+    problems = instantiate(cfg.problem, model=model, dtype=dtype, device=device, _convert_="all")
+    transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
+    solver = instantiate(cfg.solver, _convert_="all")
+    return Run(model, problems, transcription, solver, dtype, device)
