@@ -28,7 +28,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 import torch_effort as te
-from torch_effort.config import Run, build_run, register_configs
+from torch_effort.config import Run, build_run, choice_name, register_configs
 
 __all__ = ["CONFIG_PATH", "main", "run", "summary_table"]
 
@@ -148,7 +148,7 @@ def _metadata(cfg: DictConfig, run: Run, solution: te.Solution, wall: float, out
         "n_constraints": tr.n_constraints,
         "quadrature": _describe(tr.quadrature),
         "constraints": tr.constraint_kind,
-        "power": OmegaConf.to_container(cfg.transcription, enum_to_str=True)["power"],
+        "power": choice_name(cfg.transcription.power),
         "effort_rate": _describe(tr.effort_rate),
         "dtype": str(run.dtype).removeprefix("torch."),
         "device": str(run.device),
@@ -209,7 +209,7 @@ def run(cfg: DictConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
         tr.n_active_modes,
         tr.n_passive_modes,
         tr.quadrature,
-        OmegaConf.to_container(cfg.transcription, enum_to_str=True)["power"],
+        choice_name(cfg.transcription.power),
         str(built.dtype).removeprefix("torch."),
         built.device,
     )

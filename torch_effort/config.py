@@ -37,6 +37,7 @@ __all__ = [
     "Constraints",
     "PowerKind",
     "EffortRateKind",
+    "choice_name",
     "ModelConfig",
     "SpringMassesConfig",
     "FreeMassConfig",
@@ -88,7 +89,7 @@ class EffortRateKind(enum.Enum):
     polynomial = "polynomial"
 
 
-def _choice(value: Any) -> str:
+def choice_name(value: Any) -> str:
     """The name of an enum member or the string itself (instantiate may pass either)."""
     return value.name if isinstance(value, enum.Enum) else str(value)
 
@@ -493,7 +494,7 @@ def build_transcription(
             :class:`~torch_effort.Transcription` rejects.
     """
     quadrature = dict(quadrature or {})
-    kind = _choice(quadrature.get("kind", "gauss_legendre"))
+    kind = choice_name(quadrature.get("kind", "gauss_legendre"))
     nodes, intervals = quadrature.get("nodes"), quadrature.get("intervals")
     if kind == "gauss_legendre":
         if intervals is not None:
@@ -509,7 +510,7 @@ def build_transcription(
         raise ValueError(f"quadrature.kind: expected 'gauss_legendre' or 'simpson', got {kind!r}")
 
     effort_rate = dict(effort_rate or {})
-    rate_kind = _choice(effort_rate.get("kind", "p2"))
+    rate_kind = choice_name(effort_rate.get("kind", "p2"))
     coefficients = effort_rate.get("coefficients")
     if rate_kind == "p2":
         if coefficients is not None:
@@ -535,8 +536,8 @@ def build_transcription(
         n_active_modes,
         n_passive_modes,
         quadrature=rule,
-        constraints=_choice(constraints),
-        power=_choice(power),
+        constraints=choice_name(constraints),
+        power=choice_name(power),
         effort_rate=rate,
         joint_limits=limits or None,
         dtype=dtype,
@@ -546,7 +547,7 @@ def build_transcription(
 
 def torch_dtype(dtype: str | DType) -> torch.dtype:
     """``"float64"``/``"float32"`` (or the enum) as a ``torch.dtype``."""
-    return {"float64": torch.float64, "float32": torch.float32}[_choice(dtype)]
+    return {"float64": torch.float64, "float32": torch.float32}[choice_name(dtype)]
 
 
 def build_solver(
