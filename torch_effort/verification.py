@@ -1,0 +1,533 @@
+"""Independent verification of a least-effort solution (issue 3).
+
+A solution is only worth having if it obeys Newton *between* the collocation points too. Three checks,
+all independent of the numbers the solver reports about itself:
+
+* **Passive re-simulation.** The active trajectory ``alpha(t)`` (with ``alpha_dot``, ``alpha_ddot``) is
+  taken from the basis as prescribed, and Lagrange's equations of the passive coordinates,
+  ``A_p(q, q_dot, q_ddot; alpha, alpha_dot, alpha_ddot) = 0`` (Eq. 10), are integrated from the
+  solution's initial passive state with torchdiffeq (adaptive Dormand-Prince, float64). ``A`` (from
+  autograd of the model's Lagrangian) is affine in the accelerations for a Lagrangian ``L(Q, Qdot)``, so
+  ``q_ddot = -M_pp^{-1} A_p(q_ddot = 0)`` with ``M_pp = dA_p/dq_ddot``; no model-specific code.
+* **Windowed re-simulation.** The same, restarted from the solution's own passive state at the start of
+  every window (default 5 time units). A trajectory through an unstable equilibrium (the monkey
+  hand-stand) amplifies any error exponentially, so over the whole horizon it tests the physics'
+  conditioning as much as the solution; the windowed figure is the one that gates ``passed``.
+* **Dense residual.** ``max |A_p(t)|`` on a grid of ``points_per_interval`` points per collocation
+  interval, next to the at-node violation ``max |C|`` (recomputed here from the coefficients).
+
+:func:`verify` returns a :class:`VerificationReport` with per-element tensors, pass/fail against
+:class:`Tolerances`, a readable :meth:`~VerificationReport.format_table` and a JSON-serialisable
+:meth:`~VerificationReport.to_dict`. Lower-level pieces (:func:`resimulate_passive`,
+:func:`dense_residual`, :func:`states_at_times`) are public for tests and studies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+from torch.func import vmap
+from torchdiffeq import odeint
+
+from torch_effort.basis import boundary_matrices, mode_matrices
+from torch_effort.result import Solution, Status
+from torch_effort.transcription import ProblemData, Transcription
+
+__all__ = [
+    "Tolerances",
+    "Resimulation",
+    "VerificationReport",
+    "verify",
+    "resimulate_passive",
+    "dense_residual",
+    "node_violation",
+    "states_at_times",
+    "passive_acceleration",
+]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Default pass tolerances of :func:`verify` (absolute, in the model's units).
+
+    Args:
+        deviation: largest ``|q_resimulated - q_solution|`` within any window (issue 3: 1e-4).
+        end_state: largest error of the re-simulated passive position or velocity at the end of any
+            window (1e-4).
+        dense_residual: largest ``|A_p|`` on the dense grid (1e-2). Measured on toy 2 with the paper's
+            boundary conditions (``N_p = 100``): 1e-11 at the nodes but 7.1e-3 in the first collocation
+            interval (every ``b_k`` mode has zero odd derivatives at the ends, so ``dA_p/dt`` there is fixed
+            by the boundary data, whatever the coefficients); a coefficient perturbation of 1e-3 gives
+            ``O(10)``.
+    """
+
+    deviation: float = 1e-4
+    end_state: float = 1e-4
+    dense_residual: float = 1e-2
+
+
+@dataclass
+class Resimulation:
+    """Per-element result of :func:`resimulate_passive` (all ``(B,)`` tensors).
+
+    Attributes:
+        deviation: ``max_t |q_sim(t) - q(t)|`` over the passive coordinates and the output grid.
+        velocity_deviation: the same for ``q_dot``.
+        end_position_error: ``|q_sim - q|`` at the end of a window, largest over windows.
+        end_velocity_error: the same for ``q_dot``.
+        windows: number of windows the element was split into.
+        ode_steps: right-hand-side evaluations of the whole batched integration (shared by all rows).
+    """
+
+    deviation: torch.Tensor
+    velocity_deviation: torch.Tensor
+    end_position_error: torch.Tensor
+    end_velocity_error: torch.Tensor
+    windows: torch.Tensor
+    ode_steps: int = 0
+
+    @property
+    def end_state_error(self) -> torch.Tensor:
+        """``(B,)`` ``max(end_position_error, end_velocity_error)``."""
+        return torch.maximum(self.end_position_error, self.end_velocity_error)
+
+
+@contextlib.contextmanager
+def _one_thread():
+    """One intra-op thread inside ODE right-hand sides: their tensors are tiny, and on a busy machine the
+    thread pool's hand-offs cost milliseconds per elementwise op (measured: torch.cos on 100 doubles,
+    4.5 ms with 2 threads on a loaded 2-core machine, 1 us with one)."""
+    before = torch.get_num_threads()
+    if before == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+# ---- trajectory from the basis at per-element times ------------------------------------------
+def states_at_times(transcription: Transcription, data: ProblemData, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Solver-coordinate states at per-element normalised times.
+
+    Unlike :meth:`Transcription.states_at`, every row has its own times (windows of different elements
+    start at different ``s``).
+
+    Args:
+        transcription: the transcription ``x`` belongs to.
+        data: per-row problem data (``transcription.prepare(...)``, ``.take``-n to the rows of ``x``).
+        x: ``(E, n)`` coefficients.
+        s: ``(E, N)`` normalised times in ``[0, 1]``.
+
+    Returns:
+        ``(E, N, 3, D)``: value, first and second physical time derivative of every coordinate.
+    """
+    E, N = s.shape
+    flat = s.reshape(-1)
+    base = torch.einsum("enrc,ecd->enrd", boundary_matrices(flat).reshape(E, N, 3, 4), data.boundary)
+    K = max(transcription.n_passive_modes, transcription.n_active_modes)
+    phi = mode_matrices(flat, K).reshape(E, N, 3, K)
+    parts = [torch.einsum("enrk,edk->enrd", phi[..., : c.shape[-1]], c) for c in transcription.split(x)]
+    return (base + torch.cat(parts, dim=-1)) * data.scales[:, None, :, None]
+
+
+def passive_acceleration(
+    transcription: Transcription, y: torch.Tensor, q: torch.Tensor, q_dot: torch.Tensor, p: dict[str, torch.Tensor]
+) -> torch.Tensor:
+    """``q_ddot`` solving ``A_p = 0`` at one configuration (vmap it for a batch).
+
+    Args:
+        transcription: supplies the model (and the coordinate map of any joint limits).
+        y: ``(3, D)`` solver-coordinate state; only its active columns are used.
+        q, q_dot: ``(D_p,)`` passive position and velocity.
+        p: parameters of this element (0-d tensors).
+
+    Returns:
+        ``(D_p,)`` passive accelerations ``-M_pp^{-1} A_p(q_ddot = 0)`` with ``M_pp = dA_p / dq_ddot``.
+        ``A`` is affine in the accelerations for a Lagrangian ``L(Q, Qdot)``, so the forces at
+        ``q_ddot = 0`` and at the ``D_p`` unit accelerations give ``M_pp`` exactly (to rounding), in one
+        vmapped call (cheaper per call than ``jacfwd``, which matters inside an ODE right-hand side).
+    """
+    Dp = transcription.n_passive
+    probes = torch.cat([torch.zeros_like(q)[None], torch.eye(Dp, dtype=q.dtype, device=q.device)])  # (Dp+1, Dp)
+
+    def force(qdd: torch.Tensor) -> torch.Tensor:
+        state = torch.stack([torch.cat([q, y[0, Dp:]]), torch.cat([q_dot, y[1, Dp:]]), torch.cat([qdd, y[2, Dp:]])])
+        return transcription.node_physics(state, p)[3][:Dp]
+
+    forces = vmap(force)(probes)  # (Dp+1, Dp): A_p(0), A_p(e_1), ...
+    mass = (forces[1:] - forces[:1]).mT  # column j: dA_p / dqdd_j
+    return -torch.linalg.solve(mass, forces[0])
+
+
+def _batched_passive_acceleration(
+    transcription: Transcription, y: torch.Tensor, q: torch.Tensor, q_dot: torch.Tensor, p: dict[str, torch.Tensor]
+) -> torch.Tensor:
+    """:func:`passive_acceleration` for a batch ``y (E, 3, D)``, ``q, q_dot (E, D_p)``, by plain autograd.
+
+    Same equations (Eqs. 10, 30), built differently so that an ODE right-hand side stays cheap: the
+    Lagrangian is evaluated batched by ``vmap`` (forward only) and its derivatives come from
+    reverse-mode autograd on the batch, ``1 + D_p`` backward passes, instead of the nested functorch
+    transforms of ``generalized_force`` (measured 6.7 ms per call on toy 2, mostly transform overhead).
+    Row ``i`` of ``d/dt dL/dqdot`` is ``(d^2L/dqdot_i dQ) Qdot + (d^2L/dqdot_i dQdot) Qddot``; the
+    ``qddot`` block of the second term is the mass matrix ``M_pp``. Tests check it against
+    :func:`passive_acceleration`.
+    """
+    tr, model = transcription, transcription.model
+    Dp = tr.n_passive
+    # active columns in model coordinates (identity unless the transcription has joint limits)
+    Y = torch.cat([torch.stack([q, q_dot, torch.zeros_like(q)], dim=1), y[:, :, Dp:]], dim=2)
+    Q, Qd, Qdd = tr._to_physical(Y[:, 0], Y[:, 1], Y[:, 2]) if tr.joint_limits else (Y[:, 0], Y[:, 1], Y[:, 2])
+    with torch.enable_grad():
+        Qv = Q.detach().requires_grad_(True)
+        Qdv = Qd.detach().requires_grad_(True)
+        L = vmap(model.lagrangian, in_dims=(0, 0, 0))(Qv, Qdv, p)
+        dL_dQ, dL_dQd = torch.autograd.grad(L.sum(), (Qv, Qdv), create_graph=True)
+        rows, mass = [], []
+        for i in range(Dp):  # unrolled over passive coordinates (structure), not batch or time
+            h_q, h_qd = torch.autograd.grad(dL_dQd[:, i].sum(), (Qv, Qdv), retain_graph=True, allow_unused=True)
+            h_q = torch.zeros_like(Q) if h_q is None else h_q
+            h_qd = torch.zeros_like(Q) if h_qd is None else h_qd
+            rows.append((h_q * Qd).sum(1) + (h_qd * Qdd).sum(1) - dL_dQ[:, i])  # A_i at q_ddot = 0
+            mass.append(h_qd[:, :Dp])
+    force0 = torch.stack(rows, dim=1).detach()  # (E, Dp)
+    friction = _friction(model, Q, Qd, p)
+    if friction is not None:
+        force0 = force0 - friction[:, :Dp]
+    M = torch.stack(mass, dim=1).detach()  # (E, Dp, Dp)
+    return -torch.linalg.solve(M, force0)
+
+
+def _friction(model, Q: torch.Tensor, Qd: torch.Tensor, p: dict[str, torch.Tensor]) -> torch.Tensor | None:
+    """Batched ``g(Q, Qdot)`` or ``None`` when the model has no non-conservative force."""
+    if model.nonconservative_force(Q[0], Qd[0], {k: v[0] for k, v in p.items()}) is None:
+        return None
+    return vmap(model.nonconservative_force, in_dims=(0, 0, 0))(Q, Qd, p)
+
+
+class _PassiveDynamics(torch.nn.Module):
+    """Right-hand side in window time ``u in [0, 1]``: ``s = s_start + u s_len``, ``t = t0 + T s``."""
+
+    def __init__(self, transcription: Transcription, data: ProblemData, x, s_start, s_len) -> None:
+        super().__init__()
+        self.tr, self.data, self.x = transcription, data, x
+        self.s_start, self.s_len = s_start, s_len
+        self.rate = (data.duration * s_len)[:, None]  # dt/du
+        self.calls = 0
+
+    def forward(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        self.calls += 1
+        Dp = self.tr.n_passive
+        s = (self.s_start + u * self.s_len).clamp(0.0, 1.0)
+        y = states_at_times(self.tr, self.data, self.x, s[:, None])[:, 0]
+        q, qd = state[:, :Dp], state[:, Dp:]
+        qdd = _batched_passive_acceleration(self.tr, y, q, qd, self.data.parameters)
+        return torch.cat([qd, qdd], dim=1) * self.rate
+
+
+def _windows(duration: torch.Tensor, window: float | None):
+    """Rows ``(element, s_start, s_len)`` splitting each element into windows of at most ``window``."""
+    elem, start, length = [], [], []
+    for b, T in enumerate(duration.tolist()):
+        n = 1 if window is None or not math.isfinite(T) else max(1, math.ceil(T / window - 1e-9))
+        edges = [min(1.0, k * (window / T)) if window is not None else k for k in range(n)] + [1.0]
+        for k in range(n):
+            elem.append(b)
+            start.append(edges[k])
+            length.append(edges[k + 1] - edges[k])
+    return elem, start, length
+
+
+def _finite_elements(solution: Solution) -> torch.Tensor:
+    ok = torch.isfinite(solution.coefficients).all(dim=1) & solution.problems.finite.to(solution.coefficients.device)
+    return ok
+
+
+def resimulate_passive(
+    solution: Solution,
+    *,
+    window: float | None = None,
+    points_per_interval: int = 20,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    method: str = "dopri5",
+) -> Resimulation:
+    """Integrate Lagrange's equations of the passive coordinates under the solution's active motion.
+
+    Args:
+        solution: a solved batch.
+        window: ``None`` integrates each element over its whole ``[t0, t1]``; a length (time units)
+            restarts from the solution's own passive state every ``window``.
+        points_per_interval: output points per collocation interval (``N_p + 1`` intervals per horizon),
+            where the deviation is measured.
+        rtol, atol: torchdiffeq tolerances; the error norm is the max norm over the whole batch, so the
+            worst element controls the step.
+        method: a torchdiffeq adaptive method.
+
+    Returns:
+        :class:`Resimulation`; elements with non-finite coefficients or inputs get NaN. A model without
+        passive coordinates gets zeros (nothing to simulate).
+
+    Raises:
+        ValueError: on ``window <= 0`` or ``points_per_interval < 1``.
+    """
+    if window is not None and not window > 0:
+        raise ValueError(f"window: expected a positive length or None, got {window!r}")
+    if points_per_interval < 1:
+        raise ValueError(f"points_per_interval: expected >= 1, got {points_per_interval!r}")
+    tr = solution.transcription
+    B, Dp = solution.batch_size, tr.n_passive
+    x_all = solution.coefficients.to(tr.dtype)
+    nan = torch.full((B,), math.nan, dtype=tr.dtype, device=x_all.device)
+    if Dp == 0:
+        zero = torch.zeros_like(nan)
+        return Resimulation(zero, zero.clone(), zero.clone(), zero.clone(), torch.ones(B, dtype=torch.long))
+    data_all = tr.prepare(solution.problems)
+    ok = _finite_elements(solution)
+    elem, s0, sl = _windows(data_all.duration, window)
+    windows = torch.bincount(torch.tensor(elem), minlength=B)
+    keep = [i for i, b in enumerate(elem) if bool(ok[b])]
+    if not keep:
+        return Resimulation(nan, nan.clone(), nan.clone(), nan.clone(), windows)
+    idx = torch.tensor([elem[i] for i in keep], device=x_all.device)
+    s_start = torch.tensor([s0[i] for i in keep], dtype=tr.dtype, device=x_all.device)
+    s_len = torch.tensor([sl[i] for i in keep], dtype=tr.dtype, device=x_all.device)
+    data, x = data_all.take(idx), x_all[idx]
+
+    n_dense = points_per_interval * (tr.n_passive_modes + 1)
+    n_out = max(2, math.ceil(n_dense * float(s_len.max())) + 1)
+    u = torch.linspace(0.0, 1.0, n_out, dtype=tr.dtype, device=x.device)
+    s_grid = (s_start[:, None] + u[None, :] * s_len[:, None]).clamp(0.0, 1.0)
+    reference = states_at_times(tr, data, x, s_grid)  # (E, n_out, 3, D)
+    y0 = torch.cat([reference[:, 0, 0, :Dp], reference[:, 0, 1, :Dp]], dim=1)
+    rhs = _PassiveDynamics(tr, data, x, s_start, s_len)
+    with torch.no_grad(), _one_thread():
+        path = odeint(
+            rhs, y0, u, rtol=rtol, atol=atol, method=method, options={"norm": lambda e: e.abs().max()}
+        )  # (n_out, E, 2 Dp)
+    q_sim, qd_sim = path[..., :Dp].transpose(0, 1), path[..., Dp:].transpose(0, 1)
+    dq = (q_sim - reference[:, :, 0, :Dp]).abs()
+    dqd = (qd_sim - reference[:, :, 1, :Dp]).abs()
+
+    def per_element(v: torch.Tensor) -> torch.Tensor:
+        out = nan.clone()
+        out[ok] = -math.inf
+        return out.scatter_reduce(0, idx, v, reduce="amax")
+
+    return Resimulation(
+        deviation=per_element(dq.amax(dim=(1, 2))),
+        velocity_deviation=per_element(dqd.amax(dim=(1, 2))),
+        end_position_error=per_element(dq[:, -1].amax(dim=1)),
+        end_velocity_error=per_element(dqd[:, -1].amax(dim=1)),
+        windows=windows,
+        ode_steps=rhs.calls,
+    )
+
+
+# ---- residuals -------------------------------------------------------------------------------
+def dense_residual(solution: Solution, points_per_interval: int = 20) -> torch.Tensor:
+    """``(B,)`` ``max |A_p(t)|`` on ``points_per_interval`` points per collocation interval.
+
+    The grid has ``points_per_interval * (N_p + 1) + 1`` equally spaced times, so it contains the
+    collocation nodes of ``constraints="collocation"``. Zero for a model without passive coordinates.
+    """
+    tr = solution.transcription
+    if tr.n_passive == 0:
+        return torch.zeros(solution.batch_size, dtype=tr.dtype)
+    data = tr.prepare(solution.problems)
+    s = torch.linspace(0.0, 1.0, points_per_interval * (tr.n_passive_modes + 1) + 1, dtype=tr.dtype, device=tr.device)
+    force = tr.evaluate(data, solution.coefficients.to(tr.dtype), s)["force"][..., : tr.n_passive]
+    return force.abs().amax(dim=(1, 2))
+
+
+def node_violation(solution: Solution) -> torch.Tensor:
+    """``(B,)`` ``max |C|`` recomputed from the coefficients (the constraints the solver imposed)."""
+    tr = solution.transcription
+    if tr.n_constraints == 0:
+        return torch.zeros(solution.batch_size, dtype=tr.dtype)
+    c = tr.constraints(tr.prepare(solution.problems), solution.coefficients.to(tr.dtype))
+    return c.abs().amax(dim=1)
+
+
+# ---- the report ------------------------------------------------------------------------------
+_FIELDS = (
+    "node_violation",
+    "dense_residual",
+    "deviation",
+    "velocity_deviation",
+    "end_position_error",
+    "end_velocity_error",
+    "windowed_deviation",
+    "windowed_end_state_error",
+)
+
+
+@dataclass
+class VerificationReport:
+    """Per-element verification figures (``(B,)`` tensors) and the pass/fail verdict.
+
+    Attributes:
+        node_violation: ``max |C|`` at the solver's constraint nodes, recomputed.
+        dense_residual: ``max |A_p|`` on the dense grid.
+        deviation, velocity_deviation: whole-horizon re-simulation, ``max |dq|`` and ``max |dq_dot|``.
+        end_position_error, end_velocity_error: whole-horizon re-simulation at ``t1``.
+        windowed_deviation: ``max |dq|`` with a restart every ``window`` time units.
+        windowed_end_state_error: largest position or velocity error at the end of any window.
+        passed: ``windowed_deviation <= deviation``, ``windowed_end_state_error <= end_state`` and
+            ``dense_residual <= dense_residual`` tolerances, all finite.
+        status: the solver's status codes, for the table.
+        window, points_per_interval, tolerances, rtol, atol: how the report was made.
+        wall_time: seconds spent verifying the batch.
+    """
+
+    node_violation: torch.Tensor
+    dense_residual: torch.Tensor
+    deviation: torch.Tensor
+    velocity_deviation: torch.Tensor
+    end_position_error: torch.Tensor
+    end_velocity_error: torch.Tensor
+    windowed_deviation: torch.Tensor
+    windowed_end_state_error: torch.Tensor
+    passed: torch.Tensor
+    status: torch.Tensor
+    window: float | None
+    points_per_interval: int
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    wall_time: float = 0.0
+
+    @property
+    def batch_size(self) -> int:
+        return self.passed.shape[0]
+
+    @property
+    def all_passed(self) -> bool:
+        return bool(self.passed.all())
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One dict per element (plain Python floats; NaN where not computable)."""
+        out = []
+        for i in range(self.batch_size):
+            row: dict[str, Any] = {"element": i, "passed": bool(self.passed[i])}
+            row["status"] = Status(int(self.status[i])).name
+            for name in _FIELDS:
+                row[name] = float(getattr(self, name)[i])
+            out.append(row)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary: settings, tolerances and one entry per element (NaN -> None)."""
+
+        def clean(v):
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+
+        return {
+            "passed": self.all_passed,
+            "n_passed": int(self.passed.sum()),
+            "batch_size": self.batch_size,
+            "window": self.window,
+            "points_per_interval": self.points_per_interval,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "tolerances": asdict(self.tolerances),
+            "wall_time_s": self.wall_time,
+            "elements": [{k: clean(v) for k, v in r.items()} for r in self.rows()],
+        }
+
+    def format_table(self, limit: int | None = 50) -> str:
+        """Plain-text table: one row per element (first ``limit``) and a verdict line."""
+        tol = self.tolerances
+        head = (
+            f"{'#':>5} {'pass':<5} {'status':<14} {'|C| nodes':>10} {'|A_p| dense':>11} {'dev whole':>10} "
+            f"{'end whole':>10} {'dev window':>10} {'end window':>10}"
+        )
+        lines = [head, "-" * len(head)]
+        rows = self.rows()
+        for r in rows[:limit] if limit else rows:
+            end_whole = max(r["end_position_error"], r["end_velocity_error"])
+            lines.append(
+                f"{r['element']:>5} {('yes' if r['passed'] else 'NO'):<5} {r['status']:<14} "
+                f"{r['node_violation']:>10.2e} {r['dense_residual']:>11.2e} {r['deviation']:>10.2e} {end_whole:>10.2e} "
+                f"{r['windowed_deviation']:>10.2e} {r['windowed_end_state_error']:>10.2e}"
+            )
+        if limit and len(rows) > limit:
+            lines.append(f"... {len(rows) - limit} more rows")
+        window = "whole horizon" if self.window is None else f"{self.window:g} time units"
+        lines.append(
+            f"passed {int(self.passed.sum())}/{self.batch_size} (window {window}; tolerances: deviation "
+            f"{tol.deviation:.0e}, end state {tol.end_state:.0e}, dense |A_p| {tol.dense_residual:.0e}); "
+            f"{self.wall_time:.2f} s"
+        )
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.format_table()
+
+
+def verify(
+    solution: Solution,
+    *,
+    window: float | None = 5.0,
+    points_per_interval: int = 20,
+    tolerances: Tolerances | None = None,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    method: str = "dopri5",
+) -> VerificationReport:
+    """Verify a solution against Newton between the nodes, by re-simulation and a dense residual.
+
+    Args:
+        solution: the result of :func:`torch_effort.solve` (any status; non-finite elements fail).
+        window: restart length for the windowed re-simulation (time units); ``None``: whole horizon
+            only. An element shorter than ``window`` is one window, equal to the whole horizon.
+        points_per_interval: dense-grid points per collocation interval, for the residual and for the
+            re-simulation deviations.
+        tolerances: pass tolerances; default :class:`Tolerances`.
+        rtol, atol, method: torchdiffeq settings of the re-simulation (float64).
+
+    Returns:
+        :class:`VerificationReport`.
+
+    Raises:
+        ValueError: bad ``window`` or ``points_per_interval``.
+    """
+    start = time.perf_counter()
+    tol = tolerances if tolerances is not None else Tolerances()
+    opts = {"points_per_interval": points_per_interval, "rtol": rtol, "atol": atol, "method": method}
+    whole = resimulate_passive(solution, window=None, **opts)
+    if window is None:
+        windowed = whole
+    else:
+        T_max = float(solution.problems.duration.max()) if solution.batch_size else 0.0
+        windowed = whole if T_max <= window else resimulate_passive(solution, window=window, **opts)
+    residual = dense_residual(solution, points_per_interval)
+    violation = node_violation(solution)
+    w_dev, w_end = windowed.deviation, windowed.end_state_error
+    passed = (w_dev <= tol.deviation) & (w_end <= tol.end_state) & (residual <= tol.dense_residual)
+    passed &= torch.isfinite(violation)
+    return VerificationReport(
+        node_violation=violation,
+        dense_residual=residual,
+        deviation=whole.deviation,
+        velocity_deviation=whole.velocity_deviation,
+        end_position_error=whole.end_position_error,
+        end_velocity_error=whole.end_velocity_error,
+        windowed_deviation=w_dev,
+        windowed_end_state_error=w_end,
+        passed=passed.cpu(),
+        status=solution.status.cpu(),
+        window=window,
+        points_per_interval=points_per_interval,
+        tolerances=tol,
+        rtol=rtol,
+        atol=atol,
+        wall_time=time.perf_counter() - start,
+    )
