@@ -24,7 +24,7 @@ from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, Status
-from torch_effort.solver import AugmentedLagrangian, BacktrackingLineSearch, Newton, solve
+from torch_effort.solver import AugmentedLagrangian, BacktrackingLineSearch, Newton, PrimalDualNewton, solve
 from torch_effort.transcription import Transcription
 
 __version__ = "0.1.0"
@@ -51,6 +51,7 @@ __all__ = [
     "CallableRate",
     "AugmentedLagrangian",
     "Newton",
+    "PrimalDualNewton",
     "BacktrackingLineSearch",
     "solve",
     "Solution",

@@ -165,7 +165,8 @@ class EffortRate:
         """Check Eqs. 7-8 (with ``A = 0``) on a grid of powers.
 
         Args:
-            powers: 1-D powers to test; default 401 points in ``[-10, 10]``.
+            powers: 1-D powers to test; default 0 and 200 log-spaced magnitudes in ``[1e-3, 10]`` of
+                each sign.
             force_dim: size of the zero force passed to the rate.
 
         Raises:
@@ -173,7 +174,8 @@ class EffortRate:
                 wrong sign.
         """
         if powers is None:
-            powers = torch.linspace(-10, 10, 401, dtype=torch.float64)
+            mags = torch.logspace(-3, 1, 200, dtype=torch.float64)
+            powers = torch.cat([-mags.flip(0), mags.new_zeros(1), mags])
         zero_force = torch.zeros(force_dim, dtype=powers.dtype)
 
         def rate(P):

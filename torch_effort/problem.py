@@ -71,9 +71,9 @@ class ProblemBatch:
             if t.shape != (B,):
                 raise ValueError(f"{name}: expected a scalar or shape ({B},), got {tuple(t.shape)}")
             setattr(self, name, t)
-        ok = ~(self.t1 > self.t0) & torch.isfinite(self.t0) & torch.isfinite(self.t1)
-        if ok.any():
-            i = int(ok.nonzero()[0])
+        backwards = ~(self.t1 > self.t0) & torch.isfinite(self.t0) & torch.isfinite(self.t1)
+        if backwards.any():
+            i = int(backwards.nonzero()[0])
             raise ValueError(
                 f"t1: expected t1 > t0 for every element, got t0={float(self.t0[i])}, t1={float(self.t1[i])} at element {i}"
             )
@@ -111,7 +111,14 @@ class ProblemBatch:
         """
         dtype = kwargs.get("dtype", torch.float64)
 
-        def stack(label, values, required):
+        labelled = {
+            "start": (start, True),
+            "end": (end, True),
+            "start_velocity": (start_velocity, False),
+            "end_velocity": (end_velocity, False),
+        }
+        columns = {}
+        for label, (values, required) in labelled.items():
             values = dict(values or {})
             unknown = set(values) - set(model.coordinates)
             if unknown:
@@ -119,16 +126,26 @@ class ProblemBatch:
             missing = [n for n in model.coordinates if n not in values]
             if required and missing:
                 raise ValueError(f"{label}: missing coordinates {missing}; expected all of {model.coordinates}")
-            cols = [torch.as_tensor(values.get(n, 0.0), dtype=dtype) for n in model.coordinates]
-            B = max([c.numel() if c.ndim else 1 for c in cols])
-            return torch.stack([c.expand(B) if c.ndim == 0 else c.reshape(-1) for c in cols], dim=1)
+            columns[label] = [torch.as_tensor(values.get(n, 0.0), dtype=dtype).reshape(-1) for n in model.coordinates]
+        # one batch size for every field: the longest given value, scalars broadcast
+        sizes = {c.numel() for cols in columns.values() for c in cols}
+        for key in ("t0", "t1"):
+            if key in kwargs:
+                sizes.add(torch.as_tensor(kwargs[key]).reshape(-1).numel())
+        sizes.discard(1)
+        if len(sizes) > 1:
+            raise ValueError(f"from_named: values must be scalars or share one batch size, got sizes {sorted(sizes)}")
+        B = sizes.pop() if sizes else 1
+
+        def stack(label):
+            return torch.stack([c.expand(B) for c in columns[label]], dim=1)
 
         return cls(
             model,
-            stack("start", start, True),
-            stack("end", end, True),
-            stack("start_velocity", start_velocity, False),
-            stack("end_velocity", end_velocity, False),
+            stack("start"),
+            stack("end"),
+            stack("start_velocity"),
+            stack("end_velocity"),
             **kwargs,
         )
 

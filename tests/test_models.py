@@ -1,0 +1,120 @@
+"""Models: autograd generalized forces against the paper's hand-derived expressions."""
+
+import math
+
+import pytest
+import torch
+from torch.func import vmap
+
+import torch_effort as te
+
+
+def _random_states(n, D, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randn(n, D, generator=g, dtype=torch.float64) for _ in range(3)]
+
+
+def _forces(model, Q, Qd, Qdd, params=None):
+    p = {k: torch.tensor(v, dtype=torch.float64) for k, v in model.parameters.items()}
+    if params:
+        p.update(params)
+    return vmap(lambda a, b, c: model.generalized_force(a, b, c, p))(Q, Qd, Qdd)
+
+
+def test_toy2_force_is_eq52():
+    model = te.models.SpringMasses(m=1.3, k=0.7)
+    Q, Qd, Qdd = _random_states(50, 2)
+    A = _forces(model, Q, Qd, Qdd)
+    q, a = Q[:, 0], Q[:, 1]
+    m, k = 1.3, 0.7
+    expected = torch.stack([k * (q - a) + m * Qdd[:, 0], k * (a - q) + m * Qdd[:, 1]], dim=1)
+    torch.testing.assert_close(A, expected, rtol=0, atol=1e-13)
+
+
+def test_monkey_force_is_eq68_with_corrected_second_component():
+    model = te.models.LazyMonkey()
+    Q, Qd, Qdd = _random_states(50, 2, seed=1)
+    A = _forces(model, Q, Qd, Qdd)
+    q, a = Q[:, 0], Q[:, 1]
+    qd, ad = Qd[:, 0], Qd[:, 1]
+    qdd, add = Qdd[:, 0], Qdd[:, 1]
+    A1 = torch.sin(q + a) + 3 * torch.sin(q) - 3 * ad * (2 * qd + ad) * torch.sin(a) + 10 * qdd + 2 * add
+    A1 = A1 + 3 * (2 * qdd + add) * torch.cos(a)
+    # derived from Eqs. 66-67: d/dt(dT/d alpha_dot) contributes 2 alpha_ddot (the printed Eq. 68 has alpha_ddot)
+    A2 = torch.sin(q + a) + 3 * qd**2 * torch.sin(a) + 2 * qdd + 2 * add + 3 * qdd * torch.cos(a)
+    torch.testing.assert_close(A[:, 0], A1, rtol=0, atol=1e-12)
+    torch.testing.assert_close(A[:, 1], A2, rtol=0, atol=1e-12)
+    printed_A2 = torch.sin(q + a) + 3 * qd**2 * torch.sin(a) + 2 * qdd + add + 3 * qdd * torch.cos(a)
+    assert (A[:, 1] - printed_A2).abs().max() > 1e-2  # the printed form is really different
+
+
+def test_monkey_is_the_two_link_chain():
+    monkey = te.models.LazyMonkey()
+    chain = te.models.HangingChain(2, length1=1.0, length2=1.0, mass1=6.0, mass2=6.0, g=1 / 3)
+    Q, Qd, Qdd = _random_states(40, 2, seed=2)
+    pc = {k: torch.tensor(v, dtype=torch.float64) for k, v in chain.parameters.items()}
+    T1 = vmap(lambda a, b: monkey.kinetic_energy(a, b, {}))(Q, Qd)
+    T2 = vmap(lambda a, b: chain.kinetic_energy(a, b, pc))(Q, Qd)
+    U1 = vmap(lambda a: monkey.potential_energy(a, {}))(Q)
+    U2 = vmap(lambda a: chain.potential_energy(a, pc))(Q)
+    torch.testing.assert_close(T1, T2, rtol=1e-13, atol=1e-13)
+    torch.testing.assert_close(U1, U2, rtol=1e-13, atol=1e-13)
+    torch.testing.assert_close(_forces(monkey, Q, Qd, Qdd), _forces(chain, Q, Qd, Qdd), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "model", [te.models.SpringMasses(m=2.0, k=3.0), te.models.LazyMonkey(), te.models.HangingChain(4, g=9.81, length3=0.5)]
+)
+def test_power_is_energy_rate_for_conservative_models(model):
+    """Appendix C: P = Qdot . A equals dE/dt identically (off-shell too)."""
+    D = model.n_coordinates
+    Q, Qd, Qdd = _random_states(30, D, seed=3)
+    p = {k: torch.tensor(v, dtype=torch.float64) for k, v in model.parameters.items()}
+    A = _forces(model, Q, Qd, Qdd)
+    P = (Qd * A).sum(dim=1)
+
+    def energy_rate(q, qd, qdd):
+        _, dE = torch.func.jvp(lambda a, b: model.energy(a, b, p), (q, qd), (qd, qdd))
+        return dE
+
+    torch.testing.assert_close(P, vmap(energy_rate)(Q, Qd, Qdd), rtol=1e-11, atol=1e-10)
+
+
+def test_friction_enters_as_minus_g():
+    """Section XIV: A = A_other - g; the power then differs from dE/dt by -Qdot . g."""
+    c = 0.3
+    damped = te.FunctionModel(
+        ["q"],
+        ["alpha"],
+        kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(),
+        potential_energy=lambda Q, p: 0.5 * (Q[0] - Q[1]) ** 2,
+        nonconservative_force=lambda Q, Qd, p: torch.stack([-c * Qd[0], torch.zeros_like(Qd[0])]),
+    )
+    plain = te.models.SpringMasses()
+    Q, Qd, Qdd = _random_states(20, 2, seed=4)
+    diff = _forces(damped, Q, Qd, Qdd) - _forces(plain, Q, Qd, Qdd)
+    torch.testing.assert_close(diff[:, 0], c * Qd[:, 0], rtol=0, atol=1e-14)
+    torch.testing.assert_close(diff[:, 1], torch.zeros(20, dtype=torch.float64), rtol=0, atol=1e-14)
+
+
+def test_lagrangian_only_model_matches_energies():
+    via_L = te.FunctionModel(
+        ["q"], ["alpha"], lagrangian=lambda Q, Qd, p: 0.5 * (Qd**2).sum() - 0.5 * (Q[0] - Q[1]) ** 2
+    )
+    Q, Qd, Qdd = _random_states(10, 2, seed=5)
+    torch.testing.assert_close(_forces(via_L, Q, Qd, Qdd), _forces(te.models.SpringMasses(), Q, Qd, Qdd))
+
+
+def test_model_errors_name_the_field():
+    with pytest.raises(ValueError, match="unknown parameter 'mass'"):
+        te.models.SpringMasses(mass=2.0)
+    with pytest.raises(ValueError, match="kinetic_energy"):
+        te.FunctionModel(["q"], ["a"])
+    with pytest.raises(ValueError, match="unknown coordinate 'beta'"):
+        te.models.LazyMonkey().index("beta")
+    with pytest.raises(ValueError, match="unknown model 'gorilla'"):
+        te.models.make_model("gorilla")
+    with pytest.raises(ValueError, match="n_links"):
+        te.models.HangingChain(1)
+    with pytest.raises(ValueError, match="must be finite"):
+        te.models.SpringMasses(k=math.nan)

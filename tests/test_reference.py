@@ -1,0 +1,76 @@
+"""The paper's reference tasks: efforts the solver must reach (issue 2, item 7)."""
+
+import pytest
+import torch
+
+import problems as P
+import torch_effort as te
+
+
+@pytest.mark.parametrize(
+    "power, quadrature, expected, tol",
+    [
+        ("paper", te.Simpson(20), P.TOY2_EFFORT_PAPER_SIMPSON20, 2e-6),
+        ("paper", None, P.TOY2_EFFORT_PAPER_GL, 2e-7),
+        ("full", None, P.TOY2_EFFORT_FULL_GL, 2e-7),
+    ],
+)
+def test_toy2_paper_boundary_conditions(power, quadrature, expected, tol):
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100, power=power, quadrature=quadrature)
+    sol = te.solve(tr, P.toy2_problem())
+    assert sol.status.tolist() == [te.Status.CONVERGED]
+    assert abs(float(sol.effort[0]) - expected) <= tol
+    assert float(sol.constraint_violation[0]) <= 1e-10
+    assert float(sol.stationarity[0]) <= 1e-8 * max(1.0, float(sol.effort[0]))
+    assert float(sol.reduced_hessian_min_eigenvalue[0]) > 0
+
+
+def test_default_quadrature_is_converged_on_toy2():
+    """Re-evaluating the same coefficients with 4x the nodes changes the effort by <= 1e-8 relative."""
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+    sol = te.solve(tr, P.toy2_problem())
+    fine = tr.effort(sol.data, sol.coefficients, te.GaussLegendre(4 * tr.quadrature.nodes))
+    assert abs(float(fine[0] / sol.effort[0]) - 1) <= 1e-8
+    torch.testing.assert_close(sol.effort_converged, fine, rtol=1e-12, atol=0)
+
+
+@pytest.fixture(scope="module")
+def monkey_solutions():
+    model = te.models.LazyMonkey()
+    out = {}
+    for name, quad in (("simpson24", te.Simpson(24)), ("gauss", None)):
+        tr = te.Transcription(model, 12, 120, power="paper", quadrature=quad)
+        out[name] = te.solve(tr, P.monkey_handstand(), throw=False)
+    return out
+
+
+def test_monkey_handstand_from_zero_simpson24(monkey_solutions):
+    sol = monkey_solutions["simpson24"]
+    assert sol.status.tolist() == [te.Status.CONVERGED]
+    assert float(sol.effort[0]) <= P.MONKEY_SIMPSON24_BOUND
+    assert float(sol.constraint_violation[0]) <= 1e-10
+    # the paper's rule under-resolves the effort: the converged re-evaluation is far larger
+    assert float(sol.effort_converged[0]) > 2 * float(sol.effort[0])
+
+
+def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
+    sol = monkey_solutions["gauss"]
+    assert sol.status.tolist() == [te.Status.CONVERGED]
+    assert float(sol.effort[0]) <= P.MONKEY_GL_BOUND
+    assert float(sol.constraint_violation[0]) <= 1e-10
+    tr = sol.transcription
+    fine = tr.effort(sol.data, sol.coefficients, te.GaussLegendre(4 * tr.quadrature.nodes))
+    assert abs(float(fine[0] / sol.effort[0]) - 1) <= 1e-8
+    # the solution is physical at the nodes and reaches the hand-stand
+    out = sol.evaluate(torch.tensor([0.0, 30.0, 60.0], dtype=torch.float64))
+    torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
+
+
+def test_handstand_too_short_has_no_solution():
+    """|dq| <= T^2/4 bounds the swing: no hand-stand exists for T < 2 sqrt(pi) ~ 3.54."""
+    tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
+    sol = te.solve(tr, P.monkey_handstand(3.0), throw=False, solver=te.AugmentedLagrangian(max_iterations=300))
+    assert sol.status.tolist() != [te.Status.CONVERGED]
+    assert float(sol.constraint_violation[0]) > 1e-6
+    with pytest.raises(te.SolveError, match="element 0"):
+        sol.error_if_failed()
