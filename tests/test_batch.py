@@ -65,7 +65,7 @@ def test_infeasible_element_in_a_batch():
     """A hand-stand in T = 3 (impossible) next to T = 60: only the first fails, loudly by default."""
     tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
     batch = P.monkey_handstand(torch.tensor([3.0, 60.0]))
-    solver = te.AugmentedLagrangian(max_iterations=300)
+    solver = te.AugmentedLagrangian(max_iterations=200)
     with pytest.raises(te.SolveError, match=r"1 of 2 problems did not converge:\n  element 0"):
         te.solve(tr, batch, solver=solver)
     sol = te.solve(tr, batch, solver=solver, throw=False)

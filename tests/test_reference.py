@@ -69,7 +69,7 @@ def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
 def test_handstand_too_short_has_no_solution():
     """|dq| <= T^2/4 bounds the swing: no hand-stand exists for T < 2 sqrt(pi) ~ 3.54."""
     tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
-    sol = te.solve(tr, P.monkey_handstand(3.0), throw=False, solver=te.AugmentedLagrangian(max_iterations=300))
+    sol = te.solve(tr, P.monkey_handstand(3.0), throw=False, solver=te.AugmentedLagrangian(max_iterations=200))
     assert sol.status.tolist() != [te.Status.CONVERGED]
     assert float(sol.constraint_violation[0]) > 1e-6
     with pytest.raises(te.SolveError, match="element 0"):

@@ -219,7 +219,8 @@ class PrimalDualNewton:
         line_search: the globalisation.
         first_shift, shift_growth, max_shift_tries: Hessian shift schedule.
         stagnation: iterations without a 1% improvement of the best violation before the element is
-            declared ``INFEASIBLE``.
+            declared ``INFEASIBLE``; ``stagnation_high_penalty`` once the penalty is above
+            ``high_penalty`` (the steps then only seek feasibility, and find none).
         local_violation, local_growth: after a full step with violation below ``local_violation``,
             ``mu`` grows (by at most ``local_growth``) towards ``mu * local_violation / violation``.
     """
@@ -229,6 +230,8 @@ class PrimalDualNewton:
     shift_growth: float = 10.0
     max_shift_tries: int = 40
     stagnation: int = 150
+    high_penalty: float = 1e9
+    stagnation_high_penalty: int = 25
     local_violation: float = 1e-2
     local_growth: float = 100.0
 
@@ -242,7 +245,9 @@ class PrimalDualNewton:
         improved = viol < 0.99 * st.eta
         st.eta = torch.where(improved, viol, st.eta)
         st.inner = torch.where(improved | (viol <= solver.constraint_tolerance), 0, st.inner + 1)
-        st.status[live & (st.inner >= self.stagnation)] = int(Status.INFEASIBLE)
+        high = st.mu >= self.high_penalty
+        limit = torch.where(high, self.stagnation_high_penalty, self.stagnation)
+        st.status[live & (st.inner >= limit)] = int(Status.INFEASIBLE)
 
         r = (st.status == Status.RUNNING).nonzero().squeeze(1)
         if r.numel() == 0:
