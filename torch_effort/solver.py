@@ -274,7 +274,13 @@ class PrimalDualNewton:
         slope = torch.where(drop, -curvature, a + rho * b)
         phi0 = _merit(F, C, lam, rho)
         alpha, accepted, new_x = _search(self.line_search, tr, dr, st.x[r], dx, lam, dlam, rho, phi0, slope)
-        st.lam[r] = torch.clamp(lam + alpha[:, None] * dlam, -solver.max_multiplier, solver.max_multiplier)
+        # where the multiplier step had to be dropped and L_A at fixed lambda is already minimised
+        # (no predicted decrease), take the method-of-multipliers update (lambda + mu C) and raise
+        # the penalty, so that an infeasible minimiser of L_A cannot become a fixed point
+        flat = drop & (curvature <= 1e-8 * torch.clamp(phi0.abs(), min=1.0))
+        lam_new = torch.where(flat[:, None], lam + mu[:, None] * C, lam + alpha[:, None] * dlam)
+        rho = torch.where(flat, torch.clamp(rho * solver.penalty_growth, max=solver.max_penalty), rho)
+        st.lam[r] = torch.clamp(lam_new, -solver.max_multiplier, solver.max_multiplier)
         # near a solution (full steps, small violation) shrink the regularisation 1/mu like the
         # violation, for fast local convergence of the stabilised SQP steps
         local = (alpha == 1) & (viol[r] < self.local_violation)
@@ -402,7 +408,8 @@ class AugmentedLagrangian:
             transcription: the finite problem (model, basis, quadrature, power, effort rate).
             problems: ``B`` problems for the transcription's model.
             initial: ``(B, n)`` starting coefficients (warm start); default all zero.
-            multipliers: ``(B, m)`` starting multipliers; default zero.
+            multipliers: ``(B, m)`` starting multipliers; default zero, or the least-squares
+                multipliers at ``initial`` when only ``initial`` is given.
             throw: raise :class:`~torch_effort.SolveError` (or ``ValueError`` for non-finite input)
                 naming the elements that did not converge. With ``False``, read ``Solution.status``.
 
@@ -427,6 +434,8 @@ class AugmentedLagrangian:
         x0 = self._check_start("initial", initial, (B, tr.n_variables), opts)
         lam0 = self._check_start("multipliers", multipliers, (B, tr.n_constraints), opts)
         data = tr.prepare(problems)
+        if initial is not None and multipliers is None and tr.n_constraints:
+            lam0 = self._estimate_multipliers(tr, data, finite, x0, lam0)
         st = self.initial_state(finite, x0, lam0)
         while True:
             running = (st.status == Status.RUNNING).nonzero().squeeze(1)
@@ -440,6 +449,19 @@ class AugmentedLagrangian:
             new.x[limit], new.lam[limit], new.iterations[limit] = sub.x[limit], sub.lam[limit], sub.iterations[limit]
             st.put(running, new)
         return self._finish(tr, problems, data, st, start, throw)
+
+    @staticmethod
+    def _estimate_multipliers(tr, data, finite, x0, lam0) -> torch.Tensor:
+        """Least-squares multipliers at a warm start given without multipliers."""
+        ok = finite.nonzero().squeeze(1)
+        if ok.numel() == 0:
+            return lam0
+        d = tr.derivatives(data.take(ok), x0[ok])
+        lam, stat = least_squares_multipliers(d.effort_gradient, d.jacobian)
+        good = torch.isfinite(stat) & torch.isfinite(lam).all(dim=1)
+        lam0 = lam0.clone()
+        lam0[ok[good]] = lam[good]
+        return lam0
 
     @staticmethod
     def _check_start(name, value, shape, opts) -> torch.Tensor:

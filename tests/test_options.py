@@ -1,0 +1,109 @@
+"""Solver options: warm starts, joint limits, float32, Fourier constraints, threads."""
+
+import subprocess
+import sys
+
+import pytest
+import torch
+
+import problems as P
+import torch_effort as te
+from torch_effort._linalg import lapack_threads
+
+
+@pytest.fixture(scope="module")
+def toy2():
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+    pb = P.toy2_family(8, seed=3)
+    return tr, pb, te.solve(tr, pb)
+
+
+def test_warm_start_from_the_solution_stops_at_once(toy2):
+    tr, pb, cold = toy2
+    warm = te.solve(tr, pb, initial=cold.coefficients, multipliers=cold.multipliers)
+    assert int(warm.iterations.max()) <= 1
+    torch.testing.assert_close(warm.effort, cold.effort, rtol=1e-12, atol=0)
+
+
+def test_warm_start_from_a_perturbed_solution_matches_the_cold_solve(toy2):
+    tr, pb, cold = toy2
+    g = torch.Generator().manual_seed(0)
+    # a smooth error, as a surrogate's would be: mode k perturbed by 1e-2 / k^2
+    k = torch.cat([torch.arange(1, 101), torch.arange(1, 11)]).to(torch.float64)
+    start = cold.coefficients + 1e-2 * torch.randn(cold.coefficients.shape, generator=g, dtype=torch.float64) / k**2
+    warm = te.solve(tr, pb, initial=start)  # multipliers: least-squares estimate at the start
+    torch.testing.assert_close(warm.effort, cold.effort, rtol=1e-9, atol=0)
+    assert float(warm.iterations.float().mean()) < float(cold.iterations.float().mean())
+
+
+def test_many_starts_per_problem_are_one_batch(toy2):
+    tr, pb, cold = toy2
+    S = 3
+    many = pb.repeat_interleave(S)
+    g = torch.Generator().manual_seed(1)
+    k = torch.cat([torch.arange(1, 101), torch.arange(1, 11)]).to(torch.float64)
+    starts = 0.2 * torch.randn(len(many), tr.n_variables, generator=g, dtype=torch.float64) / k**2
+    sol = te.solve(tr, many, initial=starts)
+    # toy 2's least-effort problem has one minimum: every start finds the same effort
+    torch.testing.assert_close(sol.effort.reshape(-1, S), cold.effort[:, None].expand(-1, S), rtol=1e-9, atol=0)
+
+
+def test_joint_limits_keep_the_joint_inside_and_satisfy_physics():
+    model = te.models.LazyMonkey()
+    pb = te.ProblemBatch(model, [0.0, 0.3], [0.8, -0.3], t1=12.0)
+    times = torch.linspace(0, 12, 400, dtype=torch.float64)
+    free = te.solve(te.Transcription(model, 6, 60, power="paper"), pb)
+    # the free optimum swings the hinge to about -2.5: limits of +-2.2 exclude it
+    assert float(free.evaluate(times)["position"][0, :, 1].min()) < -2.2
+    limited = te.Transcription(model, 6, 60, power="paper", joint_limits={"alpha": (-2.2, 2.2)})
+    sol = te.solve(limited, pb)
+    out = sol.evaluate(times)
+    alpha = out["position"][0, :, 1]
+    assert float(alpha.max()) < 2.2 and float(alpha.min()) > -2.2
+    torch.testing.assert_close(out["position"][0, [0, -1]], torch.tensor([[0.0, 0.3], [0.8, -0.3]], dtype=torch.float64))
+    torch.testing.assert_close(out["velocity"][0, [0, -1]], torch.zeros(2, 2, dtype=torch.float64), rtol=0, atol=1e-12)
+    assert float(sol.constraint_violation[0]) <= 1e-10
+
+
+def test_float32_solves_with_its_own_tolerances():
+    tr64 = te.Transcription(te.models.SpringMasses(), 6, 60)
+    tr32 = te.Transcription(te.models.SpringMasses(), 6, 60, dtype=torch.float32)
+    pb = P.toy2_problem()
+    sol64 = te.solve(tr64, pb)
+    sol32 = te.solve(tr32, pb.to(torch.float32))
+    assert sol32.coefficients.dtype == torch.float32
+    assert sol32.status.tolist() == [te.Status.CONVERGED]
+    assert float(sol32.constraint_violation[0]) <= 1e-5
+    assert abs(float(sol32.effort[0]) / float(sol64.effort[0]) - 1) <= 1e-4
+
+
+def test_fourier_constraints_solve_toy2():
+    col = te.solve(te.Transcription(te.models.SpringMasses(), 10, 100), P.toy2_problem())
+    four = te.solve(te.Transcription(te.models.SpringMasses(), 10, 100, constraints="fourier"), P.toy2_problem())
+    assert four.status.tolist() == [te.Status.CONVERGED]
+    assert float(four.constraint_violation[0]) <= 1e-10
+    # both discretise the same physics: efforts agree to the discretisation level
+    assert abs(float(four.effort[0]) / float(col.effort[0]) - 1) <= 1e-3
+
+
+def test_lapack_guard_restores_threads():
+    before = torch.get_num_threads()
+    with lapack_threads():
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == before
+
+
+def test_batched_factorisations_do_not_hang_with_two_threads():
+    """oneMKL was seen to hang in batched LU with 2 threads; the solver's linear algebra must finish."""
+    code = (
+        "import torch, torch_effort as te\n"
+        "import sys; sys.path.insert(0, 'tests'); import problems as P\n"
+        "torch.set_num_threads(2)\n"
+        "tr = te.Transcription(te.models.SpringMasses(), 4, 40)\n"
+        "sol = te.solve(tr, P.toy2_family(16))\n"
+        "print(int(sol.converged.sum()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240, cwd=__file__.rsplit("/tests/", 1)[0])
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "16"
+    assert "oneMKL ERROR" not in out.stderr
