@@ -66,10 +66,11 @@ def test_infeasible_element_in_a_batch():
     tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
     batch = P.monkey_handstand(torch.tensor([3.0, 60.0]))
     solver = te.AugmentedLagrangian(max_iterations=200)
-    with pytest.raises(te.SolveError, match=r"1 of 2 problems did not converge:\n  element 0"):
-        te.solve(tr, batch, solver=solver)
     sol = te.solve(tr, batch, solver=solver, throw=False)
+    assert sol.statuses()[0] != te.Status.CONVERGED
     assert sol.statuses()[1] == te.Status.CONVERGED
+    with pytest.raises(te.SolveError, match=r"1 of 2 problems did not converge:\n  element 0"):
+        sol.error_if_failed()
     alone = te.solve(tr, batch.take(torch.tensor([1])), solver=solver)
     assert abs(float(alone.effort[0] / sol.effort[1]) - 1) <= 1e-9
 
@@ -99,3 +100,15 @@ def test_model_is_evaluated_once_per_pass_whatever_the_batch_size():
         tr.objective_and_constraints(data, st.x)
         counts.append(_CountingSprings.calls)
     assert counts[0] == counts[1] > 0
+
+
+def test_failure_is_loud_by_default_and_readable_with_throw_false():
+    tr = te.Transcription(te.models.SpringMasses(), 4, 40)
+    pb = P.toy2_family(3, seed=4)
+    solver = te.AugmentedLagrangian(max_iterations=2)
+    with pytest.raises(te.SolveError, match=r"3 of 3 problems did not converge:\n  element 0: MAX_ITERATIONS") as err:
+        te.solve(tr, pb, solver=solver)
+    assert err.value.solution.statuses() == [te.Status.MAX_ITERATIONS] * 3
+    sol = te.solve(tr, pb, solver=solver, throw=False)
+    assert sol.iterations.tolist() == [2, 2, 2]
+    assert te.Status.MAX_ITERATIONS.message.startswith("stopped at the iteration limit")
