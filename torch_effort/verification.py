@@ -217,17 +217,24 @@ class _PassiveDynamics(torch.nn.Module):
 
     def __init__(self, transcription: Transcription, data: ProblemData, x, s_start, s_len) -> None:
         super().__init__()
-        self.tr, self.data, self.x = transcription, data, x
+        self.tr, self.data = transcription, data
         self.s_start, self.s_len = s_start, s_len
         self.rate = (data.duration * s_len)[:, None]  # dt/du
         self.calls = 0
+        Dp = transcription.n_passive
+        # only the active columns are prescribed: keep their coefficients and boundary data
+        self.active_coefficients = transcription.split(x)[-1]  # (E, D_a, N_a)
+        self.active_boundary = data.boundary[:, :, Dp:]  # (E, 4, D_a)
 
     def forward(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         self.calls += 1
         Dp = self.tr.n_passive
         s = (self.s_start + u * self.s_len).clamp(0.0, 1.0)
-        y = states_at_times(self.tr, self.data, self.x, s[:, None])[:, 0]
+        base = torch.einsum("erc,ecd->erd", boundary_matrices(s), self.active_boundary)
+        modes = torch.einsum("erk,edk->erd", mode_matrices(s, self.tr.n_active_modes), self.active_coefficients)
+        active = (base + modes) * self.data.scales[:, :, None]  # (E, 3, D_a)
         q, qd = state[:, :Dp], state[:, Dp:]
+        y = torch.cat([active.new_zeros(active.shape[0], 3, Dp), active], dim=2)  # passive columns unused
         qdd = _batched_passive_acceleration(self.tr, y, q, qd, self.data.parameters)
         return torch.cat([qd, qdd], dim=1) * self.rate
 
@@ -500,6 +507,8 @@ def verify(
         ValueError: bad ``window`` or ``points_per_interval``.
     """
     start = time.perf_counter()
+    if window is not None and not window > 0:
+        raise ValueError(f"window: expected a positive length or None, got {window!r}")
     tol = tolerances if tolerances is not None else Tolerances()
     opts = {"points_per_interval": points_per_interval, "rtol": rtol, "atol": atol, "method": method}
     whole = resimulate_passive(solution, window=None, **opts)

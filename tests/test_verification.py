@@ -1,0 +1,213 @@
+"""Verification of solutions by passive re-simulation with torchdiffeq and a dense physics residual (issue 3).
+
+Figures measured on this machine are quoted next to the assertions; brackets are two-sided so a test
+fails if the numbers move away from what the docs claim in either direction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import problems
+import pytest
+import torch
+from torch.func import vmap
+
+import torch_effort as te
+from torch_effort.verification import (
+    Tolerances,
+    _batched_passive_acceleration,
+    dense_residual,
+    passive_acceleration,
+    resimulate_passive,
+    verify,
+)
+
+
+@pytest.fixture(scope="module")
+def toy2_solution():
+    """Toy 2 with the paper's boundary conditions (Fig. 3), N_a = 10, N_p = 100."""
+    pb = problems.toy2_problem()
+    return te.solve(te.Transcription(pb.model, 10, 100), pb)
+
+
+@pytest.fixture(scope="module")
+def toy2_report(toy2_solution):
+    return verify(toy2_solution)
+
+
+@pytest.fixture(scope="module")
+def family_solution():
+    pb = problems.toy2_family(2, seed=2)
+    return te.solve(te.Transcription(pb.model, 10, 100), pb)
+
+
+@pytest.fixture(scope="module")
+def family_report(family_solution):
+    return verify(family_solution)
+
+
+@pytest.fixture(scope="module")
+def monkey_solution():
+    """The hand-stand as the paper's code sets it up: N_a = 12, N_p = 120, Simpson(24), Eq. 69 power."""
+    pb = problems.monkey_handstand()
+    tr = te.Transcription(pb.model, 12, 120, power="paper", quadrature=te.Simpson(24))
+    return te.solve(tr, pb)
+
+
+@pytest.fixture(scope="module")
+def monkey_report(monkey_solution):
+    return verify(monkey_solution)
+
+
+# ---- toy 2: the reference figures -----------------------------------------------------------------
+def test_toy2_resimulates_within_tolerance(toy2_report):
+    r = toy2_report
+    assert r.all_passed
+    # measured 6.15e-5 (max |dq|) and 5.60e-5 (end state); issue 3 quotes 6e-5 and 5e-5
+    assert 3e-5 < float(r.deviation[0]) < 1e-4
+    end = max(float(r.end_position_error[0]), float(r.end_velocity_error[0]))
+    assert 2e-5 < end < 1e-4
+    # a 2-unit horizon is a single 5-unit window: windowed == whole horizon
+    assert float(r.windowed_deviation[0]) == float(r.deviation[0])
+
+
+def test_toy2_dense_residual_exceeds_node_violation(toy2_report):
+    """Exact at the nodes, not between them: measured 1e-11 at the nodes, 7.1e-3 in the first interval."""
+    r = toy2_report
+    assert float(r.node_violation[0]) < 1e-9
+    assert 1e-3 < float(r.dense_residual[0]) < Tolerances().dense_residual
+    assert float(r.dense_residual[0]) > 1e6 * float(r.node_violation[0])
+
+
+def test_resimulation_is_not_limited_by_the_integrator(toy2_solution):
+    """Tightening rtol by 100x changes the deviation by far less than the deviation itself."""
+    loose = resimulate_passive(toy2_solution, rtol=1e-8, atol=1e-10)
+    tight = resimulate_passive(toy2_solution, rtol=1e-10, atol=1e-12)
+    assert abs(float(loose.deviation[0]) - float(tight.deviation[0])) < 1e-7
+    assert tight.ode_steps > loose.ode_steps
+
+
+# ---- the passive acceleration --------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "model, limits",
+    [
+        (te.models.SpringMasses(m=1.3, k=0.7), None),
+        (te.models.LazyMonkey(), None),
+        (te.models.LazyMonkey(), {"alpha": (-2.0, 2.5)}),
+        (te.models.HangingChain(3), None),
+    ],
+    ids=["toy2", "monkey", "monkey-joint-limits", "chain3"],
+)
+def test_passive_acceleration_solves_lagrange(model, limits):
+    """The batched autograd path equals the node_physics path, and A_p(q_ddot) = 0 holds."""
+    tr = te.Transcription(model, 2, 4, joint_limits=limits)
+    g = torch.Generator().manual_seed(0)
+    E, D, Dp = 5, model.n_coordinates, model.n_passive
+    y = 0.5 * torch.randn(E, 3, D, generator=g, dtype=torch.float64)
+    q, qd = y[:, 0, :Dp].clone(), y[:, 1, :Dp].clone()
+    p = {k: torch.full((E,), v, dtype=torch.float64) for k, v in model.parameters.items()}
+    fast = _batched_passive_acceleration(tr, y, q, qd, p)
+    reference = vmap(lambda yy, a, b, pp: passive_acceleration(tr, yy, a, b, pp))(y, q, qd, p)
+    assert (fast - reference).abs().max().item() < 1e-11
+    state = y.clone()
+    state[:, 0, :Dp], state[:, 1, :Dp], state[:, 2, :Dp] = q, qd, fast
+    force = vmap(lambda yy, pp: tr.node_physics(yy, pp)[3])(state, p)
+    assert force[:, :Dp].abs().max().item() < 1e-11
+
+
+# ---- batches, failures and the report ------------------------------------------------------------
+def test_batch_equals_single_elements(family_solution, family_report):
+    batch = family_report
+    assert batch.all_passed
+    for i in range(family_solution.batch_size):
+        single = verify(family_solution[i])
+        for name in ("deviation", "end_position_error", "end_velocity_error", "dense_residual", "node_violation"):
+            # batch rows share one adaptive step sequence: agreement to the integrator tolerance, not bitwise
+            assert abs(float(getattr(single, name)[0]) - float(getattr(batch, name)[i])) < 1e-8, name
+
+
+def test_perturbed_coefficients_fail(toy2_solution, toy2_report):
+    bad = dataclasses.replace(toy2_solution, coefficients=toy2_solution.coefficients + 1e-3)
+    report = verify(bad)
+    assert not report.all_passed
+    # a 1e-3 shift of the 100th passive mode alone moves q_ddot by ~ (100 pi / 2)^2 1e-3 = 25
+    assert float(report.dense_residual[0]) > 1.0
+    assert float(report.node_violation[0]) > 1.0
+    assert float(report.deviation[0]) > 10 * float(toy2_report.deviation[0])
+
+
+def test_nonfinite_element_fails_alone(family_solution, family_report):
+    x = family_solution.coefficients.clone()
+    x[1, 3] = math.nan
+    report = verify(dataclasses.replace(family_solution, coefficients=x))
+    assert report.passed.tolist() == [True, False]
+    assert math.isnan(float(report.deviation[1])) and math.isnan(float(report.windowed_deviation[1]))
+    assert math.isnan(float(report.dense_residual[1]))
+    assert abs(float(report.deviation[0]) - float(family_report.deviation[0])) < 1e-8
+
+
+def test_report_prints_and_serialises(toy2_report):
+    d = toy2_report.to_dict()
+    text = json.dumps(d, allow_nan=False)
+    assert json.loads(text)["elements"][0]["deviation"] == pytest.approx(float(toy2_report.deviation[0]))
+    assert d["passed"] is True and d["tolerances"] == {"deviation": 1e-4, "end_state": 1e-4, "dense_residual": 1e-2}
+    assert set(d["elements"][0]) >= {"passed", "status", "dense_residual", "windowed_deviation", "end_position_error"}
+    table = toy2_report.format_table()
+    assert "passed 1/1" in table and "CONVERGED" in table and "6.15e-05" in table
+
+
+def test_nan_fields_serialise_as_null(family_solution):
+    x = family_solution.coefficients.clone()
+    x[0, 0] = math.nan
+    d = verify(dataclasses.replace(family_solution, coefficients=x)[0]).to_dict()
+    assert d["elements"][0]["deviation"] is None and d["passed"] is False
+    json.dumps(d, allow_nan=False)
+
+
+def test_free_mass_has_nothing_to_resimulate():
+    model = te.models.FreeMass()
+    sol = te.solve(te.Transcription(model, 4, 4), te.ProblemBatch(model, [0.0], [1.0], t0=0.0, t1=1.0))
+    report = verify(sol)
+    assert report.all_passed
+    assert float(report.deviation[0]) == 0.0 and float(report.dense_residual[0]) == 0.0
+
+
+def test_bad_arguments_are_errors(toy2_solution):
+    with pytest.raises(ValueError, match="window"):
+        verify(toy2_solution, window=0.0)
+    with pytest.raises(ValueError, match="points_per_interval"):
+        resimulate_passive(toy2_solution, points_per_interval=0)
+
+
+def test_dense_grid_contains_the_nodes(toy2_solution):
+    """With one point per interval the dense grid is exactly the collocation nodes."""
+    assert float(dense_residual(toy2_solution, points_per_interval=1)[0]) < 1e-9
+
+
+# ---- the monkey hand-stand -----------------------------------------------------------------------
+def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
+    """The hand-stand ends in an unstable equilibrium: re-simulated over 60 time units the passive angle
+    ends far from pi (measured 3.5 rad), restarted every 5 it stays within 1.1e-3."""
+    r = monkey_report
+    assert float(r.deviation[0]) > 1.0
+    assert 3e-4 < float(r.windowed_deviation[0]) < 3e-3
+    assert float(r.deviation[0]) > 1e3 * float(r.windowed_deviation[0])
+
+
+def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_report):
+    """Simpson(24) (the paper's code) samples the effort at 25 points over 60 time units; the optimum it
+    finds is exact at the 122 nodes (6.6e-11) but not between them (4.7e-2): verification fails it."""
+    r = monkey_report
+    assert float(r.node_violation[0]) < 1e-9
+    assert 1e-2 < float(r.dense_residual[0]) < 0.2
+    assert not r.all_passed
+
+
+def test_shorter_windows_track_closer(monkey_solution, monkey_report):
+    """Measured windowed max |dq|: 1.06e-3 (window 5), 6.4e-4 (window 1)."""
+    one = resimulate_passive(monkey_solution, window=1.0)
+    assert int(one.windows[0]) == 60
+    assert float(one.deviation[0]) < 0.9 * float(monkey_report.windowed_deviation[0])
