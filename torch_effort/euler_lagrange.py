@@ -29,8 +29,9 @@ Three pieces, each checkable against the variational solver:
 * **The general system by autograd**: :class:`LeastEffortSystem`. For any model, power and effort rate
   of a :class:`~torch_effort.Transcription`, Eq. 28 with ``psi = f + Lambda . A_p`` (which is Eq. 29 when
   ``f = f(P)``) together with Eq. 10, differentiated twice (``d^2 A_p / dt^2 = 0``), is affine in the
-  highest derivatives ``(Q'''', Lambda'')``; they are solved for with nested ``torch.func.jvp`` (time
-  derivatives along the jet) and a batched linear solve. State ``(Q, Qd, Qdd, Q''', Lambda, Lambda')``;
+  highest derivatives ``(Q4, Lambda_ddot)``; they are solved for by autograd (time derivatives along
+  the jet as Jacobian-vector products) and a batched linear solve. State
+  ``(Q, Qd, Qdd, Q3, Lambda, Lambda_dot)``;
   ``A_p = 0`` and ``dA_p/dt = 0`` are invariants imposed on the initial data
   (:meth:`LeastEffortSystem.initial_state`). The linear system is regular only if ``D_a = 1`` and the
   active velocity is non-zero (see the class docstring).
@@ -226,26 +227,69 @@ def toy2_multiplier(z: torch.Tensor, m: torch.Tensor, k: torch.Tensor) -> tuple[
 
 
 # ---- the general system --------------------------------------------------------------------------
+def _jvp(g: torch.Tensor, inputs: tuple[torch.Tensor, ...], tangents: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """``J_g(inputs) . tangents`` by the double-vjp trick, itself differentiable (``create_graph``).
+
+    ``g`` is ``(E, c)``, batched over rows that do not interact, so one pair of backward passes gives
+    every row's directional derivative. Inputs ``g`` does not depend on contribute zero.
+    """
+    if not g.requires_grad:  # g is constant in every input
+        return torch.zeros_like(g)
+    u = torch.zeros_like(g, requires_grad=True)
+    rows = torch.autograd.grad(g, inputs, grad_outputs=u, create_graph=True, allow_unused=True)
+    pairs = [(r, v) for r, v in zip(rows, tangents) if r is not None and r.requires_grad]
+    if not pairs:
+        return torch.zeros_like(g)
+    (out,) = torch.autograd.grad(
+        [r for r, _ in pairs], u, grad_outputs=[v for _, v in pairs], create_graph=True, allow_unused=True
+    )
+    return torch.zeros_like(g) if out is None else out
+
+
+def _gradient(f: torch.Tensor, inputs: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+    """Row-wise gradients of ``f (E,)`` (rows independent), differentiable; zeros where ``f`` does not depend."""
+    grads = torch.autograd.grad(f.sum(), inputs, create_graph=True, allow_unused=True)
+    return tuple(torch.zeros_like(x) if g is None else g for x, g in zip(inputs, grads))
+
+
+def _rows_of(g: torch.Tensor, wrt: torch.Tensor) -> torch.Tensor:
+    """``(E, c, n)`` Jacobian of ``g (E, c)`` with respect to ``wrt (E, n)``, one backward pass per column of g."""
+    out = []
+    for i in range(g.shape[1]):  # unrolled over components (structure: D or D_p of them)
+        r = None
+        if g.requires_grad:
+            (r,) = torch.autograd.grad(g[:, i].sum(), wrt, retain_graph=True, allow_unused=True)
+        out.append(torch.zeros_like(wrt) if r is None else r)
+    return torch.stack(out, dim=1) if out else wrt.new_zeros(wrt.shape[0], 0, wrt.shape[1])
+
+
 class LeastEffortSystem(torch.nn.Module):
     """Eq. 29 (as Eq. 28 with ``psi = f + Lambda . A_p``) with Eq. 10, reduced to first order by autograd.
 
-    State ``z = (Q, Qd, Qdd, Q''', Lambda, Lambda_dot)``: shape ``(B, 4 D + 2 D_p)`` in model
-    coordinates (any joint-limit map of the transcription is not used: the equations are coordinate
-    free). At every right-hand-side evaluation the ``D + D_p`` equations
+    State ``z = (Q, Qd, Qdd, Q3, Lambda, Lambda_dot)`` (``Q3`` the third derivative): shape
+    ``(B, 4 D + 2 D_p)`` in model coordinates (a transcription's joint-limit map is not used: the
+    equations are coordinate free). The ``D + D_p`` equations
 
         ``psi_Q - d/dt psi_Qd + d^2/dt^2 psi_Qdd = 0``  and  ``d^2/dt^2 A_p = 0``
 
-    are formed with nested ``torch.func.jvp`` along the jet (``d/dt g = dg/dQ . Qd + ... + dg/dLambda .
-    Lambda_dot``); they are affine in ``w = (Q'''', Lambda'')``, so they are evaluated at ``w = 0`` and the
-    ``D + D_p`` unit vectors in one ``vmap`` and solved.
+    are affine in the highest derivatives ``w = (Q4, Lambda_ddot)``, with matrix
+    ``[[psi_QddQdd, G^T], [G, 0]]`` (``G = dA_p/dQdd``): ``Q4`` enters ``d^2/dt^2 psi_Qdd`` through
+    ``psi_QddQdd``, ``Lambda_ddot`` through ``psi_QddLambda = G^T``. :meth:`forward` evaluates the equations
+    at ``w = 0`` and the matrix, and solves. Time derivatives along the jet
+    (``d/dt g = g_Q . Qd + g_Qd . Qdd + g_Qdd . Q3 + g_Lambda . Lambda_dot``) are Jacobian-vector products
+    by the double-vjp trick on the batch, with the model's Lagrangian evaluated by ``vmap``: plain
+    reverse-mode autograd, 10-20x cheaper per right-hand side than the same equations as nested
+    ``torch.func.jvp`` (measured 13 ms against 155 ms on the monkey), which
+    :meth:`reference_derivatives` keeps as an independent check. ``A`` is formed here from the
+    Lagrangian (Eq. 30, minus the model's non-conservative force) so that no functorch transform sits
+    inside the reverse-mode graphs.
 
-    Regularity: the matrix of that system is ``[[f'' u u^T + f' P_QddQdd + Lambda . A_QddQdd, G^T], [G, 0]]``
-    with ``u = dP/dQdd`` and ``G = dA_p/dQdd``. For a mechanical Lagrangian and ``f = f(P)``,
-    ``f'' u u^T`` has rank one, so the matrix is singular whenever ``D_a >= 2`` (``rank <= 1 + 2 D_p <
-    D + D_p``): the highest derivatives are not determined and the system is a higher-index DAE that
-    would need further differentiation (a constraint analysis), not done here. With ``D_a = 1`` it is
-    regular where the active velocity is non-zero (``u`` restricted to the null space of ``G`` is
-    proportional to ``alpha_dot``). :meth:`regularity` reports the reciprocal condition number.
+    Regularity: for a mechanical Lagrangian and ``f = f(P)``, ``psi_QddQdd = f'' u u^T`` (``u = dP/dQdd``)
+    has rank one, so the matrix is singular whenever ``D_a >= 2`` (``rank <= 1 + 2 D_p < D + D_p``): the
+    highest derivatives are not determined, the system is a higher-index DAE that would need further
+    differentiation (a constraint analysis), and it is not handled here. With ``D_a = 1`` it is regular
+    where the active velocity is non-zero (``u`` restricted to the null space of ``G`` is proportional to
+    ``alpha_dot``). :meth:`regularity` reports the reciprocal condition number.
 
     Args:
         transcription: supplies model, power and effort rate.
@@ -261,8 +305,6 @@ class LeastEffortSystem(torch.nn.Module):
         self.D = self.model.n_coordinates
         self.Dp = self.model.n_passive
         self.calls = 0
-        n = self.D + self.Dp
-        self._probes = torch.cat([torch.zeros(1, n, dtype=torch.float64), torch.eye(n, dtype=torch.float64)])
 
     @property
     def state_size(self) -> int:
@@ -271,10 +313,59 @@ class LeastEffortSystem(torch.nn.Module):
     def split(self, z: torch.Tensor):
         """``(Q, Qd, Qdd, Q3, Lambda, Lambda_dot)`` views of ``z (..., 4 D + 2 D_p)``."""
         D, Dp = self.D, self.Dp
-        cuts = [D, D, D, D, Dp, Dp]
-        return torch.split(z, cuts, dim=-1)
+        return torch.split(z, [D, D, D, D, Dp, Dp], dim=-1)
 
-    # -- one element --------------------------------------------------------------------------------
+    # -- batched, plain autograd (the right-hand side) -------------------------------------------------
+    def _force(self, Q, Qd, Qdd, p):
+        """``A (E, D)`` from the Lagrangian (Eq. 30) minus the non-conservative force, differentiably."""
+        L = vmap(self.model.lagrangian, in_dims=(0, 0, 0))(Q, Qd, p)
+        L_Q, L_Qd = _gradient(L, (Q, Qd))
+        A = _jvp(L_Qd, (Q, Qd), (Qd, Qdd)) - L_Q
+        sample = {k: v[0] for k, v in p.items()}
+        if self.model.nonconservative_force(Q[0].detach(), Qd[0].detach(), sample) is not None:
+            A = A - vmap(self.model.nonconservative_force, in_dims=(0, 0, 0))(Q, Qd, p)
+        return A
+
+    def system(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The affine system for ``w = (Q4, Lambda_ddot)``: ``(matrix (B, n, n), offset (B, n))``, ``n = D + D_p``.
+
+        The equations read ``matrix @ w + offset = 0``.
+        """
+        Dp, p = self.Dp, self.parameters
+        with torch.enable_grad():
+            Q, Qd, Qdd, Q3, lam, lamd = (t.detach().requires_grad_(True) for t in self.split(z))
+            A = self._force(Q, Qd, Qdd, p)
+            P = vmap(self.power, in_dims=(0, 0, 0, 0, 0))(Q, Qd, Qdd, A, p)
+            psi = vmap(self.effort_rate, in_dims=(0, 0, 0))(P, A, p) + (lam * A[:, :Dp]).sum(1)
+            psi_Q, psi_Qd, psi_Qdd = _gradient(psi, (Q, Qd, Qdd))
+            low, rate = (Q, Qd, Qdd, lam), (Qd, Qdd, Q3, lamd)
+            jet = (Q, Qd, Qdd, Q3, lam, lamd)
+            rate_w0 = (Qd, Qdd, Q3, torch.zeros_like(Q3), lamd, torch.zeros_like(lamd))  # w = 0
+            d_psi_Qdd = _jvp(psi_Qdd, low, rate)
+            euler_lagrange = psi_Q - _jvp(psi_Qd, low, rate) + _jvp(d_psi_Qdd, jet, rate_w0)
+            passive = A[:, :Dp]
+            constraint = _jvp(_jvp(passive, low, rate), jet, rate_w0)
+            offset = torch.cat([euler_lagrange, constraint], dim=1)
+            hessian = _rows_of(psi_Qdd, Qdd)  # (E, D, D)
+            G = _rows_of(passive, Qdd)  # (E, Dp, D)
+        top = torch.cat([hessian, G.mT], dim=2)
+        bottom = torch.cat([G, G.new_zeros(G.shape[0], Dp, Dp)], dim=2)
+        return torch.cat([top, bottom], dim=1).detach(), offset.detach()
+
+    def forward(self, t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``dz/dt`` for ``z (B, 4 D + 2 D_p)``."""
+        self.calls += 1
+        matrix, offset = self.system(z)
+        w = -torch.linalg.solve(matrix, offset)
+        Q, Qd, Qdd, Q3, lam, lamd = self.split(z)
+        return torch.cat([Qd, Qdd, Q3, w[:, : self.D], lamd, w[:, self.D :]], dim=-1)
+
+    def regularity(self, z: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` reciprocal condition number ``s_min / s_max`` of the highest-derivative system."""
+        s = torch.linalg.svdvals(self.system(z)[0])
+        return s[:, -1] / s[:, 0]
+
+    # -- one element, nested torch.func (the reference) ----------------------------------------------
     def _psi(self, Q, Qd, Qdd, lam, p):
         A = self.model.generalized_force(Q, Qd, Qdd, p)
         P = self.power(Q, Qd, Qdd, A, p)
@@ -285,50 +376,39 @@ class LeastEffortSystem(torch.nn.Module):
 
     @staticmethod
     def _rate(g, p):
-        """``(Q, Qd, Qdd, Q3, lam, lamd) -> d/dt g(Q, Qd, Qdd, lam)`` along the jet."""
+        """``(Q, Qd, Qdd, Q3, lam, lamd) -> d/dt g(Q, Qd, Qdd, lam)`` along the jet, by ``torch.func.jvp``."""
 
         def dg(Q, Qd, Qdd, Q3, lam, lamd):
             return jvp(lambda a, b, c, e: g(a, b, c, e, p), (Q, Qd, Qdd, lam), (Qd, Qdd, Q3, lamd))[1]
 
         return dg
 
-    def _equations(self, jet, w, p):
-        """The ``D + D_p`` equations at one element for highest derivatives ``w = (Q4, lamdd)``."""
+    def _reference_equations(self, jet, w, p):
         Q, Qd, Qdd, Q3, lam, lamd = jet
-        Q4, lamdd = w[: self.D], w[self.D :]
         low = (Q, Qd, Qdd, Q3, lam, lamd)
-        tangent = (Qd, Qdd, Q3, Q4, lamd, lamdd)
-        psi_Q = grad(self._psi, argnums=0)
-        psi_Qd = grad(self._psi, argnums=1)
-        psi_Qdd = grad(self._psi, argnums=2)
-        d_psi_Qd = self._rate(psi_Qd, p)(*low)
-        dd_psi_Qdd = jvp(self._rate(psi_Qdd, p), low, tangent)[1]
-        euler_lagrange = psi_Q(Q, Qd, Qdd, lam, p) - d_psi_Qd + dd_psi_Qdd
+        tangent = (Qd, Qdd, Q3, w[: self.D], lamd, w[self.D :])
+        d_psi_Qd = self._rate(grad(self._psi, argnums=1), p)(*low)
+        dd_psi_Qdd = jvp(self._rate(grad(self._psi, argnums=2), p), low, tangent)[1]
+        euler_lagrange = grad(self._psi, argnums=0)(Q, Qd, Qdd, lam, p) - d_psi_Qd + dd_psi_Qdd
         dd_force = jvp(self._rate(self._passive_force, p), low, tangent)[1]
         return torch.cat([euler_lagrange, dd_force])
 
-    def _linear_system(self, z, p):
-        jet = self.split(z)
-        values = vmap(lambda w: self._equations(jet, w, p))(self._probes.to(z))  # (n + 1, n)
-        matrix = (values[1:] - values[:1]).mT
-        return matrix, values[0]
+    def reference_derivatives(self, z: torch.Tensor) -> torch.Tensor:
+        """``(B, D + D_p)`` highest derivatives ``(Q4, Lambda_ddot)`` by nested ``torch.func`` (slow; for tests).
 
-    def _highest(self, z, p):
-        matrix, offset = self._linear_system(z, p)
-        return -torch.linalg.solve(matrix, offset)
+        Independent of :meth:`system`: the model's own ``generalized_force``, ``torch.func.grad`` for the
+        partial derivatives of ``psi``, nested ``jvp`` for the time derivatives, and the matrix from
+        probing the (affine) equations at ``w = 0`` and at the unit vectors.
+        """
+        n = self.D + self.Dp
+        probes = torch.cat([z.new_zeros(1, n), torch.eye(n, dtype=z.dtype, device=z.device)])
 
-    # -- batched --------------------------------------------------------------------------------------
-    def forward(self, t: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        self.calls += 1
-        w = vmap(self._highest, in_dims=(0, 0))(z, self.parameters)
-        Q, Qd, Qdd, Q3, lam, lamd = self.split(z)
-        return torch.cat([Qd, Qdd, Q3, w[:, : self.D], lamd, w[:, self.D :]], dim=-1)
+        def one(zz, p):
+            jet = self.split(zz)
+            values = vmap(lambda w: self._reference_equations(jet, w, p))(probes)  # (n + 1, n)
+            return -torch.linalg.solve((values[1:] - values[:1]).mT, values[0])
 
-    def regularity(self, z: torch.Tensor) -> torch.Tensor:
-        """``(B,)`` reciprocal condition number ``s_min / s_max`` of the highest-derivative system."""
-        matrix = vmap(lambda zz, p: self._linear_system(zz, p)[0], in_dims=(0, 0))(z, self.parameters)
-        s = torch.linalg.svdvals(matrix)
-        return s[:, -1] / s[:, 0]
+        return vmap(one, in_dims=(0, 0))(z, self.parameters)
 
     def invariants(self, z: torch.Tensor) -> torch.Tensor:
         """``(B, 2 D_p)``: ``A_p`` and ``dA_p/dt``, zero on a consistent trajectory."""
@@ -350,7 +430,7 @@ class LeastEffortSystem(torch.nn.Module):
         multiplier: torch.Tensor,
         multiplier_rate: torch.Tensor,
     ) -> torch.Tensor:
-        """A state satisfying ``A_p = 0`` and ``dA_p/dt = 0``: the passive acceleration and jerk are solved.
+        """A state satisfying ``A_p = 0`` and ``dA_p/dt = 0``: the passive acceleration and jerk are solved for.
 
         Args:
             Q, Qd: ``(B, D)``.
@@ -361,27 +441,25 @@ class LeastEffortSystem(torch.nn.Module):
             ``(B, 4 D + 2 D_p)``.
         """
         Dp = self.Dp
-        eye = torch.eye(Dp, dtype=Q.dtype, device=Q.device)
-        probes = torch.cat([torch.zeros(1, Dp, dtype=Q.dtype, device=Q.device), eye])
+        probes = torch.cat([Q.new_zeros(1, Dp), torch.eye(Dp, dtype=Q.dtype, device=Q.device)])
 
         def one(Q, Qd, aa, aj, lam, lamd, p):
             def force(qdd):
                 return self._passive_force(Q, Qd, torch.cat([qdd, aa]), lam, p)
 
-            f = vmap(force)(probes)
-            qdd = -torch.linalg.solve((f[1:] - f[:1]).mT, f[0])
-            Qdd = torch.cat([qdd, aa])
+            f = vmap(force)(probes)  # affine in qdd: A_p(0), A_p(e_j)
+            Qdd = torch.cat([-torch.linalg.solve((f[1:] - f[:1]).mT, f[0]), aa])
 
             def force_rate(qj):
                 return self._rate(self._passive_force, p)(Q, Qd, Qdd, torch.cat([qj, aj]), lam, lamd)
 
-            g = vmap(force_rate)(probes)
-            qj = -torch.linalg.solve((g[1:] - g[:1]).mT, g[0])
-            return torch.cat([Q, Qd, Qdd, qj, aj, lam, lamd])
+            g = vmap(force_rate)(probes)  # affine in the passive jerk
+            Q3 = torch.cat([-torch.linalg.solve((g[1:] - g[:1]).mT, g[0]), aj])
+            return torch.cat([Q, Qd, Qdd, Q3, lam, lamd])
 
-        return vmap(one, in_dims=(0, 0, 0, 0, 0, 0, 0))(
-            Q, Qd, active_acceleration, active_jerk, multiplier, multiplier_rate, self.parameters
-        )
+        args = (Q, Qd, active_acceleration, active_jerk, multiplier, multiplier_rate)
+        args = tuple(a.contiguous() for a in args)  # forward AD refuses expanded (aliased) inputs
+        return vmap(one, in_dims=(0, 0, 0, 0, 0, 0, 0))(*args, self.parameters)
 
 
 # ---- fitting initial data --------------------------------------------------------------------------
@@ -390,7 +468,8 @@ def levenberg_marquardt(
     theta: torch.Tensor,
     *,
     max_iterations: int = 40,
-    tolerance: float = 1e-10,
+    tolerance: float = 1e-8,
+    step_tolerance: float = 1e-9,
     damping: float = 1e-3,
 ) -> tuple[torch.Tensor, torch.Tensor, int]:
     """Batched Levenberg-Marquardt (Marquardt's diagonal scaling), per-element damping.
@@ -399,7 +478,10 @@ def levenberg_marquardt(
         residual_and_jacobian: ``theta (B, p) -> (r (B, M), J (B, M, p))``.
         theta: ``(B, p)`` start.
         max_iterations: outer iterations (each one residual-and-Jacobian evaluation).
-        tolerance: stop an element when its relative cost decrease falls below this.
+        tolerance: stop an element when an accepted step lowers its cost by less than this fraction
+            (residuals from an adaptive integrator carry noise of order rtol, so a tighter test only
+            chases noise).
+        step_tolerance: or when an accepted step is below this, relative to ``1 + |theta|``.
         damping: initial ``lambda``.
 
     Returns:
@@ -420,12 +502,13 @@ def levenberg_marquardt(
         cost_new = (r_new**2).sum(1)
         better = torch.isfinite(cost_new) & (cost_new < cost) & active
         decrease = torch.where(better, (cost - cost_new) / cost.clamp_min(1e-300), torch.zeros_like(cost))
+        small = (step.abs() / (1 + theta.abs())).amax(dim=1) < step_tolerance
         theta = torch.where(better[:, None], theta + step, theta)
         r = torch.where(better[:, None], r_new, r)
         J = torch.where(better[:, None, None], J_new, J)
         cost = torch.where(better, cost_new, cost)
         lam = torch.where(better, lam / 3, lam * 4)
-        active &= ~(better & (decrease < tolerance)) & (lam < 1e12)
+        active &= ~(better & ((decrease < tolerance) | small)) & (lam < 1e12)
         if not bool(active.any()):
             break
     return theta, r, it
