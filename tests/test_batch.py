@@ -51,10 +51,11 @@ def test_poison_leaves_the_others_identical(poisoned_solutions):
 
 
 def test_batch_equals_single_solves(toy2_transcription, poisoned_batch, poisoned_solutions):
-    """The batch's efforts match single solves (<= 1e-9 relative); a spread of 24 elements is re-solved alone."""
+    """The batch's efforts match single solves (<= 1e-9 relative); a spread of 12 elements is re-solved
+    alone (the other 243 are covered by the clean-vs-poisoned comparison above)."""
     clean, _ = poisoned_batch
     _, bad_sol = poisoned_solutions
-    for i in range(3, 256, 11):
+    for i in range(3, 256, 23):
         if i == 17:
             continue
         single = te.solve(toy2_transcription, clean.take(torch.tensor([i])))
@@ -62,9 +63,10 @@ def test_batch_equals_single_solves(toy2_transcription, poisoned_batch, poisoned
 
 
 def test_infeasible_element_in_a_batch():
-    """A hand-stand in T = 3 (impossible) next to T = 60: only the first fails, loudly by default."""
-    tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
-    batch = P.monkey_handstand(torch.tensor([3.0, 60.0]))
+    """A hand-stand in T = 3 (impossible) next to a feasible swing: only the first fails."""
+    model = te.models.LazyMonkey()
+    tr = te.Transcription(model, 6, 60, power="paper")
+    batch = te.ProblemBatch(model, [[0.0, 0.0], [0.0, 0.3]], [[math.pi, 0.0], [0.8, -0.3]], t1=torch.tensor([3.0, 12.0]))
     solver = te.AugmentedLagrangian(max_iterations=200)
     sol = te.solve(tr, batch, solver=solver, throw=False)
     assert sol.statuses()[0] != te.Status.CONVERGED

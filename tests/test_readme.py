@@ -8,7 +8,8 @@ import torch
 
 def test_readme_cart_pole_example_runs():
     path = os.path.join(os.path.dirname(__file__), "..", "README.md")
-    text = open(path).read()
+    with open(path) as handle:
+        text = handle.read()
     block = re.search(r"<!-- README-EXAMPLE-START -->\n```python\n(.*?)```", text, re.S).group(1)
     assert len(block.strip().splitlines()) <= 25
     scope: dict = {}
