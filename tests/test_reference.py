@@ -34,14 +34,9 @@ def test_default_quadrature_is_converged_on_toy2():
     torch.testing.assert_close(sol.effort_converged, fine, rtol=1e-12, atol=0)
 
 
-@pytest.fixture(scope="module")
-def monkey_solutions():
-    model = te.models.LazyMonkey()
-    out = {}
-    for name, quad in (("simpson24", te.Simpson(24)), ("gauss", None)):
-        tr = te.Transcription(model, 12, 120, power="paper", quadrature=quad)
-        out[name] = te.solve(tr, P.monkey_handstand(), throw=False)
-    return out
+@pytest.fixture
+def monkey_solutions(monkey_handstand_solutions):
+    return monkey_handstand_solutions
 
 
 def test_monkey_handstand_from_zero_simpson24(monkey_solutions):

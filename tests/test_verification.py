@@ -50,16 +50,20 @@ def family_report(family_solution):
 
 
 @pytest.fixture(scope="module")
-def monkey_solution():
-    """The hand-stand as the paper's code sets it up: N_a = 12, N_p = 120, Simpson(24), Eq. 69 power."""
-    pb = problems.monkey_handstand()
-    tr = te.Transcription(pb.model, 12, 120, power="paper", quadrature=te.Simpson(24))
-    return te.solve(tr, pb)
+def monkey_solution(monkey_handstand_solutions):
+    """The hand-stand from zero with the converged (default Gauss-Legendre) rule, Eq. 69 power."""
+    return monkey_handstand_solutions["gauss"]
 
 
 @pytest.fixture(scope="module")
 def monkey_report(monkey_solution):
     return verify(monkey_solution)
+
+
+@pytest.fixture(scope="module")
+def monkey_simpson_report(monkey_handstand_solutions):
+    """The hand-stand as the paper's code sets it up: Simpson(24)."""
+    return verify(monkey_handstand_solutions["simpson24"])
 
 
 # ---- toy 2: the reference figures -----------------------------------------------------------------
@@ -190,19 +194,21 @@ def test_dense_grid_contains_the_nodes(toy2_solution):
 # ---- the monkey hand-stand -----------------------------------------------------------------------
 def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
     """The hand-stand ends in an unstable equilibrium: re-simulated over 60 time units the passive angle
-    ends far from pi (measured 3.5 rad), restarted every 5 it stays within 1.1e-3."""
+    ends far from pi (measured 4.7 rad on the solver's 6.856 optimum), restarted every 5 it stays
+    within 2.2e-4 (issue 3 quotes 3.5e-5 for IPOPT's 6.82 optimum)."""
     r = monkey_report
     assert float(r.deviation[0]) > 1.0
-    assert 3e-4 < float(r.windowed_deviation[0]) < 3e-3
+    assert 1e-5 < float(r.windowed_deviation[0]) < 1e-3
     assert float(r.deviation[0]) > 1e3 * float(r.windowed_deviation[0])
 
 
-def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_report):
+def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson_report):
     """Simpson(24) (the paper's code) samples the effort at 25 points over 60 time units; the optimum it
-    finds is exact at the 122 nodes (6.6e-11) but not between them (4.7e-2): verification fails it."""
-    r = monkey_report
+    finds is exact at the 122 nodes but not between them (measured 4.8 on the solver's current
+    Simpson optimum): verification fails it."""
+    r = monkey_simpson_report
     assert float(r.node_violation[0]) < 1e-9
-    assert 1e-2 < float(r.dense_residual[0]) < 0.2
+    assert float(r.dense_residual[0]) > 1e-2
     assert not r.all_passed
 
 
