@@ -213,7 +213,8 @@ def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson
 
 
 def test_shorter_windows_track_closer(monkey_solution, monkey_report):
-    """Measured windowed max |dq|: 1.06e-3 (window 5), 6.4e-4 (window 1)."""
+    """Restarting every time unit tracks closer than every five (on an earlier Simpson(24) optimum:
+    1.06e-3 with windows of 5, 6.4e-4 with windows of 1)."""
     one = resimulate_passive(monkey_solution, window=1.0)
     assert int(one.windows[0]) == 60
     assert float(one.deviation[0]) < 0.9 * float(monkey_report.windowed_deviation[0])
