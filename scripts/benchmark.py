@@ -480,8 +480,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--slsqp-transcription-sample",
         type=int,
         default=None,
-        help="problems for SLSQP with derivatives from the torch transcription itself (default 1; quick 0)",
+        help="problems for SLSQP with derivatives from the torch transcription itself (default: 1 on toy2, else 0)",
     )
+    p.add_argument("--no-ours", action="store_true", help="baselines only (e.g. to check their reference figures)")
     p.add_argument("--no-ipopt", action="store_true")
     p.add_argument("--no-slsqp", action="store_true")
     p.add_argument(
@@ -489,6 +490,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         choices=("mx", "sx", "auto"),
         default=None,
         help="IPOPT graph form; auto builds both and keeps the faster Hessian (default auto; quick mx)",
+    )
+    p.add_argument("--power", default="full", help="power expression for every case: full, active or paper")
+    p.add_argument(
+        "--quadrature",
+        choices=("gauss-legendre", "simpson"),
+        default="gauss-legendre",
+        help="effort quadrature: the default Gauss-Legendre rule or Simpson(2 N_a) as the paper's code",
     )
     p.add_argument("--threads", type=int, default=2, help="threads for every method (torch, OpenMP, BLAS)")
     p.add_argument("--seed", type=int, default=0)
@@ -513,11 +521,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         if c not in CASES:
             p.error(f"--cases: unknown case {c!r}; expected some of {sorted(CASES)}")
     args.batch_sizes = [int(b) for b in (args.batch_sizes or ("1,2" if q else "1,16,256,1024")).split(",")]
+    if args.no_ours:
+        args.batch_sizes = []
     args.singles = args.singles if args.singles is not None else (1 if q else 4)
     args.sample = args.sample if args.sample is not None else (2 if q else 16)
     args.slsqp_sample = args.slsqp_sample if args.slsqp_sample is not None else (1 if q else 8)
-    if args.slsqp_transcription_sample is None:
-        args.slsqp_transcription_sample = 0 if q else 1
+    # None: 1 problem on toy 2 only (measured: 9 s there, 1020 s without converging on the monkey)
     args.ipopt_graph = args.ipopt_graph or ("mx" if q else "auto")
     if args.max_iterations is None and q:
         args.max_iterations = 20
@@ -552,8 +561,14 @@ def run_case(name: str, args, log) -> dict:
     if args.quick:
         Na, Np = QUICK_MODES[name]
     model = model_factory()
-    tr = te.Transcription(model, Na, Np)
-    biggest = max(args.batch_sizes + [args.sample, args.slsqp_sample, args.singles])
+    quadrature = te.Simpson(2 * Na) if args.quadrature == "simpson" else None
+    try:
+        tr = te.Transcription(model, Na, Np, power=args.power, quadrature=quadrature)
+    except ValueError as err:  # e.g. power="paper" for a model without a paper expression
+        log(f"\n== {name}: skipped ({err})")
+        return {"skipped": str(err)}
+    # one family of at least 1024 drawn the same way in every run: problem i is the same whatever the sizes
+    biggest = max(args.batch_sizes + [args.sample, args.slsqp_sample, args.singles, 1024])
     problems = family(biggest, args.seed)
     case: dict = {
         "description": description,
@@ -572,7 +587,8 @@ def run_case(name: str, args, log) -> dict:
 
     solver = make_solver(tr, args.max_iterations)
     case["our_max_iterations"] = args.max_iterations or "solver default"
-    # our solver at each batch size (smallest first; a size whose projection exceeds the budget is skipped)
+    # our solver at each batch size (smallest first; a size whose time projected from the previous batched
+    # size exceeds the budget is skipped)
     per_problem = None
     for B in sorted(args.batch_sizes):
         count = args.singles if B == 1 else B
@@ -581,7 +597,8 @@ def run_case(name: str, args, log) -> dict:
             case["ours"].append({"method": "ours", "batch": B, "skipped": f"projected {per_problem * count:.0f} s"})
             continue
         rec = run_ours(tr, problems, B, args.singles, Timers(), solver)
-        per_problem = rec["seconds_per_problem"]
+        if B > 1:  # project from batched runs only: one-by-one solves cost far more per problem
+            per_problem = rec["seconds_per_problem"]
         case["ours"].append(rec)
         log(
             f"  ours B={B}: {rec['wall_s']:.2f} s, {rec['problems_per_s']:.2f} conv/s, "
@@ -618,13 +635,16 @@ def run_case(name: str, args, log) -> dict:
             f"  SLSQP ({source} derivatives) S={args.slsqp_sample}: {rec['wall_s']:.2f} s, "
             f"{rec['problems_per_s']:.2f} conv/s, converged {rec['converged']}/{rec['problems']}"
         )
-        if args.slsqp_transcription_sample > 0 and source != "transcription":
+        n_torch = args.slsqp_transcription_sample
+        if n_torch is None:
+            n_torch = 1 if name == "toy2" and not args.quick else 0
+        if n_torch > 0 and source != "transcription":
             solver = SLSQPBaseline(tr, derivatives="transcription")
-            rec = run_baseline(solver, problems.take(torch.arange(args.slsqp_transcription_sample)), "slsqp")
+            rec = run_baseline(solver, problems.take(torch.arange(n_torch)), "slsqp")
             rec["derivatives"] = "transcription"
             case["baselines"]["slsqp_transcription"] = rec
             log(
-                f"  SLSQP (transcription derivatives) S={args.slsqp_transcription_sample}: {rec['wall_s']:.2f} s, "
+                f"  SLSQP (transcription derivatives) S={n_torch}: {rec['wall_s']:.2f} s, "
                 f"{rec['problems_per_s']:.3f} conv/s"
             )
 
@@ -633,12 +653,10 @@ def run_case(name: str, args, log) -> dict:
     for key, base in case["baselines"].items():
         if "skipped" in base:
             continue
-        cover = [r for r in done if r["problems"] >= base["problems"]]
+        # the smallest run covering the sample; else the largest run (compares the problems it covers)
+        cover = [r for r in done if r["problems"] >= base["problems"]] or sorted(done, key=lambda r: -r["problems"])
         if not cover:
-            rec = run_ours(tr, problems, base["problems"], args.singles, Timers(), solver)
-            rec["note"] = f"extra run on the {key} sample"
-            case.setdefault("ours_sample_runs", []).append(rec)
-            cover = [rec]
+            continue
         base["agreement"] = agreement(cover[0], base)
         base["agreement"]["ours_batch"] = cover[0]["batch"]
         for r in done:
@@ -680,6 +698,9 @@ def format_table(result: dict) -> str:
     )
     lines = [head, "-" * len(head)]
     for name, case in result["cases"].items():
+        if "skipped" in case:
+            lines.append(f"{name:<7} skipped: {case['skipped']}")
+            continue
         rows = list(case["ours"])
         rows += [dict(r, batch=r.get("problems")) for r in case["baselines"].values() if "skipped" not in r]
         for r in rows:
@@ -746,6 +767,8 @@ def main(argv=None) -> dict:
             "ipopt_sample": args.sample,
             "slsqp_sample": args.slsqp_sample,
             "seed": args.seed,
+            "power": args.power,
+            "quadrature": args.quadrature,
             "time_budget_s": args.time_budget,
             "same_minimum_rtol": SAME_MINIMUM_RTOL,
             "initial_coefficients": "zero for every method",
@@ -755,12 +778,14 @@ def main(argv=None) -> dict:
         "cases": {},
     }
     start = time.perf_counter()
-    for name in args.cases:
-        result["cases"][name] = run_case(name, args, log)
-    result["total_s"] = time.perf_counter() - start
-    result = strip_private(result)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
+    for name in args.cases:
+        result["cases"][name] = strip_private(run_case(name, args, log))
+        result["total_s"] = time.perf_counter() - start
+        out.write_text(json.dumps(result, indent=2, default=str))  # partial results survive a time limit
+    result["total_s"] = time.perf_counter() - start
+    result = strip_private(result)
     out.write_text(json.dumps(result, indent=2, default=str))
     log("\n" + format_table(result))
     log(f"\nwrote {out} ({result['total_s']:.0f} s)")
