@@ -26,6 +26,7 @@ from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, Status
 from torch_effort.solver import AugmentedLagrangian, BacktrackingLineSearch, Newton, PrimalDualNewton, solve
 from torch_effort.transcription import Transcription
+from torch_effort.verification import Tolerances, VerificationReport, verify
 
 __version__ = "0.1.0"
 
@@ -35,6 +36,9 @@ __all__ = [
     "FunctionModel",
     "ProblemBatch",
     "Transcription",
+    "verify",
+    "VerificationReport",
+    "Tolerances",
     "GaussLegendre",
     "Simpson",
     "Quadrature",

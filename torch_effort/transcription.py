@@ -212,8 +212,9 @@ class Transcription:
         return self._tensor(np.stack(rows) * w[None, :])
 
     # ---- coordinates with joint limits ------------------------------------------------------
-    def _to_physical(self, X, Xd, Xdd):
-        """Map solver coordinates to model coordinates (identity without joint limits)."""
+    def to_physical(self, X, Xd, Xdd):
+        """Map solver coordinates ``(X, Xdot, Xddot)`` (each ``(..., D)``) to model coordinates
+        ``(Q, Qdot, Qddot)``; the identity without joint limits."""
         if not self.joint_limits:
             return X, Xd, Xdd
         Q, Qd, Qdd = list(X.unbind(-1)), list(Xd.unbind(-1)), list(Xdd.unbind(-1))
@@ -285,7 +286,7 @@ class Transcription:
     # ---- per-node physics (one node; batched by vmap) -------------------------------------------
     def node_physics(self, y: torch.Tensor, p) -> tuple[torch.Tensor, ...]:
         """``(Q, Qdot, Qddot, A, P)`` at one node from its solver state ``y`` of shape ``(3, D)``."""
-        Q, Qd, Qdd = self._to_physical(y[0], y[1], y[2])
+        Q, Qd, Qdd = self.to_physical(y[0], y[1], y[2])
         A = self.model.generalized_force(Q, Qd, Qdd, p)
         P = self.power(Q, Qd, Qdd, A, p)
         return Q, Qd, Qdd, A, P
@@ -295,7 +296,7 @@ class Transcription:
         return self.effort_rate(P, A, p)
 
     def _node_passive_force(self, y, p):
-        Q, Qd, Qdd = self._to_physical(y[0], y[1], y[2])
+        Q, Qd, Qdd = self.to_physical(y[0], y[1], y[2])
         return self.model.generalized_force(Q, Qd, Qdd, p)[: self.n_passive]
 
     def _node_rate_derivatives(self, y, p):

@@ -184,7 +184,7 @@ def _batched_passive_acceleration(
     Dp = tr.n_passive
     # active columns in model coordinates (identity unless the transcription has joint limits)
     Y = torch.cat([torch.stack([q, q_dot, torch.zeros_like(q)], dim=1), y[:, :, Dp:]], dim=2)
-    Q, Qd, Qdd = tr._to_physical(Y[:, 0], Y[:, 1], Y[:, 2]) if tr.joint_limits else (Y[:, 0], Y[:, 1], Y[:, 2])
+    Q, Qd, Qdd = tr.to_physical(Y[:, 0], Y[:, 1], Y[:, 2]) if tr.joint_limits else (Y[:, 0], Y[:, 1], Y[:, 2])
     with torch.enable_grad():
         Qv = Q.detach().requires_grad_(True)
         Qdv = Qd.detach().requires_grad_(True)
