@@ -11,7 +11,7 @@ Everything else comes from autograd: the generalized force applied by the coordi
 
     A = d/dt dL/dQdot - dL/dQ - g  =  (d^2L/dQdot^2) Qddot + (d^2L/dQdot dQ) Qdot - dL/dQ - g
 
-is formed with ``torch.func`` (a Jacobian-vector product of ``dL/dQdot`` along ``(Qdot, Qddot)``), and
+is formed with ``torch.func`` (reverse mode only; see :meth:`LagrangianModel.generalized_force`), and
 the power is ``P = Qdot . A`` (Eq. 26). The functions are batched by ``torch.func.vmap``, so they must
 be written without Python control flow on tensor values.
 """
@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 
 import torch
-from torch.func import grad, jvp
+from torch.func import grad
 
 __all__ = ["LagrangianModel", "FunctionModel"]
 
@@ -131,13 +131,23 @@ class LagrangianModel:
 
     # ---- derived by autograd ---------------------------------------------------------------
     def generalized_force(self, Q: torch.Tensor, Qdot: torch.Tensor, Qddot: torch.Tensor, p: Params) -> torch.Tensor:
-        """``A = d/dt dL/dQdot - dL/dQ - g`` (Eqs. 20, 30), shape ``(D,)``, by autograd."""
+        """``A = d/dt dL/dQdot - dL/dQ - g`` (Eqs. 20, 30), shape ``(D,)``, by autograd.
 
-        def momentum(q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
-            return grad(self.lagrangian, argnums=1)(q, qd, p)
+        The time derivative of the momentum is formed by reverse mode only:
+        ``d/dt dL/dQdot = (d^2L/dQdot dQ) Qdot + (d^2L/dQdot^2) Qddot`` is the ``Qdot``-gradient of the
+        directional derivative ``dL/dQ . v + dL/dQdot . Qddot`` with ``v = Qdot`` held fixed (the
+        second block is symmetric). Reverse-over-reverse nests more cheaply under the solver's
+        per-node Hessians than a forward-mode ``jvp`` (about 2x on the reference models).
+        """
+        lagrangian = self.lagrangian
 
-        _, dmomentum_dt = jvp(momentum, (Q, Qdot), (Qdot, Qddot))
-        force = dmomentum_dt - grad(self.lagrangian, argnums=0)(Q, Qdot, p)
+        def directional(q: torch.Tensor, qd: torch.Tensor):
+            dq, dqd = grad(lagrangian, argnums=(0, 1))(q, qd, p)
+            # Qdot and Qddot enter as constants at this level (closures), not through qd
+            return (dq * Qdot).sum() + (dqd * Qddot).sum(), dq
+
+        dmomentum_dt, dL_dQ = grad(directional, argnums=1, has_aux=True)(Q, Qdot)
+        force = dmomentum_dt - dL_dQ
         friction = self.nonconservative_force(Q, Qdot, p)
         if friction is not None:
             force = force - friction

@@ -7,6 +7,7 @@ A rule gives nodes ``s_j`` and weights ``w_j`` with ``sum w_j = 1``; an integral
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -35,8 +36,15 @@ class GaussLegendre(Quadrature):
             raise ValueError(f"GaussLegendre.nodes: expected an integer >= 1, got {self.nodes!r}")
 
     def nodes_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        x, w = np.polynomial.legendre.leggauss(int(self.nodes))
-        return (x + 1.0) / 2.0, w / 2.0
+        s, w = _gauss_legendre(int(self.nodes))
+        return s.copy(), w.copy()
+
+
+@lru_cache(maxsize=32)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights on ``[0, 1]``, computed once per ``n`` (``leggauss`` is O(n^3): 0.3 s at 816)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return (x + 1.0) / 2.0, w / 2.0
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.func import grad_and_value, jacfwd, jacrev, vmap
+from torch.func import grad_and_value, jacrev, vmap
 
 from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
@@ -304,7 +304,7 @@ class Transcription:
             g, v = grad_and_value(self._node_rate)(yy, p)
             return g, (g, v)
 
-        h, (g, v) = jacfwd(inner, has_aux=True)(y)
+        h, (g, v) = jacrev(inner, has_aux=True)(y)
         return v, g, h
 
     def _node_force_derivatives(self, y, p):
@@ -316,7 +316,7 @@ class Transcription:
             jac, a = jacrev(f, has_aux=True)(yy)
             return jac, (jac, a)
 
-        h, (j, a) = jacfwd(jac_and_value, has_aux=True)(y)
+        h, (j, a) = jacrev(jac_and_value, has_aux=True)(y)
         return a, j, h
 
     def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor]):
@@ -338,11 +338,21 @@ class Transcription:
             s, w = self.effort_nodes, self.effort_weights
             Y = self._states(x, data.base_effort, self.phi_effort, data.scales)
         else:
-            s_np, w_np = quadrature.nodes_and_weights()
-            s, w = self._tensor(s_np), self._tensor(w_np)
-            Y = self.states_at(data, x, s)
+            s, w, phi, psi = self._rule_matrices(quadrature)
+            base = torch.einsum("jrc,bcd->bjrd", psi, data.boundary)
+            Y = self._states(x, base, phi, data.scales)
         f = self._map_nodes(self._node_rate, Y, data.parameters)
         return data.duration * (f * w).sum(dim=1)
+
+    def _rule_matrices(self, quadrature: Quadrature):
+        """Nodes, weights and basis matrices of another rule, built once per rule."""
+        cache = self.__dict__.setdefault("_rule_cache", {})
+        if quadrature not in cache:
+            s_np, w_np = quadrature.nodes_and_weights()
+            s = self._tensor(s_np)
+            K = max(self.n_passive_modes, self.n_active_modes)
+            cache[quadrature] = (s, self._tensor(w_np), mode_matrices(s, K), boundary_matrices(s))
+        return cache[quadrature]
 
     def converged_effort(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
         """``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule."""
@@ -405,18 +415,27 @@ class Transcription:
         return Derivatives(effort, a.reshape(B, m), grad, Ja.reshape(B, m, n), H, ha)
 
     def _assemble(self, phi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
-        """``sum_j M_j^T h_j M_j`` as ``(B, n, n)`` from node Hessians ``h (B, N, 3, D, 3, D)``."""
-        B = h.shape[0]
-        n = self.n_variables
-        out = h.new_zeros(B, n, n)
-        N = phi.shape[0]
+        """``sum_j M_j^T h_j M_j`` as ``(B, n, n)`` from node Hessians ``h (B, N, 3, D, 3, D)``.
+
+        Per pair of coordinate groups: one batched product over nodes with the basis on the right
+        (a contraction of length 3), then a single large matrix product with the basis on the left
+        over all nodes and derivative orders at once (length ``3N``). Batch chunks bound the
+        intermediate to about 2^24 numbers.
+        """
+        B, N = h.shape[:2]
+        out = h.new_zeros(B, self.n_variables, self.n_variables)
         for gi, (a0, a1, Ka, sa) in enumerate(self._groups):
+            left = phi[:, :, :Ka].reshape(N * 3, Ka).T  # (Ka, 3N)
             for b0, b1, Kb, sb in self._groups[gi:]:
-                hb = h[:, :, :, a0:a1, :, b0:b1]
-                step = max(1, (1 << 23) // max(1, N * 3 * (a1 - a0) * (b1 - b0) * Kb))
-                for i in range(0, B, step):  # chunks bound memory; each chunk is one batched product
-                    V = torch.einsum("bjrdse,jsl->bjrdel", hb[i : i + step], phi[:, :, :Kb])
-                    blk = torch.einsum("jrk,bjrdel->bdkel", phi[:, :, :Ka], V).reshape(V.shape[0], (a1 - a0) * Ka, -1)
+                da, db = a1 - a0, b1 - b0
+                right = phi[:, :, :Kb].contiguous()  # (N, 3, Kb)
+                step = max(1, (1 << 24) // max(1, N * 3 * da * db * Kb))
+                for i in range(0, B, step):
+                    hb = h[i : i + step, :, :, a0:a1, :, b0:b1]  # (b, j, r, d, s, e)
+                    c = hb.shape[0]
+                    V = torch.bmm(hb.permute(1, 2, 0, 3, 5, 4).reshape(N, 3 * c * da * db, 3), right)
+                    blk = (left @ V.reshape(N * 3, c * da * db * Kb)).reshape(Ka, c, da, db, Kb)
+                    blk = blk.permute(1, 2, 0, 3, 4).reshape(c, da * Ka, db * Kb)
                     out[i : i + step, sa, sb] = blk
                     if sa != sb:
                         out[i : i + step, sb, sa] = blk.mT
@@ -433,6 +452,8 @@ class Transcription:
             nu = torch.einsum("ci,bcp->bip", self.constraint_matrix, nu)
             hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
             return self._assemble(self.phi_effort, H + hc)
+        if not bool(d.force_node_hessian.any()):  # A_p linear in the node states (toy 2): no curvature term
+            return self._assemble(self.phi_effort, H)
         hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
         phi = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
         return self._assemble(phi, torch.cat([H, hc], dim=1))
