@@ -42,7 +42,6 @@ the integrated trajectory, Jacobian by central differences integrated as one bat
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -51,6 +50,7 @@ import torch
 from torch.func import grad, jvp, vmap
 from torchdiffeq import odeint
 
+from torch_effort._linalg import lapack_threads
 from torch_effort.transcription import Transcription
 
 __all__ = [
@@ -65,20 +65,6 @@ __all__ = [
     "fit_initial_data",
     "levenberg_marquardt",
 ]
-
-
-@contextlib.contextmanager
-def _one_thread():
-    """One intra-op thread while integrating: the ODE tensors are tiny (see torch_effort.verification)."""
-    before = torch.get_num_threads()
-    if before == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def _max_norm(e: torch.Tensor) -> torch.Tensor:
@@ -104,7 +90,7 @@ def integrate(
     Returns:
         ``(N, B, n)`` states.
     """
-    with torch.no_grad(), _one_thread():
+    with torch.no_grad(), lapack_threads():  # one intra-op thread: the ODE tensors are tiny
         return odeint(rhs, z0, times, rtol=rtol, atol=atol, method=method, options={"norm": _max_norm})
 
 

@@ -24,7 +24,6 @@ all independent of the numbers the solver reports about itself:
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -34,6 +33,7 @@ import torch
 from torch.func import vmap
 from torchdiffeq import odeint
 
+from torch_effort._linalg import lapack_threads
 from torch_effort.basis import boundary_matrices, mode_matrices
 from torch_effort.result import Solution, Status
 from torch_effort.transcription import ProblemData, Transcription
@@ -95,22 +95,6 @@ class Resimulation:
     def end_state_error(self) -> torch.Tensor:
         """``(B,)`` ``max(end_position_error, end_velocity_error)``."""
         return torch.maximum(self.end_position_error, self.end_velocity_error)
-
-
-@contextlib.contextmanager
-def _one_thread():
-    """One intra-op thread inside ODE right-hand sides: their tensors are tiny, and on a busy machine the
-    thread pool's hand-offs cost milliseconds per elementwise op (measured: torch.cos on 100 doubles,
-    4.5 ms with 2 threads on a loaded 2-core machine, 1 us with one)."""
-    before = torch.get_num_threads()
-    if before == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 # ---- trajectory from the basis at per-element times ------------------------------------------
@@ -315,7 +299,10 @@ def resimulate_passive(
     reference = states_at_times(tr, data, x, s_grid)  # (E, n_out, 3, D)
     y0 = torch.cat([reference[:, 0, 0, :Dp], reference[:, 0, 1, :Dp]], dim=1)
     rhs = _PassiveDynamics(tr, data, x, s_start, s_len)
-    with torch.no_grad(), _one_thread():
+    # one intra-op thread: the right-hand-side tensors are tiny, and on a busy machine the thread pool
+    # hand-offs cost milliseconds per elementwise op (measured: torch.cos on 100 doubles, 4.5 ms with 2
+    # threads on a loaded 2-core machine, 1 us with one); lapack_threads() pins one thread and restores
+    with torch.no_grad(), lapack_threads():
         path = odeint(
             rhs, y0, u, rtol=rtol, atol=atol, method=method, options={"norm": lambda e: e.abs().max()}
         )  # (n_out, E, 2 Dp)
