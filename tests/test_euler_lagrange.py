@@ -19,10 +19,8 @@ from torch_effort.euler_lagrange import (
 
 ONE = torch.ones(1, dtype=torch.float64)
 # (q, q_dot, alpha, alpha_dot) at t0: the paper's boundary conditions
-TOY2_START_STATE = [problems.TOY2_START[0], problems.TOY2_START_VELOCITY[0]] + [
-    problems.TOY2_START[1],
-    problems.TOY2_START_VELOCITY[1],
-]
+(_Q0, _A0), (_QD0, _AD0) = problems.TOY2_START, problems.TOY2_START_VELOCITY
+TOY2_START_STATE = [_Q0, _QD0, _A0, _AD0]
 
 
 @pytest.fixture(scope="module")
@@ -189,3 +187,65 @@ def test_general_system_is_singular_for_two_active_coordinates():
     assert monkey.regularity(zm).min().item() > 1e-6
     zm[:, 3] = 0.0
     assert monkey.regularity(zm).max().item() < 1e-12
+
+
+@pytest.mark.slow
+def test_general_system_fits_a_monkey_solution_in_a_window():
+    """Item 5 on the monkey: a one-unit arc of a least-effort swing (boundary states taken from a
+    rest-to-rest swing at t = 0.5 and 1.5, so alpha_dot stays in [0.69, 1.5]) solved with N_a = 10; the
+    general system's free initial data (alpha_ddot, alpha''', Lambda, Lambda_dot) at t = 0.25 are fitted
+    over [0.25, 0.75], starting from the basis and the solver's multipliers.
+
+    Measured (this code and 07be1af alike; the figures in 07be1af's message, 1.6e-3, 6.6e-6, Lambda 20.3
+    against 21.5, came from an earlier script and are not reproduced): the first estimate tracks to
+    8.6e-4, the fit (5 Levenberg-Marquardt iterations, ~13 s) to 3.7e-6; fitted Lambda 17.39 against
+    17.68 from the multipliers (1.7%); Lambda_dot is weakly determined by one window (-94 fitted, -116
+    estimated), so it is not asserted; min regularity along the fit 0.117."""
+    model = te.models.LazyMonkey()
+    pb = te.ProblemBatch(
+        model, [-0.15372, 0.49728], [-0.41161, 1.49775], [-0.39116, 1.29381], [-0.12215, 0.69379], t1=1.0
+    )
+    tr = te.Transcription(model, 10, 50)
+    sol = te.solve(tr, pb)
+    ta, width, h = 0.25, 0.5, 1e-3
+    state = sol.evaluate(torch.tensor([ta - h, ta, ta + h], dtype=torch.float64))
+    Q, Qd = state["position"][:, 1], state["velocity"][:, 1]
+    acceleration = state["acceleration"][0]
+    jerk = (acceleration[2] - acceleration[0]) / (2 * h)  # interior: the basis is smooth here
+    # Lambda(t_i) ~ nu_i / dt at the collocation nodes; a quadratic through the nearby nodes
+    Np = tr.n_passive_modes
+    nodes = torch.linspace(0.0, 1.0, Np + 2, dtype=torch.float64)
+    near = (nodes - ta).abs() < 0.15
+    lam_nodes = sol.multipliers[0] / (1.0 / (Np + 1))
+    X = torch.stack([torch.ones_like(nodes[near]), nodes[near] - ta, (nodes[near] - ta) ** 2], dim=1)
+    coefficients = torch.linalg.lstsq(X, lam_nodes[near][:, None]).solution[:, 0]
+    guess = torch.stack([acceleration[1, 1], jerk[1], coefficients[0], coefficients[1]])[None]
+
+    system = LeastEffortSystem(tr, {})
+
+    def build(theta, index):
+        R = theta.shape[0]
+        return system.initial_state(
+            Q.expand(R, -1), Qd.expand(R, -1), theta[:, 0:1], theta[:, 1:2], theta[:, 2:3], theta[:, 3:4]
+        )
+
+    times = ta + torch.linspace(0.0, width, 11, dtype=torch.float64)
+    target = sol.evaluate(times)["position"][0][:, None, :]
+    first = integrate(system, build(guess, None), times, rtol=1e-8, atol=1e-10)
+    first_error = (first[..., :2] - target).abs().max().item()
+    fit = fit_initial_data(
+        lambda index: system,
+        build,
+        lambda z: z[..., :2],
+        times,
+        target,
+        guess,
+        rtol=1e-8,
+        atol=1e-10,
+        max_iterations=5,
+    )
+    error = float(fit.max_error[0])
+    assert error < 3e-5
+    assert first_error > 30 * error
+    assert float(fit.parameters[0, 2]) == pytest.approx(float(guess[0, 2]), rel=0.05)
+    assert system.regularity(fit.trajectory[:, 0]).min().item() > 1e-4

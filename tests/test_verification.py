@@ -191,6 +191,27 @@ def test_dense_grid_contains_the_nodes(toy2_solution):
     assert float(dense_residual(toy2_solution, points_per_interval=1)[0]) < 1e-9
 
 
+# ---- the lazy monkey -----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def monkey_swing():
+    """A small rest-to-rest swing, q: 0 -> 0.1, alpha: 0 -> 0.2 in 5 time units (N_a = 8, N_p = 40)."""
+    model = te.models.LazyMonkey()
+    pb = te.ProblemBatch(model, [0.0, 0.0], [0.1, 0.2], t0=0.0, t1=5.0)
+    return te.solve(te.Transcription(model, 8, 40), pb)
+
+
+def test_monkey_swing_resimulates_to_the_integrator_tolerance(monkey_swing):
+    """At rest at both ends the basis' boundary jerk is the physical one (both vanish), so there is no
+    boundary layer: measured dense |A_p| 7.1e-8, re-simulation 4.8e-11 (whole; velocity 4.8e-10, end
+    state 1.7e-11) and 7.1e-11 (windows of 2), against 6e-5 on toy 2 whose boundary velocities move."""
+    report = verify(monkey_swing, window=2.0)
+    assert report.all_passed
+    assert float(report.dense_residual[0]) < 1e-6
+    assert float(report.deviation[0]) < 1e-8 and float(report.windowed_deviation[0]) < 1e-8
+    assert float(report.velocity_deviation[0]) < 1e-8 and float(report.windowed_end_state_error[0]) < 1e-8
+    assert int(resimulate_passive(monkey_swing, window=2.0).windows[0]) == 3  # 2 + 2 + 1
+
+
 # ---- the monkey hand-stand -----------------------------------------------------------------------
 def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
     """The hand-stand ends in an unstable equilibrium: re-simulated over 60 time units the passive angle
