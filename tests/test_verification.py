@@ -141,6 +141,9 @@ def test_perturbed_coefficients_fail(toy2_solution, toy2_report):
     assert float(report.dense_residual[0]) > 1.0
     assert float(report.node_violation[0]) > 1.0
     assert float(report.deviation[0]) > 10 * float(toy2_report.deviation[0])
+    why = report.failures()[0]
+    assert any(w.startswith("dense |A_p|") for w in why) and any(w.startswith("window deviation") for w in why)
+    assert "dense |A_p|" in report.format_table().splitlines()[2]
 
 
 def test_nonfinite_element_fails_alone(family_solution, family_report):
@@ -150,6 +153,7 @@ def test_nonfinite_element_fails_alone(family_solution, family_report):
     assert report.passed.tolist() == [True, False]
     assert math.isnan(float(report.deviation[1])) and math.isnan(float(report.windowed_deviation[1]))
     assert math.isnan(float(report.dense_residual[1]))
+    assert report.failures() == [[], ["not finite"]]
     assert abs(float(report.deviation[0]) - float(family_report.deviation[0])) < 1e-8
 
 
@@ -161,6 +165,7 @@ def test_report_prints_and_serialises(toy2_report):
     assert set(d["elements"][0]) >= {"passed", "status", "dense_residual", "windowed_deviation", "end_position_error"}
     table = toy2_report.format_table()
     assert "passed 1/1" in table and "CONVERGED" in table and "6.15e-05" in table
+    assert d["elements"][0]["failed"] == [] and toy2_report.failures() == [[]]
 
 
 def test_nan_fields_serialise_as_null(family_solution):
@@ -215,12 +220,41 @@ def test_monkey_swing_resimulates_to_the_integrator_tolerance(monkey_swing):
 # ---- the monkey hand-stand -----------------------------------------------------------------------
 def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
     """The hand-stand ends in an unstable equilibrium: re-simulated over 60 time units the passive angle
-    ends far from pi (measured 4.7 rad on the solver's 6.856 optimum), restarted every 5 it stays
-    within 2.2e-4 (issue 3 quotes 3.5e-5 for IPOPT's 6.82 optimum)."""
+    ends far from pi (measured 4.73 rad on the solver's 6.856 optimum), restarted every 5 it stays
+    within 2.24e-4 (IPOPT's 6.8195 optimum on the same transcription: 5.4 rad and 1.22e-4)."""
     r = monkey_report
     assert float(r.deviation[0]) > 1.0
     assert 1e-5 < float(r.windowed_deviation[0]) < 1e-3
     assert float(r.deviation[0]) > 1e3 * float(r.windowed_deviation[0])
+
+
+def test_monkey_handstand_fails_for_want_of_passive_modes(monkey_solution, monkey_report):
+    """N_p = 120 under-resolves the passive angle, and verify says so.
+
+    The solver's optimum (effort 6.856069) is exact at the 122 nodes (|C| 6e-13) but not between them:
+    dense |A_p| 4.1e-3, largest at interval midpoints around t = 14.6, where the swing is fastest; the
+    re-simulation restarted every 5 drifts by 2.24e-4 in [15, 20] (the other windows 1.9e-6 .. 6.6e-5),
+    above the 1e-4 tolerance. The same optimum with more passive modes (warm start; measured effort
+    6.856064 at N_p = 130, 140, 160, 200, 240) converges spectrally: dense |A_p| 1.4e-3, 6.6e-4, 1.5e-4,
+    1.0e-5, 6.0e-7 and windowed deviation 1.0e-4, 2.9e-5, 1.1e-5, 7.6e-7, 1.7e-8."""
+    r = monkey_report
+    assert not r.all_passed
+    why = r.failures()[0]
+    assert any(w.startswith("window deviation") for w in why) and not any(w.startswith("dense") for w in why)
+    assert float(r.node_violation[0]) < 1e-9
+    assert 1e-3 < float(r.dense_residual[0]) < Tolerances().dense_residual
+    assert 1e-4 < float(r.windowed_deviation[0]) < 5e-4
+    # the same optimum with N_p = 160: extend the passive series by zeros and re-solve
+    tr = te.Transcription(te.models.LazyMonkey(), 12, 160, power="paper")
+    passive, active = monkey_solution.transcription.split(monkey_solution.coefficients)
+    initial = torch.cat([torch.nn.functional.pad(passive, (0, 40)).flatten(1), active.flatten(1)], dim=1)
+    finer = te.solve(tr, monkey_solution.problems, initial=initial)
+    assert float(finer.effort[0]) == pytest.approx(float(monkey_solution.effort[0]), rel=1e-5)
+    dense = float(dense_residual(finer)[0])
+    windowed = resimulate_passive(finer, window=5.0)
+    assert dense < 0.1 * float(r.dense_residual[0])  # measured 1.5e-4
+    assert float(windowed.deviation[0]) < 0.2 * Tolerances().deviation  # measured 1.1e-5
+    assert float(windowed.end_state_error[0]) < 0.2 * Tolerances().end_state
 
 
 def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson_report):
@@ -234,8 +268,8 @@ def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson
 
 
 def test_shorter_windows_track_closer(monkey_solution, monkey_report):
-    """Restarting every time unit tracks closer than every five (on an earlier Simpson(24) optimum:
-    1.06e-3 with windows of 5, 6.4e-4 with windows of 1)."""
+    """Restarting every time unit tracks closer than every five (measured on the 6.856 optimum: 8.2e-5
+    with windows of 1, 2.24e-4 with windows of 5)."""
     one = resimulate_passive(monkey_solution, window=1.0)
     assert int(one.windows[0]) == 60
     assert float(one.deviation[0]) < 0.9 * float(monkey_report.windowed_deviation[0])

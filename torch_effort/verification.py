@@ -374,8 +374,9 @@ class VerificationReport:
         end_position_error, end_velocity_error: whole-horizon re-simulation at ``t1``.
         windowed_deviation: ``max |dq|`` with a restart every ``window`` time units.
         windowed_end_state_error: largest position or velocity error at the end of any window.
-        passed: ``windowed_deviation <= deviation``, ``windowed_end_state_error <= end_state`` and
-            ``dense_residual <= dense_residual`` tolerances, all finite.
+        passed: ``windowed_deviation <= tolerances.deviation``, ``windowed_end_state_error <=
+            tolerances.end_state`` and ``dense_residual <= tolerances.dense_residual``, all finite
+            (:meth:`failures` says which check an element fails).
         status: the solver's status codes, for the table.
         window, points_per_interval, tolerances, rtol, atol: how the report was made.
         wall_time: seconds spent verifying the batch.
@@ -406,14 +407,39 @@ class VerificationReport:
     def all_passed(self) -> bool:
         return bool(self.passed.all())
 
-    def rows(self) -> list[dict[str, Any]]:
-        """One dict per element (plain Python floats; NaN where not computable)."""
+    def failures(self) -> list[list[str]]:
+        """Per element, the checks it fails, each as ``"<check> <value> > <tolerance>"`` (empty: passed).
+
+        Checks: ``window deviation``, ``window end state``, ``dense |A_p|`` (with the at-node ``|C|``
+        next to it, which tells a solution exact at the nodes but not between them from one that is
+        infeasible) and ``not finite`` (NaN or infinite figures, e.g. non-finite coefficients).
+        """
+        tol = self.tolerances
         out = []
         for i in range(self.batch_size):
+            dev, end = float(self.windowed_deviation[i]), float(self.windowed_end_state_error[i])
+            dense, nodes = float(self.dense_residual[i]), float(self.node_violation[i])
+            why = []
+            if not all(math.isfinite(v) for v in (dev, end, dense, nodes)):
+                why.append("not finite")
+            if dev > tol.deviation:
+                why.append(f"window deviation {dev:.2e} > {tol.deviation:.0e}")
+            if end > tol.end_state:
+                why.append(f"window end state {end:.2e} > {tol.end_state:.0e}")
+            if dense > tol.dense_residual:
+                why.append(f"dense |A_p| {dense:.2e} > {tol.dense_residual:.0e} (|C| at the nodes {nodes:.1e})")
+            out.append(why)
+        return out
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One dict per element (plain Python floats; NaN where not computable; ``failed``: :meth:`failures`)."""
+        out = []
+        for i, why in enumerate(self.failures()):
             row: dict[str, Any] = {"element": i, "passed": bool(self.passed[i])}
             row["status"] = Status(int(self.status[i])).name
             for name in _FIELDS:
                 row[name] = float(getattr(self, name)[i])
+            row["failed"] = why
             out.append(row)
         return out
 
@@ -437,21 +463,22 @@ class VerificationReport:
         }
 
     def format_table(self, limit: int | None = 50) -> str:
-        """Plain-text table: one row per element (first ``limit``) and a verdict line."""
+        """Plain-text table: one row per element (first ``limit``), the failed checks, a verdict line."""
         tol = self.tolerances
         head = (
             f"{'#':>5} {'pass':<5} {'status':<14} {'|C| nodes':>10} {'|A_p| dense':>11} {'dev whole':>10} "
-            f"{'end whole':>10} {'dev window':>10} {'end window':>10}"
+            f"{'end whole':>10} {'dev window':>10} {'end window':>10}  failed"
         )
         lines = [head, "-" * len(head)]
         rows = self.rows()
         for r in rows[:limit] if limit else rows:
             end_whole = max(r["end_position_error"], r["end_velocity_error"])
-            lines.append(
+            line = (
                 f"{r['element']:>5} {('yes' if r['passed'] else 'NO'):<5} {r['status']:<14} "
                 f"{r['node_violation']:>10.2e} {r['dense_residual']:>11.2e} {r['deviation']:>10.2e} {end_whole:>10.2e} "
-                f"{r['windowed_deviation']:>10.2e} {r['windowed_end_state_error']:>10.2e}"
+                f"{r['windowed_deviation']:>10.2e} {r['windowed_end_state_error']:>10.2e}  "
             )
+            lines.append((line + "; ".join(r["failed"])).rstrip())
         if limit and len(rows) > limit:
             lines.append(f"... {len(rows) - limit} more rows")
         window = "whole horizon" if self.window is None else f"{self.window:g} time units"
