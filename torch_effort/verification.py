@@ -56,7 +56,11 @@ class Tolerances:
     """Default pass tolerances of :func:`verify` (absolute, in the model's units).
 
     Args:
-        deviation: largest ``|q_resimulated - q_solution|`` within any window (issue 3: 1e-4).
+        deviation: largest ``|q_resimulated - q_solution|`` within any window (issue 3: 1e-4). The
+            monkey hand-stand at ``N_a = 12`` with the default ``N_p = 120`` fails it (measured 2.24e-4
+            in windows of 5, |C| at the nodes 6e-13): the passive series under-resolves the fast
+            part of the swing between the nodes; the same optimum passes from ``N_p = 130`` on
+            (140: 2.9e-5, 160: 1.1e-5, 240: 1.7e-8; docs/verification.md).
         end_state: largest error of the re-simulated passive position or velocity at the end of any
             window (1e-4).
         dense_residual: largest ``|A_p|`` on the dense grid (1e-2). Measured on toy 2 with the paper's
