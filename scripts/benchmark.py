@@ -151,6 +151,7 @@ class Timers:
     }
     SOLVER = {
         "shifted_cholesky_solve": "linear solve (shifted Cholesky)",
+        "_NullSpace": "null-space QR of J^T and reduced Hessian (FilterSQP)",
         "least_squares_multipliers": "linear solve (least-squares multipliers)",
         "reduced_hessian_min_eigenvalue": "final reduced-Hessian eigenvalues",
     }
@@ -265,11 +266,15 @@ def machine_info(threads: int) -> dict:
 
 
 # ---- runs ----------------------------------------------------------------------------------------
-def make_solver(tr, max_iterations: int | None):
-    """The default solver for the transcription's dtype, optionally with fewer iterations."""
-    if max_iterations is None:
-        return None
-    return te.AugmentedLagrangian.for_dtype(tr.dtype, max_iterations=max_iterations)
+def make_solver(tr, max_iterations: int | None, inner: str | None = None):
+    """The default solver for the transcription's dtype, optionally with fewer iterations or
+    another inner solver (a key of ``torch_effort.solver.INNER_SOLVERS``)."""
+    overrides = {}
+    if max_iterations is not None:
+        overrides["max_iterations"] = max_iterations
+    if inner is not None:
+        overrides["inner"] = solver_module.INNER_SOLVERS[inner]()
+    return te.AugmentedLagrangian.for_dtype(tr.dtype, **overrides) if overrides else None
 
 
 def run_ours(tr, problems: te.ProblemBatch, batch: int, singles: int, timers: Timers, solver=None) -> dict:
@@ -513,6 +518,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         default=None,
         help="our solver's iteration limit (default: the solver's own; quick 20, so failures end soon)",
     )
+    p.add_argument(
+        "--inner",
+        choices=sorted(solver_module.INNER_SOLVERS),
+        default=None,
+        help="our inner solver (default: the library's, filter-sqp)",
+    )
     p.add_argument("--output", default=None, help="JSON path (default results/benchmark-<time>.json)")
     args = p.parse_args(argv)
     q = args.quick
@@ -585,8 +596,11 @@ def run_case(name: str, args, log) -> dict:
     }
     log(f"\n== {name}: {description}; N_a={Na}, N_p={Np}, n={tr.n_variables}, m={tr.n_constraints}, {tr.quadrature}")
 
-    solver = make_solver(tr, args.max_iterations)
+    solver = make_solver(tr, args.max_iterations, args.inner)
     case["our_max_iterations"] = args.max_iterations or "solver default"
+    case["our_inner_solver"] = type((solver or te.AugmentedLagrangian()).inner).__name__ + (
+        f" ({args.inner})" if args.inner else " (default)"
+    )
     # our solver at each batch size (smallest first; a size whose time projected from the previous batched
     # size exceeds the budget is skipped)
     per_problem = None
@@ -769,6 +783,7 @@ def main(argv=None) -> dict:
             "seed": args.seed,
             "power": args.power,
             "quadrature": args.quadrature,
+            "our_inner_solver": args.inner or "default (filter-sqp)",
             "time_budget_s": args.time_budget,
             "same_minimum_rtol": SAME_MINIMUM_RTOL,
             "initial_coefficients": "zero for every method",

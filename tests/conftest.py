@@ -18,13 +18,22 @@ def _float64_default():
 @pytest.fixture(scope="session")
 def monkey_handstand_solutions():
     """The hand-stand (N_a = 12, N_p = 120, Eq. 69 power) solved from zero once per test session,
-    with the paper's Simpson(24) rule and with the default converged Gauss-Legendre rule."""
+    with the paper's Simpson(24) rule and with the default converged Gauss-Legendre rule.
+
+    The problem has many local minima, and which one a solver reaches from zero depends on its path.
+    These two are solved with the augmented-Lagrangian inner solver ``PrimalDualNewton``, which
+    reaches the optima the verification figures (docs/verification.md) were measured on: 6.856069
+    (Gauss-Legendre) and 1.5247 (Simpson-24). The default ``FilterSQP`` reaches a lower minimum
+    (``"default"``, measured 5.195169 in 168 iterations)."""
     import problems
 
     import torch_effort as te
 
+    pinned = te.AugmentedLagrangian(inner=te.PrimalDualNewton())
     out = {}
     for name, quadrature in (("simpson24", te.Simpson(24)), ("gauss", None)):
         tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper", quadrature=quadrature)
-        out[name] = te.solve(tr, problems.monkey_handstand(), throw=False)
+        out[name] = te.solve(tr, problems.monkey_handstand(), throw=False, solver=pinned)
+    tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
+    out["default"] = te.solve(tr, problems.monkey_handstand(), throw=False)
     return out

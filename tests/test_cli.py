@@ -83,7 +83,8 @@ def test_batch_with_a_poisoned_element(tmp_path):
 
 
 def test_throw_after_saving(tmp_path):
-    cfg = compose_config(["solver.max_iterations=1", "transcription.n_active_modes=2", "throw=true"])
+    # N_a = 4: two degrees of freedom (n - m = 2), so one SQP step cannot solve it (at N_a = 2, n = m)
+    cfg = compose_config(["solver.max_iterations=1", "transcription.n_active_modes=4", "throw=true"])
     with pytest.raises(te.SolveError, match="MAX_ITERATIONS"):
         run(cfg, tmp_path)
     assert load_results(tmp_path)["problems"][0]["status"] == "MAX_ITERATIONS"

@@ -61,6 +61,21 @@ def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
     torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
 
 
+def test_default_solver_finds_a_lower_handstand(monkey_solutions):
+    """The default filter SQP reaches a lower local minimum than the augmented-Lagrangian path (6.856)
+    and IPOPT from zero (6.8195): measured 5.195169, a minimum (positive reduced Hessian), and one the
+    120-mode passive series resolves between the nodes (dense residual 2.4e-5, passes verify)."""
+    sol = monkey_solutions["default"]
+    assert sol.status.tolist() == [te.Status.CONVERGED]
+    assert float(sol.constraint_violation[0]) <= 1e-10
+    assert float(sol.effort[0]) < float(monkey_solutions["gauss"].effort[0]) - 1.0
+    assert float(sol.reduced_hessian_min_eigenvalue[0]) > 0
+    report = te.verify(sol)
+    assert report.all_passed
+    out = sol.evaluate(torch.tensor([60.0], dtype=torch.float64))
+    torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
+
+
 def test_handstand_too_short_has_no_solution():
     """|dq| <= T^2/4 bounds the swing: no hand-stand exists for T < 2 sqrt(pi) ~ 3.54."""
     tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")

@@ -24,7 +24,14 @@ from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, Status
-from torch_effort.solver import AugmentedLagrangian, BacktrackingLineSearch, Newton, PrimalDualNewton, solve
+from torch_effort.solver import (
+    AugmentedLagrangian,
+    BacktrackingLineSearch,
+    FilterSQP,
+    Newton,
+    PrimalDualNewton,
+    solve,
+)
 from torch_effort.transcription import Transcription
 from torch_effort.verification import Tolerances, VerificationReport, verify
 
@@ -56,6 +63,7 @@ __all__ = [
     "AugmentedLagrangian",
     "Newton",
     "PrimalDualNewton",
+    "FilterSQP",
     "BacktrackingLineSearch",
     "solve",
     "Solution",

@@ -40,7 +40,8 @@ def shifted_cholesky_solve(
     first: float = 1e-8,
     growth: float = 10.0,
     max_tries: int = 40,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    return_factor: bool = False,
+):
     """Solve ``(H + delta * scale * I) dx = rhs`` with the smallest tried ``delta`` making it positive definite.
 
     Inertia correction in the style of IPOPT: start from ``delta = 0`` when the previous solve needed
@@ -55,7 +56,9 @@ def shifted_cholesky_solve(
 
     Returns:
         ``(dx (B, n), delta (B,), ok (B,) bool)``; where no shift up to ``first * growth**max_tries``
-        works, ``ok`` is False and ``dx = rhs / scale`` (a scaled gradient step).
+        works, ``ok`` is False and ``dx = rhs / scale`` (a scaled gradient step). With
+        ``return_factor``, also the Cholesky factors ``(B, n, n)`` of the shifted matrices (identity
+        where ``ok`` is False), for further solves with the same matrix.
     """
     B, n = rhs.shape
     eye = torch.eye(n, dtype=H.dtype, device=H.device)
@@ -64,6 +67,7 @@ def shifted_cholesky_solve(
     dx = rhs / scale[:, None]
     ok = torch.zeros(B, dtype=torch.bool, device=H.device)
     todo = torch.arange(B, device=H.device)
+    factor = eye.expand(B, n, n).clone() if return_factor else None
     with lapack_threads():
         for _ in range(max_tries + 1):
             M = H[todo] + (delta[todo] * scale[todo])[:, None, None] * eye
@@ -73,11 +77,15 @@ def shifted_cholesky_solve(
                 gi = todo[good]
                 dx[gi] = torch.cholesky_solve(rhs[gi, :, None], L[good])[..., 0]
                 ok[gi] = True
+                if return_factor:
+                    factor[gi] = L[good]
             todo = todo[~good]
             if todo.numel() == 0:
                 break
             delta[todo] = torch.where(delta[todo] > 0, delta[todo] * growth, torch.full_like(delta[todo], first))
     delta = torch.where(ok, delta, torch.full_like(delta, float("nan")))
+    if return_factor:
+        return dx, delta, ok, factor
     return dx, delta, ok
 
 

@@ -215,7 +215,8 @@ class SolverConfig:
     """:class:`torch_effort.AugmentedLagrangian` options plus the dtype and device of the run.
 
     A null option keeps :meth:`~torch_effort.AugmentedLagrangian.for_dtype`'s default for ``dtype``;
-    ``options`` passes further solver fields by name (an unknown name is an error when built).
+    ``options`` passes further solver fields by name (an unknown name is an error when built);
+    ``inner`` picks the inner solver by name (see :data:`INNER_SOLVERS`; null: the library default).
     """
 
     _target_: str = "torch_effort.config.build_solver"
@@ -224,6 +225,7 @@ class SolverConfig:
     constraint_tolerance: float | None = None
     stationarity_tolerance: float | None = None
     max_iterations: int | None = None
+    inner: str | None = None
     options: Any = None
 
 
@@ -550,6 +552,9 @@ def torch_dtype(dtype: str | DType) -> torch.dtype:
     return {"float64": torch.float64, "float32": torch.float32}[choice_name(dtype)]
 
 
+INNER_SOLVERS = te.solver.INNER_SOLVERS
+
+
 def build_solver(
     dtype: str | DType = "float64",
     device: str | None = None,
@@ -557,6 +562,7 @@ def build_solver(
     stationarity_tolerance: float | None = None,
     max_iterations: int | None = None,
     options: Mapping[str, Any] | None = None,
+    inner: str | None = None,
 ) -> te.AugmentedLagrangian:
     """:meth:`AugmentedLagrangian.for_dtype` with the given options (``None`` keeps the dtype's default).
 
@@ -567,11 +573,16 @@ def build_solver(
         constraint_tolerance, stationarity_tolerance, max_iterations: see
             :class:`~torch_effort.AugmentedLagrangian`.
         options: further ``AugmentedLagrangian`` fields by name.
+        inner: a key of :data:`INNER_SOLVERS`, or ``None`` for the library default.
 
     Raises:
-        ValueError: an unknown option name.
+        ValueError: an unknown option or inner-solver name.
     """
     overrides = dict(options or {})
+    if inner is not None:
+        if inner not in INNER_SOLVERS:
+            raise ValueError(f"solver.inner: expected one of {sorted(INNER_SOLVERS)}, got {inner!r}")
+        overrides["inner"] = INNER_SOLVERS[inner]()
     for name, value in (
         ("constraint_tolerance", constraint_tolerance),
         ("stationarity_tolerance", stationarity_tolerance),
@@ -580,7 +591,7 @@ def build_solver(
         if value is not None:
             overrides[name] = value
     known = {f.name for f in fields(te.AugmentedLagrangian)} - {"inner"}
-    unknown = sorted(set(overrides) - known)
+    unknown = sorted(set(overrides) - known - ({"inner"} if inner is not None else set()))
     if unknown:
         raise ValueError(
             f"solver.options: unknown AugmentedLagrangian options {unknown}; expected names from {sorted(known)}"

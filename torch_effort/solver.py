@@ -1,24 +1,25 @@
-"""Batched augmented-Lagrangian solver with second-order (Newton) steps.
+"""Batched second-order solvers for the transcribed least-effort problem.
 
-Each element minimises the effort ``F(x)`` subject to ``C(x) = 0``. Both inner solvers below take
-Newton steps built from the exact Hessian of the Lagrangian and the augmented-Lagrangian system::
+Each element minimises the effort ``F(x)`` subject to ``C(x) = 0`` with Newton steps built from the
+exact Hessian ``W`` of the Lagrangian ``F + lambda . C``, made positive definite where needed by an
+IPOPT-style shift ``delta`` (Cholesky retries, :func:`~torch_effort._linalg.shifted_cholesky_solve`).
+Three inner solvers share the loop of :class:`AugmentedLagrangian`:
 
-    (H_L + mu J^T J + delta I) dx = -(grad F + J^T (lambda + mu C))
-
-made positive definite by an IPOPT-style shift ``delta`` (Cholesky retries,
-:func:`~torch_effort._linalg.shifted_cholesky_solve`), and globalise with a backtracking Armijo line
-search on the augmented Lagrangian ``L_A = F + lambda . C + (rho / 2) |C|^2``.
-
-* :class:`PrimalDualNewton` (default): the step above is the regularised KKT (stabilised SQP) step;
-  the multipliers move with it, ``dlambda = mu (C + J dx)``, and the line search runs on ``L_A`` in
-  ``(x, lambda)`` jointly, with the penalty ``rho`` raised as needed for descent (as in SNOPT's merit
-  function). Fast local convergence, robust from the zero guess on the lazy monkey.
+* :class:`FilterSQP` (default): exact SQP steps by the null-space method (QR of ``J^T``; the reduced
+  Hessian is ``(n - m) x (n - m)``, small here) and a filter line search with second-order
+  corrections and a feasibility-restoration step (Waechter and Biegler 2006). Fewest iterations
+  and the most robust from the zero guess on the lazy-monkey family (measured in
+  ``scripts/benchmark.py``).
+* :class:`PrimalDualNewton`: the regularised KKT (stabilised SQP) step
+  ``(W + mu J^T J + delta I) dx = -(grad F + J^T (lambda + mu C))``, ``dlambda = mu (C + J dx)``,
+  with a backtracking Armijo search on the augmented Lagrangian
+  ``L_A = F + lambda . C + (rho / 2) |C|^2`` in ``(x, lambda)`` and the penalty raised as SNOPT does.
 * :class:`Newton`: the classical method of multipliers: Newton minimisation of ``L_A`` at fixed
   ``lambda``, then ``lambda <- lambda + mu C`` (LANCELOT-style outer updates).
 
-Everything is per element: penalties, multipliers, shifts, step lengths and statuses are ``(B,)``
-tensors. Every iteration works on the still-running elements only (gathered by index and scattered
-back), so a converged or failed element is frozen and cannot affect the others.
+Everything is per element: multipliers, filters, penalties, shifts, step lengths and statuses are
+``(B, ...)`` tensors. Every iteration works on the still-running elements only (gathered by index
+and scattered back), so a converged or failed element is frozen and cannot affect the others.
 """
 
 from __future__ import annotations
@@ -37,10 +38,15 @@ __all__ = [
     "BacktrackingLineSearch",
     "Newton",
     "PrimalDualNewton",
+    "FilterSQP",
     "AugmentedLagrangian",
     "SolverState",
     "solve",
 ]
+
+
+# capacity of the per-element filter of FilterSQP (a ring buffer: the oldest entry is overwritten)
+FILTER_SLOTS = 32
 
 
 @dataclass(frozen=True)
@@ -51,11 +57,17 @@ class BacktrackingLineSearch:
         armijo: sufficient-decrease constant ``c`` in ``phi(a) <= phi(0) + c a phi'(0)``.
         shrink: step-length factor per rejection.
         max_steps: trial steps before the iteration counts as a failed line search.
+        block: after a rejected full step, up to this many shorter steps per element are evaluated
+            in one batched call (the first acceptable one is taken), so that a long backtrack of a
+            few elements costs few calls; ``trials_per_call`` bounds the trials of one call, so a
+            large batch backtracks one step at a time.
     """
 
     armijo: float = 1e-4
     shrink: float = 0.5
     max_steps: int = 40
+    block: int = 8
+    trials_per_call: int = 64
 
 
 @dataclass
@@ -78,6 +90,11 @@ class SolverState:
     stationarity: torch.Tensor  # (B,)
     multipliers: torch.Tensor  # (B, m) best multiplier estimate at the last evaluation
     step_length: torch.Tensor  # (B,) accepted line-search step (0: rejected)
+    filter_theta: torch.Tensor  # (B, L) filter entries (FilterSQP); +inf marks an empty slot
+    filter_phi: torch.Tensor  # (B, L)
+    filter_next: torch.Tensor  # (B,) next slot to overwrite (ring buffer)
+    theta_max: torch.Tensor  # (B,) FilterSQP bounds on the violation, set at the first iteration
+    theta_min: torch.Tensor  # (B,)
 
     def take(self, idx: torch.Tensor) -> SolverState:
         return SolverState(**{k: v[idx] for k, v in self.__dict__.items()})
@@ -88,6 +105,33 @@ class SolverState:
 
     def clone(self) -> SolverState:
         return SolverState(**{k: v.clone() for k, v in self.__dict__.items()})
+
+
+def _backtrack(ls: BacktrackingLineSearch, todo: torch.Tensor, alpha: torch.Tensor, steps_left: int, trial_ok):
+    """Blocked backtracking for the elements ``todo``, starting at step lengths ``alpha[todo]``.
+
+    ``trial_ok(rows, a)`` evaluates the trial points of elements ``rows`` (repeated per trial) at
+    step lengths ``a`` (both flat) and returns their acceptance ``(N,)`` bool and a per-trial tag
+    ``(N,)``. Returns ``(rows, a, tag)`` of the accepted trials (the longest acceptable one per
+    element); ``alpha`` is updated in place for the rest.
+    """
+    acc_rows, acc_alpha, acc_tag = [], [], []
+    while todo.numel() and steps_left > 0:
+        k = max(1, min(ls.block, steps_left, ls.trials_per_call // todo.numel()))
+        a = alpha[todo, None] * ls.shrink ** torch.arange(k, dtype=alpha.dtype, device=alpha.device)
+        ok, tag = trial_ok(todo.repeat_interleave(k), a.flatten())
+        ok, tag = ok.reshape(-1, k), tag.reshape(-1, k)
+        hit = ok.any(dim=1)
+        first = ok.to(torch.int8).argmax(dim=1)[hit]
+        acc_rows.append(todo[hit])
+        acc_alpha.append(a[hit, first])
+        acc_tag.append(tag[hit, first])
+        alpha[todo[~hit]] = a[~hit, -1] * ls.shrink
+        todo = todo[~hit]
+        steps_left -= k
+    if not acc_rows:
+        return todo.new_zeros(0), alpha.new_zeros(0), torch.zeros(0, dtype=torch.bool, device=alpha.device)
+    return torch.cat(acc_rows), torch.cat(acc_alpha), torch.cat(acc_tag)
 
 
 def _take_derivatives(d: Derivatives, idx: torch.Tensor) -> Derivatives:
@@ -111,25 +155,30 @@ def _merit(F, C, lam, rho):
 def _search(ls: BacktrackingLineSearch, tr, data, x, dx, lam, dlam, rho, phi0, slope):
     """Backtracking on ``L_A(x + a dx, lam + a dlam; rho)``; returns ``(alpha, accepted, x_new)``."""
     eps = torch.finfo(phi0.dtype).eps
-    alpha = torch.ones_like(phi0)
-    accepted = torch.zeros_like(phi0, dtype=torch.bool)
-    new_x = x.clone()
-    for _ in range(ls.max_steps):
-        t = (~accepted).nonzero().squeeze(1)
-        if t.numel() == 0:
-            break
-        trial = x[t] + alpha[t, None] * dx[t]
-        Ft, Ct = tr.objective_and_constraints(data.take(t), trial)
-        phit = _merit(Ft, Ct, lam[t] + alpha[t, None] * dlam[t], rho[t])
+    noise = 10 * eps * torch.clamp(phi0.abs(), min=1.0)
+
+    def trial_ok(rows, a):
+        trial = x[rows] + a[:, None] * dx[rows]
+        Ft, Ct = tr.objective_and_constraints(data.take(rows), trial)
+        phit = _merit(Ft, Ct, lam[rows] + a[:, None] * dlam[rows], rho[rows])
         # accept decreases predicted below rounding level if the merit does not rise beyond it
-        noise = 10 * eps * torch.clamp(phi0[t].abs(), min=1.0)
-        flat = (alpha[t] * slope[t]).abs() <= noise
-        ok = torch.isfinite(phit) & ((phit <= phi0[t] + ls.armijo * alpha[t] * slope[t]) | (flat & (phit <= phi0[t] + noise)))
-        acc = t[ok]
-        new_x[acc] = trial[ok]
-        accepted[acc] = True
-        alpha[t[~ok]] *= ls.shrink
-    return torch.where(accepted, alpha, torch.zeros_like(alpha)), accepted, new_x
+        flat = (a * slope[rows]).abs() <= noise[rows]
+        ok = torch.isfinite(phit) & (
+            (phit <= phi0[rows] + ls.armijo * a * slope[rows]) | (flat & (phit <= phi0[rows] + noise[rows]))
+        )
+        return ok, ok
+
+    B = phi0.shape[0]
+    alpha = torch.ones_like(phi0)
+    everyone = torch.arange(B, device=phi0.device)
+    first, _ = trial_ok(everyone, alpha)
+    alpha[~first] = ls.shrink
+    rows, a, _ = _backtrack(ls, everyone[~first], alpha, ls.max_steps - 1, trial_ok)
+    accepted = first.clone()
+    accepted[rows] = True
+    alpha[rows] = a
+    alpha = torch.where(accepted, alpha, torch.zeros_like(alpha))
+    return alpha, accepted, x + alpha[:, None] * dx
 
 
 def _direction(inner, tr, data, d: Derivatives, hessian_multipliers, mu, grad, previous_shift):
@@ -223,6 +272,8 @@ class PrimalDualNewton:
             ``high_penalty`` (the steps then only seek feasibility, and find none).
         local_violation, local_growth: after a full step with violation below ``local_violation``,
             ``mu`` grows (by at most ``local_growth``) towards ``mu * local_violation / violation``.
+        step: ``"regularized"`` (the step above) or ``"null-space"`` (the exact SQP step of
+            :class:`FilterSQP`, globalised by this augmented-Lagrangian merit search instead).
     """
 
     line_search: BacktrackingLineSearch = field(default_factory=BacktrackingLineSearch)
@@ -234,6 +285,11 @@ class PrimalDualNewton:
     stagnation_high_penalty: int = 25
     local_violation: float = 1e-2
     local_growth: float = 100.0
+    step: str = "regularized"
+
+    def __post_init__(self) -> None:
+        if self.step not in ("regularized", "null-space"):
+            raise ValueError(f"PrimalDualNewton.step: expected 'regularized' or 'null-space', got {self.step!r}")
 
     def test_multipliers(self, st: SolverState, C: torch.Tensor) -> torch.Tensor:
         return st.lam
@@ -255,10 +311,17 @@ class PrimalDualNewton:
         dr, sub = data.take(r), _take_derivatives(d, r)
         lam, mu = st.lam[r], st.mu[r]
         C, F, J = sub.constraints, sub.effort, sub.jacobian
-        grad_al = sub.effort_gradient + torch.einsum("bm,bmn->bn", lam + mu[:, None] * C, J)
-        dx, shift, curvature = _direction(self, tr, dr, sub, lam, mu, grad_al, st.shift[r])
-        Jdx = torch.einsum("bmn,bn->bm", J, dx)
-        dlam = mu[:, None] * (C + Jdx)
+        if self.step == "null-space":
+            nsp = _NullSpace(J, tr.lagrangian_hessian(dr, sub, lam), sub.effort_gradient)
+            dx, lam_new, shift, _, _ = nsp.step(C, st.shift[r], self)
+            curvature = nsp.last_curvature
+            Jdx = torch.einsum("bmn,bn->bm", J, dx)
+            dlam = lam_new - lam
+        else:
+            grad_al = sub.effort_gradient + torch.einsum("bm,bmn->bn", lam + mu[:, None] * C, J)
+            dx, shift, curvature = _direction(self, tr, dr, sub, lam, mu, grad_al, st.shift[r])
+            Jdx = torch.einsum("bmn,bn->bm", J, dx)
+            dlam = mu[:, None] * (C + Jdx)
         # directional derivative of L_A(x, lam; rho) along (dx, dlam): a + rho * b
         a = ((sub.effort_gradient + torch.einsum("bm,bmn->bn", lam, J)) * dx).sum(dim=1) + (C * dlam).sum(dim=1)
         b = (C * Jdx).sum(dim=1)
@@ -290,6 +353,239 @@ class PrimalDualNewton:
         return st
 
 
+class _NullSpace:
+    """Null-space factorisation of one SQP iteration: ``J^T = [Y Z] R`` and the reduced Hessian."""
+
+    def __init__(self, J: torch.Tensor, W: torch.Tensor, g: torch.Tensor) -> None:
+        B, m, n = J.shape
+        self.J, self.W, self.g, self.m = J, W, g, m
+        with lapack_threads():
+            if m:
+                Qm, R = torch.linalg.qr(J.mT, mode="complete")
+                self.R = R[:, :m, :]
+            else:
+                Qm, self.R = torch.eye(n, dtype=J.dtype, device=J.device).expand(B, n, n), None
+        self.Y, self.Z = Qm[:, :, :m], Qm[:, :, m:]
+
+    def take(self, idx: torch.Tensor) -> _NullSpace:
+        out = object.__new__(type(self))
+        out.J, out.W, out.g, out.m = self.J[idx], self.W[idx], self.g[idx], self.m
+        out.R = None if self.R is None else self.R[idx]
+        out.Y, out.Z = self.Y[idx], self.Z[idx]
+        return out
+
+    def _range(self, c: torch.Tensor) -> torch.Tensor:
+        """``Y p_y`` with ``R^T p_y = -c`` (the minimum-norm solution of ``J d = -c``)."""
+        if not self.m:
+            return torch.zeros_like(self.g)
+        with lapack_threads():
+            py = torch.linalg.solve_triangular(self.R.mT, -c[:, :, None], upper=False)[..., 0]
+        return (self.Y @ py[:, :, None])[..., 0]
+
+    def _multipliers(self, dx: torch.Tensor) -> torch.Tensor:
+        if not self.m:
+            return dx.new_zeros(dx.shape[0], 0)
+        r = (self.Y.mT @ (self.g + (self.W @ dx[:, :, None])[..., 0])[:, :, None])
+        with lapack_threads():
+            return -torch.linalg.solve_triangular(self.R, r, upper=True)[..., 0]
+
+    def step(self, C: torch.Tensor, previous_shift: torch.Tensor, opts):
+        """SQP step, new multipliers, reduced-Hessian shift, ok flags and the reduced factor."""
+        ypy = self._range(C)
+        Z = self.Z
+        k = Z.shape[2]
+        B = C.shape[0]
+        if k == 0:
+            dx = ypy
+            self.last_curvature = C.new_zeros(B)
+            return dx, self._multipliers(dx), C.new_zeros(B), torch.ones(B, dtype=torch.bool, device=C.device), None
+        Hz = Z.mT @ self.W @ Z
+        Hz = (Hz + Hz.mT) / 2
+        rhs = -(Z.mT @ (self.g + (self.W @ ypy[:, :, None])[..., 0])[:, :, None])[..., 0]
+        scale = torch.clamp(Hz.diagonal(dim1=1, dim2=2).abs().mean(dim=1), min=1e-12)
+        pz, shift, ok, factor = shifted_cholesky_solve(
+            Hz, rhs, scale, previous_shift, first=opts.first_shift, growth=opts.shift_growth,
+            max_tries=opts.max_shift_tries, return_factor=True,
+        )
+        dx = ypy + (Z @ pz[:, :, None])[..., 0]
+        self.last_curvature = (pz * rhs).sum(dim=1).clamp(min=0)  # p_z^T (Z^T W Z + delta I) p_z
+        return dx, self._multipliers(dx), shift, ok, factor
+
+    def corrected(self, c: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
+        """Second-order-corrected step: the same reduced system with the constraint value ``c``."""
+        ypy = self._range(c)
+        if self.Z.shape[2] == 0:
+            return ypy
+        rhs = -(self.Z.mT @ (self.g + (self.W @ ypy[:, :, None])[..., 0])[:, :, None])
+        with lapack_threads():
+            pz = torch.cholesky_solve(rhs, factor)[..., 0]
+        return ypy + (self.Z @ pz[:, :, None])[..., 0]
+
+
+@dataclass(frozen=True)
+class FilterSQP:
+    """SQP steps with a filter line search (Waechter and Biegler, Math. Program. 106, 2006, sec. 2).
+
+    The direction is the exact SQP step, computed by the null-space method: with ``J^T = [Y Z] R``
+    (QR), ``dx = Y p_y + Z p_z`` where ``R^T p_y = -C`` and ``(Z^T W Z + delta I) p_z =
+    -Z^T (grad F + W Y p_y)``, ``W`` the Hessian of the Lagrangian; the new multipliers are
+    ``-R^{-1} Y^T (grad F + W dx)``. The reduced Hessian is small (``n - m`` = 8 to 14 on the
+    reference tasks), and its inertia is corrected by Cholesky shifts as elsewhere. A trial point is accepted when the
+    filter of earlier ``(theta, F)`` pairs (``theta = |C|_1``) does not dominate it and it decreases
+    either the violation or the effort sufficiently; where the step is a descent direction for the
+    effort and the violation is below ``theta_min`` ("switching condition") the effort must satisfy
+    Armijo's condition instead (no filter entry is added). A rejected full step whose violation
+    grew gets one second-order correction. When no step length down to the search's limit is
+    acceptable, a feasibility-restoration step (minimum-norm Gauss-Newton step on ``C``,
+    backtracked on ``theta``) is taken and the current point enters the filter.
+
+    Args:
+        line_search: ``max_steps`` and ``shrink`` of the backtracking; ``armijo`` is ``eta_phi``.
+        first_shift, shift_growth, max_shift_tries: Hessian shift schedule.
+        gamma_theta, gamma_phi, s_theta, s_phi, delta: the filter constants of the reference.
+        stagnation: iterations without a 1% improvement of the best violation before the element is
+            declared ``INFEASIBLE``.
+    """
+
+    line_search: BacktrackingLineSearch = field(default_factory=BacktrackingLineSearch)
+    first_shift: float = 1e-8
+    shift_growth: float = 10.0
+    max_shift_tries: int = 40
+    gamma_theta: float = 1e-5
+    gamma_phi: float = 1e-5
+    s_theta: float = 1.1
+    s_phi: float = 2.3
+    delta: float = 1.0
+    stagnation: int = 300
+
+    def test_multipliers(self, st: SolverState, C: torch.Tensor) -> torch.Tensor:
+        return st.lam
+
+    def advance(self, solver: AugmentedLagrangian, tr, data, st: SolverState, d: Derivatives, target) -> SolverState:
+        viol = st.violation
+        live = st.status == Status.RUNNING
+        improved = viol < 0.99 * st.eta
+        st.eta = torch.where(improved, viol, st.eta)
+        st.inner = torch.where(improved | (viol <= solver.constraint_tolerance), 0, st.inner + 1)
+        st.status[live & (st.inner >= self.stagnation)] = int(Status.INFEASIBLE)
+        r = (st.status == Status.RUNNING).nonzero().squeeze(1)
+        if r.numel() == 0:
+            return st
+        dr, sub = data.take(r), _take_derivatives(d, r)
+        x, lam = st.x[r], st.lam[r]
+        C, F, J, g = sub.constraints, sub.effort, sub.jacobian, sub.effort_gradient
+        theta = C.abs().sum(dim=1)
+        fresh = torch.isnan(st.theta_max[r])
+        st.theta_max[r] = torch.where(fresh, 1e4 * torch.clamp(theta, min=1.0), st.theta_max[r])
+        st.theta_min[r] = torch.where(fresh, 1e-4 * torch.clamp(theta, min=1.0), st.theta_min[r])
+        theta_max, theta_min = st.theta_max[r], st.theta_min[r]
+
+        HL = tr.lagrangian_hessian(dr, sub, lam)
+        nsp = _NullSpace(J, HL, g)
+        dx, lam_new, shift, ok, reduced = nsp.step(C, st.shift[r], self)
+        dlam = lam_new - lam
+        slope = (g * dx).sum(dim=1)  # directional derivative of the effort
+
+        ls = self.line_search
+        eps = torch.finfo(F.dtype).eps
+        noise = 10 * eps * torch.clamp(F.abs(), min=1.0)
+        B = r.numel()
+        everyone = torch.arange(B, device=F.device)
+
+        def trial_ok(rows, a, points=None):
+            trial = x[rows] + a[:, None] * dx[rows] if points is None else points
+            Ft, Ct = tr.objective_and_constraints(dr.take(rows), trial)
+            th_t = Ct.abs().sum(dim=1)
+            acc, htype = self._acceptable(
+                st, r[rows], theta[rows], F[rows], slope[rows], a, th_t, Ft, theta_max[rows], theta_min[rows],
+                noise[rows], ls.armijo,
+            )
+            return acc, htype, th_t, Ct
+
+        alpha = torch.ones_like(F)
+        accepted, h_type, th_1, C_1 = trial_ok(everyone, alpha)
+        new_x = torch.where(accepted[:, None], x + dx, x)
+        new_lam_step = accepted.to(F.dtype)
+        # second-order correction, once, for a rejected full step whose violation grew
+        soc = ~accepted & (th_1 >= theta) & ok
+        if soc.any():
+            ts = everyone[soc]
+            dxc = nsp.take(ts).corrected(C[ts] + C_1[ts], None if reduced is None else reduced[ts])
+            acc_c, ht_c, _, _ = trial_ok(ts, alpha[ts], points=x[ts] + dxc)
+            good = ts[acc_c]
+            new_x[good] = x[good] + dxc[acc_c]
+            accepted[good] = True
+            h_type[good] = ht_c[acc_c]
+            new_lam_step[good] = 1.0
+        alpha[~accepted] = ls.shrink
+        rows, a, tag = _backtrack(ls, everyone[~accepted], alpha, ls.max_steps - 1, lambda rr, aa: trial_ok(rr, aa)[:2])
+        new_x[rows] = x[rows] + a[:, None] * dx[rows]
+        accepted[rows] = True
+        h_type[rows] = tag
+        new_lam_step[rows] = a
+        # h-type steps (and restoration) add the current point to the filter
+        add = h_type | ~accepted
+        if add.any():
+            self._augment(st, r[add], (1 - self.gamma_theta) * theta[add], F[add] - self.gamma_phi * theta[add])
+        # feasibility restoration where the search failed
+        fail = (~accepted).nonzero().squeeze(1)
+        if fail.numel():
+            xr, acc_r = self._restore(tr, dr.take(fail), x[fail], C[fail], J[fail], theta[fail], ls)
+            new_x[fail] = xr
+            accepted[fail] = acc_r
+            new_lam_step[fail] = 0.0
+        st.lam[r] = torch.clamp(lam + new_lam_step[:, None] * dlam, -solver.max_multiplier, solver.max_multiplier)
+        _record_step(solver, st, r, new_x, torch.where(accepted, new_lam_step, torch.zeros_like(alpha)), accepted, torch.nan_to_num(shift, nan=0.0))
+        return st
+
+    def _acceptable(self, st, rows, theta, F, slope, alpha, th_t, Ft, theta_max, theta_min, noise, armijo):
+        """``(accept, h_type)`` for trial points of elements ``rows`` of the state."""
+        ft = st.filter_theta[rows]
+        fp = st.filter_phi[rows]
+        in_filter = ~((th_t[:, None] <= ft) | (Ft[:, None] <= fp)).all(dim=1)
+        switching = (slope < 0) & (alpha * (-slope).clamp(min=0) ** self.s_phi > self.delta * theta**self.s_theta)
+        f_mode = switching & (theta <= theta_min)
+        armijo_ok = Ft <= F + armijo * alpha * slope + noise
+        sufficient = (th_t <= (1 - self.gamma_theta) * theta) | (Ft <= F - self.gamma_phi * theta)
+        # at rounding level (violation and predicted change negligible) accept a flat step
+        flat = ((alpha * slope).abs() <= noise) & (Ft <= F + noise) & (th_t <= theta + 1e-14)
+        ok = torch.isfinite(Ft) & torch.isfinite(th_t) & (th_t <= theta_max) & ~in_filter
+        accept = ok & ((f_mode & armijo_ok) | (~f_mode & sufficient) | flat)
+        return accept, accept & ~f_mode & ~flat
+
+    @staticmethod
+    def _augment(st, rows, theta, phi) -> None:
+        slot = st.filter_next[rows] % FILTER_SLOTS
+        st.filter_theta[rows, slot] = theta
+        st.filter_phi[rows, slot] = phi
+        st.filter_next[rows] = st.filter_next[rows] + 1
+
+    @staticmethod
+    def _restore(tr, data, x, C, J, theta, ls):
+        """Minimum-norm Gauss-Newton steps on ``C``, backtracked until ``|C|_1`` decreases."""
+        JJt = J @ J.mT
+        reg = 1e-12 * torch.clamp(JJt.diagonal(dim1=1, dim2=2).mean(dim=1), min=1e-300)
+        m = C.shape[1]
+        eye = torch.eye(m, dtype=C.dtype, device=C.device)
+        with lapack_threads():
+            L, info = torch.linalg.cholesky_ex(JJt + reg[:, None, None] * eye)
+            y = torch.cholesky_solve(C[:, :, None], L)[..., 0]
+        dx = -(J.mT @ y[:, :, None])[..., 0]
+        dx = torch.where((info == 0)[:, None], dx, torch.zeros_like(dx))
+        def trial_ok(rows, a):
+            _, Ct = tr.objective_and_constraints(data.take(rows), x[rows] + a[:, None] * dx[rows])
+            ok = torch.isfinite(Ct).all(dim=1) & (Ct.abs().sum(dim=1) < theta[rows])
+            return ok, ok
+
+        alpha = torch.ones_like(theta)
+        rows, a, _ = _backtrack(ls, torch.arange(theta.shape[0], device=theta.device), alpha, ls.max_steps, trial_ok)
+        accepted = torch.zeros_like(theta, dtype=torch.bool)
+        accepted[rows] = True
+        new_x = x.clone()
+        new_x[rows] = x[rows] + a[:, None] * dx[rows]
+        return new_x, accepted
+
+
 def _record_step(solver, st: SolverState, r, new_x, alpha, accepted, shift) -> None:
     st.x[r] = new_x
     st.step_length[r] = alpha
@@ -298,6 +594,15 @@ def _record_step(solver, st: SolverState, r, new_x, alpha, accepted, shift) -> N
     # a failed line search asks for a larger shift next time (more gradient-like steps)
     st.shift[r] = torch.where(accepted, shift, torch.clamp(shift * 100, min=1e-4))
     st.iterations[r] += 1
+
+
+# inner solvers by name (the Hydra ``solver.inner`` option, ``scripts/benchmark.py --inner``)
+INNER_SOLVERS = {
+    "filter-sqp": FilterSQP,
+    "primal-dual": PrimalDualNewton,
+    "primal-dual-null-space": lambda: PrimalDualNewton(step="null-space"),
+    "newton": Newton,
+}
 
 
 @dataclass(frozen=True)
@@ -310,7 +615,8 @@ class AugmentedLagrangian:
     ``-saddle_tolerance * max(1, max |diag H|)`` gives ``NOT_A_MINIMUM``.
 
     Args:
-        inner: the inner solver, :class:`PrimalDualNewton` (default) or :class:`Newton`.
+        inner: the inner solver: :class:`FilterSQP` (default), :class:`PrimalDualNewton` or
+            :class:`Newton`.
         constraint_tolerance: default 1e-10 (float64); see :meth:`for_dtype` for float32.
         stationarity_tolerance: default 1e-8, relative to ``max(1, |F|)``.
         max_iterations: Newton iterations per element.
@@ -321,7 +627,7 @@ class AugmentedLagrangian:
         saddle_tolerance: see above.
     """
 
-    inner: PrimalDualNewton | Newton = field(default_factory=PrimalDualNewton)
+    inner: FilterSQP | PrimalDualNewton | Newton = field(default_factory=FilterSQP)
     constraint_tolerance: float = 1e-10
     stationarity_tolerance: float = 1e-8
     max_iterations: int = 1000
@@ -367,6 +673,11 @@ class AugmentedLagrangian:
             stationarity=nan.clone(),
             multipliers=lam0.clone(),
             step_length=torch.zeros(B, **opts),
+            filter_theta=torch.full((B, FILTER_SLOTS), float("inf"), **opts),
+            filter_phi=torch.full((B, FILTER_SLOTS), float("inf"), **opts),
+            filter_next=zeros.clone(),
+            theta_max=nan.clone(),
+            theta_min=nan.clone(),
         )
 
     def step(self, tr: Transcription, data: ProblemData, st: SolverState) -> SolverState:
