@@ -284,6 +284,7 @@ def test_required_values_are_required():
         (["transcription.n_passive_modes=1"], "n_passive_modes"),
         (["transcription.joint_limits={q:[0.0,1.0]}"], "passive"),
         (["solver.options={max_penalti:1e8}"], "max_penalti"),
+        (["solver.inner=filter"], "filter-sqp"),  # the message lists the valid names
     ],
 )
 def test_invalid_values_fail_when_built(overrides, match):
@@ -296,3 +297,21 @@ def test_solver_options_pass_through():
     cfg = compose_config(["solver.max_iterations=7", "solver.options={max_penalty:1e8}", *SMALL])
     solver = build_run(cfg).solver
     assert solver.max_iterations == 7 and solver.max_penalty == 1e8
+
+
+@pytest.mark.parametrize(
+    "name, kind, step",
+    [
+        ("filter-sqp", te.FilterSQP, None),
+        ("primal-dual", te.PrimalDualNewton, "regularized"),
+        ("primal-dual-null-space", te.PrimalDualNewton, "null-space"),
+        ("newton", te.Newton, None),
+    ],
+)
+def test_solver_inner_by_name(name, kind, step):
+    solver = build_run(compose_config([f"solver.inner={name}", *SMALL])).solver
+    assert type(solver.inner) is kind
+    if step is not None:
+        assert solver.inner.step == step
+    # null keeps the library default
+    assert type(build_run(compose_config(SMALL)).solver.inner) is type(te.AugmentedLagrangian().inner) is te.FilterSQP

@@ -107,3 +107,31 @@ def test_batched_factorisations_do_not_hang_with_two_threads():
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "16"
     assert "oneMKL ERROR" not in out.stderr
+
+
+def test_inner_solvers_agree_on_toy2():
+    """Every inner solver reaches the toy-2 reference optimum (a single minimum): FilterSQP in 4
+    iterations, the augmented-Lagrangian variants in more."""
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100, power="paper")
+    efforts, iterations = [], []
+    for inner in (te.FilterSQP(), te.PrimalDualNewton(), te.PrimalDualNewton(step="null-space"), te.Newton()):
+        sol = te.solve(tr, P.toy2_problem(), solver=te.AugmentedLagrangian(inner=inner))
+        efforts.append(float(sol.effort[0]))
+        iterations.append(int(sol.iterations[0]))
+    assert efforts == pytest.approx([5.8204603315] * 4, rel=2e-10)
+    assert iterations[0] <= min(iterations[1:])
+
+
+def test_filter_sqp_without_degrees_of_freedom():
+    """With N_a = 2 on toy 2, n = m = 22: the constraints fix the coefficients, the reduced Hessian is
+    empty and one exact SQP step solves the (linear) constraints."""
+    tr = te.Transcription(te.models.SpringMasses(), 2, 20)
+    assert tr.n_variables == tr.n_constraints
+    sol = te.solve(tr, P.toy2_problem())
+    assert int(sol.iterations[0]) == 1
+    assert float(sol.constraint_violation[0]) <= 1e-12
+
+
+def test_primal_dual_step_is_checked():
+    with pytest.raises(ValueError, match="step"):
+        te.PrimalDualNewton(step="exact")
