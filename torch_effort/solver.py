@@ -296,14 +296,8 @@ class PrimalDualNewton:
 
     def advance(self, solver: AugmentedLagrangian, tr, data, st: SolverState, d: Derivatives, target) -> SolverState:
         viol = st.violation
-        live = st.status == Status.RUNNING
-        # feasibility that has not improved by 1% for `stagnation` iterations: no solution nearby
-        improved = viol < 0.99 * st.eta
-        st.eta = torch.where(improved, viol, st.eta)
-        st.inner = torch.where(improved | (viol <= solver.constraint_tolerance), 0, st.inner + 1)
         high = st.mu >= self.high_penalty
-        limit = torch.where(high, self.stagnation_high_penalty, self.stagnation)
-        st.status[live & (st.inner >= limit)] = int(Status.INFEASIBLE)
+        _mark_stagnant(solver, st, torch.where(high, self.stagnation_high_penalty, self.stagnation))
 
         r = (st.status == Status.RUNNING).nonzero().squeeze(1)
         if r.numel() == 0:
@@ -462,12 +456,7 @@ class FilterSQP:
         return st.lam
 
     def advance(self, solver: AugmentedLagrangian, tr, data, st: SolverState, d: Derivatives, target) -> SolverState:
-        viol = st.violation
-        live = st.status == Status.RUNNING
-        improved = viol < 0.99 * st.eta
-        st.eta = torch.where(improved, viol, st.eta)
-        st.inner = torch.where(improved | (viol <= solver.constraint_tolerance), 0, st.inner + 1)
-        st.status[live & (st.inner >= self.stagnation)] = int(Status.INFEASIBLE)
+        _mark_stagnant(solver, st, self.stagnation)
         r = (st.status == Status.RUNNING).nonzero().squeeze(1)
         if r.numel() == 0:
             return st
@@ -584,6 +573,17 @@ class FilterSQP:
         new_x = x.clone()
         new_x[rows] = x[rows] + a[:, None] * dx[rows]
         return new_x, accepted
+
+
+def _mark_stagnant(solver, st: SolverState, limit) -> None:
+    """Feasibility that has not improved by 1% for ``limit`` iterations: no solution nearby, so the
+    element becomes ``INFEASIBLE`` (``st.eta`` is the best violation, ``st.inner`` the count)."""
+    viol = st.violation
+    live = st.status == Status.RUNNING
+    improved = viol < 0.99 * st.eta
+    st.eta = torch.where(improved, viol, st.eta)
+    st.inner = torch.where(improved | (viol <= solver.constraint_tolerance), 0, st.inner + 1)
+    st.status[live & (st.inner >= limit)] = int(Status.INFEASIBLE)
 
 
 def _record_step(solver, st: SolverState, r, new_x, alpha, accepted, shift) -> None:
