@@ -160,7 +160,8 @@ class Timers:
         self.stats: dict[str, dict] = {}
 
     def _wrap(self, name, fn, batch_of):
-        entry = self.stats.setdefault(name, {"calls": 0, "elements": 0, "seconds": 0.0})
+        # stats keys without a leading underscore: the JSON writer drops private ("_") keys
+        entry = self.stats.setdefault(name.lstrip("_"), {"calls": 0, "elements": 0, "seconds": 0.0})
 
         def wrapped(*a, **k):
             start = time.perf_counter()
@@ -197,6 +198,7 @@ class Timers:
         parts = {}
         accounted = 0.0
         for name, label in {**self.TRANSCRIPTION, **self.SOLVER}.items():
+            name = name.lstrip("_")
             s = self.stats.get(name)
             if s is None:
                 continue
