@@ -307,8 +307,7 @@ class PrimalDualNewton:
         C, F, J = sub.constraints, sub.effort, sub.jacobian
         if self.step == "null-space":
             nsp = _NullSpace(J, tr.lagrangian_hessian(dr, sub, lam), sub.effort_gradient)
-            dx, lam_new, shift, _, _ = nsp.step(C, st.shift[r], self)
-            curvature = nsp.last_curvature
+            dx, lam_new, shift, _, _, curvature = nsp.step(C, st.shift[r], self)
             Jdx = torch.einsum("bmn,bn->bm", J, dx)
             dlam = lam_new - lam
         else:
@@ -384,15 +383,16 @@ class _NullSpace:
             return -torch.linalg.solve_triangular(self.R, r, upper=True)[..., 0]
 
     def step(self, C: torch.Tensor, previous_shift: torch.Tensor, opts):
-        """SQP step, new multipliers, reduced-Hessian shift, ok flags and the reduced factor."""
+        """SQP step, new multipliers, reduced-Hessian shift, ok flags, the reduced factor and the
+        step's curvature ``p_z^T (Z^T W Z + delta I) p_z``."""
         ypy = self._range(C)
         Z = self.Z
         k = Z.shape[2]
         B = C.shape[0]
         if k == 0:
             dx = ypy
-            self.last_curvature = C.new_zeros(B)
-            return dx, self._multipliers(dx), C.new_zeros(B), torch.ones(B, dtype=torch.bool, device=C.device), None
+            ok = torch.ones(B, dtype=torch.bool, device=C.device)
+            return dx, self._multipliers(dx), C.new_zeros(B), ok, None, C.new_zeros(B)
         Hz = Z.mT @ self.W @ Z
         Hz = (Hz + Hz.mT) / 2
         rhs = -(Z.mT @ (self.g + (self.W @ ypy[:, :, None])[..., 0])[:, :, None])[..., 0]
@@ -402,8 +402,8 @@ class _NullSpace:
             max_tries=opts.max_shift_tries, return_factor=True,
         )
         dx = ypy + (Z @ pz[:, :, None])[..., 0]
-        self.last_curvature = (pz * rhs).sum(dim=1).clamp(min=0)  # p_z^T (Z^T W Z + delta I) p_z
-        return dx, self._multipliers(dx), shift, ok, factor
+        curvature = (pz * rhs).sum(dim=1).clamp(min=0)  # p_z^T (Z^T W Z + delta I) p_z
+        return dx, self._multipliers(dx), shift, ok, factor, curvature
 
     def corrected(self, c: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
         """Second-order-corrected step: the same reduced system with the constraint value ``c``."""
@@ -471,7 +471,7 @@ class FilterSQP:
 
         HL = tr.lagrangian_hessian(dr, sub, lam)
         nsp = _NullSpace(J, HL, g)
-        dx, lam_new, shift, ok, reduced = nsp.step(C, st.shift[r], self)
+        dx, lam_new, shift, ok, reduced, _ = nsp.step(C, st.shift[r], self)
         dlam = lam_new - lam
         slope = (g * dx).sum(dim=1)  # directional derivative of the effort
 
