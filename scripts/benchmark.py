@@ -68,7 +68,6 @@ sys.path.insert(0, str(REPO / "tests"))  # the shared problem catalogue
 import problems as catalogue  # noqa: E402
 
 import torch_effort as te  # noqa: E402
-import torch_effort.solver as solver_module  # noqa: E402
 
 # problems whose efforts differ by more than this (relative to max(1, |F|)) are different local minima
 SAME_MINIMUM_RTOL = 1e-6
@@ -149,11 +148,19 @@ class Timers:
         "objective_and_constraints": "line search (values only)",
         "converged_effort": "final converged-quadrature effort",
     }
+    # name -> (label, modules whose global of that name the solver calls)
     SOLVER = {
-        "shifted_cholesky_solve": "linear solve (shifted Cholesky)",
-        "_NullSpace": "null-space QR of J^T and reduced Hessian (FilterSQP)",
-        "least_squares_multipliers": "linear solve (least-squares multipliers)",
-        "reduced_hessian_min_eigenvalue": "final reduced-Hessian eigenvalues",
+        "shifted_cholesky_solve": ("linear solve (shifted Cholesky)", ("torch_effort.solvers.steps",)),
+        "NullSpace": (
+            "null-space QR of J^T (SQP steps)",
+            (
+                "torch_effort.solvers.filter_sqp",
+                "torch_effort.solvers.primal_dual",
+                "torch_effort.solvers.augmented_lagrangian",
+            ),
+        ),
+        "least_squares_multipliers": ("linear solve (least-squares multipliers)", ("torch_effort.solvers.loop",)),
+        "reduced_hessian_min_eigenvalue": ("final reduced-Hessian eigenvalues", ("torch_effort.solvers.loop",)),
     }
 
     def __init__(self) -> None:
@@ -181,23 +188,27 @@ class Timers:
             if hasattr(tr, name):
                 setattr(tr, name, self._wrap(name, getattr(tr, name), lambda a: int(a[0].batch_size)))
                 saved.append(("tr", name))
-        originals = {}
-        for name in self.SOLVER:
-            if hasattr(solver_module, name):
-                originals[name] = getattr(solver_module, name)
-                setattr(solver_module, name, self._wrap(name, originals[name], lambda a: int(a[0].shape[0])))
+        originals = []
+        for name, (_, modules) in self.SOLVER.items():
+            for module_name in modules:
+                module = sys.modules.get(module_name)
+                if module is not None and hasattr(module, name):
+                    fn = getattr(module, name)
+                    originals.append((module, name, fn))
+                    setattr(module, name, self._wrap(name, fn, lambda a: int(a[0].shape[0])))
         try:
             yield self
         finally:
             for _, name in saved:
                 delattr(tr, name)  # back to the class method
-            for name, fn in originals.items():
-                setattr(solver_module, name, fn)
+            for module, name, fn in originals:
+                setattr(module, name, fn)
 
     def summary(self, total: float) -> dict:
         parts = {}
         accounted = 0.0
-        for name, label in {**self.TRANSCRIPTION, **self.SOLVER}.items():
+        labels = {**self.TRANSCRIPTION, **{k: v[0] for k, v in self.SOLVER.items()}}
+        for name, label in labels.items():
             name = name.lstrip("_")
             s = self.stats.get(name)
             if s is None:
@@ -268,20 +279,20 @@ def machine_info(threads: int) -> dict:
 
 
 # ---- runs ----------------------------------------------------------------------------------------
-def make_solver(tr, max_iterations: int | None, inner: str | None = None):
+def make_solver(tr, max_iterations: int | None, method: str | None = None) -> te.Solver:
     """The default solver for the transcription's dtype, optionally with fewer iterations or
-    another inner solver (a key of ``torch_effort.solver.INNER_SOLVERS``)."""
+    another method (a key of ``torch_effort.METHODS``)."""
     overrides = {}
     if max_iterations is not None:
         overrides["max_iterations"] = max_iterations
-    if inner is not None:
-        overrides["inner"] = solver_module.INNER_SOLVERS[inner]()
-    return te.AugmentedLagrangian.for_dtype(tr.dtype, **overrides) if overrides else None
+    if method is not None:
+        overrides["method"] = te.solvers.make_method(method)
+    return te.Solver.for_dtype(tr.dtype, **overrides)
 
 
-def run_ours(tr, problems: te.ProblemBatch, batch: int, singles: int, timers: Timers, solver=None) -> dict:
+def run_ours(tr, problems: te.ProblemBatch, batch: int, singles: int, timers: Timers, solver=None, label="") -> dict:
     """Solve the first ``batch`` problems as one batch (``batch == 1``: ``singles`` problems one by one)."""
-    record: dict = {"method": "ours", "batch": batch}
+    record: dict = {"method": "ours", "solver_method": label, "batch": batch}
     efforts, statuses, iterations = [], [], []
     with memory_peak(record), timers.attach(tr):
         start = time.perf_counter()
@@ -413,9 +424,7 @@ def matmul_rates(tr: te.Transcription, batch: int, threads: int) -> dict:
     # the same contraction as the solver writes it (einsum over a (B, N, 3, 1, 1, K) tensor)
     phi = torch.randn(N, 3, K, dtype=dt)
     Vb = torch.randn(batch, N, 3, 1, 1, K, dtype=dt)
-    out["assembly_einsum_gflops"] = _rate(
-        lambda: torch.einsum("jrk,bjrdel->bdkel", phi, Vb), 2 * K * 3 * N * batch * K
-    )
+    out["assembly_einsum_gflops"] = _rate(lambda: torch.einsum("jrk,bjrdel->bdkel", phi, Vb), 2 * K * 3 * N * batch * K)
     if m:
         J = torch.randn(batch, m, n, dtype=dt)
         out["jtj_bmm_shape"] = [batch, n, m, n]
@@ -521,14 +530,19 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="our solver's iteration limit (default: the solver's own; quick 20, so failures end soon)",
     )
     p.add_argument(
-        "--inner",
-        choices=sorted(solver_module.INNER_SOLVERS),
+        "--methods",
         default=None,
-        help="our inner solver (default: the library's, filter-sqp)",
+        help="comma list of our methods to run side by side (keys of torch_effort.METHODS, or 'default'); "
+        "ratios and agreement of the others are against the first (default: default)",
     )
+    p.add_argument("--inner", default=None, help="old name of --methods with a single method")
     p.add_argument("--output", default=None, help="JSON path (default results/benchmark-<time>.json)")
     args = p.parse_args(argv)
     q = args.quick
+    args.methods = (args.methods or args.inner or "default").split(",")
+    for m in args.methods:
+        if m != "default" and m not in te.METHODS:
+            p.error(f"--methods: unknown method {m!r}; expected 'default' or some of {sorted(te.METHODS)}")
     args.cases = (args.cases or ",".join(CASES)).split(",")
     for c in args.cases:
         if c not in CASES:
@@ -598,29 +612,38 @@ def run_case(name: str, args, log) -> dict:
     }
     log(f"\n== {name}: {description}; N_a={Na}, N_p={Np}, n={tr.n_variables}, m={tr.n_constraints}, {tr.quadrature}")
 
-    solver = make_solver(tr, args.max_iterations, args.inner)
     case["our_max_iterations"] = args.max_iterations or "solver default"
-    case["our_inner_solver"] = type((solver or te.AugmentedLagrangian()).inner).__name__ + (
-        f" ({args.inner})" if args.inner else " (default)"
-    )
-    # our solver at each batch size (smallest first; a size whose time projected from the previous batched
-    # size exceeds the budget is skipped)
-    per_problem = None
-    for B in sorted(args.batch_sizes):
-        count = args.singles if B == 1 else B
-        if per_problem is not None and per_problem * count > args.time_budget:
-            log(f"  ours B={B}: skipped (projected {per_problem * count:.0f} s > budget {args.time_budget:.0f} s)")
-            case["ours"].append({"method": "ours", "batch": B, "skipped": f"projected {per_problem * count:.0f} s"})
-            continue
-        rec = run_ours(tr, problems, B, args.singles, Timers(), solver)
-        if B > 1:  # project from batched runs only: one-by-one solves cost far more per problem
-            per_problem = rec["seconds_per_problem"]
-        case["ours"].append(rec)
-        log(
-            f"  ours B={B}: {rec['wall_s']:.2f} s, {rec['problems_per_s']:.2f} conv/s, "
-            f"converged {rec['converged']}/{rec['problems']}, iterations median {rec['iterations']['median']:.0f} "
-            f"max {rec['iterations']['max']:.0f}"
-        )
+    case["our_methods"] = {}
+    # our solver, per method, at each batch size (smallest first; a size whose time projected from the
+    # previous batched size exceeds the budget is skipped)
+    for method in args.methods:
+        solver = make_solver(tr, args.max_iterations, None if method == "default" else method)
+        label = method if method != "default" else f"default ({type(solver.method).__name__})"
+        case["our_methods"][method] = repr(solver.method)
+        per_problem = None
+        for B in sorted(args.batch_sizes):
+            count = args.singles if B == 1 else B
+            if per_problem is not None and per_problem * count > args.time_budget:
+                projected = per_problem * count
+                log(f"  ours [{label}] B={B}: skipped (projected {projected:.0f} s > budget {args.time_budget:.0f} s)")
+                case["ours"].append(
+                    {
+                        "method": "ours",
+                        "solver_method": method,
+                        "batch": B,
+                        "skipped": f"projected {per_problem * count:.0f} s",
+                    }
+                )
+                continue
+            rec = run_ours(tr, problems, B, args.singles, Timers(), solver, method)
+            if B > 1:  # project from batched runs only: one-by-one solves cost far more per problem
+                per_problem = rec["seconds_per_problem"]
+            case["ours"].append(rec)
+            log(
+                f"  ours [{label}] B={B}: {rec['wall_s']:.2f} s, {rec['problems_per_s']:.2f} conv/s, "
+                f"converged {rec['converged']}/{rec['problems']}, iterations median {rec['iterations']['median']:.0f} "
+                f"max {rec['iterations']['max']:.0f}"
+            )
 
     # baselines on the fixed sample
     sample = problems.take(torch.arange(args.sample))
@@ -666,18 +689,34 @@ def run_case(name: str, args, log) -> dict:
 
     # agreement and ratios, from this run
     done = [r for r in case["ours"] if "skipped" not in r]
+    first_method = args.methods[0]
     for key, base in case["baselines"].items():
         if "skipped" in base:
             continue
-        # the smallest run covering the sample; else the largest run (compares the problems it covers)
-        cover = [r for r in done if r["problems"] >= base["problems"]] or sorted(done, key=lambda r: -r["problems"])
-        if not cover:
-            continue
-        base["agreement"] = agreement(cover[0], base)
-        base["agreement"]["ours_batch"] = cover[0]["batch"]
+        base["agreement"] = {}
+        for method in args.methods:
+            mine = [r for r in done if r["solver_method"] == method]
+            # the smallest run covering the sample; else the largest run (compares the problems it covers)
+            cover = [r for r in mine if r["problems"] >= base["problems"]] or sorted(mine, key=lambda r: -r["problems"])
+            if not cover:
+                continue
+            a = agreement(cover[0], base)
+            a["ours_batch"] = cover[0]["batch"]
+            base["agreement"][method] = a
         for r in done:
             if base["problems_per_s"] > 0:
                 r.setdefault("ratio", {})[key] = r["problems_per_s"] / base["problems_per_s"]
+    # our methods against the first listed one, at each batch size both ran
+    for method in args.methods[1:]:
+        for r in done:
+            if r["solver_method"] != method:
+                continue
+            ref = next((q for q in done if q["solver_method"] == first_method and q["batch"] == r["batch"]), None)
+            if ref is not None:
+                r["agreement_with_" + first_method] = agreement(r, ref)
+                if ref["problems_per_s"] > 0:
+                    r.setdefault("ratio", {})[first_method] = r["problems_per_s"] / ref["problems_per_s"]
+    done = [r for r in done if r["solver_method"] == first_method] or done
     largest = done[-1] if done else None
     if largest is not None and not args.no_op_profile:
         pb = min(largest["problems"], 4 if args.quick else 64)
@@ -707,10 +746,21 @@ def strip_private(obj):
     return obj
 
 
+def _agreement_line(label: str, other: str, a: dict) -> str:
+    same = a["max_relative_difference_same"]
+    return (
+        f"        {label} vs {other}: {a['same_minimum']}/{a['compared']} same minimum "
+        f"(max rel diff {same if same is None else f'{same:.1e}'}), {a['different_minimum']} different "
+        f"(first lower {a['ours_lower']}, {other} lower {a['baseline_lower']}), "
+        f"only first converged {a['only_ours_converged']}, only {other} {a['only_baseline_converged']}"
+    )
+
+
 def format_table(result: dict) -> str:
+    methods = result.get("settings", {}).get("our_methods", ["default"])
     head = (
-        f"{'case':<7} {'method':<13} {'batch':>5} {'wall s':>9} {'conv/s':>9} {'conv':>9} "
-        f"{'it med':>6} {'it max':>6} {'peak MiB':>9} {'vs IPOPT':>9} {'vs SLSQP':>9}"
+        f"{'case':<7} {'method':<24} {'batch':>5} {'wall s':>9} {'conv/s':>9} {'conv':>9} "
+        f"{'it med':>6} {'it max':>6} {'peak MiB':>9} {'vs IPOPT':>9} {'vs SLSQP':>9} {'vs ' + methods[0][:10]:>13}"
     )
     lines = [head, "-" * len(head)]
     for name, case in result["cases"].items():
@@ -720,28 +770,27 @@ def format_table(result: dict) -> str:
         rows = list(case["ours"])
         rows += [dict(r, batch=r.get("problems")) for r in case["baselines"].values() if "skipped" not in r]
         for r in rows:
-            label = r["method"] + (f" ({r['derivatives'][:5]})" if r.get("derivatives") else "")
+            label = r["method"] + (f" {r['solver_method']}" if r.get("solver_method") else "")
+            label += f" ({r['derivatives'][:5]})" if r.get("derivatives") else ""
             if "skipped" in r:
-                lines.append(f"{name:<7} {label:<13} {r['batch']:>5} skipped: {r['skipped']}")
+                lines.append(f"{name:<7} {label:<24} {r['batch']:>5} skipped: {r['skipped']}")
                 continue
             ratio = r.get("ratio", {})
             lines.append(
-                f"{name:<7} {label:<13} {r['batch']:>5} {r['wall_s']:>9.2f} {r['problems_per_s']:>9.3f} "
+                f"{name:<7} {label:<24} {r['batch']:>5} {r['wall_s']:>9.2f} {r['problems_per_s']:>9.3f} "
                 f"{r['converged']:>4}/{r['problems']:<4} "
                 f"{r['iterations']['median']:>6.0f} {r['iterations']['max']:>6.0f} "
                 f"{r['peak_rss_increase_mib']:>9.1f} "
-                f"{ratio.get('ipopt', float('nan')):>9.2f} {ratio.get('slsqp', float('nan')):>9.2f}"
+                f"{ratio.get('ipopt', float('nan')):>9.2f} {ratio.get('slsqp', float('nan')):>9.2f} "
+                f"{ratio.get(methods[0], float('nan')):>13.2f}"
             )
         for key, base in case["baselines"].items():
-            a = base.get("agreement")
+            for method, a in (base.get("agreement") or {}).items():
+                lines.append(_agreement_line(f"ours {method}", key, a))
+        for r in case["ours"]:
+            a = r.get("agreement_with_" + methods[0])
             if a:
-                same = a["max_relative_difference_same"]
-                lines.append(
-                    f"        agreement with {key}: {a['same_minimum']}/{a['compared']} same minimum "
-                    f"(max rel diff {same if same is None else f'{same:.1e}'}), {a['different_minimum']} different "
-                    f"(ours lower {a['ours_lower']}, {key} lower {a['baseline_lower']}), "
-                    f"only ours converged {a['only_ours_converged']}, only {key} {a['only_baseline_converged']}"
-                )
+                lines.append(_agreement_line(f"ours {r['solver_method']} B={r['batch']}", methods[0], a))
         where = case.get("where_the_time_goes")
         if where:
             mm = where["matmul"]
@@ -751,7 +800,9 @@ def format_table(result: dict) -> str:
                 f"{mm['assembly_gemm_gflops']:.2f} (GEMM) / {mm['assembly_einsum_gflops']:.2f} (einsum) at its shape, "
                 f"{mm['square_mm_1024_gflops']:.2f} square 1024"
             )
-            prof = next(r for r in reversed(case["ours"]) if "skipped" not in r)["profile"]
+            prof = next(r for r in reversed(case["ours"]) if "skipped" not in r and r["solver_method"] == methods[0])[
+                "profile"
+            ]
             parts = ", ".join(f"{k} {v['fraction']:.0%}" for k, v in prof.items())
             lines.append(f"        profile: {parts}")
         kp = case.get("kernel_profile")
@@ -785,7 +836,7 @@ def main(argv=None) -> dict:
             "seed": args.seed,
             "power": args.power,
             "quadrature": args.quadrature,
-            "our_inner_solver": args.inner or "default (filter-sqp)",
+            "our_methods": args.methods,
             "time_budget_s": args.time_budget,
             "same_minimum_rtol": SAME_MINIMUM_RTOL,
             "initial_coefficients": "zero for every method",

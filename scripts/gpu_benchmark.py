@@ -112,7 +112,7 @@ def solve_once(tr, problems: te.ProblemBatch, device: torch.device, max_iteratio
     start = time.perf_counter()
     solver = None
     if max_iterations is not None:
-        solver = te.AugmentedLagrangian.for_dtype(tr.dtype, max_iterations=max_iterations)
+        solver = te.Solver.for_dtype(tr.dtype, max_iterations=max_iterations)
     sol = te.solve(tr, problems, solver=solver, throw=False)
     synchronize(device)
     wall = time.perf_counter() - start

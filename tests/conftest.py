@@ -21,7 +21,7 @@ def monkey_handstand_solutions():
     with the paper's Simpson(24) rule and with the default converged Gauss-Legendre rule.
 
     The problem has many local minima, and which one a solver reaches from zero depends on its path.
-    These two are solved with the augmented-Lagrangian inner solver ``PrimalDualNewton``, which
+    These two are solved with the augmented-Lagrangian method ``PrimalDualNewton``, which
     reaches the optima the verification figures (docs/verification.md) were measured on: 6.856069
     (Gauss-Legendre) and 1.5247 (Simpson-24). The default ``FilterSQP`` reaches a lower minimum
     (``"default"``, measured 5.195169 in 168 iterations)."""
@@ -29,7 +29,7 @@ def monkey_handstand_solutions():
 
     import torch_effort as te
 
-    pinned = te.AugmentedLagrangian(inner=te.PrimalDualNewton())
+    pinned = te.Solver(method=te.PrimalDualNewton())
     out = {}
     for name, quadrature in (("simpson24", te.Simpson(24)), ("gauss", None)):
         tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper", quadrature=quadrature)

@@ -90,16 +90,15 @@ def test_model_is_evaluated_once_per_pass_whatever_the_batch_size():
     for a batch of 1 and a batch of 16 over the same iterations."""
     model = _CountingSprings()
     tr = te.Transcription(model, 4, 40)
-    solver = te.AugmentedLagrangian(max_iterations=3)
     counts = []
     for B in (1, 16):
         base = P.toy2_family(B, seed=2)
         pb = te.ProblemBatch(model, base.start_position, base.end_position, base.start_velocity, base.end_velocity, 0.0, 2.0)
         data = tr.prepare(pb)
-        st = solver.initial_state(pb.finite, torch.zeros(B, tr.n_variables, dtype=torch.float64), torch.zeros(B, tr.n_constraints, dtype=torch.float64))
+        x = torch.zeros(B, tr.n_variables, dtype=torch.float64)
         _CountingSprings.calls = 0
-        tr.derivatives(data, st.x)
-        tr.objective_and_constraints(data, st.x)
+        tr.derivatives(data, x)
+        tr.objective_and_constraints(data, x)
         counts.append(_CountingSprings.calls)
     assert counts[0] == counts[1] > 0
 

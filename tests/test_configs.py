@@ -78,7 +78,7 @@ def test_solver_yaml_matches_library_defaults(solver):
     run = build_run(cfg)
     assert run.dtype == dtype and run.transcription.dtype == dtype and run.problems.dtype == dtype
     # the yaml spells out the library's defaults; they must not drift apart
-    assert run.solver == te.AugmentedLagrangian.for_dtype(dtype)
+    assert run.solver == te.Solver.for_dtype(dtype)
 
 
 # every model with the problems written for it, plus `explicit` for each model
@@ -131,7 +131,7 @@ def test_combinations_build(name, solver):
     model_class = MODEL.get(name.split("_")[0], te.models.HangingChain)
     assert type(run.model) is model_class
     assert isinstance(run.problems, te.ProblemBatch) and isinstance(run.transcription, te.Transcription)
-    assert isinstance(run.solver, te.AugmentedLagrangian)
+    assert isinstance(run.solver, te.Solver)
     assert run.problems.batch_size == BATCH.get(name, 1)
     assert run.problems.dtype == run.transcription.dtype == run.dtype
     assert run.problems.start_position.shape == (run.problems.batch_size, run.model.n_coordinates)
@@ -285,6 +285,8 @@ def test_required_values_are_required():
         (["transcription.joint_limits={q:[0.0,1.0]}"], "passive"),
         (["solver.options={max_penalti:1e8}"], "max_penalti"),
         (["solver.inner=filter"], "filter-sqp"),  # the message lists the valid names
+        (["solver.method=filter"], "solver.method: expected one of"),
+        (["solver.method=filter-sqp", "solver.inner=newton"], "disagree"),
     ],
 )
 def test_invalid_values_fail_when_built(overrides, match):
@@ -294,9 +296,19 @@ def test_invalid_values_fail_when_built(overrides, match):
 
 
 def test_solver_options_pass_through():
-    cfg = compose_config(["solver.max_iterations=7", "solver.options={max_penalty:1e8}", *SMALL])
+    """``options`` reach the solver (``stall_after``) and its method (``max_penalty``)."""
+    cfg = compose_config(
+        ["solver.max_iterations=7", "solver.method=primal-dual", "solver.options={max_penalty:1e8,stall_after:5}"]
+        + SMALL
+    )
     solver = build_run(cfg).solver
-    assert solver.max_iterations == 7 and solver.max_penalty == 1e8
+    assert solver.max_iterations == 7 and solver.stall_after == 5 and solver.method.max_penalty == 1e8
+
+
+def test_a_method_option_the_method_lacks_is_an_error():
+    cfg = compose_config(["solver.method=filter-sqp", "solver.options={max_penalty:1e8}", *SMALL])
+    with pytest.raises(InstantiationException, match=r"unknown options \['max_penalty'\].*FilterSQP"):
+        build_run(cfg)
 
 
 @pytest.mark.parametrize(
@@ -308,10 +320,11 @@ def test_solver_options_pass_through():
         ("newton", te.Newton, None),
     ],
 )
-def test_solver_inner_by_name(name, kind, step):
-    solver = build_run(compose_config([f"solver.inner={name}", *SMALL])).solver
-    assert type(solver.inner) is kind
-    if step is not None:
-        assert solver.inner.step == step
+def test_solver_method_by_name(name, kind, step):
+    for key in ("method", "inner"):  # inner: the old name
+        solver = build_run(compose_config([f"solver.{key}={name}", *SMALL])).solver
+        assert type(solver.method) is kind
+        if step is not None:
+            assert solver.method.step == step
     # null keeps the library default
-    assert type(build_run(compose_config(SMALL)).solver.inner) is type(te.AugmentedLagrangian().inner) is te.FilterSQP
+    assert type(build_run(compose_config(SMALL)).solver.method) is type(te.Solver().method)

@@ -3,10 +3,10 @@
 import subprocess
 import sys
 
+import problems as P
 import pytest
 import torch
 
-import problems as P
 import torch_effort as te
 from torch_effort._linalg import lapack_threads
 
@@ -109,17 +109,32 @@ def test_batched_factorisations_do_not_hang_with_two_threads():
     assert "oneMKL ERROR" not in out.stderr
 
 
-def test_inner_solvers_agree_on_toy2():
-    """Every inner solver reaches the toy-2 reference optimum (a single minimum): FilterSQP in 4
-    iterations, the augmented-Lagrangian variants in more."""
+def test_every_method_reaches_the_toy2_optimum():
+    """Every method in ``te.METHODS`` reaches the toy-2 reference optimum (a single minimum); the SQP
+    steps (FilterSQP) take the fewest iterations."""
     tr = te.Transcription(te.models.SpringMasses(), 10, 100, power="paper")
-    efforts, iterations = [], []
-    for inner in (te.FilterSQP(), te.PrimalDualNewton(), te.PrimalDualNewton(step="null-space"), te.Newton()):
-        sol = te.solve(tr, P.toy2_problem(), solver=te.AugmentedLagrangian(inner=inner))
-        efforts.append(float(sol.effort[0]))
-        iterations.append(int(sol.iterations[0]))
-    assert efforts == pytest.approx([5.8204603315] * 4, rel=2e-10)
-    assert iterations[0] <= min(iterations[1:])
+    efforts, iterations = {}, {}
+    for name in te.METHODS:
+        sol = te.solve(tr, P.toy2_problem(), solver=te.Solver(method=te.solvers.make_method(name)))
+        efforts[name] = float(sol.effort[0])
+        iterations[name] = int(sol.iterations[0])
+    assert list(efforts.values()) == pytest.approx([5.8204603315] * len(efforts), rel=2e-10)
+    assert iterations["filter-sqp"] <= min(iterations.values())
+
+
+def test_old_solver_names_still_work():
+    """``AugmentedLagrangian(inner=...)`` is the old spelling of ``Solver(method=...)``; ``Newton`` of
+    ``MethodOfMultipliers``."""
+    assert te.AugmentedLagrangian(inner=te.Newton(), max_iterations=5) == te.Solver(
+        method=te.MethodOfMultipliers(), max_iterations=5
+    )
+    assert te.AugmentedLagrangian.for_dtype(torch.float32, inner=te.FilterSQP()) == te.Solver.for_dtype(
+        torch.float32, method=te.FilterSQP()
+    )
+    with pytest.raises(ValueError, match="not both"):
+        te.AugmentedLagrangian(inner=te.FilterSQP(), method=te.FilterSQP())
+    with pytest.raises(ValueError, match="expected one of"):
+        te.solvers.make_method("filter")
 
 
 def test_filter_sqp_without_degrees_of_freedom():

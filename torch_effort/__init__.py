@@ -24,12 +24,15 @@ from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, Status
-from torch_effort.solver import (
+from torch_effort.solvers import (
+    METHODS,
     AugmentedLagrangian,
     BacktrackingLineSearch,
     FilterSQP,
+    MethodOfMultipliers,
     Newton,
     PrimalDualNewton,
+    Solver,
     solve,
 )
 from torch_effort.transcription import Transcription
@@ -60,7 +63,10 @@ __all__ = [
     "PowerPolynomial",
     "BreakingStrength",
     "CallableRate",
+    "Solver",
+    "METHODS",
     "AugmentedLagrangian",
+    "MethodOfMultipliers",
     "Newton",
     "PrimalDualNewton",
     "FilterSQP",

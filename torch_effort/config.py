@@ -212,11 +212,12 @@ class TranscriptionConfig:
 # ---- solver group ---------------------------------------------------------------------------------
 @dataclass
 class SolverConfig:
-    """:class:`torch_effort.AugmentedLagrangian` options plus the dtype and device of the run.
+    """:class:`torch_effort.Solver` options plus the dtype and device of the run.
 
-    A null option keeps :meth:`~torch_effort.AugmentedLagrangian.for_dtype`'s default for ``dtype``;
-    ``options`` passes further solver fields by name (an unknown name is an error when built);
-    ``inner`` picks the inner solver by name (see :data:`INNER_SOLVERS`; null: the library default).
+    A null option keeps :meth:`~torch_effort.Solver.for_dtype`'s default for ``dtype``; ``options``
+    passes further fields of the solver or its method by name (an unknown name is an error when
+    built); ``method`` picks the method by name (see :data:`METHODS`; null: the library default);
+    ``inner`` is its old name.
     """
 
     _target_: str = "torch_effort.config.build_solver"
@@ -225,6 +226,7 @@ class SolverConfig:
     constraint_tolerance: float | None = None
     stationarity_tolerance: float | None = None
     max_iterations: int | None = None
+    method: str | None = None
     inner: str | None = None
     options: Any = None
 
@@ -552,7 +554,7 @@ def torch_dtype(dtype: str | DType) -> torch.dtype:
     return {"float64": torch.float64, "float32": torch.float32}[choice_name(dtype)]
 
 
-INNER_SOLVERS = te.solver.INNER_SOLVERS
+METHODS = te.METHODS
 
 
 def build_solver(
@@ -562,27 +564,30 @@ def build_solver(
     stationarity_tolerance: float | None = None,
     max_iterations: int | None = None,
     options: Mapping[str, Any] | None = None,
+    method: str | None = None,
     inner: str | None = None,
-) -> te.AugmentedLagrangian:
-    """:meth:`AugmentedLagrangian.for_dtype` with the given options (``None`` keeps the dtype's default).
+) -> te.Solver:
+    """:meth:`Solver.for_dtype` with the given options (``None`` keeps the dtype's default).
 
     Args:
         dtype: the run's dtype; picks the default tolerances.
         device: the run's device; not a solver option (:func:`build_run` passes it to the
             transcription and the problems), accepted so the ``solver`` group instantiates whole.
-        constraint_tolerance, stationarity_tolerance, max_iterations: see
-            :class:`~torch_effort.AugmentedLagrangian`.
-        options: further ``AugmentedLagrangian`` fields by name.
-        inner: a key of :data:`INNER_SOLVERS`, or ``None`` for the library default.
+        constraint_tolerance, stationarity_tolerance, max_iterations: see :class:`~torch_effort.Solver`.
+        options: further fields by name, of :class:`~torch_effort.Solver` or of its method (e.g.
+            ``max_penalty`` of an augmented-Lagrangian method).
+        method: a key of :data:`METHODS`, or ``None`` for the library default.
+        inner: the old name of ``method``.
 
     Raises:
-        ValueError: an unknown option or inner-solver name.
+        ValueError: an unknown option or method name.
     """
+    if method is not None and inner is not None and method != inner:
+        raise ValueError(f"solver.method and solver.inner (its old name) disagree: {method!r} vs {inner!r}")
+    key = "solver.method"
+    if method is None and inner is not None:
+        method, key = inner, "solver.inner"
     overrides = dict(options or {})
-    if inner is not None:
-        if inner not in INNER_SOLVERS:
-            raise ValueError(f"solver.inner: expected one of {sorted(INNER_SOLVERS)}, got {inner!r}")
-        overrides["inner"] = INNER_SOLVERS[inner]()
     for name, value in (
         ("constraint_tolerance", constraint_tolerance),
         ("stationarity_tolerance", stationarity_tolerance),
@@ -590,14 +595,23 @@ def build_solver(
     ):
         if value is not None:
             overrides[name] = value
-    known = {f.name for f in fields(te.AugmentedLagrangian)} - {"inner"}
-    unknown = sorted(set(overrides) - known - ({"inner"} if inner is not None else set()))
+    dt = torch_dtype(dtype)
+    base = te.Solver.for_dtype(dt)
+    if method is not None:
+        if method not in METHODS:
+            raise ValueError(f"{key}: expected one of {sorted(METHODS)}, got {method!r}")
+        base = replace(base, method=METHODS[method]().for_dtype(dt))
+    solver_fields = {f.name for f in fields(te.Solver)} - {"method"}
+    method_fields = {f.name for f in fields(base.method)}
+    unknown = sorted(set(overrides) - solver_fields - method_fields)
     if unknown:
         raise ValueError(
-            f"solver.options: unknown AugmentedLagrangian options {unknown}; expected names from {sorted(known)}"
+            f"solver.options: unknown options {unknown}; expected names from {sorted(solver_fields)} (the solver) "
+            f"or {sorted(method_fields)} ({type(base.method).__name__})"
         )
-    base = te.AugmentedLagrangian.for_dtype(torch_dtype(dtype))
-    return replace(base, **overrides)
+    method_options = {k: v for k, v in overrides.items() if k in method_fields and k not in solver_fields}
+    solver_options = {k: v for k, v in overrides.items() if k in solver_fields}
+    return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
 # ---- assembly (the one DictConfig consumer here) ---------------------------------------------------
@@ -608,7 +622,7 @@ class Run:
     model: te.LagrangianModel
     problems: te.ProblemBatch
     transcription: te.Transcription
-    solver: te.AugmentedLagrangian
+    solver: te.Solver
     dtype: torch.dtype
     device: torch.device
 

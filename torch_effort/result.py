@@ -36,7 +36,7 @@ _MESSAGES = {
     Status.MAX_ITERATIONS: "stopped at the iteration limit before converging",
     Status.NONFINITE_INPUT: "non-finite boundary values, times or parameters; not solved",
     Status.NONFINITE: "effort, constraints or derivatives became non-finite during the solve",
-    Status.INFEASIBLE: "the penalty reached its limit without satisfying the physics; the problem may have no solution",
+    Status.INFEASIBLE: "no feasible point found (the method's own test; see Solution.reason); the problem may have no solution",
     Status.STALLED: "the line search made no progress (stalled) before converging",
     Status.NOT_A_MINIMUM: "stationary and feasible, but the reduced Hessian has a negative eigenvalue (a saddle)",
 }
@@ -67,6 +67,8 @@ class Solution:
         reduced_hessian_min_eigenvalue: ``(B,)`` smallest eigenvalue of the Hessian of the Lagrangian
             on the constraints' null space (negative: a saddle, not a minimum).
         wall_time: seconds for the whole batch.
+        reasons: status code -> what triggered it under the method that solved (overrides
+            :attr:`Status.message` in :meth:`failure_message` and :meth:`reason`).
     """
 
     transcription: Any
@@ -83,6 +85,7 @@ class Solution:
     reduced_hessian_min_eigenvalue: torch.Tensor
     wall_time: float = 0.0
     data: Any = field(default=None, repr=False)
+    reasons: dict[int, str] = field(default_factory=dict, repr=False)
 
     # ---- status ------------------------------------------------------------------------------
     @property
@@ -97,6 +100,10 @@ class Solution:
     def statuses(self) -> list[Status]:
         return [Status(int(s)) for s in self.status.tolist()]
 
+    def reason(self, status: Status | int) -> str:
+        """Why an element ends with ``status``, in the words of the method that solved it."""
+        return self.reasons.get(int(status), Status(int(status)).message)
+
     def failure_message(self, limit: int = 10) -> str | None:
         """A readable list of failed elements, or None if all converged."""
         bad = (~self.converged).nonzero().squeeze(1).tolist()
@@ -106,7 +113,7 @@ class Solution:
         for i in bad[:limit]:
             st = Status(int(self.status[i]))
             lines.append(
-                f"  element {i}: {st.name} ({st.message}); violation={float(self.constraint_violation[i]):.3e}, "
+                f"  element {i}: {st.name} ({self.reason(st)}); violation={float(self.constraint_violation[i]):.3e}, "
                 f"stationarity={float(self.stationarity[i]):.3e}, iterations={int(self.iterations[i])}"
             )
         if len(bad) > limit:
@@ -212,4 +219,5 @@ class Solution:
             self.reduced_hessian_min_eigenvalue[idx],
             self.wall_time,
             self.data.take(idx) if self.data is not None else None,
+            self.reasons,
         )

@@ -80,6 +80,10 @@ class Derivatives:
     effort_node_hessian: torch.Tensor  # (B, Ne, 3, D, 3, D), scaled to coefficient units
     force_node_hessian: torch.Tensor  # (B, Nc, Dp, 3, D, 3, D), scaled
 
+    def take(self, index: torch.Tensor) -> Derivatives:
+        """The rows ``index`` of every field."""
+        return Derivatives(**{k: v[index] for k, v in self.__dict__.items()})
+
 
 class Transcription:
     """The finite-dimensional problem: basis, quadrature, constraints, power and effort rate.

@@ -1,0 +1,285 @@
+"""The batched iteration loop shared by every method.
+
+:class:`Solver` holds the options that do not depend on the method (tolerances, iteration limit,
+stall and saddle tests) and a :class:`~torch_effort.solvers.state.Method`. Each iteration it gathers
+the still-running elements, evaluates their derivatives once, decides convergence, lets the method
+step the rest, and scatters the results back; a converged or failed element is frozen and cannot
+affect the others. After the loop it checks the reduced Hessian (a saddle is ``NOT_A_MINIMUM``) and
+scores the coefficients under a converged quadrature.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import torch
+
+from torch_effort._linalg import reduced_hessian_min_eigenvalue
+from torch_effort.problem import ProblemBatch
+from torch_effort.result import Solution, Status
+from torch_effort.solvers.state import BatchState, Limits, Method, Problem
+from torch_effort.solvers.steps import least_squares_multipliers
+from torch_effort.transcription import Transcription
+
+__all__ = ["Solver", "IterationState", "solve"]
+
+
+@dataclass
+class IterationState(BatchState):
+    """The loop's per-element state (all ``(B, ...)`` tensors)."""
+
+    x: torch.Tensor  # (B, n) coefficients
+    multipliers: torch.Tensor  # (B, m) the method's multipliers
+    estimate: torch.Tensor  # (B, m) best multiplier estimate at the last evaluation (reported)
+    status: torch.Tensor  # (B,) Status codes
+    iterations: torch.Tensor  # (B,)
+    failures: torch.Tensor  # (B,) consecutive rejected steps
+    effort: torch.Tensor  # (B,)
+    violation: torch.Tensor  # (B,)
+    stationarity: torch.Tensor  # (B,)
+
+
+def _default_method():
+    from torch_effort.solvers import default_method
+
+    return default_method()
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Batched solver of the transcribed least-effort problem: options; :meth:`solve` runs it.
+
+    Convergence of an element: ``max |C| <= constraint_tolerance`` and
+    ``|| grad (F + lambda . C) ||_inf <= stationarity_tolerance * max(1, |F|)`` (near feasibility the
+    least-squares multipliers are tried too); then the reduced Hessian is checked: an eigenvalue below
+    ``-saddle_tolerance * max(1, max |diag H|)`` gives ``NOT_A_MINIMUM``.
+
+    Args:
+        method: the iteration rule (default :func:`~torch_effort.solvers.default_method`); see
+            :data:`~torch_effort.solvers.METHODS`.
+        constraint_tolerance: default 1e-10 (float64); see :meth:`for_dtype` for float32.
+        stationarity_tolerance: default 1e-8, relative to ``max(1, |F|)``.
+        max_iterations: iterations per element.
+        max_multiplier: multipliers are clipped to this magnitude.
+        stall_after: consecutive rejected steps before ``STALLED``.
+        saddle_tolerance: see above.
+    """
+
+    method: Method = field(default_factory=_default_method)
+    constraint_tolerance: float = 1e-10
+    stationarity_tolerance: float = 1e-8
+    max_iterations: int = 1000
+    max_multiplier: float = 1e12
+    stall_after: int = 8
+    saddle_tolerance: float = 1e-6
+
+    @classmethod
+    def for_dtype(cls, dtype: torch.dtype, **overrides) -> Solver:
+        """Defaults for ``dtype``: float32 uses 1e-5 (constraints), 1e-4 (stationarity), saddle 1e-3,
+        and the method's own float32 settings (:meth:`Method.for_dtype`)."""
+        if dtype == torch.float32:
+            base = cls(constraint_tolerance=1e-5, stationarity_tolerance=1e-4, saddle_tolerance=1e-3)
+        else:
+            base = cls()
+        out = replace(base, **overrides)
+        return replace(out, method=out.method.for_dtype(dtype))
+
+    # ---- the loop ----------------------------------------------------------------------------
+    def _start(self, finite: torch.Tensor, x0: torch.Tensor, lam0: torch.Tensor) -> IterationState:
+        B = x0.shape[0]
+        opts = {"dtype": x0.dtype, "device": x0.device}
+        status = torch.full((B,), int(Status.RUNNING), dtype=torch.long, device=x0.device)
+        status[~finite] = int(Status.NONFINITE_INPUT)
+        nan = torch.full((B,), float("nan"), **opts)
+        zeros = torch.zeros(B, dtype=torch.long, device=x0.device)
+        return IterationState(
+            x=x0.clone(),
+            multipliers=lam0.clone(),
+            estimate=lam0.clone(),
+            status=status,
+            iterations=zeros,
+            failures=zeros.clone(),
+            effort=nan,
+            violation=nan.clone(),
+            stationarity=nan.clone(),
+        )
+
+    def iterate(self, problem: Problem, it: IterationState, state: BatchState) -> None:
+        """One iteration for the elements of ``it`` and ``state`` (all running), updated in place."""
+        d = problem.derivatives(it.x)
+        C, F = d.constraints, d.effort
+        lam = self.method.test_multipliers(it.multipliers, state, C)
+        stat = (d.effort_gradient + torch.einsum("bm,bmn->bn", lam, d.jacobian)).abs().amax(dim=1)
+        viol = C.abs().amax(dim=1) if C.shape[1] else torch.zeros_like(F)
+        it.effort, it.violation, it.stationarity, it.estimate = F, viol, stat, lam.clone()
+        finite = torch.isfinite(F) & torch.isfinite(stat) & torch.isfinite(viol)
+        it.status[~finite] = int(Status.NONFINITE)
+        target = self.stationarity_tolerance * torch.clamp(F.abs(), min=1.0)
+        tol = torch.full_like(F, self.constraint_tolerance)
+        # Near feasibility, also judge stationarity with least-squares multipliers (their noise does
+        # not grow with a penalty, unlike lambda + mu C).
+        cand = ((viol <= tol) & (stat > target) & finite).nonzero().squeeze(1)
+        if cand.numel() and C.shape[1]:
+            lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand])
+            better = stat_ls < stat[cand]
+            it.stationarity[cand[better]] = stat_ls[better]
+            it.estimate[cand[better]] = lam_ls[better]
+        done = (viol <= tol) & (it.stationarity <= target) & finite
+        it.status[done] = int(Status.CONVERGED)
+        # elements at the limit were evaluated once more (final figures); they take no step
+        it.status[(it.iterations >= self.max_iterations) & (it.status == Status.RUNNING)] = int(Status.MAX_ITERATIONS)
+
+        go = (it.status == Status.RUNNING).nonzero().squeeze(1)
+        if go.numel() == 0:
+            return
+        sub = state.take(go)
+        step = self.method.advance(
+            problem.take(go),
+            it.x[go],
+            it.multipliers[go],
+            sub,
+            d.take(go),
+            Limits(tol[go], target[go], self.max_multiplier),
+        )
+        state.put(go, step.state)
+        it.status[go] = step.verdict
+        moved = step.verdict == Status.RUNNING
+        rows = go[moved]
+        it.x[rows] = step.x[moved]
+        it.multipliers[rows] = step.multipliers[moved]
+        it.iterations[rows] += 1
+        it.failures[rows] = torch.where(step.accepted[moved], 0, it.failures[rows] + 1)
+        it.status[rows[it.failures[rows] >= self.stall_after]] = int(Status.STALLED)
+
+    def solve(
+        self,
+        transcription: Transcription,
+        problems: ProblemBatch,
+        initial: torch.Tensor | None = None,
+        multipliers: torch.Tensor | None = None,
+        *,
+        throw: bool = True,
+    ) -> Solution:
+        """Solve a batch of problems.
+
+        Args:
+            transcription: the finite problem (model, basis, quadrature, power, effort rate).
+            problems: ``B`` problems for the transcription's model.
+            initial: ``(B, n)`` starting coefficients (warm start); default all zero.
+            multipliers: ``(B, m)`` starting multipliers; default zero, or the least-squares
+                multipliers at ``initial`` when only ``initial`` is given.
+            throw: raise :class:`~torch_effort.SolveError` (or ``ValueError`` for non-finite input)
+                naming the elements that did not converge. With ``False``, read ``Solution.status``.
+
+        Returns:
+            :class:`~torch_effort.Solution`.
+
+        Raises:
+            ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``.
+            SolveError: with ``throw=True`` when any element does not converge.
+        """
+        tr = transcription
+        start = time.perf_counter()
+        B = problems.batch_size
+        finite = problems.finite.to(tr.device)
+        if throw and not bool(finite.all()):
+            bad = (~finite).nonzero().squeeze(1).tolist()
+            raise ValueError(
+                f"problems: expected finite boundary values, times and parameters; elements {bad[:10]} are not "
+                "(pass throw=False to give them the NONFINITE_INPUT status and solve the rest)"
+            )
+        opts = {"dtype": tr.dtype, "device": tr.device}
+        x0 = self._check_start("initial", initial, (B, tr.n_variables), opts)
+        lam0 = self._check_start("multipliers", multipliers, (B, tr.n_constraints), opts)
+        data = tr.prepare(problems)
+        problem = Problem(tr, data)
+        if initial is not None and multipliers is None and tr.n_constraints:
+            lam0 = self._estimate_multipliers(problem, finite, x0, lam0)
+        it = self._start(finite, x0, lam0)
+        state = self.method.start(x0, lam0)
+        while True:
+            running = (it.status == Status.RUNNING).nonzero().squeeze(1)
+            if running.numel() == 0:
+                break
+            sub_it, sub_state = it.take(running), state.take(running)
+            self.iterate(problem.take(running), sub_it, sub_state)
+            it.put(running, sub_it)
+            state.put(running, sub_state)
+        return self._finish(problem, problems, it, state, start, throw)
+
+    @staticmethod
+    def _estimate_multipliers(problem: Problem, finite, x0, lam0) -> torch.Tensor:
+        """Least-squares multipliers at a warm start given without multipliers."""
+        ok = finite.nonzero().squeeze(1)
+        if ok.numel() == 0:
+            return lam0
+        d = problem.take(ok).derivatives(x0[ok])
+        lam, stat = least_squares_multipliers(d.effort_gradient, d.jacobian)
+        good = torch.isfinite(stat) & torch.isfinite(lam).all(dim=1)
+        lam0 = lam0.clone()
+        lam0[ok[good]] = lam[good]
+        return lam0
+
+    @staticmethod
+    def _check_start(name, value, shape, opts) -> torch.Tensor:
+        if value is None:
+            return torch.zeros(shape, **opts)
+        t = torch.as_tensor(value, **opts)
+        if tuple(t.shape) != shape:
+            raise ValueError(f"{name}: expected shape {shape}, got {tuple(t.shape)}")
+        if not torch.isfinite(t).all():
+            raise ValueError(f"{name}: expected finite values")
+        return t.clone()
+
+    def _finish(self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool) -> Solution:
+        tr = problem.transcription
+        B = it.x.shape[0]
+        eig = it.x.new_full((B,), float("nan"))
+        conv_effort = it.x.new_full((B,), float("nan"))
+        ok = (it.status != Status.NONFINITE_INPUT).nonzero().squeeze(1)
+        if ok.numel():
+            pk = problem.take(ok)
+            d = pk.derivatives(it.x[ok])
+            HL = pk.hessian(d, it.estimate[ok])
+            eig[ok] = reduced_hessian_min_eigenvalue(HL, d.jacobian)
+            conv_effort[ok] = tr.converged_effort(pk.data, it.x[ok])
+            scale = torch.clamp(HL.diagonal(dim1=1, dim2=2).abs().amax(dim=1), min=1.0)
+            saddle = (it.status[ok] == Status.CONVERGED) & (eig[ok] < -self.saddle_tolerance * scale)
+            it.status[ok[saddle]] = int(Status.NOT_A_MINIMUM)
+        penalty = getattr(state, "penalty", None)
+        sol = Solution(
+            transcription=tr,
+            problems=problems,
+            coefficients=it.x,
+            multipliers=it.estimate,
+            effort=it.effort,
+            effort_converged=conv_effort,
+            constraint_violation=it.violation,
+            stationarity=it.stationarity,
+            iterations=it.iterations,
+            status=it.status,
+            penalty=penalty if penalty is not None else it.x.new_full((B,), float("nan")),
+            reduced_hessian_min_eigenvalue=eig,
+            wall_time=time.perf_counter() - start,
+            data=problem.data,
+            reasons=self.method.reasons(),
+        )
+        if throw:
+            sol.error_if_failed()
+        return sol
+
+
+def solve(
+    transcription: Transcription,
+    problems: ProblemBatch,
+    initial: torch.Tensor | None = None,
+    multipliers: torch.Tensor | None = None,
+    *,
+    solver: Solver | None = None,
+    throw: bool = True,
+) -> Solution:
+    """Solve ``problems`` with ``solver`` (default: :meth:`Solver.for_dtype` of the transcription's
+    dtype). See :meth:`Solver.solve` for the arguments."""
+    solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
+    return solver.solve(transcription, problems, initial, multipliers, throw=throw)
