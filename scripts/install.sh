@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv (if needed) and install torch-effort with its test extras.
+# Create .venv (if needed) and install torch-effort with its test extras (dev, and the baselines
+# CasADi/IPOPT and SciPy, which the benchmark tests compare against).
 # torch: the CPU build torch==2.13.0 goes in first when no torch is installed (a plain `pip install
 # torch` would pull a multi-GB CUDA build); an existing torch in the venv is kept.
 set -euo pipefail
@@ -9,5 +10,5 @@ PY=${PYTHON:-python3}
 # shellcheck disable=SC1091
 . .venv/bin/activate
 python -c "import torch" 2>/dev/null || python -m pip install -q torch==2.13.0
-python -m pip install -q -e ".[dev]"
+python -m pip install -q -e ".[dev,baselines]"
 python -c "import torch, torch_effort; print('torch', torch.__version__, '| torch_effort', torch_effort.__version__)"

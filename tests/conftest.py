@@ -23,8 +23,10 @@ def monkey_handstand_solutions():
     The problem has many local minima, and which one a solver reaches from zero depends on its path.
     These two are solved with the augmented-Lagrangian method ``PrimalDualNewton``, which
     reaches the optima the verification figures (docs/verification.md) were measured on: 6.856069
-    (Gauss-Legendre) and 1.5247 (Simpson-24). The default ``FilterSQP`` reaches a lower minimum
-    (``"default"``, measured 5.195169 in 168 iterations)."""
+    (Gauss-Legendre) and 1.5247 (Simpson-24). ``"default"`` is the default method
+    (``AugmentedLagrangianSQP``: the same 6.856069 optimum, measured in 37 iterations);
+    ``"filter_sqp"`` is ``FilterSQP``, whose path reaches a lower minimum (measured 5.195169 in
+    168 iterations)."""
     import problems
 
     import torch_effort as te
@@ -36,4 +38,5 @@ def monkey_handstand_solutions():
         out[name] = te.solve(tr, problems.monkey_handstand(), throw=False, solver=pinned)
     tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
     out["default"] = te.solve(tr, problems.monkey_handstand(), throw=False)
+    out["filter_sqp"] = te.solve(tr, problems.monkey_handstand(), throw=False, solver=te.Solver(method=te.FilterSQP()))
     return out

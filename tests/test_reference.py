@@ -61,11 +61,21 @@ def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
     torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
 
 
-def test_default_solver_finds_a_lower_handstand(monkey_solutions):
-    """The default filter SQP reaches a lower local minimum than the augmented-Lagrangian path (6.856)
+def test_default_method_reaches_the_augmented_lagrangian_handstand(monkey_solutions):
+    """The default method (AugmentedLagrangianSQP) from zero reaches the same minimum as the
+    PrimalDualNewton path (6.8560692), in fewer iterations (measured 37 against 55)."""
+    default, pinned = monkey_solutions["default"], monkey_solutions["gauss"]
+    assert default.status.tolist() == [te.Status.CONVERGED]
+    assert float(default.effort[0]) == pytest.approx(float(pinned.effort[0]), rel=1e-8)
+    assert int(default.iterations[0]) < int(pinned.iterations[0])
+    assert float(default.reduced_hessian_min_eigenvalue[0]) > 0
+
+
+def test_filter_sqp_finds_a_lower_handstand(monkey_solutions):
+    """FilterSQP's path reaches a lower local minimum than the augmented-Lagrangian paths (6.856)
     and IPOPT from zero (6.8195): measured 5.195169, a minimum (positive reduced Hessian), and one the
     120-mode passive series resolves between the nodes (dense residual 2.4e-5, passes verify)."""
-    sol = monkey_solutions["default"]
+    sol = monkey_solutions["filter_sqp"]
     assert sol.status.tolist() == [te.Status.CONVERGED]
     assert float(sol.constraint_violation[0]) <= 1e-10
     assert float(sol.effort[0]) < float(monkey_solutions["gauss"].effort[0]) - 1.0

@@ -69,6 +69,9 @@ class Solution:
         wall_time: seconds for the whole batch.
         reasons: status code -> what triggered it under the method that solved (overrides
             :attr:`Status.message` in :meth:`failure_message` and :meth:`reason`).
+        feasibility_tolerance: ``(B,)`` the violation each element was held to: the solver's
+            ``constraint_tolerance``, or the rounding level of its constraints where that is larger
+            and the violation stopped falling there (:meth:`Solver.constraint_tolerance_for`).
     """
 
     transcription: Any
@@ -86,6 +89,7 @@ class Solution:
     wall_time: float = 0.0
     data: Any = field(default=None, repr=False)
     reasons: dict[int, str] = field(default_factory=dict, repr=False)
+    feasibility_tolerance: torch.Tensor | None = None
 
     # ---- status ------------------------------------------------------------------------------
     @property
@@ -220,4 +224,5 @@ class Solution:
             self.wall_time,
             self.data.take(idx) if self.data is not None else None,
             self.reasons,
+            self.feasibility_tolerance[idx] if self.feasibility_tolerance is not None else None,
         )

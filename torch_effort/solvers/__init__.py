@@ -6,6 +6,8 @@ elements, evaluate, test convergence, let the method step, scatter, final checks
 :mod:`~torch_effort.solvers.line_search` and :mod:`~torch_effort.solvers.steps` the pieces methods
 share; one module per method:
 
+* :class:`AugmentedLagrangianSQP` (:mod:`~torch_effort.solvers.augmented_lagrangian`, the default):
+  exact SQP steps, an augmented-Lagrangian merit search with a flexible, non-monotone acceptance;
 * :class:`FilterSQP` (:mod:`~torch_effort.solvers.filter_sqp`): exact SQP steps, filter line search;
 * :class:`PrimalDualNewton` (:mod:`~torch_effort.solvers.primal_dual`): stabilised SQP steps with an
   augmented-Lagrangian merit search;
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import torch
 
+from torch_effort.solvers.augmented_lagrangian import AugmentedLagrangianSQP
 from torch_effort.solvers.filter_sqp import FilterSQP
 from torch_effort.solvers.line_search import BacktrackingLineSearch
 from torch_effort.solvers.loop import IterationState, Solver, solve
@@ -33,6 +36,7 @@ __all__ = [
     "METHODS",
     "default_method",
     "make_method",
+    "AugmentedLagrangianSQP",
     "FilterSQP",
     "PrimalDualNewton",
     "MethodOfMultipliers",
@@ -51,6 +55,7 @@ Newton = MethodOfMultipliers  # the old name
 
 # methods by name (the Hydra ``solver.method`` option, ``scripts/benchmark.py --method``)
 METHODS = {
+    "augmented-lagrangian": AugmentedLagrangianSQP,
     "filter-sqp": FilterSQP,
     "primal-dual": PrimalDualNewton,
     "primal-dual-null-space": lambda: PrimalDualNewton(step="null-space"),
@@ -60,8 +65,9 @@ METHODS = {
 
 
 def default_method() -> Method:
-    """The method :class:`Solver` uses unless told otherwise."""
-    return FilterSQP()
+    """The method :class:`Solver` uses unless told otherwise: :class:`AugmentedLagrangianSQP`
+    (on the benchmark's lazy-monkey family from zero it converges most often; docs/benchmarks.md)."""
+    return AugmentedLagrangianSQP()
 
 
 def make_method(name: str) -> Method:

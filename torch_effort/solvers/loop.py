@@ -18,6 +18,7 @@ import torch
 from torch_effort._linalg import reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
+from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import least_squares_multipliers
 from torch_effort.transcription import Transcription
@@ -35,6 +36,11 @@ class IterationState(BatchState):
     status: torch.Tensor  # (B,) Status codes
     iterations: torch.Tensor  # (B,)
     failures: torch.Tensor  # (B,) consecutive rejected steps
+    flat: torch.Tensor  # (B,) consecutive feasible iterations with no progress beyond rounding
+    best_stationarity: torch.Tensor  # (B,)
+    best_violation: torch.Tensor  # (B,)
+    violation_flat: torch.Tensor  # (B,) iterations since the violation last fell by 10%
+    tolerance: torch.Tensor  # (B,) the constraint tolerance at the last evaluation
     effort: torch.Tensor  # (B,)
     violation: torch.Tensor  # (B,)
     stationarity: torch.Tensor  # (B,)
@@ -50,10 +56,16 @@ def _default_method():
 class Solver:
     """Batched solver of the transcribed least-effort problem: options; :meth:`solve` runs it.
 
-    Convergence of an element: ``max |C| <= constraint_tolerance`` and
-    ``|| grad (F + lambda . C) ||_inf <= stationarity_tolerance * max(1, |F|)`` (near feasibility the
-    least-squares multipliers are tried too); then the reduced Hessian is checked: an eigenvalue below
-    ``-saddle_tolerance * max(1, max |diag H|)`` gives ``NOT_A_MINIMUM``.
+    Convergence of an element: ``max |C| <= constraint_tolerance`` (raised to the rounding level of
+    constraints with very large terms where the violation stops falling there, see
+    :meth:`constraint_tolerance_for`) and
+    ``|| grad (F + lambda . C) ||_inf <= stationarity_tolerance * max(1, |F|)``; near feasibility the
+    least-squares multipliers are tried too, with the residual computed as the part of ``grad F``
+    outside the range of ``J^T`` (accurate to rounding in float32 as in float64). Then the reduced
+    Hessian is checked: an eigenvalue below ``-saddle_tolerance * max(1, max |diag H|)`` gives
+    ``NOT_A_MINIMUM``. An element that is feasible but whose effort stays unchanged beyond rounding
+    without its stationarity improving for ``stall_after`` iterations ends ``STALLED``, as does one
+    whose steps are rejected ``stall_after`` times in a row.
 
     Args:
         method: the iteration rule (default :func:`~torch_effort.solvers.default_method`); see
@@ -100,10 +112,32 @@ class Solver:
             status=status,
             iterations=zeros,
             failures=zeros.clone(),
+            flat=zeros.clone(),
+            best_stationarity=torch.full((B,), float("inf"), **opts),
+            best_violation=torch.full((B,), float("inf"), **opts),
+            violation_flat=zeros.clone(),
+            tolerance=torch.full((B,), self.constraint_tolerance, **opts),
             effort=nan,
             violation=nan.clone(),
             stationarity=nan.clone(),
         )
+
+    def constraint_tolerance_for(self, d, x: torch.Tensor, it: IterationState) -> torch.Tensor:
+        """``(B,)`` the violation at which each element counts as feasible.
+
+        ``constraint_tolerance``, unless rounding forbids it: constraints whose terms are large (a very
+        short or fast motion, heavy bodies) carry rounding of about ``eps max_i sum_k |J_ik x_k|``
+        (measured: the smallest violation reached is 0.3 to 1.8 times that on toy 2, the monkey and
+        the chain, in float32 and float64). An element whose violation is within 4 times that level
+        and has not fallen by 10% for 3 iterations counts as feasible at that level.
+        """
+        tol = torch.full_like(d.effort, self.constraint_tolerance)
+        if d.jacobian.shape[1]:
+            terms = (d.jacobian * x[:, None, :]).abs().sum(dim=2).amax(dim=1)
+            floor = 4 * torch.finfo(x.dtype).eps * terms
+            stuck = (it.violation <= floor) & (it.violation_flat >= 3)
+            tol = torch.where(stuck, torch.maximum(tol, floor), tol)
+        return tol
 
     def iterate(self, problem: Problem, it: IterationState, state: BatchState) -> None:
         """One iteration for the elements of ``it`` and ``state`` (all running), updated in place."""
@@ -112,13 +146,18 @@ class Solver:
         lam = self.method.test_multipliers(it.multipliers, state, C)
         stat = (d.effort_gradient + torch.einsum("bm,bmn->bn", lam, d.jacobian)).abs().amax(dim=1)
         viol = C.abs().amax(dim=1) if C.shape[1] else torch.zeros_like(F)
+        previous_effort = it.effort
         it.effort, it.violation, it.stationarity, it.estimate = F, viol, stat, lam.clone()
         finite = torch.isfinite(F) & torch.isfinite(stat) & torch.isfinite(viol)
         it.status[~finite] = int(Status.NONFINITE)
+        improved = viol < 0.9 * it.best_violation
+        it.best_violation = torch.minimum(it.best_violation, viol)
+        it.violation_flat = torch.where(improved, torch.zeros_like(it.violation_flat), it.violation_flat + 1)
+        tol = self.constraint_tolerance_for(d, it.x, it)
+        it.tolerance = tol
         target = self.stationarity_tolerance * torch.clamp(F.abs(), min=1.0)
-        tol = torch.full_like(F, self.constraint_tolerance)
         # Near feasibility, also judge stationarity with least-squares multipliers (their noise does
-        # not grow with a penalty, unlike lambda + mu C).
+        # not grow with a penalty, unlike lambda + mu C, and their residual is computed to rounding).
         cand = ((viol <= tol) & (stat > target) & finite).nonzero().squeeze(1)
         if cand.numel() and C.shape[1]:
             lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand])
@@ -129,6 +168,13 @@ class Solver:
         it.status[done] = int(Status.CONVERGED)
         # elements at the limit were evaluated once more (final figures); they take no step
         it.status[(it.iterations >= self.max_iterations) & (it.status == Status.RUNNING)] = int(Status.MAX_ITERATIONS)
+        # feasible, the effort unchanged beyond rounding and stationarity not improving: no progress
+        # is possible at this precision (a badly scaled problem); stop after stall_after such steps
+        unchanged = (F - previous_effort).abs() <= rounding_level(F, 100.0)
+        improving = it.stationarity < 0.99 * it.best_stationarity
+        it.best_stationarity = torch.minimum(it.best_stationarity, it.stationarity)
+        it.flat = torch.where((viol <= tol) & unchanged & ~improving, it.flat + 1, torch.zeros_like(it.flat))
+        it.status[(it.flat >= self.stall_after) & (it.status == Status.RUNNING)] = int(Status.STALLED)
 
         go = (it.status == Status.RUNNING).nonzero().squeeze(1)
         if go.numel() == 0:
@@ -232,6 +278,15 @@ class Solver:
             raise ValueError(f"{name}: expected finite values")
         return t.clone()
 
+    def reasons(self) -> dict[int, str]:
+        """The loop's own failure reasons (a method's may add to them)."""
+        return {
+            int(Status.STALLED): f"no progress: {self.stall_after} consecutive steps were rejected by the line search, "
+            f"or for {self.stall_after} iterations the iterate stayed feasible with the effort unchanged beyond "
+            "rounding and the stationarity not improving (a badly scaled problem?)",
+            int(Status.MAX_ITERATIONS): f"stopped at the iteration limit ({self.max_iterations}) before converging",
+        }
+
     def _finish(self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool) -> Solution:
         tr = problem.transcription
         B = it.x.shape[0]
@@ -263,7 +318,8 @@ class Solver:
             reduced_hessian_min_eigenvalue=eig,
             wall_time=time.perf_counter() - start,
             data=problem.data,
-            reasons=self.method.reasons(),
+            reasons={**self.reasons(), **self.method.reasons()},
+            feasibility_tolerance=it.tolerance,
         )
         if throw:
             sol.error_if_failed()

@@ -24,20 +24,32 @@ class ShiftSchedule:
 
 
 def least_squares_multipliers(grad: torch.Tensor, J: torch.Tensor):
-    """Multipliers minimising ``|grad + J^T lam|`` and the resulting ``inf``-norm stationarity.
+    """Multipliers minimising ``|grad + J^T lam|_2`` and the ``inf``-norm of that residual.
+
+    By a QR factorisation ``J^T = Y R``: ``lam = -R^{-1} Y^T grad`` and the residual is the part of
+    ``grad`` outside the range of ``J^T``, ``grad - Y (Y^T grad)``. Computed this way the residual's
+    rounding error is about ``eps |grad|``; formed as ``grad + J^T lam`` it would be about
+    ``eps |J^T| |lam|``, which in float32 exceeds any useful tolerance on the reference tasks
+    (measured on toy 2, N_p = 60, at the float64 optimum rounded to float32: 2e-4..8e-4 against
+    6e-3..4e-2), and normal equations (``J J^T``) square the condition number of ``J``.
 
     Args:
         grad: ``(B, n)`` effort gradient.
         J: ``(B, m, n)`` constraint Jacobian.
 
     Returns:
-        ``(lam (B, m), stationarity (B,))``; ``inf`` stationarity where ``J J^T`` is singular.
+        ``(lam (B, m), stationarity (B,))``; ``inf`` stationarity where ``J`` is rank deficient.
     """
     with lapack_threads():
-        L, info = torch.linalg.cholesky_ex(J @ J.mT)
-        lam = torch.cholesky_solve(-(J @ grad[:, :, None]), L)[..., 0]
-    stat = (grad + (J.mT @ lam[:, :, None])[..., 0]).abs().amax(dim=1)
-    stat = torch.where(info == 0, stat, torch.full_like(stat, float("inf")))
+        Y, R = torch.linalg.qr(J.mT, mode="reduced")
+        Ytg = Y.mT @ grad[:, :, None]
+        lam = -torch.linalg.solve_triangular(R, Ytg, upper=True)[..., 0]
+    residual = grad - (Y @ Ytg)[..., 0]
+    stat = residual.abs().amax(dim=1)
+    diag = R.diagonal(dim1=1, dim2=2).abs()
+    full_rank = (diag > diag.amax(dim=1, keepdim=True) * J.shape[2] * torch.finfo(J.dtype).eps).all(dim=1)
+    ok = full_rank & torch.isfinite(lam).all(dim=1) & torch.isfinite(stat)
+    stat = torch.where(ok, stat, torch.full_like(stat, float("inf")))
     return lam, stat
 
 
