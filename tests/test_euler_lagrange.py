@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import problems
 import pytest
 import torch
 
 import torch_effort as te
-from torch_effort.euler_lagrange import (
+from torch_effort.reference import (
     LeastEffortSystem,
     Toy2LeastEffort,
     fit_initial_data,
@@ -16,6 +20,35 @@ from torch_effort.euler_lagrange import (
     toy2_multiplier,
     toy2_state_derivatives,
 )
+
+# every library module except the oracles; a module whose optional dependency is missing is left out
+_IMPORT_LIBRARY = """
+import importlib, pkgutil, sys
+import torch_effort
+packages = [torch_effort]
+while packages:  # not pkgutil.walk_packages: it imports every sub-package, reference/ included
+    package = packages.pop()
+    for info in pkgutil.iter_modules(package.__path__, package.__name__ + "."):
+        if info.name == "torch_effort.reference":
+            continue
+        try:
+            module = importlib.import_module(info.name)
+        except ModuleNotFoundError as error:
+            if error.name.startswith("torch_effort"):
+                raise
+            continue
+        if info.ispkg:
+            packages.append(module)
+print(sorted(m for m in sys.modules if m.startswith("torch_effort.reference")))
+"""
+
+
+def test_library_does_not_import_the_reference_package():
+    """``torch_effort.reference`` holds test oracles: no library module imports it (a fresh interpreter)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this checkout's package, not an installed one
+    run = subprocess.run([sys.executable, "-c", _IMPORT_LIBRARY], capture_output=True, text=True, check=True, cwd=root)
+    assert run.stdout.strip() == "[]"
+
 
 ONE = torch.ones(1, dtype=torch.float64)
 # (q, q_dot, alpha, alpha_dot) at t0: the paper's boundary conditions

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import torch_effort as te
-from torch_effort.euler_lagrange import toy1_effort, toy1_rest_to_rest
+from torch_effort.reference import toy1_effort, toy1_rest_to_rest
 
 # a move that is not the unit one, so that every scale in F* = (125/36) m^2 D^4 / T^5 is exercised
 M, X0, X1, T0, T1 = 1.3, 0.2, 1.0, 0.5, 2.5
