@@ -63,7 +63,8 @@ def test_monkey_is_the_two_link_chain():
 
 
 @pytest.mark.parametrize(
-    "model", [te.models.SpringMasses(m=2.0, k=3.0), te.models.LazyMonkey(), te.models.HangingChain(4, g=9.81, length3=0.5)]
+    "model",
+    [te.models.SpringMasses(m=2.0, k=3.0), te.models.LazyMonkey(), te.models.HangingChain(4, g=9.81, length3=0.5)],
 )
 def test_power_is_energy_rate_for_conservative_models(model):
     """Appendix C: P = Qdot . A equals dE/dt identically (off-shell too)."""
@@ -118,3 +119,77 @@ def test_model_errors_name_the_field():
         te.models.HangingChain(1)
     with pytest.raises(ValueError, match="must be finite"):
         te.models.SpringMasses(k=math.nan)
+
+
+# ---- the batched form of A against the per-configuration one -------------------------------------
+def _damped_model(c=0.3):
+    """Toy 2 with a velocity-dependent friction on both coordinates and a parameter per element."""
+    return te.FunctionModel(
+        ["q"],
+        ["alpha"],
+        kinetic_energy=lambda Q, Qd, p: 0.5 * p["m"] * (Qd**2).sum() + 0.1 * Q[0] ** 2 * Qd[1] ** 2,
+        potential_energy=lambda Q, p: 0.5 * (Q[0] - Q[1]) ** 2,
+        nonconservative_force=lambda Q, Qd, p: torch.stack([-c * Qd[0] * (1 + Q[1] ** 2), -0.1 * p["m"] * Qd[1]]),
+        parameters={"m": 1.0},
+    )
+
+
+def _per_element_parameters(model, E, seed):
+    g = torch.Generator().manual_seed(seed)
+    return {k: v * (1 + 0.3 * torch.rand(E, generator=g, dtype=torch.float64)) for k, v in model.parameters.items()}
+
+
+_BATCHED_MODELS = {
+    "toy2": te.models.SpringMasses(m=1.3, k=0.7),
+    "monkey": te.models.LazyMonkey(),
+    "chain3": te.models.HangingChain(3),
+    "friction": _damped_model(),
+}
+
+
+@pytest.mark.parametrize("name", list(_BATCHED_MODELS))
+def test_batched_force_equals_the_per_configuration_force(name):
+    """model.batched_generalized_force (plain autograd over rows) against vmap of generalized_force
+    (torch.func), with per-element parameters; and batched_passive_force's A_p and M_pp = dA_p/dq_ddot."""
+    model = _BATCHED_MODELS[name]
+    E, D, Dp = 7, model.n_coordinates, model.n_passive
+    Q, Qd, Qdd = _random_states(E, D, seed=11)
+    p = _per_element_parameters(model, E, seed=12)
+    per_config = vmap(model.generalized_force, in_dims=(0, 0, 0, 0))(Q, Qd, Qdd, p)
+    batched = model.batched_generalized_force(Q, Qd, Qdd, p)
+    torch.testing.assert_close(batched, per_config, rtol=1e-12, atol=1e-12)
+    assert not batched.requires_grad
+    force, mass = model.batched_passive_force(Q, Qd, Qdd, p)
+    torch.testing.assert_close(force, per_config[:, :Dp], rtol=1e-12, atol=1e-12)
+    mass_reference = vmap(torch.func.jacrev(model.generalized_force, argnums=2), in_dims=(0, 0, 0, 0))(Q, Qd, Qdd, p)
+    torch.testing.assert_close(mass, mass_reference[:, :Dp, :Dp], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["monkey", "friction"])
+def test_batched_force_is_differentiable_with_create_graph(name):
+    """With create_graph the rows' derivatives (through the friction too) equal torch.func's Jacobians."""
+    model = _BATCHED_MODELS[name]
+    E, D = 4, model.n_coordinates
+    Q, Qd, Qdd = (t.requires_grad_(True) for t in _random_states(E, D, seed=13))
+    p = _per_element_parameters(model, E, seed=14)
+    A = model.batched_generalized_force(Q, Qd, Qdd, p, create_graph=True)
+    jacobians = vmap(torch.func.jacrev(model.generalized_force, argnums=(0, 1, 2)), in_dims=(0, 0, 0, 0))(
+        Q.detach(), Qd.detach(), Qdd.detach(), p
+    )
+    for i in range(D):
+        rows = torch.autograd.grad(A[:, i].sum(), (Q, Qd, Qdd), retain_graph=True)
+        for row, jacobian in zip(rows, jacobians):
+            torch.testing.assert_close(row, jacobian[:, i], rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("limits", [None, {"alpha": (-2.0, 2.5)}], ids=["plain", "joint-limits"])
+def test_batched_force_equals_the_transcription_node_force(limits):
+    """Through the transcription's coordinate map (solver coordinates -> model coordinates, joint limits
+    included) the batched force equals node_physics' force, which the solver uses."""
+    model = te.models.LazyMonkey()
+    tr = te.Transcription(model, 2, 4, joint_limits=limits)
+    g = torch.Generator().manual_seed(15)
+    y = 0.5 * torch.randn(6, 3, model.n_coordinates, generator=g, dtype=torch.float64)
+    Q, Qd, Qdd = tr.to_physical(y[:, 0], y[:, 1], y[:, 2])
+    node_force = vmap(lambda yy: tr.node_physics(yy, {})[3])(y)
+    torch.testing.assert_close(model.batched_generalized_force(Q, Qd, Qdd, {}), node_force, rtol=1e-12, atol=1e-12)

@@ -102,8 +102,19 @@ def test_resimulation_is_not_limited_by_the_integrator(toy2_solution):
         (te.models.LazyMonkey(), None),
         (te.models.LazyMonkey(), {"alpha": (-2.0, 2.5)}),
         (te.models.HangingChain(3), None),
+        (
+            te.FunctionModel(
+                ["q"],
+                ["alpha"],
+                kinetic_energy=lambda Q, Qd, p: 0.5 * p["m"] * (Qd**2).sum() + 0.1 * Q[0] ** 2 * Qd[1] ** 2,
+                potential_energy=lambda Q, p: 0.5 * (Q[0] - Q[1]) ** 2,
+                nonconservative_force=lambda Q, Qd, p: torch.stack([-0.3 * Qd[0] * (1 + Q[1] ** 2), -0.1 * Qd[1]]),
+                parameters={"m": 1.2},
+            ),
+            None,
+        ),
     ],
-    ids=["toy2", "monkey", "monkey-joint-limits", "chain3"],
+    ids=["toy2", "monkey", "monkey-joint-limits", "chain3", "friction"],
 )
 def test_passive_acceleration_solves_lagrange(model, limits):
     """The batched autograd path equals the node_physics path, and A_p(q_ddot) = 0 holds."""

@@ -11,9 +11,18 @@ Everything else comes from autograd: the generalized force applied by the coordi
 
     A = d/dt dL/dQdot - dL/dQ - g  =  (d^2L/dQdot^2) Qddot + (d^2L/dQdot dQ) Qdot - dL/dQ - g
 
-is formed with ``torch.func`` (reverse mode only; see :meth:`LagrangianModel.generalized_force`), and
-the power is ``P = Qdot . A`` (Eq. 26). The functions are batched by ``torch.func.vmap``, so they must
-be written without Python control flow on tensor values.
+is formed here and nowhere else, in two forms of the same equations:
+
+* :meth:`LagrangianModel.generalized_force`: one configuration, ``torch.func`` (reverse mode only), for
+  callers that take further ``torch.func`` transforms through ``A`` (the transcription vmaps it and
+  takes per-node gradients and Hessians);
+* :meth:`LagrangianModel.batched_generalized_force` (and :meth:`~LagrangianModel.batched_passive_force`,
+  ``A_p`` with the passive mass block ``dA_p/dq_ddot``): ``(E, D)`` rows by plain batched autograd,
+  optionally differentiable again (``create_graph``), for ODE right-hand sides (verification, the
+  reference systems) where nested transforms would dominate the cost.
+
+The power is ``P = Qdot . A`` (Eq. 26). The user's functions are batched by ``torch.func.vmap``, so they
+must be written without Python control flow on tensor values.
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 
 import torch
-from torch.func import grad
+from torch.func import grad, vmap
 
 __all__ = ["LagrangianModel", "FunctionModel"]
 
@@ -152,6 +161,100 @@ class LagrangianModel:
         if friction is not None:
             force = force - friction
         return force
+
+    # ---- batched, by plain autograd ----------------------------------------------------------
+    def batched_generalized_force(
+        self, Q: torch.Tensor, Qdot: torch.Tensor, Qddot: torch.Tensor, p: Params, *, create_graph: bool = False
+    ) -> torch.Tensor:
+        """:meth:`generalized_force` for a batch of configurations, by plain reverse-mode autograd.
+
+        Which form to use: :meth:`generalized_force` (one configuration, ``torch.func``) wherever further
+        ``torch.func`` transforms are taken through ``A`` (the transcription's per-node gradients and
+        Hessians, vmapped); this one where ``A`` is needed for many unrelated configurations at once
+        and nested transforms would cost more than they bring (an ODE right-hand side, an autograd
+        graph that is differentiated further with ``torch.autograd``). The Lagrangian is evaluated
+        batched by ``vmap`` (forward only) and differentiated with ``1 + D`` backward passes over the
+        batch.
+
+        Args:
+            Q, Qdot, Qddot: ``(E, D)`` configurations in model coordinates.
+            p: name -> ``(E,)`` parameters, one per row.
+            create_graph: keep the graph, so ``A`` can be differentiated again with respect to ``Q``,
+                ``Qdot`` (where they require grad) and ``Qddot``; otherwise the values are detached.
+
+        Returns:
+            ``(E, D)`` ``A = d/dt dL/dQdot - dL/dQ - g`` (Eqs. 20, 30).
+        """
+        force, _ = self._batched_force_rows(Q, Qdot, Qddot, p, self.n_coordinates, create_graph)
+        return force
+
+    def batched_passive_force(
+        self, Q: torch.Tensor, Qdot: torch.Tensor, Qddot: torch.Tensor, p: Params
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The passive rows ``A_p`` and the passive mass block ``M_pp = dA_p/dq_ddot`` for a batch (values).
+
+        ``A`` is affine in the accelerations for a Lagrangian ``L(Q, Qdot)``: ``A_p(q_ddot) = A_p(0) +
+        M_pp q_ddot`` at fixed ``Q``, ``Qdot`` and active accelerations, so with the passive columns of
+        ``Qddot`` set to zero this gives what Lagrange's passive equations ``A_p = 0`` (Eq. 10) need to
+        be solved for ``q_ddot = -M_pp^{-1} A_p(0)``. Same computation as
+        :meth:`batched_generalized_force`, restricted to the ``D_p`` passive rows (``1 + D_p`` backward
+        passes).
+
+        Args:
+            Q, Qdot, Qddot: ``(E, D)`` configurations in model coordinates.
+            p: name -> ``(E,)`` parameters.
+
+        Returns:
+            ``(A_p (E, D_p), M_pp (E, D_p, D_p))``, detached.
+        """
+        Dp = self.n_passive
+        force, mass = self._batched_force_rows(Q, Qdot, Qddot, p, Dp, False)
+        return force, mass[:, :, :Dp]
+
+    def batched_nonconservative_force(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor | None:
+        """:meth:`nonconservative_force` for ``(E, D)`` configurations, ``(E, D)``; ``None`` if the model has none."""
+        if Q.shape[0] == 0:
+            return None
+        if self.nonconservative_force(Q[0].detach(), Qdot[0].detach(), {k: v[0] for k, v in p.items()}) is None:
+            return None
+        return vmap(self.nonconservative_force, in_dims=(0, 0, 0))(Q, Qdot, p)
+
+    def _batched_force_rows(self, Q, Qdot, Qddot, p, n_rows: int, create_graph: bool):
+        """Rows ``0 .. n_rows - 1`` of ``A (E, n_rows)`` and of ``dA/dQddot (E, n_rows, D)``.
+
+        Row ``i`` of ``d/dt dL/dQdot`` is ``(d^2L/dQdot_i dQ) . Qdot + (d^2L/dQdot_i dQdot) . Qddot``;
+        the second Hessian row is row ``i`` of the mass matrix ``dA/dQddot``.
+        """
+
+        def leaf(t: torch.Tensor) -> torch.Tensor:
+            # under create_graph a caller's graph is kept; otherwise differentiate a detached copy
+            return t if create_graph and t.requires_grad else t.detach().requires_grad_(True)
+
+        with torch.enable_grad():
+            Qv, Qdv = inputs = leaf(Q), leaf(Qdot)
+
+            def gradients(f: torch.Tensor, create: bool) -> tuple[torch.Tensor, ...]:
+                """Row-wise ``(df/dQ, df/dQdot)`` of ``f (E,)`` (rows independent); zeros where unused."""
+                if not f.requires_grad:
+                    return torch.zeros_like(Qv), torch.zeros_like(Qdv)
+                grads = torch.autograd.grad(f.sum(), inputs, retain_graph=True, create_graph=create, allow_unused=True)
+                return tuple(torch.zeros_like(x) if g is None else g for g, x in zip(grads, inputs))
+
+            L = vmap(self.lagrangian, in_dims=(0, 0, 0))(Qv, Qdv, p)
+            dL_dQ, dL_dQd = gradients(L, True)
+            rows, mass = [], []
+            for i in range(n_rows):  # unrolled over coordinates (structure), not batch or time
+                h_q, h_qd = gradients(dL_dQd[:, i], create_graph)
+                rows.append((h_q * Qdv).sum(1) + (h_qd * Qddot).sum(1) - dL_dQ[:, i])
+                mass.append(h_qd)
+            force = torch.stack(rows, dim=1) if rows else Qv.new_zeros(Qv.shape[0], 0)
+            friction = self.batched_nonconservative_force(Qv, Qdv, p)
+            if friction is not None:
+                force = force - friction[:, :n_rows]
+        mass = torch.stack(mass, dim=1) if mass else Qv.new_zeros(Qv.shape[0], 0, Qv.shape[1])
+        if not create_graph:
+            force, mass = force.detach(), mass.detach()
+        return force, mass
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(passive={self.passive}, active={self.active}, parameters={self.parameters})"

@@ -160,44 +160,18 @@ def _batched_passive_acceleration(
 ) -> torch.Tensor:
     """:func:`passive_acceleration` for a batch ``y (E, 3, D)``, ``q, q_dot (E, D_p)``, by plain autograd.
 
-    Same equations (Eqs. 10, 30), built differently so that an ODE right-hand side stays cheap: the
-    Lagrangian is evaluated batched by ``vmap`` (forward only) and its derivatives come from
-    reverse-mode autograd on the batch, ``1 + D_p`` backward passes, instead of the nested functorch
-    transforms of ``generalized_force`` (measured 6.7 ms per call on toy 2, mostly transform overhead).
-    Row ``i`` of ``d/dt dL/dqdot`` is ``(d^2L/dqdot_i dQ) Qdot + (d^2L/dqdot_i dQdot) Qddot``; the
-    ``qddot`` block of the second term is the mass matrix ``M_pp``. Tests check it against
-    :func:`passive_acceleration`.
+    Same equations (Eqs. 10, 30), from the model's batched form
+    (:meth:`~torch_effort.LagrangianModel.batched_passive_force`: ``A_p`` at ``q_ddot = 0`` and
+    ``M_pp``, ``1 + D_p`` backward passes over the batch) so that an ODE right-hand side stays cheap,
+    instead of the nested functorch transforms of ``generalized_force`` (measured 6.7 ms per call on
+    toy 2, mostly transform overhead). Tests check it against :func:`passive_acceleration`.
     """
-    tr, model = transcription, transcription.model
-    Dp = tr.n_passive
+    tr, Dp = transcription, transcription.n_passive
     # active columns in model coordinates (identity unless the transcription has joint limits)
     Y = torch.cat([torch.stack([q, q_dot, torch.zeros_like(q)], dim=1), y[:, :, Dp:]], dim=2)
-    Q, Qd, Qdd = tr.to_physical(Y[:, 0], Y[:, 1], Y[:, 2]) if tr.joint_limits else (Y[:, 0], Y[:, 1], Y[:, 2])
-    with torch.enable_grad():
-        Qv = Q.detach().requires_grad_(True)
-        Qdv = Qd.detach().requires_grad_(True)
-        L = vmap(model.lagrangian, in_dims=(0, 0, 0))(Qv, Qdv, p)
-        dL_dQ, dL_dQd = torch.autograd.grad(L.sum(), (Qv, Qdv), create_graph=True)
-        rows, mass = [], []
-        for i in range(Dp):  # unrolled over passive coordinates (structure), not batch or time
-            h_q, h_qd = torch.autograd.grad(dL_dQd[:, i].sum(), (Qv, Qdv), retain_graph=True, allow_unused=True)
-            h_q = torch.zeros_like(Q) if h_q is None else h_q
-            h_qd = torch.zeros_like(Q) if h_qd is None else h_qd
-            rows.append((h_q * Qd).sum(1) + (h_qd * Qdd).sum(1) - dL_dQ[:, i])  # A_i at q_ddot = 0
-            mass.append(h_qd[:, :Dp])
-    force0 = torch.stack(rows, dim=1).detach()  # (E, Dp)
-    friction = _friction(model, Q, Qd, p)
-    if friction is not None:
-        force0 = force0 - friction[:, :Dp]
-    M = torch.stack(mass, dim=1).detach()  # (E, Dp, Dp)
-    return -torch.linalg.solve(M, force0)
-
-
-def _friction(model, Q: torch.Tensor, Qd: torch.Tensor, p: dict[str, torch.Tensor]) -> torch.Tensor | None:
-    """Batched ``g(Q, Qdot)`` or ``None`` when the model has no non-conservative force."""
-    if model.nonconservative_force(Q[0], Qd[0], {k: v[0] for k, v in p.items()}) is None:
-        return None
-    return vmap(model.nonconservative_force, in_dims=(0, 0, 0))(Q, Qd, p)
+    Q, Qd, Qdd = tr.to_physical(Y[:, 0], Y[:, 1], Y[:, 2])
+    force0, mass = tr.model.batched_passive_force(Q, Qd, Qdd, p)  # A_p(q_ddot = 0), dA_p/dq_ddot
+    return -torch.linalg.solve(mass, force0)
 
 
 class _PassiveDynamics(torch.nn.Module):

@@ -70,12 +70,11 @@ class LeastEffortSystem(torch.nn.Module):
     ``psi_QddQdd``, ``Lambda_ddot`` through ``psi_QddLambda = G^T``. :meth:`forward` evaluates the equations
     at ``w = 0`` and the matrix, and solves. Time derivatives along the jet
     (``d/dt g = g_Q . Qd + g_Qd . Qdd + g_Qdd . Q3 + g_Lambda . Lambda_dot``) are Jacobian-vector products
-    by the double-vjp trick on the batch, with the model's Lagrangian evaluated by ``vmap``: plain
-    reverse-mode autograd, 10-20x cheaper per right-hand side than the same equations as nested
-    ``torch.func.jvp`` (measured 13 ms against 155 ms on the monkey), which
-    :meth:`reference_derivatives` keeps as an independent check. ``A`` is formed here from the
-    Lagrangian (Eq. 30, minus the model's non-conservative force) so that no functorch transform sits
-    inside the reverse-mode graphs.
+    by the double-vjp trick on the batch: plain reverse-mode autograd, 10-20x cheaper per right-hand side
+    than the same equations as nested ``torch.func.jvp`` (measured 13 ms against 155 ms on the monkey),
+    which :meth:`reference_derivatives` keeps as an independent check. ``A`` comes from the model's
+    :meth:`~torch_effort.LagrangianModel.batched_generalized_force` with ``create_graph=True``, so that
+    no functorch transform sits inside the reverse-mode graphs.
 
     Regularity: for a mechanical Lagrangian and ``f = f(P)``, ``psi_QddQdd = f'' u u^T`` (``u = dP/dQdd``)
     has rank one, so the matrix is singular whenever ``D_a >= 2`` (``rank <= 1 + 2 D_p < D + D_p``): the
@@ -110,14 +109,8 @@ class LeastEffortSystem(torch.nn.Module):
 
     # -- batched, plain autograd (the right-hand side) -------------------------------------------------
     def _force(self, Q, Qd, Qdd, p):
-        """``A (E, D)`` from the Lagrangian (Eq. 30) minus the non-conservative force, differentiably."""
-        L = vmap(self.model.lagrangian, in_dims=(0, 0, 0))(Q, Qd, p)
-        L_Q, L_Qd = _gradient(L, (Q, Qd))
-        A = _jvp(L_Qd, (Q, Qd), (Qd, Qdd)) - L_Q
-        sample = {k: v[0] for k, v in p.items()}
-        if self.model.nonconservative_force(Q[0].detach(), Qd[0].detach(), sample) is not None:
-            A = A - vmap(self.model.nonconservative_force, in_dims=(0, 0, 0))(Q, Qd, p)
-        return A
+        """``A (E, D)``, differentiably: the model's batched form (no functorch transform in the graph)."""
+        return self.model.batched_generalized_force(Q, Qd, Qdd, p, create_graph=True)
 
     def system(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The affine system for ``w = (Q4, Lambda_ddot)``: ``(matrix (B, n, n), offset (B, n))``, ``n = D + D_p``.
