@@ -36,7 +36,9 @@ _MESSAGES = {
     Status.MAX_ITERATIONS: "stopped at the iteration limit before converging",
     Status.NONFINITE_INPUT: "non-finite boundary values, times or parameters; not solved",
     Status.NONFINITE: "effort, constraints or derivatives became non-finite during the solve",
-    Status.INFEASIBLE: "no feasible point found (the method's own test; see Solution.reason); the problem may have no solution",
+    Status.INFEASIBLE: (
+        "no feasible point found (the method's own test; see Solution.reason); the problem may have no solution"
+    ),
     Status.STALLED: "the line search made no progress (stalled) before converging",
     Status.NOT_A_MINIMUM: "stationary and feasible, but the reduced Hessian has a negative eigenvalue (a saddle)",
 }
@@ -67,6 +69,9 @@ class Solution:
         reduced_hessian_min_eigenvalue: ``(B,)`` smallest eigenvalue of the Hessian of the Lagrangian
             on the constraints' null space (negative: a saddle, not a minimum).
         wall_time: seconds for the whole batch.
+        data: the transcription's prepared per-element data the solve used
+            (:class:`~torch_effort.transcription.ProblemData`; ``None`` for a solution built by hand,
+            :meth:`problem_data` then prepares it); indexing keeps it row for row.
         reasons: status code -> what triggered it under the method that solved (overrides
             :attr:`Status.message` in :meth:`failure_message` and :meth:`reason`).
     """
@@ -150,11 +155,21 @@ class Solution:
         s = (t - t0[:, None]) / T[:, None]
         if s.shape[1] and (s.amin() < -1e-12 or s.amax() > 1 + 1e-12):
             raise ValueError("times: expected every time within its element's [t0, t1]")
-        if bool((s == s[:1]).all()):
-            return tr.evaluate(self.data, self.coefficients, s[0])
-        # per-element times: evaluate each element's row through a batch of one-row problems
-        out = [tr.evaluate(self.data.take(torch.tensor([i])), self.coefficients[i : i + 1], s[i]) for i in range(B)]
-        return {k: torch.cat([o[k] for o in out]) for k in out[0]}
+        shared = B > 0 and bool((s == s[:1]).all())  # one set of basis matrices serves every row
+        return tr.evaluate(self.problem_data(), self.coefficients, s[0] if shared else s)
+
+    def problem_data(self) -> Any:
+        """The transcription's per-element data for :attr:`problems`: :attr:`data` as the solve
+        prepared it, or prepared now (``transcription.prepare``) for a solution built without it.
+
+        Raises:
+            ValueError: if :attr:`data` does not have one row per element.
+        """
+        if self.data is None:
+            return self.transcription.prepare(self.problems)
+        if self.data.batch_size != self.batch_size:
+            raise ValueError(f"data: expected {self.batch_size} rows, one per element, got {self.data.batch_size}")
+        return self.data
 
     def uniform_times(self, n: int) -> torch.Tensor:
         """``(B, n)`` equally spaced physical times over each element's interval."""
@@ -185,7 +200,10 @@ class Solution:
     def format_table(self, limit: int | None = 50) -> str:
         """A plain-text table of :meth:`summary_rows` (first ``limit`` rows)."""
         rows = self.summary_rows()
-        head = f"{'#':>5} {'status':<15} {'effort':>14} {'effort(conv)':>14} {'violation':>10} {'stationar.':>10} {'iter':>5}"
+        head = (
+            f"{'#':>5} {'status':<15} {'effort':>14} {'effort(conv)':>14} {'violation':>10} {'stationar.':>10} "
+            f"{'iter':>5}"
+        )
         lines = [head, "-" * len(head)]
         for r in rows[:limit] if limit else rows:
             lines.append(

@@ -282,10 +282,33 @@ class Transcription:
         return (base + torch.cat(parts, dim=-1)) * scales[:, None, :, None]
 
     def states_at(self, data: ProblemData, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """Solver-coordinate states ``(B, N, 3, D)`` at normalised times ``s`` of shape ``(N,)``."""
+        """Solver-coordinate states at normalised times: the one evaluator of the basis expansion.
+
+        Args:
+            data: per-element problem data (:meth:`prepare`), ``B`` rows.
+            x: ``(B, n)`` coefficients.
+            s: ``(N,)`` normalised times in ``[0, 1]`` shared by every element, or ``(B, N)`` per element.
+
+        Returns:
+            ``(B, N, 3, D)``: value, first and second physical time derivative of every coordinate.
+
+        Raises:
+            ValueError: ``s`` neither ``(N,)`` nor ``(B, N)``.
+        """
         K = max(self.n_passive_modes, self.n_active_modes)
-        base = torch.einsum("jrc,bcd->bjrd", boundary_matrices(s), data.boundary)
-        return self._states(x, base, mode_matrices(s, K), data.scales)
+        if s.ndim == 1:  # shared times: one set of basis matrices for the whole batch
+            base = torch.einsum("jrc,bcd->bjrd", boundary_matrices(s), data.boundary)
+            return self._states(x, base, mode_matrices(s, K), data.scales)
+        B = x.shape[0]
+        if s.ndim != 2 or s.shape[0] != B:
+            raise ValueError(f"s: expected shape (N,) or ({B}, N), got {tuple(s.shape)}")
+        N, flat = s.shape[1], s.reshape(-1)
+        psi = boundary_matrices(flat).reshape(B, N, 3, 4)
+        phi = mode_matrices(flat, K).reshape(B, N, 3, K)
+        base = torch.einsum("bjrc,bcd->bjrd", psi, data.boundary)
+        groups = zip(self._groups, self.split(x))
+        parts = [torch.einsum("bjrk,bdk->bjrd", phi[..., :modes], c) for (_, _, modes, _), c in groups]
+        return (base + torch.cat(parts, dim=-1)) * data.scales[:, None, :, None]
 
     # ---- per-node physics (one node; batched by vmap) -------------------------------------------
     def node_physics(self, y: torch.Tensor, p) -> tuple[torch.Tensor, ...]:
@@ -464,14 +487,19 @@ class Transcription:
 
     # ---- evaluation at arbitrary times -------------------------------------------------------
     def evaluate(self, data: ProblemData, x: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Model quantities at normalised times.
+        """Model quantities at normalised times (:meth:`states_at`, then the node physics).
 
         Args:
-            times: ``(N,)`` normalised times in ``[0, 1]``.
+            data: per-element problem data (:meth:`prepare`).
+            x: ``(B, n)`` coefficients.
+            times: ``(N,)`` normalised times in ``[0, 1]`` shared by every element, or ``(B, N)`` per element.
 
         Returns:
             dict with ``position``, ``velocity``, ``acceleration``, ``force`` ``(B, N, D)`` and
             ``power`` ``(B, N)``, in model coordinates.
+
+        Raises:
+            ValueError: ``times`` neither ``(N,)`` nor ``(B, N)``.
         """
         Y = self.states_at(data, x, times)
         Q, Qd, Qdd, A, P = self._map_nodes(self.node_physics, Y, data.parameters)

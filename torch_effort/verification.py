@@ -19,14 +19,16 @@ all independent of the numbers the solver reports about itself:
 :func:`verify` returns a :class:`VerificationReport` with per-element tensors, pass/fail against
 :class:`Tolerances`, a readable :meth:`~VerificationReport.format_table` and a JSON-serialisable
 :meth:`~VerificationReport.to_dict`. Lower-level pieces (:func:`resimulate_passive`,
-:func:`dense_residual`, :func:`states_at_times`) are public for tests and studies.
+:func:`dense_residual`, :func:`node_violation`) are public for tests and studies. All of them evaluate
+the trajectory with :meth:`Transcription.states_at <torch_effort.Transcription.states_at>` and use the
+solution's prepared data (``Solution.data``) rather than preparing the problems again.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import torch
@@ -34,7 +36,6 @@ from torch.func import vmap
 from torchdiffeq import odeint
 
 from torch_effort._linalg import lapack_threads
-from torch_effort.basis import boundary_matrices, mode_matrices
 from torch_effort.result import Solution, Status
 from torch_effort.transcription import ProblemData, Transcription
 
@@ -46,7 +47,6 @@ __all__ = [
     "resimulate_passive",
     "dense_residual",
     "node_violation",
-    "states_at_times",
     "passive_acceleration",
 ]
 
@@ -101,31 +101,7 @@ class Resimulation:
         return torch.maximum(self.end_position_error, self.end_velocity_error)
 
 
-# ---- trajectory from the basis at per-element times ------------------------------------------
-def states_at_times(transcription: Transcription, data: ProblemData, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """Solver-coordinate states at per-element normalised times.
-
-    Unlike :meth:`Transcription.states_at`, every row has its own times (windows of different elements
-    start at different ``s``).
-
-    Args:
-        transcription: the transcription ``x`` belongs to.
-        data: per-row problem data (``transcription.prepare(...)``, ``.take``-n to the rows of ``x``).
-        x: ``(E, n)`` coefficients.
-        s: ``(E, N)`` normalised times in ``[0, 1]``.
-
-    Returns:
-        ``(E, N, 3, D)``: value, first and second physical time derivative of every coordinate.
-    """
-    E, N = s.shape
-    flat = s.reshape(-1)
-    base = torch.einsum("enrc,ecd->enrd", boundary_matrices(flat).reshape(E, N, 3, 4), data.boundary)
-    K = max(transcription.n_passive_modes, transcription.n_active_modes)
-    phi = mode_matrices(flat, K).reshape(E, N, 3, K)
-    parts = [torch.einsum("enrk,edk->enrd", phi[..., : c.shape[-1]], c) for c in transcription.split(x)]
-    return (base + torch.cat(parts, dim=-1)) * data.scales[:, None, :, None]
-
-
+# ---- the passive equations -------------------------------------------------------------------
 def passive_acceleration(
     transcription: Transcription, y: torch.Tensor, q: torch.Tensor, q_dot: torch.Tensor, p: dict[str, torch.Tensor]
 ) -> torch.Tensor:
@@ -179,24 +155,18 @@ class _PassiveDynamics(torch.nn.Module):
 
     def __init__(self, transcription: Transcription, data: ProblemData, x, s_start, s_len) -> None:
         super().__init__()
-        self.tr, self.data = transcription, data
+        self.tr, self.data, self.x = transcription, data, x
         self.s_start, self.s_len = s_start, s_len
         self.rate = (data.duration * s_len)[:, None]  # dt/du
         self.calls = 0
-        Dp = transcription.n_passive
-        # only the active columns are prescribed: keep their coefficients and boundary data
-        self.active_coefficients = transcription.split(x)[-1]  # (E, D_a, N_a)
-        self.active_boundary = data.boundary[:, :, Dp:]  # (E, 4, D_a)
 
     def forward(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         self.calls += 1
         Dp = self.tr.n_passive
         s = (self.s_start + u * self.s_len).clamp(0.0, 1.0)
-        base = torch.einsum("erc,ecd->erd", boundary_matrices(s), self.active_boundary)
-        modes = torch.einsum("erk,edk->erd", mode_matrices(s, self.tr.n_active_modes), self.active_coefficients)
-        active = (base + modes) * self.data.scales[:, :, None]  # (E, 3, D_a)
+        # the prescribed active motion; the passive columns of y are not used
+        y = self.tr.states_at(self.data, self.x, s[:, None])[:, 0]  # (E, 3, D)
         q, qd = state[:, :Dp], state[:, Dp:]
-        y = torch.cat([active.new_zeros(active.shape[0], 3, Dp), active], dim=2)  # passive columns unused
         qdd = _batched_passive_acceleration(self.tr, y, q, qd, self.data.parameters)
         return torch.cat([qd, qdd], dim=1) * self.rate
 
@@ -258,7 +228,7 @@ def resimulate_passive(
     if Dp == 0:
         zero = torch.zeros_like(nan)
         return Resimulation(zero, zero.clone(), zero.clone(), zero.clone(), torch.ones(B, dtype=torch.long))
-    data_all = tr.prepare(solution.problems)
+    data_all = solution.problem_data()
     ok = _finite_elements(solution)
     elem, s0, sl = _windows(data_all.duration, window)
     windows = torch.bincount(torch.tensor(elem), minlength=B)
@@ -274,7 +244,7 @@ def resimulate_passive(
     n_out = max(2, math.ceil(n_dense * float(s_len.max())) + 1)
     u = torch.linspace(0.0, 1.0, n_out, dtype=tr.dtype, device=x.device)
     s_grid = (s_start[:, None] + u[None, :] * s_len[:, None]).clamp(0.0, 1.0)
-    reference = states_at_times(tr, data, x, s_grid)  # (E, n_out, 3, D)
+    reference = tr.states_at(data, x, s_grid)  # (E, n_out, 3, D)
     y0 = torch.cat([reference[:, 0, 0, :Dp], reference[:, 0, 1, :Dp]], dim=1)
     rhs = _PassiveDynamics(tr, data, x, s_start, s_len)
     # one intra-op thread: the right-hand-side tensors are tiny, and on a busy machine the thread pool
@@ -313,7 +283,7 @@ def dense_residual(solution: Solution, points_per_interval: int = 20) -> torch.T
     tr = solution.transcription
     if tr.n_passive == 0:
         return torch.zeros(solution.batch_size, dtype=tr.dtype)
-    data = tr.prepare(solution.problems)
+    data = solution.problem_data()
     s = torch.linspace(0.0, 1.0, points_per_interval * (tr.n_passive_modes + 1) + 1, dtype=tr.dtype, device=tr.device)
     force = tr.evaluate(data, solution.coefficients.to(tr.dtype), s)["force"][..., : tr.n_passive]
     return force.abs().amax(dim=(1, 2))
@@ -324,7 +294,7 @@ def node_violation(solution: Solution) -> torch.Tensor:
     tr = solution.transcription
     if tr.n_constraints == 0:
         return torch.zeros(solution.batch_size, dtype=tr.dtype)
-    c = tr.constraints(tr.prepare(solution.problems), solution.coefficients.to(tr.dtype))
+    c = tr.constraints(solution.problem_data(), solution.coefficients.to(tr.dtype))
     return c.abs().amax(dim=1)
 
 
@@ -496,12 +466,14 @@ def verify(
         :class:`VerificationReport`.
 
     Raises:
-        ValueError: bad ``window`` or ``points_per_interval``.
+        ValueError: bad ``window`` or ``points_per_interval``; ``solution.data`` without one row per element.
     """
     start = time.perf_counter()
     if window is not None and not window > 0:
         raise ValueError(f"window: expected a positive length or None, got {window!r}")
     tol = tolerances if tolerances is not None else Tolerances()
+    if solution.data is None:  # a solution built by hand: prepare once for every check below
+        solution = replace(solution, data=solution.problem_data())
     opts = {"points_per_interval": points_per_interval, "rtol": rtol, "atol": atol, "method": method}
     whole = resimulate_passive(solution, window=None, **opts)
     if window is None:
