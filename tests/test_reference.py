@@ -1,9 +1,9 @@
 """The paper's reference tasks: efforts the solver must reach (issue 2, item 7)."""
 
+import problems as P
 import pytest
 import torch
 
-import problems as P
 import torch_effort as te
 
 
