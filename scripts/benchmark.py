@@ -91,13 +91,28 @@ def chain_family(batch: int, seed: int) -> te.ProblemBatch:
     return te.ProblemBatch(model, torch.zeros(batch, 3, dtype=torch.float64), end, t0=0.0, t1=uniform(9.0, 11.0))
 
 
+def toy2_outlier_family(batch: int, seed: int) -> te.ProblemBatch:
+    """The toy-2 family with 1 element in 100 (index 37 mod 100) given T = 0.05: feasible, but with an
+    effort ~1e23 (issue 8, item 5: a few extreme elements must not set the batch's wall time)."""
+    pb = catalogue.toy2_family(batch, seed)
+    t1 = pb.t1.clone()
+    t1[37::100] = 0.05
+    return te.ProblemBatch(
+        pb.model, pb.start_position, pb.end_position, pb.start_velocity, pb.end_velocity, t0=0.0, t1=t1,
+        parameters=pb.parameters,
+    )
+
+
 CASES = {
     # name: (model factory, N_a, N_p, family(batch, seed), description)
     "toy2": (te.models.SpringMasses, 10, 100, catalogue.toy2_family, "toy model 2, t1 = 2 +- 0.2, BCs/m/k +- 0.2"),
     "monkey": (te.models.LazyMonkey, 12, 120, monkey_family, "lazy-monkey hand-stand, T ~ U[55, 65], zero start"),
     "chain": (lambda: te.models.HangingChain(3), 8, 80, chain_family, "3-link chain, rest to rest, T ~ U[9, 11]"),
+    "toy2_outliers": (
+        te.models.SpringMasses, 10, 100, toy2_outlier_family, "toy 2 with 1 in 100 elements at T = 0.05 (effort ~1e23)"
+    ),
 }
-QUICK_MODES = {"toy2": (3, 30), "monkey": (3, 30), "chain": (3, 30)}
+QUICK_MODES = {"toy2": (3, 30), "monkey": (3, 30), "chain": (3, 30), "toy2_outliers": (3, 30)}
 
 
 # ---- measurement helpers -------------------------------------------------------------------------
@@ -279,14 +294,47 @@ def machine_info(threads: int) -> dict:
 
 
 # ---- runs ----------------------------------------------------------------------------------------
-def make_solver(tr, max_iterations: int | None, method: str | None = None) -> te.Solver:
+def parse_method(spec: str):
+    """A method from ``name`` or ``name[field=value;field=value]`` (a key of ``torch_effort.METHODS``
+    and options of that method, e.g. ``augmented-lagrangian[memory=1;flexible_penalty=false]``);
+    ``None`` for ``default``.
+
+    Raises:
+        ValueError: an unknown method or field, or a malformed spec.
+    """
+    if spec == "default":
+        return None
+    name, _, rest = spec.partition("[")
+    method = te.solvers.make_method(name)
+    if not rest:
+        return method
+    if not rest.endswith("]"):
+        raise ValueError(f"--methods: expected name[field=value;...], got {spec!r}")
+    import dataclasses
+
+    import yaml
+
+    known = {f.name for f in dataclasses.fields(method)}
+    changes = {}
+    for item in filter(None, rest[:-1].split(";")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in known:
+            raise ValueError(
+                f"--methods: in {spec!r}, expected field=value with a field of {sorted(known)}; got {item!r}"
+            )
+        changes[key] = yaml.safe_load(value)
+    return dataclasses.replace(method, **changes)
+
+
+def make_solver(tr, max_iterations: int | None, method: str = "default") -> te.Solver:
     """The default solver for the transcription's dtype, optionally with fewer iterations or
-    another method (a key of ``torch_effort.METHODS``)."""
+    another method (see :func:`parse_method`)."""
     overrides = {}
     if max_iterations is not None:
         overrides["max_iterations"] = max_iterations
-    if method is not None:
-        overrides["method"] = te.solvers.make_method(method)
+    chosen = parse_method(method)
+    if chosen is not None:
+        overrides["method"] = chosen
     return te.Solver.for_dtype(tr.dtype, **overrides)
 
 
@@ -487,7 +535,9 @@ def kernel_profile(tr, problems: te.ProblemBatch, top: int = 8) -> dict:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="CI-sized smoke run: few modes, tiny batches and samples")
-    p.add_argument("--cases", default=None, help="comma list of " + ",".join(CASES) + " (default: all)")
+    p.add_argument(
+        "--cases", default=None, help="comma list of " + ",".join(CASES) + " (default: toy2,monkey,chain)"
+    )
     p.add_argument("--batch-sizes", default=None, help="our solver's batch sizes (default 1,16,256,1024; quick 1,2)")
     p.add_argument("--singles", type=int, default=None, help="problems solved one by one for batch 1 (default 4)")
     p.add_argument("--sample", type=int, default=None, help="IPOPT sample per case (default 16; quick 2)")
@@ -532,8 +582,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--methods",
         default=None,
-        help="comma list of our methods to run side by side (keys of torch_effort.METHODS, or 'default'); "
-        "ratios and agreement of the others are against the first (default: default)",
+        help="comma list of our methods to run side by side: 'default', a key of torch_effort.METHODS, or "
+        "name[field=value;...] with options of that method; ratios and agreement of the others are against the "
+        "first (default: default)",
     )
     p.add_argument("--inner", default=None, help="old name of --methods with a single method")
     p.add_argument("--output", default=None, help="JSON path (default results/benchmark-<time>.json)")
@@ -541,9 +592,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     q = args.quick
     args.methods = (args.methods or args.inner or "default").split(",")
     for m in args.methods:
-        if m != "default" and m not in te.METHODS:
-            p.error(f"--methods: unknown method {m!r}; expected 'default' or some of {sorted(te.METHODS)}")
-    args.cases = (args.cases or ",".join(CASES)).split(",")
+        try:
+            parse_method(m)
+        except ValueError as err:
+            p.error(f"{err} (methods: 'default' or some of {sorted(te.METHODS)})")
+    args.cases = (args.cases or "toy2,monkey,chain").split(",")
     for c in args.cases:
         if c not in CASES:
             p.error(f"--cases: unknown case {c!r}; expected some of {sorted(CASES)}")
@@ -617,7 +670,7 @@ def run_case(name: str, args, log) -> dict:
     # our solver, per method, at each batch size (smallest first; a size whose time projected from the
     # previous batched size exceeds the budget is skipped)
     for method in args.methods:
-        solver = make_solver(tr, args.max_iterations, None if method == "default" else method)
+        solver = make_solver(tr, args.max_iterations, method)
         label = method if method != "default" else f"default ({type(solver.method).__name__})"
         case["our_methods"][method] = repr(solver.method)
         per_problem = None
@@ -758,14 +811,15 @@ def _agreement_line(label: str, other: str, a: dict) -> str:
 
 def format_table(result: dict) -> str:
     methods = result.get("settings", {}).get("our_methods", ["default"])
+    w = max(24, *(len(m) + 5 for m in methods))
     head = (
-        f"{'case':<7} {'method':<24} {'batch':>5} {'wall s':>9} {'conv/s':>9} {'conv':>9} "
+        f"{'case':<13} {'method':<{w}} {'batch':>5} {'wall s':>9} {'conv/s':>9} {'conv':>9} "
         f"{'it med':>6} {'it max':>6} {'peak MiB':>9} {'vs IPOPT':>9} {'vs SLSQP':>9} {'vs ' + methods[0][:10]:>13}"
     )
     lines = [head, "-" * len(head)]
     for name, case in result["cases"].items():
         if "skipped" in case:
-            lines.append(f"{name:<7} skipped: {case['skipped']}")
+            lines.append(f"{name:<13} skipped: {case['skipped']}")
             continue
         rows = list(case["ours"])
         rows += [dict(r, batch=r.get("problems")) for r in case["baselines"].values() if "skipped" not in r]
@@ -773,11 +827,11 @@ def format_table(result: dict) -> str:
             label = r["method"] + (f" {r['solver_method']}" if r.get("solver_method") else "")
             label += f" ({r['derivatives'][:5]})" if r.get("derivatives") else ""
             if "skipped" in r:
-                lines.append(f"{name:<7} {label:<24} {r['batch']:>5} skipped: {r['skipped']}")
+                lines.append(f"{name:<13} {label:<{w}} {r['batch']:>5} skipped: {r['skipped']}")
                 continue
             ratio = r.get("ratio", {})
             lines.append(
-                f"{name:<7} {label:<24} {r['batch']:>5} {r['wall_s']:>9.2f} {r['problems_per_s']:>9.3f} "
+                f"{name:<13} {label:<{w}} {r['batch']:>5} {r['wall_s']:>9.2f} {r['problems_per_s']:>9.3f} "
                 f"{r['converged']:>4}/{r['problems']:<4} "
                 f"{r['iterations']['median']:>6.0f} {r['iterations']['max']:>6.0f} "
                 f"{r['peak_rss_increase_mib']:>9.1f} "
