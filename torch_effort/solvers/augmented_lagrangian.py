@@ -127,7 +127,7 @@ class AugmentedLagrangianSQP:
             history_next=zeros.clone(),
         )
 
-    def test_multipliers(self, multipliers, state, constraints):
+    def stationarity_multipliers(self, multipliers, state, constraints):
         return multipliers
 
     def advance(self, problem: Problem, x, lam, state: AugmentedLagrangianState, d, limits: Limits) -> Step:

@@ -101,7 +101,7 @@ class FilterSQP:
             theta_min=nan.clone(),
         )
 
-    def test_multipliers(self, multipliers, state, constraints):
+    def stationarity_multipliers(self, multipliers, state, constraints):
         return multipliers
 
     def advance(self, problem: Problem, x, lam, state: FilterState, d, limits: Limits) -> Step:

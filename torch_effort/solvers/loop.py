@@ -143,7 +143,7 @@ class Solver:
         """One iteration for the elements of ``it`` and ``state`` (all running), updated in place."""
         d = problem.derivatives(it.x)
         C, F = d.constraints, d.effort
-        lam = self.method.test_multipliers(it.multipliers, state, C)
+        lam = self.method.stationarity_multipliers(it.multipliers, state, C)
         stat = (d.effort_gradient + torch.einsum("bm,bmn->bn", lam, d.jacobian)).abs().amax(dim=1)
         viol = C.abs().amax(dim=1) if C.shape[1] else torch.zeros_like(F)
         previous_effort = it.effort

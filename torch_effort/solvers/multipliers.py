@@ -80,7 +80,7 @@ class MethodOfMultipliers:
             capped=zeros.clone(),
         )
 
-    def test_multipliers(self, multipliers, state: MultiplierState, constraints):
+    def stationarity_multipliers(self, multipliers, state: MultiplierState, constraints):
         return multipliers + state.penalty[:, None] * constraints
 
     def advance(self, problem: Problem, x, lam, state: MultiplierState, d, limits: Limits) -> Step:

@@ -86,7 +86,7 @@ class PrimalDualNewton:
             stagnant=torch.zeros(B, dtype=torch.long, device=x.device),
         )
 
-    def test_multipliers(self, multipliers, state, constraints):
+    def stationarity_multipliers(self, multipliers, state, constraints):
         return multipliers
 
     def advance(self, problem: Problem, x, lam, state: PrimalDualState, d, limits: Limits) -> Step:

@@ -101,14 +101,14 @@ class Step:
 class Method(Protocol):
     """An iteration rule for the batched loop (:class:`~torch_effort.solvers.Solver`).
 
-    ``start`` makes the method's state for a batch; ``test_multipliers`` gives the multiplier estimate
+    ``start`` makes the method's state for a batch; ``stationarity_multipliers`` gives the multiplier estimate
     the loop tests stationarity with; ``advance`` steps the running elements; ``reasons`` says, per
     failure status the method gives, what triggered it (used in failure messages).
     """
 
     def start(self, x: torch.Tensor, multipliers: torch.Tensor) -> BatchState: ...
 
-    def test_multipliers(
+    def stationarity_multipliers(
         self, multipliers: torch.Tensor, state: BatchState, constraints: torch.Tensor
     ) -> torch.Tensor: ...
 
