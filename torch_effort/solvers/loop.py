@@ -179,13 +179,13 @@ class Solver:
         go = (it.status == Status.RUNNING).nonzero().squeeze(1)
         if go.numel() == 0:
             return
-        sub = state.take(go)
+        everyone = go.numel() == F.shape[0]  # no gather (a copy of the node Hessians) when all step
         step = self.method.advance(
-            problem.take(go),
+            problem if everyone else problem.take(go),
             it.x[go],
             it.multipliers[go],
-            sub,
-            d.take(go),
+            state if everyone else state.take(go),
+            d if everyone else d.take(go),
             Limits(tol[go], target[go], self.max_multiplier),
         )
         state.put(go, step.state)
@@ -248,6 +248,9 @@ class Solver:
             running = (it.status == Status.RUNNING).nonzero().squeeze(1)
             if running.numel() == 0:
                 break
+            if running.numel() == B:  # everyone still runs: no gather and scatter
+                self.iterate(problem, it, state)
+                continue
             sub_it, sub_state = it.take(running), state.take(running)
             self.iterate(problem.take(running), sub_it, sub_state)
             it.put(running, sub_it)
