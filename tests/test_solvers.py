@@ -176,3 +176,35 @@ def test_infeasible_handstand_reason_under_the_default_method():
     assert sol.statuses() == [te.Status.INFEASIBLE]
     assert sol.reason(te.Status.INFEASIBLE) in str(err.value)
     assert 2 * math.sqrt(math.pi) > 3.0
+
+
+@pytest.mark.parametrize("name", sorted(te.METHODS))
+def test_an_element_a_method_gives_up_on_leaves_the_others_alone(name):
+    """One element's own infeasibility trigger fires inside a batch (its counter set to the limit):
+    it gets the method's verdict and keeps its iterate, while the others take exactly the step they
+    take without it (a regression: a per-element tolerance was once indexed over the wrong rows)."""
+    from torch_effort.solvers import Limits, Problem
+
+    method = te.solvers.make_method(name)
+    tr = te.Transcription(te.models.SpringMasses(), 4, 40)
+    pb = P.toy2_family(3, seed=7)
+    problem = Problem(tr, tr.prepare(pb))
+    x = 1e-2 * torch.randn(3, tr.n_variables, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    lam = torch.zeros(3, tr.n_constraints, dtype=torch.float64)
+    d = problem.derivatives(x)
+    limits = Limits(torch.full((3,), 1e-10, dtype=torch.float64), torch.full((3,), 1e-8, dtype=torch.float64), 1e12)
+    state = method.start(x, lam)
+    trigger = "capped" if name in ("multipliers", "newton") else "stagnant"
+    limit = method.infeasible_after if trigger == "capped" else method.stagnation
+    getattr(state, trigger)[1] = limit + 1
+    if trigger == "stagnant":
+        state.best_violation[1] = 0.0  # no improvement this iteration either
+    step = method.advance(problem, x, lam, state, d, limits)
+    assert step.verdict.tolist() == [te.Status.RUNNING, te.Status.INFEASIBLE, te.Status.RUNNING]
+    torch.testing.assert_close(step.x[1], x[1], rtol=0, atol=0)
+    keep = torch.tensor([0, 2])
+    alone = method.advance(
+        problem.take(keep), x[keep], lam[keep], method.start(x[keep], lam[keep]), d.take(keep), limits.take(keep)
+    )
+    torch.testing.assert_close(step.x[keep], alone.x, rtol=1e-12, atol=1e-14)
+    torch.testing.assert_close(step.multipliers[keep], alone.multipliers, rtol=1e-10, atol=1e-12)

@@ -179,7 +179,7 @@ class AugmentedLagrangianSQP:
         # those no more than `comparable` times as infeasible as this one (a far more infeasible past
         # iterate's merit is inflated by the penalty term and would accept any step)
         past = st.history_lagrangian[r] + 0.5 * rho[:, None] * st.history_squares[r]
-        level = torch.clamp(squares, min=limits.constraint_tolerance**2) * self.comparable**2
+        level = torch.clamp(squares, min=limits.constraint_tolerance[r] ** 2) * self.comparable**2
         past = torch.where(st.history_squares[r] <= level[:, None], past, torch.full_like(past, -float("inf")))
         reference = torch.maximum(phi0, past.amax(dim=1))
         noise = rounding_level(phi0) + rounding_level(lagrangian) + rounding_level(0.5 * rho * squares)
