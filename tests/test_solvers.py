@@ -208,3 +208,22 @@ def test_an_element_a_method_gives_up_on_leaves_the_others_alone(name):
     )
     torch.testing.assert_close(step.x[keep], alone.x, rtol=1e-12, atol=1e-14)
     torch.testing.assert_close(step.multipliers[keep], alone.multipliers, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"max_iterations": -1}, "max_iterations: expected an integer >= 0, got -1"),
+        ({"max_iterations": 2.5}, "max_iterations"),
+        ({"constraint_tolerance": -1.0}, "constraint_tolerance: expected a finite number > 0, got -1.0"),
+        ({"stationarity_tolerance": float("nan")}, "stationarity_tolerance"),
+        ({"stall_after": 0}, "stall_after"),
+        ({"saddle_tolerance": -1e-3}, "saddle_tolerance"),
+        ({"method": "filter-sqp"}, "expected a method such as"),
+    ],
+)
+def test_solver_options_are_checked(options, match):
+    with pytest.raises(ValueError, match=match):
+        te.Solver(**options)
+    with pytest.raises(ValueError, match=match):
+        te.Solver.for_dtype(torch.float32, **options)

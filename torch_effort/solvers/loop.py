@@ -10,6 +10,7 @@ scores the coefficients under a converged quadrature.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -85,6 +86,24 @@ class Solver:
     max_multiplier: float = 1e12
     stall_after: int = 8
     saddle_tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"Solver.{name}: expected a finite number > 0, got {value!r}")
+        if not (isinstance(self.saddle_tolerance, (int, float)) and self.saddle_tolerance >= 0):
+            raise ValueError(f"Solver.saddle_tolerance: expected a number >= 0, got {self.saddle_tolerance!r}")
+        for name, low in (("max_iterations", 0), ("stall_after", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < low:
+                raise ValueError(f"Solver.{name}: expected an integer >= {low}, got {value!r}")
+        for hook in ("start", "advance", "stationarity_multipliers", "reasons", "for_dtype"):
+            if not callable(getattr(self.method, hook, None)):
+                raise ValueError(
+                    f"Solver.method: expected a method such as te.AugmentedLagrangianSQP() (one of te.METHODS), "
+                    f"got {self.method!r}, which has no {hook}()"
+                )
 
     @classmethod
     def for_dtype(cls, dtype: torch.dtype, **overrides) -> Solver:
