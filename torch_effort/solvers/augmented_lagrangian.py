@@ -78,7 +78,10 @@ class AugmentedLagrangianSQP:
         flexible_penalty: a trial that reduces the violation but fails the test at the current
             penalty is accepted if some admissible larger penalty accepts it, and the penalty is raised
             to that value (in the spirit of Curtis and Nocedal's flexible penalty functions, 2008).
-        stagnation: iterations without a 1% improvement of the best violation before ``INFEASIBLE``.
+        stagnation: iterations without a 1% improvement of the best violation before ``INFEASIBLE``;
+            ``stagnation_high_penalty`` once ``rho > high_penalty max(1, |F|)`` (steps then seek only
+            feasibility; on the benchmark's feasible families ``rho / max(1, |F|)`` stayed below
+            1.2e4, on the impossible T = 3 hand-stand it passes 1e8 within 20 iterations).
         infeasible_after: consecutive iterations needing ``rho > max_penalty`` before ``INFEASIBLE``.
     """
 
@@ -93,6 +96,8 @@ class AugmentedLagrangianSQP:
     second_order_correction: bool = False
     flexible_penalty: bool = True
     stagnation: int = 300
+    high_penalty: float = 1e8
+    stagnation_high_penalty: int = 30
     infeasible_after: int = 25
 
     def __post_init__(self) -> None:
@@ -105,9 +110,9 @@ class AugmentedLagrangianSQP:
 
     def reasons(self) -> dict[int, str]:
         return {
-            int(Status.INFEASIBLE): f"either the constraint violation did not improve by 1% in {self.stagnation} "
-            "iterations, or the penalty needed for a descent step exceeded its limit "
-            f"({self.max_penalty:g} max(1, |F|)) in "
+            int(Status.INFEASIBLE): f"the constraint violation did not improve by 1% in {self.stagnation} iterations "
+            f"({self.stagnation_high_penalty} once the penalty exceeded {self.high_penalty:g} max(1, |F|)), or the "
+            f"penalty needed for a descent step exceeded its limit ({self.max_penalty:g} max(1, |F|)) in "
             f"{self.infeasible_after} consecutive iterations; no feasible point nearby, the problem may have no "
             "solution",
         }
@@ -137,8 +142,10 @@ class AugmentedLagrangianSQP:
         st.best_violation, st.stagnant = stagnation_counter(
             violation, st.best_violation, st.stagnant, violation <= limits.constraint_tolerance
         )
+        high = st.penalty > self.high_penalty * torch.clamp(F_all.abs(), min=1.0)
+        limit = torch.where(high, self.stagnation_high_penalty, self.stagnation)
         verdict = torch.full_like(st.stagnant, int(Status.RUNNING))
-        verdict[(st.stagnant >= self.stagnation) | (st.capped >= self.infeasible_after)] = int(Status.INFEASIBLE)
+        verdict[(st.stagnant >= limit) | (st.capped >= self.infeasible_after)] = int(Status.INFEASIBLE)
         new_x, new_lam = x.clone(), lam.clone()
         accepted_all = torch.zeros(x.shape[0], dtype=torch.bool, device=x.device)
         r = (verdict == Status.RUNNING).nonzero().squeeze(1)
