@@ -1,21 +1,26 @@
 """The structured derivatives (node derivatives x basis matrices) equal plain autograd of the
 effort and constraints, in float64, for every constraint kind and a joint-limited coordinate."""
 
+import problems as P
 import pytest
 import torch
 
-import problems as P
 import torch_effort as te
 
 
 def _cases():
     chain = te.models.HangingChain(3)
-    chain_pb = te.ProblemBatch(chain, [[0.1, 0.2, 0.3], [0.0, -0.1, 0.4]], [[1.0, 0.1, -0.2], [0.5, 0.5, 0.5]], t1=torch.tensor([5.0, 4.0]))
+    chain_pb = te.ProblemBatch(
+        chain, [[0.1, 0.2, 0.3], [0.0, -0.1, 0.4]], [[1.0, 0.1, -0.2], [0.5, 0.5, 0.5]], t1=torch.tensor([5.0, 4.0])
+    )
+    monkey = te.models.LazyMonkey()
+    handstand = P.monkey_handstand(torch.tensor([30.0, 40.0]))
+    polynomial = te.PowerPolynomial({2: 1.0, 3: 0.5, 4: 0.2})
     return [
-        ("monkey-paper", te.Transcription(te.models.LazyMonkey(), 4, 40, power="paper"), P.monkey_handstand(torch.tensor([30.0, 40.0]))),
-        ("monkey-fourier", te.Transcription(te.models.LazyMonkey(), 3, 30, constraints="fourier"), P.monkey_handstand(torch.tensor([30.0, 40.0]))),
+        ("monkey-paper", te.Transcription(monkey, 4, 40, power="paper"), handstand),
+        ("monkey-fourier", te.Transcription(monkey, 3, 30, constraints="fourier"), handstand),
         ("chain3-limits", te.Transcription(chain, 3, 12, joint_limits={"phi2": (-1.0, 1.5)}), chain_pb),
-        ("toy2-polynomial", te.Transcription(te.models.SpringMasses(), 3, 9, effort_rate=te.PowerPolynomial({2: 1.0, 3: 0.5, 4: 0.2})), P.toy2_family(2)),
+        ("toy2-polynomial", te.Transcription(te.models.SpringMasses(), 3, 9, effort_rate=polynomial), P.toy2_family(2)),
     ]
 
 
@@ -39,5 +44,28 @@ def test_structured_derivatives_match_autograd(name, tr, pb):
     torch.testing.assert_close(d.effort_gradient, gF, rtol=1e-10, atol=1e-10 * float(gF.abs().max()))
     J = torch.stack([torch.autograd.grad(C[:, i].sum(), xx, retain_graph=True)[0] for i in range(C.shape[1])], dim=1)
     torch.testing.assert_close(d.jacobian, J, rtol=1e-10, atol=1e-11 * float(J.abs().max()))
-    H_auto = torch.stack([torch.autograd.grad(gL[:, i].sum(), xx, retain_graph=True)[0] for i in range(tr.n_variables)], dim=1)
+    H_auto = torch.stack(
+        [torch.autograd.grad(gL[:, i].sum(), xx, retain_graph=True)[0] for i in range(tr.n_variables)], dim=1
+    )
     torch.testing.assert_close(H, H_auto, rtol=1e-9, atol=1e-10 * float(H_auto.abs().max()))
+
+
+@pytest.mark.parametrize("name, tr, pb", _cases(), ids=[c[0] for c in _cases()])
+def test_packed_hessian_assembly_equals_per_node_products(name, tr, pb, monkeypatch):
+    """A coordinate's own Hessian block from the cached table of basis products (one GEMM) equals the
+    per-node product path it replaced (taken when the table would be too large), and is symmetric."""
+    import torch_effort.transcription as transcription
+
+    data = tr.prepare(pb)
+    g = torch.Generator().manual_seed(1)
+    B = pb.batch_size
+    x = 0.05 * torch.randn(B, tr.n_variables, generator=g, dtype=torch.float64)
+    nu = torch.randn(B, tr.n_constraints, generator=g, dtype=torch.float64)
+    d = tr.derivatives(data, x)
+    packed = tr.lagrangian_hessian(data, d, nu)
+    assert tr._product_cache  # the table path ran
+    monkeypatch.setattr(transcription, "_PRODUCTS_LIMIT", 0)
+    per_node = tr.lagrangian_hessian(data, d, nu)
+    scale = float(per_node.abs().max())
+    torch.testing.assert_close(packed, per_node, rtol=0, atol=1e-13 * scale)
+    assert torch.equal(packed, packed.mT)

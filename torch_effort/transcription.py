@@ -41,6 +41,10 @@ __all__ = ["Transcription", "ProblemData", "Derivatives"]
 
 # Node-batched derivative passes are split into chunks of at most this many nodes (memory bound).
 _NODE_CHUNK = 1 << 16
+# the (r, s) derivative-order pairs with r <= s: a node Hessian's own-coordinate block is symmetric
+_ORDER_PAIRS = torch.triu_indices(3, 3)
+# largest cached table of basis products for the Hessian assembly (numbers; 128 MiB in float64)
+_PRODUCTS_LIMIT = 1 << 24
 
 
 @dataclass
@@ -204,6 +208,7 @@ class Transcription:
         self.constraint_nodes = self._tensor(s_c)
         self.phi_constraint = mode_matrices(self.constraint_nodes, K)
         self.psi_constraint = boundary_matrices(self.constraint_nodes)
+        self._phi_all = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
 
     def _fourier_matrix(self, s, w) -> torch.Tensor:
         rows = [np.ones_like(s)]
@@ -418,30 +423,76 @@ class Transcription:
             Ja = torch.einsum("ci,bipn->bcpn", self.constraint_matrix, Ja)
         return Derivatives(effort, a.reshape(B, m), grad, Ja.reshape(B, m, n), H, ha)
 
-    def _assemble(self, phi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    def _symmetric_products(self, key: str, phi: torch.Tensor, K: int):
+        """Packed products of one group's basis with itself, built once per node set ``key``.
+
+        Returns ``None`` where the table would exceed ``_PRODUCTS_LIMIT`` numbers, else
+        ``(products (6N, K(K+1)/2), row, col)``: row ``(j, r <= s)`` and column ``(k <= l)`` hold
+        ``(phi[j,r,k] phi[j,s,l] + phi[j,s,k] phi[j,r,l]) / 2`` (a quarter of it where ``r = s``), to be
+        contracted with ``h_rs + h_sr``; ``row, col`` give each packed column's ``(k, l)``.
+        """
+        cache = self.__dict__.setdefault("_product_cache", {})
+        N = phi.shape[0]
+        if 3 * N * K * (K + 1) > _PRODUCTS_LIMIT:
+            return None
+        if (key, K) not in cache:
+            r, s = _ORDER_PAIRS.to(phi.device)
+            row, col = torch.triu_indices(K, K, device=phi.device)
+            basis = phi[:, :, :K]
+            packed = basis[:, r][:, :, row] * basis[:, s][:, :, col] + basis[:, s][:, :, row] * basis[:, r][:, :, col]
+            # the node factor is h_rs + h_sr, so r = s counts 2 h_rr (the 2 phi phi above): a quarter
+            packed = packed * torch.where(r == s, 0.25, 0.5).to(phi.dtype)[None, :, None]
+            cache[key, K] = (packed.reshape(N * 6, -1).contiguous(), row, col)
+        return cache[key, K]
+
+    def _assemble(self, key: str, phi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """``sum_j M_j^T h_j M_j`` as ``(B, n, n)`` from node Hessians ``h (B, N, 3, D, 3, D)``.
 
-        Per pair of coordinate groups: one batched product over nodes with the basis on the right
-        (a contraction of length 3), then a single large matrix product with the basis on the left
-        over all nodes and derivative orders at once (length ``3N``). Batch chunks bound the
-        intermediate to about 2^24 numbers.
+        A coordinate's own block (``d = e``; the largest is a passive coordinate's ``N_p x N_p``) is
+        one GEMM of the symmetrised node Hessians ``(B, 6N)`` with the packed products of the basis
+        (:meth:`_symmetric_products`, cached per node set ``key``), then unpacked; within a group the
+        block ``(e, d)`` is the transpose of ``(d, e)``. Every other block (and the own blocks where
+        the table would be too large):
+        one batched product over nodes with the basis on the right (a contraction of length 3), then
+        one large matrix product with the basis on the left over all nodes and derivative orders at
+        once (length ``3N``). Batch chunks bound the intermediates to about 2^24 numbers.
         """
         B, N = h.shape[:2]
-        out = h.new_zeros(B, self.n_variables, self.n_variables)
+        out = h.new_empty(B, self.n_variables, self.n_variables)
+        r, s = _ORDER_PAIRS.to(h.device)
         for gi, (a0, a1, Ka, sa) in enumerate(self._groups):
             left = phi[:, :, :Ka].reshape(N * 3, Ka).T  # (Ka, 3N)
+            table = self._symmetric_products(key, phi, Ka)
             for b0, b1, Kb, sb in self._groups[gi:]:
                 da, db = a1 - a0, b1 - b0
+                same = sa == sb
+                packed_own = same and table is not None
+                pairs = [(d, e) for d in range(da) for e in range(db) if not packed_own or d < e]
                 right = phi[:, :, :Kb].contiguous()  # (N, 3, Kb)
-                step = max(1, (1 << 24) // max(1, N * 3 * da * db * Kb))
+                step = max(1, (1 << 24) // max(1, N * 3 * len(pairs) * Kb, N * 6 + da * Ka * db * Kb))
                 for i in range(0, B, step):
                     hb = h[i : i + step, :, :, a0:a1, :, b0:b1]  # (b, j, r, d, s, e)
                     c = hb.shape[0]
-                    V = torch.bmm(hb.permute(1, 2, 0, 3, 5, 4).reshape(N, 3 * c * da * db, 3), right)
-                    blk = (left @ V.reshape(N * 3, c * da * db * Kb)).reshape(Ka, c, da, db, Kb)
-                    blk = blk.permute(1, 2, 0, 3, 4).reshape(c, da * Ka, db * Kb)
+                    blk = h.new_empty(c, da, Ka, db, Kb)
+                    if packed_own:
+                        products, row, col = table
+                        for d in range(da):
+                            hd = hb[:, :, :, d, :, d]  # (b, j, r, s)
+                            packed = (hd[:, :, r, s] + hd[:, :, s, r]).reshape(c, N * 6) @ products
+                            own = blk[:, d, :, d, :]
+                            own[:, row, col] = packed
+                            own[:, col, row] = packed
+                    if pairs:
+                        he = torch.stack([hb[:, :, :, d, :, e] for d, e in pairs], dim=1)  # (b, P, j, r, s)
+                        V = torch.bmm(he.permute(2, 3, 0, 1, 4).reshape(N, 3 * c * len(pairs), 3), right)
+                        w = (left @ V.reshape(N * 3, c * len(pairs) * Kb)).reshape(Ka, c, len(pairs), Kb)
+                        for p, (d, e) in enumerate(pairs):
+                            blk[:, d, :, e, :] = w[:, :, p].transpose(0, 1)
+                            if packed_own:
+                                blk[:, e, :, d, :] = w[:, :, p].permute(1, 2, 0)
+                    blk = blk.reshape(c, da * Ka, db * Kb)
                     out[i : i + step, sa, sb] = blk
-                    if sa != sb:
+                    if not same:
                         out[i : i + step, sb, sa] = blk.mT
         return out
 
@@ -449,18 +500,17 @@ class Transcription:
         """``(B, n, n)`` Hessian of ``F + multipliers . C`` in coefficient space."""
         H = d.effort_node_hessian
         if self.n_constraints == 0:
-            return self._assemble(self.phi_effort, H)
+            return self._assemble("effort", self.phi_effort, H)
         B = multipliers.shape[0]
         nu = multipliers.reshape(B, self.n_constraint_functions, self.n_passive)
         if self.constraint_matrix is not None:
             nu = torch.einsum("ci,bcp->bip", self.constraint_matrix, nu)
             hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
-            return self._assemble(self.phi_effort, H + hc)
+            return self._assemble("effort", self.phi_effort, H + hc)
         if not bool(d.force_node_hessian.any()):  # A_p linear in the node states (toy 2): no curvature term
-            return self._assemble(self.phi_effort, H)
+            return self._assemble("effort", self.phi_effort, H)
         hc = torch.einsum("bip,biprdse->birdse", nu, d.force_node_hessian)
-        phi = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
-        return self._assemble(phi, torch.cat([H, hc], dim=1))
+        return self._assemble("effort+constraint", self._phi_all, torch.cat([H, hc], dim=1))
 
     # ---- evaluation at arbitrary times -------------------------------------------------------
     def evaluate(self, data: ProblemData, x: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
