@@ -69,3 +69,19 @@ def test_packed_hessian_assembly_equals_per_node_products(name, tr, pb, monkeypa
     scale = float(per_node.abs().max())
     torch.testing.assert_close(packed, per_node, rtol=0, atol=1e-13 * scale)
     assert torch.equal(packed, packed.mT)
+
+
+def test_chunked_derivative_pass_equals_one_pass(monkeypatch):
+    """Node derivatives written chunk by chunk, with their coefficient-unit factors multiplied in as
+    each chunk is written, equal one unchunked pass (the same operations per node)."""
+    import torch_effort.transcription as transcription
+
+    tr = te.Transcription(te.models.LazyMonkey(), 3, 12)
+    pb = P.monkey_handstand(torch.tensor([30.0, 40.0, 50.0]))
+    data = tr.prepare(pb)
+    x = 0.05 * torch.randn(3, tr.n_variables, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    whole = tr.derivatives(data, x)
+    monkeypatch.setattr(transcription, "_DERIVATIVE_CHUNK", tr.effort_nodes.shape[0] + 1)  # one element a chunk
+    chunked = tr.derivatives(data, x)
+    for name, value in whole.__dict__.items():
+        torch.testing.assert_close(getattr(chunked, name), value, rtol=1e-14, atol=0, msg=name)

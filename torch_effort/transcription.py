@@ -39,8 +39,11 @@ from torch_effort.quadrature import Quadrature, converged_quadrature, default_qu
 
 __all__ = ["Transcription", "ProblemData", "Derivatives"]
 
-# Node-batched derivative passes are split into chunks of at most this many nodes (memory bound).
+# Node-batched passes are split into chunks of at most this many nodes (memory bound). The
+# derivative passes' intermediates are wider (3D cotangents), and smaller chunks stay in cache:
+# measured 1.13-1.15x on their thread time at 2^14 against 2^16 (toy 2, monkey, chain).
 _NODE_CHUNK = 1 << 16
+_DERIVATIVE_CHUNK = 1 << 14
 # the (r, s) derivative-order pairs with r <= s: a node Hessian's own-coordinate block is symmetric
 _ORDER_PAIRS = torch.triu_indices(3, 3)
 # largest cached table of basis products for the Hessian assembly (numbers; 128 MiB in float64)
@@ -328,17 +331,37 @@ class Transcription:
         h, (j, a) = jacrev(jac_and_value, has_aux=True)(y)
         return a, j, h
 
-    def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor]):
-        """Apply a one-node function over ``(B, N, 3, D)`` states, chunked over the batch."""
+    def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor], factors=None, chunk=None):
+        """Apply a one-node function over ``(B, N, 3, D)`` states, in chunks of about ``chunk`` nodes
+        (default ``_NODE_CHUNK``) over the batch.
+
+        ``factors``: optional, one per output, ``None`` or a tensor with leading dimension ``B`` that
+        broadcasts against that output; it is multiplied in as each chunk is written (no second pass
+        over the large node Hessians).
+        """
         B, N = Y.shape[:2]
+        chunk = _NODE_CHUNK if chunk is None else chunk
         batched = vmap(vmap(fn, in_dims=(0, None)), in_dims=(0, 0))
-        if B * N <= _NODE_CHUNK or B == 1:
-            return batched(Y, params)
-        step = max(1, _NODE_CHUNK // N)
-        outs = [batched(Y[i : i + step], {k: v[i : i + step] for k, v in params.items()}) for i in range(0, B, step)]
-        if isinstance(outs[0], tuple):
-            return tuple(torch.cat(parts) for parts in zip(*outs))
-        return torch.cat(outs)
+        if B * N <= chunk or B <= 1:
+            part = batched(Y, params)
+            if factors is None:
+                return part
+            return tuple(p if f is None else p * f for p, f in zip(part, factors))
+        step = max(1, chunk // N)
+        outs = None
+        for i in range(0, B, step):
+            part = batched(Y[i : i + step], {k: v[i : i + step] for k, v in params.items()})
+            single = not isinstance(part, tuple)
+            parts = (part,) if single else part
+            if outs is None:
+                outs = [p.new_empty((B,) + p.shape[1:]) for p in parts]
+            for j, (out, p) in enumerate(zip(outs, parts)):
+                f = None if factors is None else factors[j]
+                if f is None:
+                    out[i : i + step] = p
+                else:
+                    torch.mul(p, f[i : i + step], out=out[i : i + step])
+        return outs[0] if single else tuple(outs)
 
     # ---- objective and constraints -----------------------------------------------------------
     def effort(self, data: ProblemData, x: torch.Tensor, quadrature: Quadrature | None = None) -> torch.Tensor:
@@ -387,7 +410,10 @@ class Transcription:
         """Coefficient gradient ``(B, n)`` from scaled node gradients ``G (B, N, 3, D)``."""
         B = G.shape[0]
         return torch.cat(
-            [torch.einsum("jrk,bjrd->bdk", phi[:, :, :K], G[..., d0:d1]).reshape(B, -1) for d0, d1, K, _ in self._groups],
+            [
+                torch.einsum("jrk,bjrd->bdk", phi[:, :, :K], G[..., d0:d1]).reshape(B, -1)
+                for d0, d1, K, _ in self._groups
+            ],
             dim=1,
         )
 
@@ -397,25 +423,33 @@ class Transcription:
         sc = data.scales  # (B, 3)
         T = data.duration
         Ye = self._states(x, data.base_effort, self.phi_effort, sc)
-        f, g, h = self._map_nodes(self._node_rate_derivatives, Ye, data.parameters)
         w = self.effort_weights
+        # node derivatives to coefficient units: quadrature weight T w_j, and 1/T^r per order r
+        grad_factor = (T[:, None] * w[None, :])[:, :, None, None] * sc[:, None, :, None]  # (B, Ne, 3, 1)
+        hess_factor = grad_factor[..., None, None] * sc[:, None, None, None, :, None]  # (B, Ne, 3, 1, 3, 1)
+        f, G, H = self._map_nodes(
+            self._node_rate_derivatives, Ye, data.parameters, (None, grad_factor, hess_factor), _DERIVATIVE_CHUNK
+        )
         effort = T * (f * w).sum(dim=1)
-        weight = (T[:, None] * w[None, :])[:, :, None, None]
-        G = g * weight * sc[:, None, :, None]
-        H = h * weight[..., None, None] * (sc[:, None, :, None, None, None] * sc[:, None, None, None, :, None])
         grad = self._contract_gradient(self.phi_effort, G)
         n, m = self.n_variables, self.n_constraints
         D = self.n_coordinates
         if m == 0:
-            return Derivatives(effort, x.new_zeros(B, 0), grad, x.new_zeros(B, 0, n), H, x.new_zeros(B, 0, 0, 3, D, 3, D))
+            no_force = x.new_zeros(B, 0, 0, 3, D, 3, D)
+            return Derivatives(effort, x.new_zeros(B, 0), grad, x.new_zeros(B, 0, n), H, no_force)
         Yc = self._states(x, data.base_constraint, self.phi_constraint, sc)
-        a, ja, ha = self._map_nodes(self._node_force_derivatives, Yc, data.parameters)
-        # ja: (B, Nc, Dp, 3, D); ha: (B, Nc, Dp, 3, D, 3, D)
-        ja = ja * sc[:, None, None, :, None]
-        ha = ha * (sc[:, None, None, :, None, None, None] * sc[:, None, None, None, None, :, None])
+        jac_factor = sc[:, None, None, :, None]  # (B, 1, 1, 3, 1)
+        hess_factor = jac_factor[..., None, None] * sc[:, None, None, None, None, :, None]
+        # ja: (B, Nc, Dp, 3, D); ha: (B, Nc, Dp, 3, D, 3, D), both in coefficient units
+        a, ja, ha = self._map_nodes(
+            self._node_force_derivatives, Yc, data.parameters, (None, jac_factor, hess_factor), _DERIVATIVE_CHUNK
+        )
         phi = self.phi_constraint
         Ja = torch.cat(
-            [torch.einsum("irk,biprd->bipdk", phi[:, :, :K], ja[..., d0:d1]).flatten(-2) for d0, d1, K, _ in self._groups],
+            [
+                torch.einsum("irk,biprd->bipdk", phi[:, :, :K], ja[..., d0:d1]).flatten(-2)
+                for d0, d1, K, _ in self._groups
+            ],
             dim=-1,
         )  # (B, Nc, Dp, n)
         if self.constraint_matrix is not None:
