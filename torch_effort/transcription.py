@@ -472,11 +472,11 @@ class Transcription:
         if (key, K) not in cache:
             r, s = _ORDER_PAIRS.to(phi.device)
             row, col = torch.triu_indices(K, K, device=phi.device)
-            basis = phi[:, :, :K]
+            basis = phi[:, :, :K].double()  # products rounded once, in the working precision
             packed = basis[:, r][:, :, row] * basis[:, s][:, :, col] + basis[:, s][:, :, row] * basis[:, r][:, :, col]
             # the node factor is h_rs + h_sr, so r = s counts 2 h_rr (the 2 phi phi above): a quarter
-            packed = packed * torch.where(r == s, 0.25, 0.5).to(phi.dtype)[None, :, None]
-            cache[key, K] = (packed.reshape(N * 6, -1).contiguous(), row, col)
+            packed = packed * torch.where(r == s, 0.25, 0.5).to(packed.dtype)[None, :, None]
+            cache[key, K] = (packed.reshape(N * 6, -1).to(phi.dtype).contiguous(), row, col)
         return cache[key, K]
 
     def _assemble(self, key: str, phi: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
