@@ -387,11 +387,14 @@ def _rate(fn, flops: float, min_time: float = 0.3) -> float:
 
 
 def assembly_flops(tr: te.Transcription) -> float:
-    """Flops per problem of one Hessian assembly as ``Transcription._assemble`` does it.
+    """Flops per problem of one Hessian assembly, counted as the per-node product path does it.
 
     Per pair of coordinate groups (a, b) with ``d_a, d_b`` coordinates and ``K_a, K_b`` modes over
     ``N`` nodes: ``V = h . phi_b`` (``2 N 9 d_a d_b K_b``) then ``phi_a^T . V``
     (``2 (3 N) d_a K_a d_b K_b``). Collocation constraints add their nodes to the effort nodes.
+    ``Transcription._assemble`` does a coordinate's own block as one GEMM with packed basis products
+    (``2 (6 N) K (K + 1) / 2``, the same count less the small ``V`` term) and the block ``(e, d)`` of
+    a group as a transpose, so this is the same work measure across both paths.
     """
     N = tr.effort_nodes.shape[0]
     if tr.n_constraints and tr.constraint_kind == "collocation":
