@@ -40,8 +40,8 @@ from torch_effort.quadrature import Quadrature, converged_quadrature, default_qu
 __all__ = ["Transcription", "ProblemData", "Derivatives"]
 
 # Node-batched passes are split into chunks of at most this many nodes (memory bound). The
-# derivative passes' intermediates are wider (3D cotangents), and smaller chunks stay in cache:
-# measured 1.13-1.15x on their thread time at 2^14 against 2^16 (toy 2, monkey, chain).
+# derivative passes' intermediates are wider (3D cotangents) and smaller chunks stay in cache: the
+# rate pass at 2^14 against 2^16 measured 1.13-1.15x (toy 2, monkey, chain; one thread, thread time).
 _NODE_CHUNK = 1 << 16
 _DERIVATIVE_CHUNK = 1 << 14
 # the (r, s) derivative-order pairs with r <= s: a node Hessian's own-coordinate block is symmetric
@@ -472,7 +472,7 @@ class Transcription:
         if (key, K) not in cache:
             r, s = _ORDER_PAIRS.to(phi.device)
             row, col = torch.triu_indices(K, K, device=phi.device)
-            basis = phi[:, :, :K].double()  # products rounded once, in the working precision
+            basis = phi[:, :, :K].double()  # formed in float64, rounded once to phi's dtype below
             packed = basis[:, r][:, :, row] * basis[:, s][:, :, col] + basis[:, s][:, :, row] * basis[:, r][:, :, col]
             # the node factor is h_rs + h_sr, so r = s counts 2 h_rr (the 2 phi phi above): a quarter
             packed = packed * torch.where(r == s, 0.25, 0.5).to(packed.dtype)[None, :, None]
@@ -485,11 +485,11 @@ class Transcription:
         A coordinate's own block (``d = e``; the largest is a passive coordinate's ``N_p x N_p``) is
         one GEMM of the symmetrised node Hessians ``(B, 6N)`` with the packed products of the basis
         (:meth:`_symmetric_products`, cached per node set ``key``), then unpacked; within a group the
-        block ``(e, d)`` is the transpose of ``(d, e)``. Every other block (and the own blocks where
-        the table would be too large):
-        one batched product over nodes with the basis on the right (a contraction of length 3), then
-        one large matrix product with the basis on the left over all nodes and derivative orders at
-        once (length ``3N``). Batch chunks bound the intermediates to about 2^24 numbers.
+        block ``(e, d)`` is the transpose of ``(d, e)``. Every other block, and an own block whose
+        table would be too large: one batched product over nodes with the basis on the right (a
+        contraction of length 3), then one large matrix product with the basis on the left over all
+        nodes and derivative orders at once (length ``3N``). Batch chunks bound the intermediates to
+        about 2^24 numbers.
         """
         B, N = h.shape[:2]
         out = h.new_empty(B, self.n_variables, self.n_variables)
