@@ -81,7 +81,7 @@ def test_chunked_derivative_pass_equals_one_pass(monkeypatch):
     data = tr.prepare(pb)
     x = 0.05 * torch.randn(3, tr.n_variables, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     whole = tr.derivatives(data, x)
-    monkeypatch.setattr(transcription, "_DERIVATIVE_CHUNK", tr.effort_nodes.shape[0] + 1)  # one element a chunk
+    monkeypatch.setattr(transcription, "_NODE_CHUNK", tr.effort_nodes.shape[0] + 1)  # one element a chunk
     chunked = tr.derivatives(data, x)
     for name, value in whole.__dict__.items():
         torch.testing.assert_close(getattr(chunked, name), value, rtol=1e-14, atol=0, msg=name)

@@ -39,11 +39,10 @@ from torch_effort.quadrature import Quadrature, converged_quadrature, default_qu
 
 __all__ = ["Transcription", "ProblemData", "Derivatives"]
 
-# Node-batched passes are split into chunks of at most this many nodes (memory bound). The
-# derivative passes' intermediates are wider (3D cotangents) and smaller chunks stay in cache: the
-# rate pass at 2^14 against 2^16 measured 1.13-1.15x (toy 2, monkey, chain; one thread, thread time).
+# Node-batched passes are split into chunks of at most this many nodes (memory bound). Smaller
+# chunks (2^14) were 1.13-1.15x faster on one thread but up to 1.45x slower on two threads of this
+# shared machine under load (four times the operators, each an OpenMP region).
 _NODE_CHUNK = 1 << 16
-_DERIVATIVE_CHUNK = 1 << 14
 # the (r, s) derivative-order pairs with r <= s: a node Hessian's own-coordinate block is symmetric
 _ORDER_PAIRS = torch.triu_indices(3, 3)
 # largest cached table of basis products for the Hessian assembly (numbers; 128 MiB in float64)
@@ -331,23 +330,21 @@ class Transcription:
         h, (j, a) = jacrev(jac_and_value, has_aux=True)(y)
         return a, j, h
 
-    def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor], factors=None, chunk=None):
-        """Apply a one-node function over ``(B, N, 3, D)`` states, in chunks of about ``chunk`` nodes
-        (default ``_NODE_CHUNK``) over the batch.
+    def _map_nodes(self, fn, Y: torch.Tensor, params: dict[str, torch.Tensor], factors=None):
+        """Apply a one-node function over ``(B, N, 3, D)`` states, chunked over the batch.
 
         ``factors``: optional, one per output, ``None`` or a tensor with leading dimension ``B`` that
         broadcasts against that output; it is multiplied in as each chunk is written (no second pass
         over the large node Hessians).
         """
         B, N = Y.shape[:2]
-        chunk = _NODE_CHUNK if chunk is None else chunk
         batched = vmap(vmap(fn, in_dims=(0, None)), in_dims=(0, 0))
-        if B * N <= chunk or B <= 1:
+        if B * N <= _NODE_CHUNK or B <= 1:
             part = batched(Y, params)
             if factors is None:
                 return part
             return tuple(p if f is None else p * f for p, f in zip(part, factors))
-        step = max(1, chunk // N)
+        step = max(1, _NODE_CHUNK // N)
         outs = None
         for i in range(0, B, step):
             part = batched(Y[i : i + step], {k: v[i : i + step] for k, v in params.items()})
@@ -428,7 +425,7 @@ class Transcription:
         grad_factor = (T[:, None] * w[None, :])[:, :, None, None] * sc[:, None, :, None]  # (B, Ne, 3, 1)
         hess_factor = grad_factor[..., None, None] * sc[:, None, None, None, :, None]  # (B, Ne, 3, 1, 3, 1)
         f, G, H = self._map_nodes(
-            self._node_rate_derivatives, Ye, data.parameters, (None, grad_factor, hess_factor), _DERIVATIVE_CHUNK
+            self._node_rate_derivatives, Ye, data.parameters, factors=(None, grad_factor, hess_factor)
         )
         effort = T * (f * w).sum(dim=1)
         grad = self._contract_gradient(self.phi_effort, G)
@@ -442,7 +439,7 @@ class Transcription:
         hess_factor = jac_factor[..., None, None] * sc[:, None, None, None, None, :, None]
         # ja: (B, Nc, Dp, 3, D); ha: (B, Nc, Dp, 3, D, 3, D), both in coefficient units
         a, ja, ha = self._map_nodes(
-            self._node_force_derivatives, Yc, data.parameters, (None, jac_factor, hess_factor), _DERIVATIVE_CHUNK
+            self._node_force_derivatives, Yc, data.parameters, factors=(None, jac_factor, hess_factor)
         )
         phi = self.phi_constraint
         Ja = torch.cat(
