@@ -148,6 +148,11 @@ def memory_peak(record: dict, interval: float = 0.005):
         record["peak_rss_increase_mib"] = (peak[0] - start) / 2**20
 
 
+def _rows_of_first_argument(args) -> int:
+    first = args[0]
+    return int(first.shape[0] if hasattr(first, "shape") else first.effort.shape[0])
+
+
 class Timers:
     """Wall time, call count and batch elements of the solver's main kernels (wrappers, no profiler).
 
@@ -166,13 +171,9 @@ class Timers:
     # name -> (label, modules whose global of that name the solver calls)
     SOLVER = {
         "shifted_cholesky_solve": ("linear solve (shifted Cholesky)", ("torch_effort.solvers.steps",)),
-        "NullSpace": (
-            "null-space QR of J^T (SQP steps)",
-            (
-                "torch_effort.solvers.filter_sqp",
-                "torch_effort.solvers.primal_dual",
-                "torch_effort.solvers.augmented_lagrangian",
-            ),
+        "jacobian_qr": (
+            "QR of J^T (null-space steps and the least-squares stationarity test share it)",
+            ("torch_effort.solvers.steps", "torch_effort.solvers.loop"),
         ),
         "least_squares_multipliers": ("linear solve (least-squares multipliers)", ("torch_effort.solvers.loop",)),
         "reduced_hessian_min_eigenvalue": ("final reduced-Hessian eigenvalues", ("torch_effort.solvers.loop",)),
@@ -210,7 +211,7 @@ class Timers:
                 if module is not None and hasattr(module, name):
                     fn = getattr(module, name)
                     originals.append((module, name, fn))
-                    setattr(module, name, self._wrap(name, fn, lambda a: int(a[0].shape[0])))
+                    setattr(module, name, self._wrap(name, fn, _rows_of_first_argument))
         try:
             yield self
         finally:

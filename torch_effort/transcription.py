@@ -85,10 +85,16 @@ class Derivatives:
     jacobian: torch.Tensor  # (B, m, n)
     effort_node_hessian: torch.Tensor  # (B, Ne, 3, D, 3, D), scaled to coefficient units
     force_node_hessian: torch.Tensor  # (B, Nc, Dp, 3, D, 3, D), scaled
+    # complete QR (Q (B, n, n), R (B, m, m)) of the Jacobian's transpose, once a solver has factorised
+    # it (torch_effort.solvers.steps.jacobian_qr), so that one iteration factorises it once
+    jacobian_qr: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def take(self, index: torch.Tensor) -> Derivatives:
         """The rows ``index`` of every field."""
-        return Derivatives(**{k: v[index] for k, v in self.__dict__.items()})
+        qr = None if self.jacobian_qr is None else tuple(t[index] for t in self.jacobian_qr)
+        return Derivatives(
+            **{k: v[index] for k, v in self.__dict__.items() if k != "jacobian_qr"}, jacobian_qr=qr
+        )
 
 
 class Transcription:

@@ -104,6 +104,9 @@ class AugmentedLagrangianSQP:
         if int(self.memory) != self.memory or self.memory < 1:
             raise ValueError(f"AugmentedLagrangianSQP.memory: expected an integer >= 1, got {self.memory!r}")
 
+    # its steps factorise J^T (NullSpace): the loop's stationarity test shares the factorisation
+    factorises_jacobian = True
+
     def for_dtype(self, dtype: torch.dtype) -> AugmentedLagrangianSQP:
         """float32: the penalty capped at 1e6 (beyond it the merit is dominated by rounding)."""
         return replace(self, max_penalty=min(self.max_penalty, 1e6)) if dtype == torch.float32 else self
@@ -157,7 +160,7 @@ class AugmentedLagrangianSQP:
         B = r.numel()
         everyone = torch.arange(B, device=x.device)
 
-        nsp = NullSpace(J, pr.hessian(sub, lam), g)
+        nsp = NullSpace(sub, pr.hessian(sub, lam))
         dx, lam_plus, shift, ok, reduced, curvature = nsp.step(C, st.shift[r], self.shifts)
         dlam = lam_plus - lam
         Jdx = torch.einsum("bmn,bn->bm", J, dx)

@@ -75,6 +75,9 @@ class FilterSQP:
     delta: float = 1.0
     stagnation: int = 300
 
+    # its steps factorise J^T (NullSpace): the loop's stationarity test shares the factorisation
+    factorises_jacobian = True
+
     def for_dtype(self, dtype: torch.dtype) -> FilterSQP:
         return self
 
@@ -127,7 +130,8 @@ class FilterSQP:
         theta_max, theta_min = st.theta_max[r], st.theta_min[r]
         filt_theta, filt_phi = st.filter_theta[r], st.filter_phi[r]
 
-        nsp = NullSpace(J, pr.hessian(d.take(r), lam), g)
+        sub = d.take(r)
+        nsp = NullSpace(sub, pr.hessian(sub, lam))
         dx, lam_new, shift, ok, reduced, _ = nsp.step(C, st.shift[r], self.shifts)
         dlam = lam_new - lam
         slope = (g * dx).sum(dim=1)  # directional derivative of the effort

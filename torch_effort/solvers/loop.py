@@ -21,7 +21,7 @@ from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
 from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
-from torch_effort.solvers.steps import least_squares_multipliers
+from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
 from torch_effort.transcription import Transcription
 
 __all__ = ["Solver", "IterationState", "solve"]
@@ -179,7 +179,11 @@ class Solver:
         # not grow with a penalty, unlike lambda + mu C, and their residual is computed to rounding).
         cand = ((viol <= tol) & (stat > target) & finite).nonzero().squeeze(1)
         if cand.numel() and C.shape[1]:
-            lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand])
+            # a method that takes null-space steps factorises J^T for every element it steps; factorise
+            # them all here once, and it reuses the factors (jacobian_qr keeps them on d)
+            qr = jacobian_qr(d) if getattr(self.method, "factorises_jacobian", False) else None
+            qr = None if qr is None else tuple(t[cand] for t in qr)
+            lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand], qr)
             better = stat_ls < stat[cand]
             it.stationarity[cand[better]] = stat_ls[better]
             it.estimate[cand[better]] = lam_ls[better]

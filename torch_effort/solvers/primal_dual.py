@@ -65,6 +65,11 @@ class PrimalDualNewton:
         if self.step not in ("regularized", "null-space"):
             raise ValueError(f"PrimalDualNewton.step: expected 'regularized' or 'null-space', got {self.step!r}")
 
+    @property
+    def factorises_jacobian(self) -> bool:
+        """Whether its steps factorise J^T (the null-space variant), so the loop shares the factors."""
+        return self.step == "null-space"
+
     def for_dtype(self, dtype: torch.dtype) -> PrimalDualNewton:
         """float32: the penalty capped at 1e6 (beyond it the merit is dominated by rounding)."""
         return replace(self, max_penalty=min(self.max_penalty, 1e6)) if dtype == torch.float32 else self
@@ -109,7 +114,7 @@ class PrimalDualNewton:
         lam, mu, viol = lam[r], st.penalty[r], violation[r]
         C, F, J = sub.constraints, sub.effort, sub.jacobian
         if self.step == "null-space":
-            nsp = NullSpace(J, pr.hessian(sub, lam), sub.effort_gradient)
+            nsp = NullSpace(sub, pr.hessian(sub, lam))
             dx, lam_new, shift, _, _, curvature = nsp.step(C, st.shift[r], self.shifts)
             Jdx = torch.einsum("bmn,bn->bm", J, dx)
             dlam = lam_new - lam

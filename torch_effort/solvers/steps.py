@@ -9,7 +9,7 @@ import torch
 
 from torch_effort._linalg import lapack_threads, shifted_cholesky_solve
 
-__all__ = ["ShiftSchedule", "least_squares_multipliers", "newton_direction", "NullSpace"]
+__all__ = ["ShiftSchedule", "jacobian_qr", "least_squares_multipliers", "newton_direction", "NullSpace"]
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,24 @@ class ShiftSchedule:
     max_tries: int = 40
 
 
-def least_squares_multipliers(grad: torch.Tensor, J: torch.Tensor):
+def jacobian_qr(d) -> tuple[torch.Tensor, torch.Tensor]:
+    """Complete QR ``J^T = Q [R; 0]`` of the Jacobian in ``d`` (a :class:`Derivatives`): ``Q (B, n, n)``,
+    ``R (B, m, m)``. Computed once and kept on ``d`` (and on its ``take`` rows), so that the loop's
+    stationarity test and the method's null-space step share one factorisation per iteration."""
+    if d.jacobian_qr is None:
+        J = d.jacobian
+        B, m, n = J.shape
+        with lapack_threads():
+            if m:
+                Qm, R = torch.linalg.qr(J.mT, mode="complete")
+                R = R[:, :m, :]
+            else:
+                Qm, R = torch.eye(n, dtype=J.dtype, device=J.device).expand(B, n, n), J.new_zeros(B, 0, 0)
+        d.jacobian_qr = (Qm, R)
+    return d.jacobian_qr
+
+
+def least_squares_multipliers(grad: torch.Tensor, J: torch.Tensor, qr: tuple[torch.Tensor, torch.Tensor] | None = None):
     """Multipliers minimising ``|grad + J^T lam|_2`` and the ``inf``-norm of that residual.
 
     By a QR factorisation ``J^T = Y R``: ``lam = -R^{-1} Y^T grad`` and the residual is the part of
@@ -36,12 +53,17 @@ def least_squares_multipliers(grad: torch.Tensor, J: torch.Tensor):
     Args:
         grad: ``(B, n)`` effort gradient.
         J: ``(B, m, n)`` constraint Jacobian.
+        qr: its :func:`jacobian_qr`, when already computed.
 
     Returns:
         ``(lam (B, m), stationarity (B,))``; ``inf`` stationarity where ``J`` is rank deficient.
     """
+    m = J.shape[1]
     with lapack_threads():
-        Y, R = torch.linalg.qr(J.mT, mode="reduced")
+        if qr is None:
+            Y, R = torch.linalg.qr(J.mT, mode="reduced")
+        else:
+            Y, R = qr[0][:, :, :m], qr[1]
         Ytg = Y.mT @ grad[:, :, None]
         lam = -torch.linalg.solve_triangular(R, Ytg, upper=True)[..., 0]
     residual = grad - (Y @ Ytg)[..., 0]
@@ -86,20 +108,17 @@ class NullSpace:
     ``-R^{-1} Y^T (g + W dx)``.
 
     Args:
-        J: ``(B, m, n)`` constraint Jacobian; W: ``(B, n, n)`` Hessian of the Lagrangian;
-        g: ``(B, n)`` effort gradient.
+        d: the :class:`Derivatives` (its Jacobian ``J (B, m, n)`` and effort gradient ``g (B, n)``;
+            the factorisation is :func:`jacobian_qr`'s, shared with the stationarity test).
+        W: ``(B, n, n)`` Hessian of the Lagrangian.
     """
 
-    def __init__(self, J: torch.Tensor, W: torch.Tensor, g: torch.Tensor) -> None:
-        B, m, n = J.shape
-        self.J, self.W, self.g, self.m = J, W, g, m
-        with lapack_threads():
-            if m:
-                Qm, R = torch.linalg.qr(J.mT, mode="complete")
-                self.R = R[:, :m, :]
-            else:
-                Qm, self.R = torch.eye(n, dtype=J.dtype, device=J.device).expand(B, n, n), None
-        self.Y, self.Z = Qm[:, :, :m], Qm[:, :, m:]
+    def __init__(self, d, W: torch.Tensor) -> None:
+        J, self.W, self.g = d.jacobian, W, d.effort_gradient
+        self.J, self.m = J, J.shape[1]
+        Qm, R = jacobian_qr(d)
+        self.R = R if self.m else None
+        self.Y, self.Z = Qm[:, :, : self.m], Qm[:, :, self.m :]
 
     def take(self, idx: torch.Tensor) -> NullSpace:
         out = object.__new__(type(self))
