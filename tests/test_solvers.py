@@ -117,6 +117,20 @@ def test_a_few_extreme_elements_cost_little_and_change_nothing_else(method):
     assert float(mixed.effort[bad].min()) > 1e20
 
 
+def test_chunked_iterations_give_the_unchunked_results():
+    """A batch taken in chunks of 5 (the last chunk short, chunks shrinking as elements finish) ends
+    with the statuses, iterations and optima of the batch taken whole."""
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+    pb = P.toy2_family(16, seed=1)
+    whole = te.solve(tr, pb, solver=te.Solver(chunk_size=16))
+    chunked = te.solve(tr, pb, solver=te.Solver(chunk_size=5))
+    assert chunked.status.tolist() == whole.status.tolist()
+    assert chunked.iterations.tolist() == whole.iterations.tolist()
+    assert len(set(whole.iterations.tolist())) > 1  # elements finish at different passes
+    torch.testing.assert_close(chunked.coefficients, whole.coefficients, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(chunked.effort, whole.effort, rtol=1e-12, atol=0)
+
+
 def test_scaled_model_converges_to_the_same_motion():
     """m = k = 1e8 gives the same motion as m = k = 1 with forces 1e8 larger: the constraint values
     then carry rounding of ~1e-8, far above the absolute 1e-10 tolerance, which the loop raises to the
@@ -219,6 +233,8 @@ def test_an_element_a_method_gives_up_on_leaves_the_others_alone(name):
         ({"stationarity_tolerance": float("nan")}, "stationarity_tolerance"),
         ({"stall_after": 0}, "stall_after"),
         ({"saddle_tolerance": -1e-3}, "saddle_tolerance"),
+        ({"chunk_size": 0}, "chunk_size: expected None or an integer >= 1, got 0"),
+        ({"chunk_size": 2.0}, "chunk_size"),
         ({"method": "filter-sqp"}, "expected a method such as"),
     ],
 )

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch.func import grad_and_value, jacrev, vmap
 
+from torch_effort._batch import selects_all
 from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
 from torch_effort.model import LagrangianModel
@@ -61,6 +62,9 @@ class ProblemData:
     base_constraint: torch.Tensor  # (B, Nc, 3, D)
 
     def take(self, index: torch.Tensor) -> ProblemData:
+        """The rows ``index`` (the object itself when ``index`` selects every row in order)."""
+        if selects_all(index, self.batch_size):
+            return self
         return ProblemData(
             self.duration[index],
             self.scales[index],
@@ -90,7 +94,9 @@ class Derivatives:
     jacobian_qr: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def take(self, index: torch.Tensor) -> Derivatives:
-        """The rows ``index`` of every field."""
+        """The rows ``index`` of every field (the object itself when ``index`` selects every row in order)."""
+        if selects_all(index, self.effort.shape[0]):
+            return self
         qr = None if self.jacobian_qr is None else tuple(t[index] for t in self.jacobian_qr)
         return Derivatives(
             **{k: v[index] for k, v in self.__dict__.items() if k != "jacobian_qr"}, jacobian_qr=qr

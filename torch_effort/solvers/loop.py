@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
+from torch_effort._batch import selects_all
 from torch_effort._linalg import reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
@@ -77,6 +78,11 @@ class Solver:
         max_multiplier: multipliers are clipped to this magnitude.
         stall_after: consecutive rejected steps before ``STALLED``.
         saddle_tolerance: see above.
+        chunk_size: elements one iteration call handles; a larger batch takes each iteration in
+            chunks of this many (every element still takes one step per pass, and its result does
+            not depend on the chunking). ``None``: 256 on the CPU (measured on toy 2 at B = 1024, two
+            threads: peak memory 833 MiB against 1414 MiB unchunked, 90 against 79 converged/s, the
+            same 6214 iterations), the whole batch on a GPU.
     """
 
     method: Method = field(default_factory=_default_method)
@@ -86,6 +92,7 @@ class Solver:
     max_multiplier: float = 1e12
     stall_after: int = 8
     saddle_tolerance: float = 1e-6
+    chunk_size: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
@@ -94,6 +101,9 @@ class Solver:
                 raise ValueError(f"Solver.{name}: expected a finite number > 0, got {value!r}")
         if not (isinstance(self.saddle_tolerance, (int, float)) and self.saddle_tolerance >= 0):
             raise ValueError(f"Solver.saddle_tolerance: expected a number >= 0, got {self.saddle_tolerance!r}")
+        chunk = self.chunk_size
+        if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
+            raise ValueError(f"Solver.chunk_size: expected None or an integer >= 1, got {self.chunk_size!r}")
         for name, low in (("max_iterations", 0), ("stall_after", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < low:
@@ -182,8 +192,11 @@ class Solver:
             # a method that takes null-space steps factorises J^T for every element it steps; factorise
             # them all here once, and it reuses the factors (jacobian_qr keeps them on d)
             qr = jacobian_qr(d) if getattr(self.method, "factorises_jacobian", False) else None
-            qr = None if qr is None else tuple(t[cand] for t in qr)
-            lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand], qr)
+            if selects_all(cand, F.shape[0]):  # every element: no copies of J and its factors
+                lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient, d.jacobian, qr)
+            else:
+                qr = None if qr is None else tuple(t[cand] for t in qr)
+                lam_ls, stat_ls = least_squares_multipliers(d.effort_gradient[cand], d.jacobian[cand], qr)
             better = stat_ls < stat[cand]
             it.stationarity[cand[better]] = stat_ls[better]
             it.estimate[cand[better]] = lam_ls[better]
@@ -202,13 +215,13 @@ class Solver:
         go = (it.status == Status.RUNNING).nonzero().squeeze(1)
         if go.numel() == 0:
             return
-        everyone = go.numel() == F.shape[0]  # no gather (a copy of the node Hessians) when all step
+        # take() returns the object itself when every element steps (no copy of the node Hessians)
         step = self.method.advance(
-            problem if everyone else problem.take(go),
+            problem.take(go),
             it.x[go],
             it.multipliers[go],
-            state if everyone else state.take(go),
-            d if everyone else d.take(go),
+            state.take(go),
+            d.take(go),
             Limits(tol[go], target[go], self.max_multiplier),
         )
         state.put(go, step.state)
@@ -267,17 +280,20 @@ class Solver:
             lam0 = self._estimate_multipliers(problem, finite, x0, lam0)
         it = self._start(finite, x0, lam0)
         state = self.method.start(x0, lam0)
+        chunk = self.chunk_size if self.chunk_size is not None else (256 if tr.device.type == "cpu" else B)
         while True:
             running = (it.status == Status.RUNNING).nonzero().squeeze(1)
             if running.numel() == 0:
                 break
-            if running.numel() == B:  # everyone still runs: no gather and scatter
-                self.iterate(problem, it, state)
-                continue
-            sub_it, sub_state = it.take(running), state.take(running)
-            self.iterate(problem.take(running), sub_it, sub_state)
-            it.put(running, sub_it)
-            state.put(running, sub_state)
+            # every running element takes one iteration per pass, in chunks of at most `chunk`
+            for rows in running.split(max(1, chunk)):
+                if rows.numel() == B:  # everyone, in one chunk: no gather and scatter
+                    self.iterate(problem, it, state)
+                    continue
+                sub_it, sub_state = it.take(rows), state.take(rows)
+                self.iterate(problem.take(rows), sub_it, sub_state)
+                it.put(rows, sub_it)
+                state.put(rows, sub_state)
         return self._finish(problem, problems, it, state, start, throw)
 
     @staticmethod

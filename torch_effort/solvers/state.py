@@ -14,6 +14,7 @@ from typing import Protocol
 
 import torch
 
+from torch_effort._batch import selects_all
 from torch_effort.transcription import Derivatives, ProblemData, Transcription
 
 __all__ = ["BatchState", "Limits", "Problem", "Step", "Method"]
@@ -23,6 +24,10 @@ class BatchState:
     """Mixin for dataclasses whose fields are all ``(B, ...)`` tensors: gather, scatter, copy."""
 
     def take(self, index: torch.Tensor):
+        """The rows ``index`` (the object itself when ``index`` selects every row in order)."""
+        first = getattr(self, fields(self)[0].name)
+        if selects_all(index, first.shape[0]):
+            return self
         return replace(self, **{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
     def put(self, index: torch.Tensor, rows) -> None:
@@ -64,6 +69,8 @@ class Problem:
         return self.data.batch_size
 
     def take(self, index: torch.Tensor) -> Problem:
+        if selects_all(index, self.batch_size):
+            return self
         return Problem(self.transcription, self.data.take(index))
 
     def values(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
