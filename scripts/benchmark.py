@@ -98,7 +98,13 @@ def toy2_outlier_family(batch: int, seed: int) -> te.ProblemBatch:
     t1 = pb.t1.clone()
     t1[37::100] = 0.05
     return te.ProblemBatch(
-        pb.model, pb.start_position, pb.end_position, pb.start_velocity, pb.end_velocity, t0=0.0, t1=t1,
+        pb.model,
+        pb.start_position,
+        pb.end_position,
+        pb.start_velocity,
+        pb.end_velocity,
+        t0=0.0,
+        t1=t1,
         parameters=pb.parameters,
     )
 
@@ -109,7 +115,11 @@ CASES = {
     "monkey": (te.models.LazyMonkey, 12, 120, monkey_family, "lazy-monkey hand-stand, T ~ U[55, 65], zero start"),
     "chain": (lambda: te.models.HangingChain(3), 8, 80, chain_family, "3-link chain, rest to rest, T ~ U[9, 11]"),
     "toy2_outliers": (
-        te.models.SpringMasses, 10, 100, toy2_outlier_family, "toy 2 with 1 in 100 elements at T = 0.05 (effort ~1e23)"
+        te.models.SpringMasses,
+        10,
+        100,
+        toy2_outlier_family,
+        "toy 2 with 1 in 100 elements at T = 0.05 (effort ~1e23)",
     ),
 }
 QUICK_MODES = {"toy2": (3, 30), "monkey": (3, 30), "chain": (3, 30), "toy2_outliers": (3, 30)}
@@ -539,9 +549,7 @@ def kernel_profile(tr, problems: te.ProblemBatch, top: int = 8) -> dict:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="CI-sized smoke run: few modes, tiny batches and samples")
-    p.add_argument(
-        "--cases", default=None, help="comma list of " + ",".join(CASES) + " (default: toy2,monkey,chain)"
-    )
+    p.add_argument("--cases", default=None, help="comma list of " + ",".join(CASES) + " (default: toy2,monkey,chain)")
     p.add_argument("--batch-sizes", default=None, help="our solver's batch sizes (default 1,16,256,1024; quick 1,2)")
     p.add_argument("--singles", type=int, default=None, help="problems solved one by one for batch 1 (default 4)")
     p.add_argument("--sample", type=int, default=None, help="IPOPT sample per case (default 16; quick 2)")

@@ -46,7 +46,12 @@ def test_mode_and_boundary_derivatives_match_autograd():
     for fn, mats in ((modes, phi), (bounds, psi)):
         d1 = torch.stack([torch.autograd.functional.jacobian(fn, t) for t in s])
         d2 = torch.stack(
-            [torch.autograd.functional.jacobian(lambda u: torch.autograd.functional.jacobian(fn, u, create_graph=True), t) for t in s]
+            [
+                torch.autograd.functional.jacobian(
+                    lambda u: torch.autograd.functional.jacobian(fn, u, create_graph=True), t
+                )
+                for t in s
+            ]
         )
         torch.testing.assert_close(mats[:, 1], d1, rtol=1e-12, atol=1e-10)
         torch.testing.assert_close(mats[:, 2], d2, rtol=1e-12, atol=1e-9)

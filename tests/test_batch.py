@@ -2,10 +2,10 @@
 
 import math
 
+import problems as P
 import pytest
 import torch
 
-import problems as P
 import torch_effort as te
 
 
@@ -21,8 +21,14 @@ def poisoned_batch():
     start = clean.start_position.clone()
     start[17, 0] = math.nan
     bad = te.ProblemBatch(
-        clean.model, start, clean.end_position, clean.start_velocity, clean.end_velocity,
-        clean.t0, clean.t1, clean.parameters,
+        clean.model,
+        start,
+        clean.end_position,
+        clean.start_velocity,
+        clean.end_velocity,
+        clean.t0,
+        clean.t1,
+        clean.parameters,
     )
     return clean, bad
 
@@ -66,7 +72,9 @@ def test_infeasible_element_in_a_batch():
     """A hand-stand in T = 3 (impossible) next to a feasible swing: only the first fails."""
     model = te.models.LazyMonkey()
     tr = te.Transcription(model, 6, 60, power="paper")
-    batch = te.ProblemBatch(model, [[0.0, 0.0], [0.0, 0.3]], [[math.pi, 0.0], [0.8, -0.3]], t1=torch.tensor([3.0, 12.0]))
+    batch = te.ProblemBatch(
+        model, [[0.0, 0.0], [0.0, 0.3]], [[math.pi, 0.0], [0.8, -0.3]], t1=torch.tensor([3.0, 12.0])
+    )
     solver = te.AugmentedLagrangian(max_iterations=200)
     sol = te.solve(tr, batch, solver=solver, throw=False)
     assert sol.statuses()[0] != te.Status.CONVERGED
@@ -93,7 +101,9 @@ def test_model_is_evaluated_once_per_pass_whatever_the_batch_size():
     counts = []
     for B in (1, 16):
         base = P.toy2_family(B, seed=2)
-        pb = te.ProblemBatch(model, base.start_position, base.end_position, base.start_velocity, base.end_velocity, 0.0, 2.0)
+        pb = te.ProblemBatch(
+            model, base.start_position, base.end_position, base.start_velocity, base.end_velocity, 0.0, 2.0
+        )
         data = tr.prepare(pb)
         x = torch.zeros(B, tr.n_variables, dtype=torch.float64)
         _CountingSprings.calls = 0

@@ -60,7 +60,9 @@ def test_joint_limits_keep_the_joint_inside_and_satisfy_physics():
     out = sol.evaluate(times)
     alpha = out["position"][0, :, 1]
     assert float(alpha.max()) < 2.2 and float(alpha.min()) > -2.2
-    torch.testing.assert_close(out["position"][0, [0, -1]], torch.tensor([[0.0, 0.3], [0.8, -0.3]], dtype=torch.float64))
+    torch.testing.assert_close(
+        out["position"][0, [0, -1]], torch.tensor([[0.0, 0.3], [0.8, -0.3]], dtype=torch.float64)
+    )
     torch.testing.assert_close(out["velocity"][0, [0, -1]], torch.zeros(2, 2, dtype=torch.float64), rtol=0, atol=1e-12)
     assert float(sol.constraint_violation[0]) <= 1e-10
 
@@ -103,7 +105,9 @@ def test_batched_factorisations_do_not_hang_with_two_threads():
         "sol = te.solve(tr, P.toy2_family(16))\n"
         "print(int(sol.converged.sum()))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240, cwd=__file__.rsplit("/tests/", 1)[0])
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=240, cwd=__file__.rsplit("/tests/", 1)[0]
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "16"
     assert "oneMKL ERROR" not in out.stderr

@@ -101,7 +101,13 @@ def test_a_few_extreme_elements_cost_little_and_change_nothing_else(method):
     bad = torch.tensor([0, 9])
     t1[bad] = 0.05
     dirty = te.ProblemBatch(
-        pb.model, pb.start_position, pb.end_position, pb.start_velocity, pb.end_velocity, t0=0.0, t1=t1,
+        pb.model,
+        pb.start_position,
+        pb.end_position,
+        pb.start_velocity,
+        pb.end_velocity,
+        t0=0.0,
+        t1=t1,
         parameters=pb.parameters,
     )
     solver = te.Solver(method=te.solvers.make_method(method))
@@ -138,7 +144,13 @@ def test_scaled_model_converges_to_the_same_motion():
     tr = te.Transcription(te.models.SpringMasses(), 10, 100)
     pb = P.toy2_family(4, seed=1)
     big = te.ProblemBatch(
-        pb.model, pb.start_position, pb.end_position, pb.start_velocity, pb.end_velocity, t0=0.0, t1=pb.t1,
+        pb.model,
+        pb.start_position,
+        pb.end_position,
+        pb.start_velocity,
+        pb.end_velocity,
+        t0=0.0,
+        t1=pb.t1,
         parameters={"m": 1e8 * pb.parameters["m"], "k": 1e8 * pb.parameters["k"]},
     )
     small = te.solve(tr, pb)

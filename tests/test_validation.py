@@ -73,7 +73,10 @@ def test_joint_limit_boundary_values_must_be_inside():
     model = te.models.LazyMonkey()
     tr = te.Transcription(model, 3, 6, joint_limits={"alpha": (-1.0, 1.0)})
     pb = te.ProblemBatch(model, [0.0, 0.0], [1.0, 1.0])
-    with pytest.raises(ValueError, match=r"end_position\[0, 'alpha'\]: expected strictly inside the joint limits \(-1.0, 1.0\), got 1.0"):
+    with pytest.raises(
+        ValueError,
+        match=r"end_position\[0, 'alpha'\]: expected strictly inside the joint limits \(-1.0, 1.0\), got 1.0",
+    ):
         te.solve(tr, pb)
     with pytest.raises(ValueError, match="joint_limits: 'q' is passive"):
         te.Transcription(model, 3, 6, joint_limits={"q": (-1.0, 1.0)})
@@ -82,7 +85,9 @@ def test_joint_limit_boundary_values_must_be_inside():
 
 
 def test_from_named_broadcasts_scalars(toy2):
-    pb = te.ProblemBatch.from_named(toy2, start={"q": [0.0, 0.1, 0.2], "alpha": 0.0}, end={"q": 1.0, "alpha": 1.0}, t1=2.0)
+    pb = te.ProblemBatch.from_named(
+        toy2, start={"q": [0.0, 0.1, 0.2], "alpha": 0.0}, end={"q": 1.0, "alpha": 1.0}, t1=2.0
+    )
     assert pb.start_position.shape == (3, 2)
     torch.testing.assert_close(pb.start_position[:, 0], torch.tensor([0.0, 0.1, 0.2], dtype=torch.float64))
     torch.testing.assert_close(pb.end_velocity, torch.zeros(3, 2, dtype=torch.float64))

@@ -113,9 +113,7 @@ class WeightedPower(Power):
         else:
             vec = [float(w) for w in self.weights]
             if len(vec) != model.n_coordinates:
-                raise ValueError(
-                    f"WeightedPower.weights: expected {model.n_coordinates} weights, got {len(vec)}"
-                )
+                raise ValueError(f"WeightedPower.weights: expected {model.n_coordinates} weights, got {len(vec)}")
         return WeightedPower(self.weights, tuple(vec))
 
     def __call__(self, Q, Qdot, Qddot, A, p):
@@ -146,7 +144,9 @@ def make_power(power: str | Power | Callable, model: LagrangianModel) -> Power:
         try:
             power = _POWERS[power]()
         except KeyError:
-            raise ValueError(f"power: expected one of {sorted(_POWERS)}, a Power or a callable; got {power!r}") from None
+            raise ValueError(
+                f"power: expected one of {sorted(_POWERS)}, a Power or a callable; got {power!r}"
+            ) from None
     elif not isinstance(power, Power):
         if not callable(power):
             raise ValueError(f"power: expected a name, a Power or a callable; got {power!r}")
@@ -190,7 +190,9 @@ class EffortRate:
         bad = nonzero & ~(values > 0)
         if bad.any():
             P = float(powers[bad][0])
-            raise ValueError(f"{type(self).__name__}: f(P) must be > 0 for P != 0 (Eq. 7); f({P}) = {float(values[bad][0])}")
+            raise ValueError(
+                f"{type(self).__name__}: f(P) must be > 0 for P != 0 (Eq. 7); f({P}) = {float(values[bad][0])}"
+            )
         bad = nonzero & ~(slopes * torch.sign(powers) > 0)
         if bad.any():
             P = float(powers[bad][0])

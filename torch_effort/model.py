@@ -60,9 +60,7 @@ class LagrangianModel:
         merged = dict(self.default_parameters)
         for name, value in parameters.items():
             if name not in merged:
-                raise ValueError(
-                    f"{type(self).__name__}: unknown parameter {name!r}; expected one of {sorted(merged)}"
-                )
+                raise ValueError(f"{type(self).__name__}: unknown parameter {name!r}; expected one of {sorted(merged)}")
             merged[name] = value
         for name, value in merged.items():
             if not torch.isfinite(torch.as_tensor(value, dtype=torch.float64)).all():

@@ -58,11 +58,11 @@ class ProblemBatch:
         self.start_position = x0
         self.end_position = _as_batch("end_position", self.end_position, B, D, dt, dev)
         zeros = torch.zeros(B, D, dtype=dt, device=dev)
-        self.start_velocity = zeros if self.start_velocity is None else _as_batch(
-            "start_velocity", self.start_velocity, B, D, dt, dev
+        self.start_velocity = (
+            zeros if self.start_velocity is None else _as_batch("start_velocity", self.start_velocity, B, D, dt, dev)
         )
-        self.end_velocity = zeros.clone() if self.end_velocity is None else _as_batch(
-            "end_velocity", self.end_velocity, B, D, dt, dev
+        self.end_velocity = (
+            zeros.clone() if self.end_velocity is None else _as_batch("end_velocity", self.end_velocity, B, D, dt, dev)
         )
         for name in ("t0", "t1"):
             t = torch.as_tensor(getattr(self, name), dtype=dt, device=dev)
@@ -75,7 +75,8 @@ class ProblemBatch:
         if backwards.any():
             i = int(backwards.nonzero()[0])
             raise ValueError(
-                f"t1: expected t1 > t0 for every element, got t0={float(self.t0[i])}, t1={float(self.t1[i])} at element {i}"
+                f"t1: expected t1 > t0 for every element, "
+                f"got t0={float(self.t0[i])}, t1={float(self.t1[i])} at element {i}"
             )
         params = {}
         for name, default in self.model.parameters.items():
@@ -89,7 +90,8 @@ class ProblemBatch:
         unknown = set(self.parameters) - set(self.model.parameters)
         if unknown:
             raise ValueError(
-                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; expected {sorted(self.model.parameters)}"
+                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
+                f"expected {sorted(self.model.parameters)}"
             )
         self.parameters = params
 

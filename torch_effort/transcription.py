@@ -98,9 +98,7 @@ class Derivatives:
         if selects_all(index, self.effort.shape[0]):
             return self
         qr = None if self.jacobian_qr is None else tuple(t[index] for t in self.jacobian_qr)
-        return Derivatives(
-            **{k: v[index] for k, v in self.__dict__.items() if k != "jacobian_qr"}, jacobian_qr=qr
-        )
+        return Derivatives(**{k: v[index] for k, v in self.__dict__.items() if k != "jacobian_qr"}, jacobian_qr=qr)
 
 
 class Transcription:
@@ -157,8 +155,8 @@ class Transcription:
         self.model = model
         self.n_active_modes = int(n_active_modes)
         self.n_passive_modes = int(n_passive_modes)
-        self.quadrature = quadrature if quadrature is not None else default_quadrature(
-            self.n_passive_modes, self.n_active_modes
+        self.quadrature = (
+            quadrature if quadrature is not None else default_quadrature(self.n_passive_modes, self.n_active_modes)
         )
         if not isinstance(self.quadrature, Quadrature):
             raise ValueError(f"quadrature: expected a Quadrature, got {self.quadrature!r}")
@@ -297,7 +295,9 @@ class Transcription:
 
     def _states(self, x, base, phi, scales) -> torch.Tensor:
         """Physical node states ``(B, N, 3, D)`` in solver coordinates."""
-        parts = [torch.einsum("jrk,bdk->bjrd", phi[:, :, :K], c) for (_, _, K, _), c in zip(self._groups, self.split(x))]
+        parts = [
+            torch.einsum("jrk,bdk->bjrd", phi[:, :, :K], c) for (_, _, K, _), c in zip(self._groups, self.split(x))
+        ]
         return (base + torch.cat(parts, dim=-1)) * scales[:, None, :, None]
 
     def states_at(self, data: ProblemData, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
