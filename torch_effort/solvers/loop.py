@@ -79,10 +79,12 @@ class Solver:
         stall_after: consecutive rejected steps before ``STALLED``.
         saddle_tolerance: see above.
         chunk_size: elements one iteration call handles; a larger batch takes each iteration in
-            chunks of this many (every element still takes one step per pass, and its result does
-            not depend on the chunking). ``None``: 256 on the CPU (measured on toy 2 at B = 1024, two
-            threads: peak memory 833 MiB against 1414 MiB unchunked, 90 against 79 converged/s, the
-            same 6214 iterations), the whole batch on a GPU.
+            chunks of this many (every element still takes one step per pass; its result depends on
+            the chunking only through rounding, where a batched kernel rounds differently at another
+            batch size: chain, B = 512, 14986 against 14987 iterations in all). ``None``: 256 on the
+            CPU, the whole batch on a GPU. Measured on toy 2 at B = 1024, two threads: peak memory
+            833 MiB against 1414 MiB unchunked, 90 against 79 converged/s, the same 6214 iterations;
+            chain at B = 512: 1632 against 1739 MiB, 5.6 against 5.7 converged/s.
     """
 
     method: Method = field(default_factory=_default_method)
