@@ -24,6 +24,9 @@ class Status(enum.IntEnum):
     INFEASIBLE = 4
     STALLED = 5
     NOT_A_MINIMUM = 6
+    INTERRUPTED = 7
+    TIME_LIMIT = 8
+    INDEFINITE_MASS = 9
 
     @property
     def message(self) -> str:
@@ -41,6 +44,12 @@ _MESSAGES = {
     ),
     Status.STALLED: "the line search made no progress (stalled) before converging",
     Status.NOT_A_MINIMUM: "stationary and feasible, but the reduced Hessian has a negative eigenvalue (a saddle)",
+    Status.INTERRUPTED: "stopped by an interrupt (SIGINT or SIGTERM) before converging; the iterate reached is kept",
+    Status.TIME_LIMIT: "stopped at the solver's time limit before converging; the iterate reached is kept",
+    Status.INDEFINITE_MASS: (
+        "the model's mass matrix (the kinetic energy's velocity Hessian) is not positive definite along this "
+        "element's motion: the model is not physical there"
+    ),
 }
 
 
