@@ -339,8 +339,9 @@ def parse_method(spec: str):
 
 def make_solver(tr, max_iterations: int | None, method: str = "default") -> te.Solver:
     """The default solver for the transcription's dtype, optionally with fewer iterations or
-    another method (see :func:`parse_method`)."""
-    overrides = {}
+    another method (see :func:`parse_method`). ``threads=None``: every method runs with the
+    ``--threads`` this script set process-wide, not the solver's own default of one."""
+    overrides = {"threads": None}
     if max_iterations is not None:
         overrides["max_iterations"] = max_iterations
     chosen = parse_method(method)

@@ -110,9 +110,9 @@ def solve_once(tr, problems: te.ProblemBatch, device: torch.device, max_iteratio
         torch.cuda.reset_peak_memory_stats(device)
     synchronize(device)
     start = time.perf_counter()
-    solver = None
-    if max_iterations is not None:
-        solver = te.Solver.for_dtype(tr.dtype, max_iterations=max_iterations)
+    # threads=None: a CPU run uses torch's thread setting, not the solver's default of one
+    options = {"threads": None} if max_iterations is None else {"threads": None, "max_iterations": max_iterations}
+    solver = te.Solver.for_dtype(tr.dtype, **options)
     sol = te.solve(tr, problems, solver=solver, throw=False)
     synchronize(device)
     wall = time.perf_counter() - start

@@ -1,8 +1,17 @@
 import os
 import sys
 
-import pytest
-import torch
+# One thread for everything the tests run (torch, OpenMP, BLAS, subprocesses that inherit the
+# environment), set before torch loads: on a shared 2-core machine two threads per operator made the
+# suite 5x slower under contention (issue 9). The solver's own default is one thread too; tests that
+# need more ask for them.
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
 
 # tests import the shared catalogue as `problems`
 sys.path.insert(0, os.path.dirname(__file__))

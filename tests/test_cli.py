@@ -151,3 +151,22 @@ def test_python_dash_m_from_another_directory(tmp_path):
     assert (out / "torch_effort.log").exists()
     assert "converged 4/4" in proc.stdout + proc.stderr
     assert not (tmp_path / "outputs").exists()
+
+
+def test_solver_threads_option(tmp_path):
+    """``solver.threads`` reaches the solver (default 1) and is checked."""
+    assert build_solver_threads([]) == 1
+    assert build_solver_threads(["solver.threads=2"]) == 2
+    assert build_solver_threads(["solver.threads=null"]) is None
+    with pytest.raises(Exception, match="Solver.threads: expected None or an integer >= 1, got 0"):
+        build_solver_threads(["solver.threads=0"])
+    before = torch.get_num_threads()
+    results = run(compose_config(["solver.threads=2"]), tmp_path)
+    assert results["run"]["solver"]["threads"] == 2
+    assert torch.get_num_threads() == before
+
+
+def build_solver_threads(overrides):
+    from torch_effort.config import build_run
+
+    return build_run(compose_config(overrides)).solver.threads

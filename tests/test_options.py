@@ -90,9 +90,57 @@ def test_fourier_constraints_solve_toy2():
 
 def test_lapack_guard_restores_threads():
     before = torch.get_num_threads()
-    with lapack_threads():
-        assert torch.get_num_threads() == 1
-    assert torch.get_num_threads() == before
+    torch.set_num_threads(2)  # the suite runs with one thread; the guard must act on two
+    try:
+        with lapack_threads():
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def _record_threads(tr, seen):
+    """Make ``tr.prepare`` (called inside every solve) record torch's thread count."""
+    prepare = tr.prepare
+
+    def recording(problems):
+        seen.append(torch.get_num_threads())
+        return prepare(problems)
+
+    tr.prepare = recording
+
+
+@pytest.mark.parametrize(
+    "caller, kwargs, inside",
+    [
+        (2, {}, 1),  # the default: one thread
+        (1, {"threads": 2}, 2),
+        (2, {"solver": te.Solver(threads=None)}, 2),  # None keeps the caller's setting
+        (1, {"solver": te.Solver(threads=2), "threads": 1}, 1),  # te.solve's argument wins
+    ],
+)
+def test_a_solve_runs_with_its_thread_count_and_restores_the_callers(caller, kwargs, inside):
+    tr = te.Transcription(te.models.SpringMasses(), 4, 40)
+    seen = []
+    _record_threads(tr, seen)
+    before = torch.get_num_threads()
+    torch.set_num_threads(caller)
+    try:
+        te.solve(tr, P.toy2_problem(), **kwargs)
+        assert seen == [inside]
+        assert torch.get_num_threads() == caller
+        # restored after a failing solve too
+        with pytest.raises(te.SolveError):
+            te.solve(tr, P.toy2_problem(), solver=te.Solver(max_iterations=1, **({"threads": 2} if not kwargs else {})))
+        assert torch.get_num_threads() == caller
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1.5, True])
+def test_threads_option_is_checked(threads):
+    with pytest.raises(ValueError, match="Solver.threads: expected None or an integer >= 1"):
+        te.Solver(threads=threads)
 
 
 def test_batched_factorisations_do_not_hang_with_two_threads():
@@ -102,7 +150,7 @@ def test_batched_factorisations_do_not_hang_with_two_threads():
         "import sys; sys.path.insert(0, 'tests'); import problems as P\n"
         "torch.set_num_threads(2)\n"
         "tr = te.Transcription(te.models.SpringMasses(), 4, 40)\n"
-        "sol = te.solve(tr, P.toy2_family(16))\n"
+        "sol = te.solve(tr, P.toy2_family(16), threads=2)\n"
         "print(int(sol.converged.sum()))\n"
     )
     out = subprocess.run(

@@ -14,21 +14,28 @@ import contextlib
 
 import torch
 
-__all__ = ["lapack_threads", "shifted_cholesky_solve", "reduced_hessian_min_eigenvalue"]
+__all__ = ["intra_op_threads", "lapack_threads", "shifted_cholesky_solve", "reduced_hessian_min_eigenvalue"]
 
 
 @contextlib.contextmanager
-def lapack_threads():
-    """Run LAPACK calls with one thread, restoring the caller's setting afterwards."""
+def intra_op_threads(threads: int | None):
+    """Run the block with torch's intra-op thread count set to ``threads`` (``None``: unchanged),
+    restoring the caller's setting afterwards. The setting is process-wide: two Python threads that
+    solve at once with different counts race on it."""
     before = torch.get_num_threads()
-    if before == 1:
+    if threads is None or threads == before:
         yield
         return
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     try:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def lapack_threads():
+    """Run LAPACK calls with one thread, restoring the caller's setting afterwards."""
+    return intra_op_threads(1)
 
 
 def shifted_cholesky_solve(

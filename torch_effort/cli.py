@@ -28,6 +28,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort._linalg import intra_op_threads
 from torch_effort.config import Run, build_run, choice_name, register_configs
 
 __all__ = ["CONFIG_PATH", "main", "run", "summary_table"]
@@ -200,6 +201,12 @@ def run(cfg: DictConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     built = build_run(cfg)
+    # the solver's thread count (solver.threads) holds for the whole job, verification included
+    with intra_op_threads(built.solver.threads if built.device.type == "cpu" else None):
+        return _run(cfg, built, output_dir, start)
+
+
+def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float) -> dict[str, Any]:
     tr, pb = built.transcription, built.problems
     log.info(
         "model %s (%s), %d problem(s), N_a=%d, N_p=%d, quadrature %s, power %s, %s on %s",

@@ -226,6 +226,7 @@ class SolverConfig:
     constraint_tolerance: float | None = None
     stationarity_tolerance: float | None = None
     max_iterations: int | None = None
+    threads: int | None = 1
     method: str | None = None
     inner: str | None = None
     options: Any = None
@@ -566,6 +567,7 @@ def build_solver(
     options: Mapping[str, Any] | None = None,
     method: str | None = None,
     inner: str | None = None,
+    threads: int | None = 1,
 ) -> te.Solver:
     """:meth:`Solver.for_dtype` with the given options (``None`` keeps the dtype's default).
 
@@ -578,6 +580,8 @@ def build_solver(
             ``max_penalty`` of an augmented-Lagrangian method).
         method: a key of :data:`METHODS`, or ``None`` for the library default.
         inner: the old name of ``method``.
+        threads: CPU threads of the solve (:attr:`~torch_effort.Solver.threads`; ``None``: torch's
+            own setting, which the ``OMP_NUM_THREADS`` environment variable sets).
 
     Raises:
         ValueError: an unknown option or method name.
@@ -610,7 +614,7 @@ def build_solver(
             f"or {sorted(method_fields)} ({type(base.method).__name__})"
         )
     method_options = {k: v for k, v in overrides.items() if k in method_fields and k not in solver_fields}
-    solver_options = {k: v for k, v in overrides.items() if k in solver_fields}
+    solver_options = {"threads": threads, **{k: v for k, v in overrides.items() if k in solver_fields}}
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from torch_effort._batch import selects_all
-from torch_effort._linalg import reduced_hessian_min_eigenvalue
+from torch_effort._linalg import intra_op_threads, reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
 from torch_effort.solvers.line_search import rounding_level
@@ -85,6 +85,13 @@ class Solver:
             CPU, the whole batch on a GPU. Measured on toy 2 at B = 1024, two threads: peak memory
             833 MiB against 1414 MiB unchunked, 90 against 79 converged/s, the same 6214 iterations;
             chain at B = 512: 1632 against 1739 MiB, 5.6 against 5.7 converged/s.
+        threads: torch's intra-op threads during a solve on the CPU (the caller's setting is restored
+            afterwards); ``None`` leaves the current setting (``torch.get_num_threads()``). Default 1:
+            a solve is thousands of small operators, which gain little from more threads and slow
+            down many times when the cores are shared. Measured on this 2-core machine, 1 against 2
+            threads, wall time: idle, hand-stand 2.00 / 1.86 s, toy 2 B = 256 4.13 / 3.25 s, monkey
+            family B = 64 21.2 / 18.6 s; with one other busy process, 2.16 / 4.94 s, 4.53 / 8.56 s
+            and 22.1 / 79.8 s. Raise it on a machine of your own with large batches.
     """
 
     method: Method = field(default_factory=_default_method)
@@ -95,6 +102,7 @@ class Solver:
     stall_after: int = 8
     saddle_tolerance: float = 1e-6
     chunk_size: int | None = None
+    threads: int | None = 1
 
     def __post_init__(self) -> None:
         for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
@@ -106,6 +114,10 @@ class Solver:
         chunk = self.chunk_size
         if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
             raise ValueError(f"Solver.chunk_size: expected None or an integer >= 1, got {self.chunk_size!r}")
+        if self.threads is not None and (
+            isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1
+        ):
+            raise ValueError(f"Solver.threads: expected None or an integer >= 1, got {self.threads!r}")
         for name, low in (("max_iterations", 0), ("stall_after", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < low:
@@ -263,6 +275,10 @@ class Solver:
             ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``.
             SolveError: with ``throw=True`` when any element does not converge.
         """
+        with intra_op_threads(self.threads if transcription.device.type == "cpu" else None):
+            return self._solve(transcription, problems, initial, multipliers, throw)
+
+    def _solve(self, transcription, problems, initial, multipliers, throw) -> Solution:
         tr = transcription
         start = time.perf_counter()
         B = problems.batch_size
@@ -378,8 +394,13 @@ def solve(
     *,
     solver: Solver | None = None,
     throw: bool = True,
+    threads: int | None = None,
 ) -> Solution:
     """Solve ``problems`` with ``solver`` (default: :meth:`Solver.for_dtype` of the transcription's
-    dtype). See :meth:`Solver.solve` for the arguments."""
+    dtype). ``threads``: the CPU threads of this solve; ``None`` takes the solver's
+    :attr:`Solver.threads` (default 1; ``Solver(threads=None)`` keeps torch's own setting). See
+    :meth:`Solver.solve` for the other arguments."""
     solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
+    if threads is not None:
+        solver = replace(solver, threads=threads)
     return solver.solve(transcription, problems, initial, multipliers, throw=throw)
