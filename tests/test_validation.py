@@ -14,14 +14,46 @@ def toy2():
 
 
 def test_wrong_shapes(toy2):
-    with pytest.raises(ValueError, match=r"start_position: expected shape \(B, 2\), got \(3, 3\)"):
+    shapes = r"\(2,\) or \(1, 2\) or \(3, 2\)"
+    with pytest.raises(ValueError, match=rf"start_position: expected shape {shapes}, got \(3, 3\)"):
         te.ProblemBatch(toy2, torch.zeros(3, 3), torch.zeros(3, 2))
-    with pytest.raises(ValueError, match=r"end_position: expected shape \(3, 2\), got \(2, 2\)"):
+    with pytest.raises(ValueError, match=r"end_position: expected shape \(2,\) or \(1, 2\), got \(3,\)"):
+        te.ProblemBatch(toy2, torch.zeros(2), torch.zeros(3))
+    with pytest.raises(ValueError, match=r"batch sizes disagree.*\(2: end_position; 3: start_position\)"):
         te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(2, 2))
-    with pytest.raises(ValueError, match=r"t1: expected a scalar or shape \(3,\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"batch sizes disagree.*\(2: t1; 3: start_position, end_position\)"):
         te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(2))
-    with pytest.raises(ValueError, match=r"parameters\['m'\]: expected a scalar or shape \(3,\)"):
+    with pytest.raises(ValueError, match=r"batch sizes disagree.*4: parameters\['m'\]"):
         te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), parameters={"m": torch.ones(4)})
+    with pytest.raises(ValueError, match=r"t1: expected a scalar or shape \(3,\), got \(3, 1\)"):
+        te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(3, 1))
+
+
+def test_non_numeric_values_name_the_argument(toy2):
+    with pytest.raises(ValueError, match=r"t1: expected a number, a sequence of numbers or a tensor, got 'abc'"):
+        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], t1="abc")
+    with pytest.raises(ValueError, match=r"start_velocity: expected a number.*got \[0.0, 'x'\]"):
+        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], start_velocity=[0.0, "x"])
+    with pytest.raises(ValueError, match=r"parameters\['k'\]: expected a number"):
+        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], parameters={"k": "stiff"})
+
+
+def test_single_postures_broadcast_along_batched_durations_and_parameters(toy2):
+    """The README's form: a (D,) start and end with a (B,) duration is B problems (issue 9)."""
+    pb = te.ProblemBatch(toy2, [0.0, 0.0], [math.pi, 0.0], t0=0.0, t1=torch.tensor([58.0, 60.0, 62.0]))
+    assert pb.batch_size == 3
+    assert pb.start_position.shape == pb.end_position.shape == pb.start_velocity.shape == (3, 2)
+    torch.testing.assert_close(pb.end_position[:, 0], torch.full((3,), math.pi, dtype=torch.float64))
+    torch.testing.assert_close(pb.t0, torch.zeros(3, dtype=torch.float64))
+    torch.testing.assert_close(pb.parameters["m"], torch.ones(3, dtype=torch.float64))
+    # the rows are independent tensors (writing one element leaves the others)
+    pb.end_position[0, 0] = 1.0
+    assert float(pb.end_position[1, 0]) == pytest.approx(math.pi)
+    # a (B,) parameter alone sets B; a (1, D) row broadcasts like a (D,) one
+    pb = te.ProblemBatch(toy2, torch.zeros(1, 2), [1.0, 1.0], parameters={"k": torch.tensor([1.0, 2.0])}, t1=2.0)
+    assert pb.batch_size == 2 and pb.t1.tolist() == [2.0, 2.0]
+    # nothing batched: a batch of one
+    assert te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0]).batch_size == 1
 
 
 def test_times_must_increase(toy2):

@@ -12,13 +12,38 @@ from torch_effort.model import LagrangianModel
 __all__ = ["ProblemBatch"]
 
 
-def _as_batch(name: str, value, batch: int | None, width: int, dtype, device) -> torch.Tensor:
-    t = torch.as_tensor(value, dtype=dtype, device=device)
-    if t.ndim == 1 and width and t.shape[0] == width and (batch is None or batch == 1):
+def _tensor(name: str, value, dtype, device) -> torch.Tensor:
+    """``value`` as a tensor, or a ``ValueError`` naming the argument."""
+    try:
+        return torch.as_tensor(value, dtype=dtype, device=device)
+    except (TypeError, ValueError, RuntimeError) as e:
+        raise ValueError(f"{name}: expected a number, a sequence of numbers or a tensor, got {value!r} ({e})") from e
+
+
+def _rows(t: torch.Tensor, width: int | None) -> int | None:
+    """The batch size a value asks for: rows of a ``(B, width)`` / ``(B,)`` value, ``None`` for one
+    that broadcasts (a ``(width,)`` posture, a scalar, a single row)."""
+    if width is None:
+        return int(t.shape[0]) if t.ndim == 1 and t.shape[0] != 1 else None
+    return int(t.shape[0]) if t.ndim == 2 and t.shape[0] != 1 else None
+
+
+def _as_batch(name: str, t: torch.Tensor, batch: int, width: int) -> torch.Tensor:
+    """A ``(width,)``, ``(1, width)`` or ``(batch, width)`` value as ``(batch, width)``."""
+    if t.ndim == 1 and t.shape[0] == width:
         t = t[None]
-    if t.ndim != 2 or t.shape[1] != width or (batch is not None and t.shape[0] != batch):
-        expected = f"({batch if batch is not None else 'B'}, {width})"
-        raise ValueError(f"{name}: expected shape {expected}, got {tuple(t.shape)}")
+    if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (1, batch):
+        shapes = f"({width},) or (1, {width})" + (f" or ({batch}, {width})" if batch != 1 else "")
+        raise ValueError(f"{name}: expected shape {shapes}, got {tuple(t.shape)}")
+    return t.expand(batch, width).clone() if t.shape[0] != batch else t
+
+
+def _as_column(name: str, t: torch.Tensor, batch: int) -> torch.Tensor:
+    """A scalar, ``(1,)`` or ``(batch,)`` value as ``(batch,)``."""
+    if t.ndim == 0 or t.shape == (1,):
+        return t.reshape(()).expand(batch).clone()
+    if t.shape != (batch,):
+        raise ValueError(f"{name}: expected a scalar or shape ({batch},), got {tuple(t.shape)}")
     return t
 
 
@@ -27,14 +52,19 @@ class ProblemBatch:
     """``B`` least-effort problems for one model, batched on dimension 0.
 
     Positions and velocities are in ``Q`` order (passive first, then active), shape ``(B, D)``;
-    a ``(D,)`` tensor is a batch of one. Times are scalars or ``(B,)``. ``parameters`` maps model
-    parameter names to scalars or ``(B,)`` tensors (others keep the model's values).
+    times are ``(B,)``; ``parameters`` maps model parameter names to ``(B,)`` values (others keep
+    the model's values). Every argument broadcasts along the batch: a ``(D,)`` posture or velocity,
+    a scalar time or parameter stands for all ``B`` elements, and ``B`` is the one batch size the
+    batched arguments share (1 when none is batched). So
+    ``ProblemBatch(model, [0.0, 0.0], [pi, 0.0], t1=torch.tensor([58.0, 60.0, 62.0]))`` is three
+    problems that differ only in duration.
 
     Non-finite values are allowed here and recorded in :attr:`finite`; the solver raises on them by
     default (``throw=True``) or gives those elements the ``NONFINITE_INPUT`` status.
 
     Raises:
-        ValueError: wrong shapes, ``t1 <= t0``, or an unknown parameter name.
+        ValueError: a value that is not numeric, wrong shapes, batched arguments whose batch sizes
+            differ, ``t1 <= t0``, or an unknown parameter name.
     """
 
     model: LagrangianModel
@@ -50,27 +80,38 @@ class ProblemBatch:
 
     def __post_init__(self) -> None:
         D = self.model.n_coordinates
-        dt, dev = self.dtype, self.device
-        x0 = _as_batch("start_position", self.start_position, None, D, dt, dev)
-        B = x0.shape[0]
+        dt = self.dtype
+        unknown = set(self.parameters) - set(self.model.parameters)
+        if unknown:
+            raise ValueError(
+                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
+                f"expected {sorted(self.model.parameters)}"
+            )
+        x0 = _tensor("start_position", self.start_position, dt, self.device)
         dev = x0.device
         self.device = dev
-        self.start_position = x0
-        self.end_position = _as_batch("end_position", self.end_position, B, D, dt, dev)
-        zeros = torch.zeros(B, D, dtype=dt, device=dev)
-        self.start_velocity = (
-            zeros if self.start_velocity is None else _as_batch("start_velocity", self.start_velocity, B, D, dt, dev)
-        )
-        self.end_velocity = (
-            zeros.clone() if self.end_velocity is None else _as_batch("end_velocity", self.end_velocity, B, D, dt, dev)
-        )
+        rows = {"start_position": (x0, D)}
+        for name in ("end_position", "start_velocity", "end_velocity"):
+            if getattr(self, name) is not None:
+                rows[name] = (_tensor(name, getattr(self, name), dt, dev), D)
         for name in ("t0", "t1"):
-            t = torch.as_tensor(getattr(self, name), dtype=dt, device=dev)
-            if t.ndim == 0:
-                t = t.expand(B).clone()
-            if t.shape != (B,):
-                raise ValueError(f"{name}: expected a scalar or shape ({B},), got {tuple(t.shape)}")
-            setattr(self, name, t)
+            rows[name] = (_tensor(name, getattr(self, name), dt, dev), None)
+        for name, default in self.model.parameters.items():
+            label = f"parameters[{name!r}]"
+            rows[label] = (_tensor(label, self.parameters.get(name, default), dt, dev), None)
+        asked = {name: n for name, (t, width) in rows.items() if (n := _rows(t, width)) is not None}
+        sizes = sorted(set(asked.values()))
+        if len(sizes) > 1:
+            by_size = "; ".join(f"{n}: {', '.join(k for k, v in asked.items() if v == n)}" for n in sizes)
+            raise ValueError(f"batch sizes disagree: every batched argument must have the same rows ({by_size})")
+        B = sizes[0] if sizes else 1
+        self.start_position = _as_batch("start_position", x0, B, D)
+        self.end_position = _as_batch("end_position", rows["end_position"][0], B, D)
+        for name in ("start_velocity", "end_velocity"):
+            value = _as_batch(name, rows[name][0], B, D) if name in rows else torch.zeros(B, D, dtype=dt, device=dev)
+            setattr(self, name, value)
+        for name in ("t0", "t1"):
+            setattr(self, name, _as_column(name, rows[name][0], B))
         backwards = ~(self.t1 > self.t0) & torch.isfinite(self.t0) & torch.isfinite(self.t1)
         if backwards.any():
             i = int(backwards.nonzero()[0])
@@ -78,22 +119,10 @@ class ProblemBatch:
                 f"t1: expected t1 > t0 for every element, "
                 f"got t0={float(self.t0[i])}, t1={float(self.t1[i])} at element {i}"
             )
-        params = {}
-        for name, default in self.model.parameters.items():
-            value = self.parameters.get(name, default)
-            t = torch.as_tensor(value, dtype=dt, device=dev)
-            if t.ndim == 0:
-                t = t.expand(B).clone()
-            if t.shape != (B,):
-                raise ValueError(f"parameters[{name!r}]: expected a scalar or shape ({B},), got {tuple(t.shape)}")
-            params[name] = t
-        unknown = set(self.parameters) - set(self.model.parameters)
-        if unknown:
-            raise ValueError(
-                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
-                f"expected {sorted(self.model.parameters)}"
-            )
-        self.parameters = params
+        self.parameters = {
+            name: _as_column(f"parameters[{name!r}]", rows[f"parameters[{name!r}]"][0], B)
+            for name in self.model.parameters
+        }
 
     # ---- construction by coordinate name -----------------------------------------------------
     @classmethod
