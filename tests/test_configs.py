@@ -287,6 +287,11 @@ def test_required_values_are_required():
         (["solver.inner=filter"], "filter-sqp"),  # the message lists the valid names
         (["solver.method=filter"], "solver.method: expected one of"),
         (["solver.method=filter-sqp", "solver.inner=newton"], "disagree"),
+        (["solver.max_iterations=-1"], r"Solver.max_iterations: expected an integer >= 0, got -1"),
+        (["solver.constraint_tolerance=-1"], r"Solver.constraint_tolerance: expected a finite number > 0, got -1"),
+        (["solver.stationarity_tolerance=0"], r"Solver.stationarity_tolerance: expected a finite number > 0"),
+        (["solver.threads=0"], r"Solver.threads: expected None or an integer >= 1, got 0"),
+        (["solver.options={stall_after:0}"], r"Solver.stall_after: expected an integer >= 1, got 0"),
     ],
 )
 def test_invalid_values_fail_when_built(overrides, match):
