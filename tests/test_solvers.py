@@ -255,3 +255,11 @@ def test_solver_options_are_checked(options, match):
         te.Solver(**options)
     with pytest.raises(ValueError, match=match):
         te.Solver.for_dtype(torch.float32, **options)
+
+
+def test_every_method_is_at_the_front_door():
+    """The names the README uses (``te.AugmentedLagrangianSQP(...)``, ``te.FilterSQP()``, ...) exist."""
+    for cls in {type(te.solvers.make_method(name)) for name in te.METHODS}:
+        assert getattr(te, cls.__name__) is cls
+        assert cls.__name__ in te.__all__
+    assert isinstance(te.Solver().method, te.AugmentedLagrangianSQP)

@@ -27,6 +27,7 @@ from torch_effort.result import Solution, SolveError, Status
 from torch_effort.solvers import (
     METHODS,
     AugmentedLagrangian,
+    AugmentedLagrangianSQP,
     BacktrackingLineSearch,
     FilterSQP,
     MethodOfMultipliers,
@@ -66,6 +67,7 @@ __all__ = [
     "Solver",
     "METHODS",
     "AugmentedLagrangian",
+    "AugmentedLagrangianSQP",
     "MethodOfMultipliers",
     "Newton",
     "PrimalDualNewton",
