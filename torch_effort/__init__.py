@@ -6,7 +6,7 @@ and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts
 evaluate the motion at any time.
 """
 
-from torch_effort import models
+from torch_effort import models, sampling
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -24,6 +24,7 @@ from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, Status
+from torch_effort.sampling import ProblemDistribution
 from torch_effort.solvers import (
     METHODS,
     AugmentedLagrangian,
@@ -46,6 +47,8 @@ __all__ = [
     "LagrangianModel",
     "FunctionModel",
     "ProblemBatch",
+    "ProblemDistribution",
+    "sampling",
     "Transcription",
     "verify",
     "VerificationReport",
