@@ -23,38 +23,123 @@ is formed here and nowhere else, in two forms of the same equations:
 
 The power is ``P = Qdot . A`` (Eq. 26). The user's functions are batched by ``torch.func.vmap``, so they
 must be written without Python control flow on tensor values.
+
+Model checks (one home each, all here):
+
+* parameter domains: ``parameter_domains`` (name -> ``"positive"``, ``"nonnegative"`` or ``"real"``)
+  declares where a parameter is physical; :meth:`LagrangianModel.check_parameters` enforces it on the
+  model's own values and on per-problem values (``ProblemBatch(parameters=...)``);
+* the mass matrix ``M = d^2L/dQdot^2``: :meth:`LagrangianModel.mass_matrix_check` finds the rows where it
+  is not positive definite (a negative or zero mass, an indefinite kinetic energy), batched;
+* sameness: :meth:`LagrangianModel.difference` compares two models in everything but parameter values;
+* transforms: :meth:`LagrangianModel.check_functions` runs the user's functions once under ``vmap`` and
+  nested ``jacrev`` and names the function that cannot be transformed (see :func:`check_transformable`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from typing import NamedTuple
 
 import torch
-from torch.func import grad, vmap
+from torch.func import grad, jacrev, vmap
 
-__all__ = ["LagrangianModel", "FunctionModel"]
+__all__ = ["LagrangianModel", "FunctionModel", "PARAMETER_DOMAINS", "MassMatrixCheck", "check_transformable"]
 
 Params = Mapping[str, torch.Tensor]
+
+# name -> (test on a tensor of values, what it says); a parameter without a declared domain is "real"
+PARAMETER_DOMAINS: dict[str, tuple[Callable[[torch.Tensor], torch.Tensor], str]] = {
+    "positive": (lambda v: v > 0, "> 0"),
+    "nonnegative": (lambda v: v >= 0, ">= 0"),
+    "real": (lambda v: v == v, "a real number"),
+}
+
+
+class MassMatrixCheck(NamedTuple):
+    """Where the mass matrix ``M = d^2L/dQdot^2`` of ``E`` configurations is not positive definite.
+
+    Attributes:
+        bad: ``(E,)`` bool, the smallest eigenvalue is ``<= 100 D eps max|eigenvalue|`` (indefinite,
+            negative or singular; non-finite counts as bad).
+        eigenvalue: ``(E,)`` the smallest eigenvalue.
+        share: ``(E, D)`` each coordinate's share of the eigen-directions with eigenvalues at or below
+            that level (row sums to their number; zero rows where ``bad`` is false).
+    """
+
+    bad: torch.Tensor
+    eigenvalue: torch.Tensor
+    share: torch.Tensor
+
+
+def _construct(error: BaseException) -> str:
+    """The construct a ``torch.func`` failure points to, from its message."""
+    text = str(error)
+    item = ".item()" in text or "converted to Python scalars" in text or "cannot be converted to Scalar" in text
+    flow = "control flow" in text or "Boolean value of Tensor" in text
+    if item and flow:
+        return "data-dependent Python control flow (if/while on a tensor) or .item()/float()/int() on a tensor"
+    if item:
+        return ".item()/float()/int() on a tensor"
+    if flow:
+        return "data-dependent Python control flow (if/while/and/or on a tensor value)"
+    return f"an operation torch.func cannot transform ({type(error).__name__})"
+
+
+def check_transformable(label: str, fn: Callable, args: Sequence, argnums: tuple[int, ...]) -> None:
+    """Evaluate ``fn(*args)`` on a batch of sample rows under ``vmap(jacrev(jacrev(...)))``.
+
+    The transcription takes per-node gradients and Hessians of the user's functions under ``vmap``; a
+    function with a Python ``if`` on a tensor or ``float(Q[0])`` fails there with a long traceback.
+    This runs the same kind of transforms once, on ``args`` (each ``(E, ...)``), so that the failure
+    is reported at construction.
+
+    Args:
+        label: what ``fn`` is, for the message (e.g. ``"FunctionModel.kinetic_energy"``).
+        fn: the function.
+        args: batched sample arguments (tensors ``(E, ...)`` or dicts of them, e.g. the parameters).
+        argnums: positions in ``args`` to differentiate with respect to.
+
+    Raises:
+        ValueError: naming ``label`` and the construct (control flow, ``.item()``/``float()``), with
+            the original exception chained.
+    """
+    second = jacrev(jacrev(fn, argnums=argnums), argnums=argnums)
+    # plain vmap first: its messages tell control flow from .item() apart, the nested ones do not
+    for transformed in (fn, second):
+        try:
+            vmap(transformed)(*args)
+        except Exception as error:  # any failure here is the user's function failing under the transforms
+            first = str(error).split(". ")[0][:160]
+            raise ValueError(
+                f"{label}: cannot be evaluated under torch.func.vmap/jacrev, which the transcription uses for "
+                f"per-node derivatives: {_construct(error)}. Write it with tensor operations only (torch.where "
+                f"instead of if, no float()/.item()); original error: {type(error).__name__}: {first}"
+            ) from error
 
 
 class LagrangianModel:
     """Base class for a mechanical model of an animal.
 
-    Subclasses set the class attributes ``passive`` and ``active`` (coordinate names) and
-    ``default_parameters`` (name -> float), and implement :meth:`kinetic_energy` and
-    :meth:`potential_energy`, or :meth:`lagrangian` directly.
+    Subclasses set the class attributes ``passive`` and ``active`` (coordinate names),
+    ``default_parameters`` (name -> float) and optionally ``parameter_domains`` (name -> a key of
+    :data:`PARAMETER_DOMAINS`: ``"positive"``, ``"nonnegative"``, ``"real"``; undeclared names are
+    ``"real"``), and implement :meth:`kinetic_energy` and :meth:`potential_energy`, or
+    :meth:`lagrangian` directly.
 
     Args:
         **parameters: overrides of ``default_parameters``. A parameter may also be given per batch
-            element in :class:`~torch_effort.ProblemBatch`.
+            element in :class:`~torch_effort.ProblemBatch`; it is checked against its domain there too.
 
     Raises:
-        ValueError: on an unknown parameter name or a non-finite value.
+        ValueError: on an unknown parameter name, a non-finite value, a value outside its domain, or a
+            domain for an unknown parameter.
     """
 
     passive: tuple[str, ...] = ()
     active: tuple[str, ...] = ()
     default_parameters: Mapping[str, float] = {}
+    parameter_domains: Mapping[str, str] = {}
 
     def __init__(self, **parameters: float) -> None:
         merged = dict(self.default_parameters)
@@ -65,8 +150,49 @@ class LagrangianModel:
         for name, value in merged.items():
             if not torch.isfinite(torch.as_tensor(value, dtype=torch.float64)).all():
                 raise ValueError(f"{type(self).__name__}: parameter {name!r} must be finite, got {value!r}")
+        for name, domain in self.parameter_domains.items():
+            if name not in merged:
+                raise ValueError(
+                    f"{type(self).__name__}.parameter_domains: unknown parameter {name!r}; expected one of "
+                    f"{sorted(merged)}"
+                )
+            if domain not in PARAMETER_DOMAINS:
+                raise ValueError(
+                    f"{type(self).__name__}.parameter_domains[{name!r}]: expected one of {sorted(PARAMETER_DOMAINS)}, "
+                    f"got {domain!r}"
+                )
         self.parameters: dict[str, float] = merged
+        self.check_parameters(merged)
         self._check_names()
+
+    def check_parameters(self, parameters: Mapping[str, torch.Tensor | float], label: str | None = None) -> None:
+        """Check parameter values against :attr:`parameter_domains`.
+
+        Args:
+            parameters: name -> a value or a ``(B,)`` tensor of per-problem values; names without a
+                declared domain, and non-finite values (recorded elsewhere as non-finite input), pass.
+            label: how the values are named in the message; default ``"<Model>: parameter"``, with
+                ``"parameters"`` (:class:`~torch_effort.ProblemBatch`) the element is named too.
+
+        Raises:
+            ValueError: naming the parameter, the domain and the first value outside it.
+        """
+        for name, domain in self.parameter_domains.items():
+            if name not in parameters:
+                continue
+            values = torch.as_tensor(parameters[name], dtype=torch.float64).reshape(-1)
+            test, text = PARAMETER_DOMAINS[domain]
+            bad = torch.isfinite(values) & ~test(values)
+            if bad.any():
+                i = int(bad.nonzero()[0])
+                if label is None:
+                    where = f"{type(self).__name__}: parameter {name!r}"
+                else:
+                    where = f"{label}[{name!r}] (element {i})" if values.numel() > 1 else f"{label}[{name!r}]"
+                raise ValueError(
+                    f"{where}: expected {text} ({domain}, declared in {type(self).__name__}.parameter_domains), "
+                    f"got {float(values[i])!r}"
+                )
 
     def _check_names(self) -> None:
         names = self.coordinates
@@ -254,8 +380,131 @@ class LagrangianModel:
             force, mass = force.detach(), mass.detach()
         return force, mass
 
+    # ---- checks (see the module docstring) ----------------------------------------------------
+    def batched_mass_matrix(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
+        """The mass matrix ``M = d^2L/dQdot^2 (E, D, D)`` of ``(E, D)`` configurations (values).
+
+        The same computation as :meth:`batched_generalized_force` (``M = dA/dQddot``), ``1 + D``
+        backward passes over the batch.
+        """
+        _, mass = self._batched_force_rows(Q, Qdot, torch.zeros_like(Qdot), p, self.n_coordinates, False)
+        return mass
+
+    def mass_matrix_check(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> MassMatrixCheck:
+        """Where the mass matrix of ``(E, D)`` configurations is not positive definite, batched.
+
+        A physical kinetic energy is a positive definite quadratic form in the velocities; a negative
+        mass or an indefinite ``T`` makes the least-effort problem meaningless (the solver may still
+        "converge"), and a zero mass on a passive coordinate leaves Lagrange's passive equations without
+        an acceleration to solve for. One symmetric eigendecomposition per row (``D x D``).
+
+        Args:
+            Q, Qdot: ``(E, D)`` configurations in model coordinates.
+            p: name -> ``(E,)`` parameters.
+
+        Returns:
+            :class:`MassMatrixCheck`.
+        """
+        M = self.batched_mass_matrix(Q, Qdot, p)
+        M = 0.5 * (M + M.mT)
+        finite = torch.isfinite(M).all(dim=2).all(dim=1)
+        values, vectors = torch.linalg.eigh(torch.where(finite[:, None, None], M, torch.zeros_like(M)))
+        level = 100 * self.n_coordinates * torch.finfo(M.dtype).eps * values.abs().amax(dim=1, keepdim=True)
+        low = values <= level  # (E, D) eigen-directions without a positive mass
+        bad = low[:, 0] | ~finite
+        share = ((vectors**2) * low[:, None, :]).sum(dim=2) * bad[:, None]
+        eigenvalue = torch.where(finite, values[:, 0], torch.full_like(values[:, 0], float("nan")))
+        return MassMatrixCheck(bad, eigenvalue, share)
+
+    def describe_mass_defect(self, eigenvalue: float, share: torch.Tensor) -> str:
+        """One row of a :class:`MassMatrixCheck` in words, naming the coordinates it concerns."""
+        names = [self.coordinates[i] for i in range(self.n_coordinates) if float(share[i]) >= 0.1]
+        names = names or list(self.coordinates)
+        if eigenvalue != eigenvalue:
+            kind = "not finite"
+        elif eigenvalue < 0:
+            kind = f"not positive definite (eigenvalue {eigenvalue:.6g})"
+        else:
+            kind = f"singular (eigenvalue {eigenvalue:.3g}: a massless direction)"
+        which = ", ".join(repr(n) for n in names)
+        return f"mass matrix d^2L/dQdot^2 {kind} along coordinate{'s' if len(names) > 1 else ''} {which}"
+
+    def _identity(self) -> dict[str, object]:
+        """What makes the model this model, except parameter values (see :meth:`difference`)."""
+        fields = {k: v for k, v in vars(self).items() if k not in ("parameters", "default_parameters")}
+        return {
+            "class": type(self),
+            "passive coordinates": tuple(self.passive),
+            "active coordinates": tuple(self.active),
+            "parameter names": sorted(self.parameters),
+            "parameter domains": dict(self.parameter_domains),
+            **fields,
+        }
+
+    def difference(self, other: LagrangianModel) -> str | None:
+        """How ``other`` differs from this model in anything but parameter values, or ``None``.
+
+        Compared: the class, the coordinates, the parameter names and domains, and every other
+        attribute of the instance (a :class:`FunctionModel`'s energy functions, by identity).
+        Parameter values are per problem (:class:`~torch_effort.ProblemBatch` carries them), so they
+        are not compared.
+        """
+        if other is self:
+            return None
+        mine, theirs = self._identity(), other._identity()
+        for key in dict.fromkeys([*mine, *theirs]):
+            a, b = mine.get(key), theirs.get(key)
+            if not _same(a, b):
+                show = (lambda v: v.__name__) if key == "class" else repr
+                return f"{key}: {show(a)} against {show(b)}"
+        return None
+
+    def sample_state(self, rows: int = 2, dtype: torch.dtype = torch.float64, device=None):
+        """``rows`` generic configurations ``(Q, Qdot, Qddot)`` (each ``(rows, D)``) and the default
+        parameters as ``(rows,)`` tensors, for checks that need some state to evaluate on."""
+        D = self.n_coordinates
+        opts = {"dtype": dtype, "device": device}
+        base = torch.arange(1, rows * D + 1, **opts).reshape(rows, D)
+        Q, Qdot, Qddot = 0.3 * torch.sin(base), 0.2 * torch.cos(1.7 * base), 0.1 * torch.sin(2.3 * base)
+        p = {k: torch.full((rows,), float(v), **opts) for k, v in self.parameters.items()}
+        return Q, Qdot, Qddot, p
+
+    def check_functions(self, dtype: torch.dtype = torch.float64, device=None) -> None:
+        """Evaluate the model's functions once under ``vmap`` and nested ``jacrev`` (:func:`check_transformable`).
+
+        Checked: :meth:`kinetic_energy` and :meth:`potential_energy` (or :meth:`lagrangian` where the
+        model defines it instead), and :meth:`nonconservative_force`, on :meth:`sample_state`.
+
+        Raises:
+            ValueError: naming the function and the construct that cannot be transformed.
+        """
+        Q, Qdot, _, p = self.sample_state(dtype=dtype, device=device)
+        name = type(self).__name__
+        if self._defines_lagrangian():
+            check_transformable(f"{name}.lagrangian", self.lagrangian, (Q, Qdot, p), (0, 1))
+        else:
+            check_transformable(f"{name}.kinetic_energy", self.kinetic_energy, (Q, Qdot, p), (0, 1))
+            check_transformable(f"{name}.potential_energy", self.potential_energy, (Q, p), (0,))
+        if self.nonconservative_force(Q[0], Qdot[0], {k: v[0] for k, v in p.items()}) is not None:
+            check_transformable(f"{name}.nonconservative_force", self.nonconservative_force, (Q, Qdot, p), (0, 1))
+
+    def _defines_lagrangian(self) -> bool:
+        return type(self).lagrangian is not LagrangianModel.lagrangian
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(passive={self.passive}, active={self.active}, parameters={self.parameters})"
+
+
+def _same(a: object, b: object) -> bool:
+    """Equality that treats tensors by value and anything without a plain ``==`` by identity."""
+    if a is b:
+        return True
+    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
+        return isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor) and torch.equal(a, b)
+    try:
+        return bool(a == b)
+    except Exception:  # an == that is not a truth value (arrays, custom objects)
+        return False
 
 
 class FunctionModel(LagrangianModel):
@@ -268,6 +517,11 @@ class FunctionModel(LagrangianModel):
         lagrangian: ``L(Q, Qdot, p)``, instead of ``kinetic_energy``/``potential_energy``.
         nonconservative_force: optional ``g(Q, Qdot, p) -> (D,)``.
         parameters: parameter names and default values.
+        parameter_domains: optional name -> ``"positive"``, ``"nonnegative"`` or ``"real"`` (see
+            :class:`LagrangianModel`), e.g. ``{"m": "positive"}``.
+
+    Two FunctionModels are the same model (:meth:`~LagrangianModel.difference`) only when they hold
+    the same function objects: pass one model to the problems and the transcription.
 
     Example::
 
@@ -288,6 +542,7 @@ class FunctionModel(LagrangianModel):
         lagrangian: Callable[..., torch.Tensor] | None = None,
         nonconservative_force: Callable[..., torch.Tensor] | None = None,
         parameters: Mapping[str, float] | None = None,
+        parameter_domains: Mapping[str, str] | None = None,
     ) -> None:
         if lagrangian is None and kinetic_energy is None:
             raise ValueError("FunctionModel: give kinetic_energy (and potential_energy) or lagrangian; got neither")
@@ -296,6 +551,7 @@ class FunctionModel(LagrangianModel):
         self.passive = tuple(passive)
         self.active = tuple(active)
         self.default_parameters = dict(parameters or {})
+        self.parameter_domains = dict(parameter_domains or {})
         self._T, self._U, self._L, self._g = kinetic_energy, potential_energy, lagrangian, nonconservative_force
         super().__init__()
 
@@ -314,3 +570,10 @@ class FunctionModel(LagrangianModel):
 
     def nonconservative_force(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor | None:
         return None if self._g is None else self._g(Q, Qdot, p)
+
+    def _defines_lagrangian(self) -> bool:
+        return self._L is not None
+
+    def _identity(self) -> dict[str, object]:
+        names = {"_T": "kinetic_energy", "_U": "potential_energy", "_L": "lagrangian", "_g": "nonconservative_force"}
+        return {names.get(k, k): v for k, v in super()._identity().items()}

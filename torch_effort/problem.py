@@ -93,6 +93,7 @@ class ProblemBatch:
                 f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
                 f"expected {sorted(self.model.parameters)}"
             )
+        self.model.check_parameters(params, "parameters")  # each parameter inside the model's declared domain
         self.parameters = params
 
     # ---- construction by coordinate name -----------------------------------------------------

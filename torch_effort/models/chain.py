@@ -14,9 +14,10 @@ class HangingChain(LagrangianModel):
 
     Coordinates: ``theta1`` (passive), the first link's angle from the downward vertical, then the
     relative joint angles ``phi2 .. phiN`` (active), so link ``i`` has absolute angle
-    ``theta1 + phi2 + ... + phi_i``. Parameters: ``length1..N``, ``mass1..N`` (defaults 1) and ``g``
-    (default 1). Link ``i`` contributes ``m_i |v_com|^2 / 2 + m_i l_i^2 omega_i^2 / 24`` to ``T`` and
-    ``m_i g y_com`` to ``U`` (``y`` up).
+    ``theta1 + phi2 + ... + phi_i``. Parameters: ``length1..N > 0``, ``mass1..N > 0`` (defaults 1) and
+    ``g >= 0`` (default 1; gravity points down, ``-y``: a chain balanced above the bar is
+    ``theta1`` near ``pi``, not ``g < 0``). Link ``i`` contributes ``m_i |v_com|^2 / 2 +
+    m_i l_i^2 omega_i^2 / 24`` to ``T`` and ``m_i g y_com`` to ``U`` (``y`` up).
 
     With two links, ``length = 1``, ``mass = 6`` and ``g = 1/3`` this is the lazy monkey (Eqs. 66-67).
 
@@ -35,6 +36,7 @@ class HangingChain(LagrangianModel):
         defaults.update({f"mass{i}": 1.0 for i in range(1, self.n_links + 1)})
         defaults["g"] = 1.0
         self.default_parameters = defaults
+        self.parameter_domains = {name: "positive" for name in defaults} | {"g": "nonnegative"}
         super().__init__(**parameters)
 
     def _links(self, Q: torch.Tensor, Qdot: torch.Tensor):
