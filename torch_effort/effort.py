@@ -18,7 +18,9 @@ Effort rates: :class:`PowerSquared` (``f = P^2``, Eq. 38, default), :class:`Powe
 ``(A . B . A)^n``), and :class:`CallableRate` for any ``f(P)``.
 
 The paper requires (Eqs. 7-8) ``f(0) = 0``, ``f(P) > 0`` for ``P != 0``, and ``f'(P)`` with the sign
-of ``P``. :meth:`EffortRate.check_properties` tests these on a grid of powers.
+of ``P``; the solver (a Newton method on the node Hessians of ``f``) also needs ``f`` twice continuously
+differentiable (no kink such as ``|P|`` at 0). :meth:`EffortRate.check_properties` tests these on a
+grid of powers.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from torch_effort.model import LagrangianModel, Params
+from torch_effort.model import LagrangianModel, Params, check_transformable
 
 __all__ = [
     "Power",
@@ -171,12 +173,17 @@ class EffortRate:
 
         Raises:
             ValueError: naming the first power where ``f(0) != 0``, ``f(P) <= 0`` or ``f'(P)`` has the
-                wrong sign.
+                wrong sign, or where ``f`` is not twice continuously differentiable: ``f''`` is not
+                finite, or ``f'`` changes between neighbouring grid powers by other than the integral
+                of ``f''`` (Simpson's rule, to 1e-3 relative), which a kink or a jump of ``f''`` breaks.
         """
         if powers is None:
             mags = torch.logspace(-3, 1, 200, dtype=torch.float64)
             powers = torch.cat([-mags.flip(0), mags.new_zeros(1), mags])
         zero_force = torch.zeros(force_dim, dtype=powers.dtype)
+        # first under the transforms the transcription takes (a clear error for an `if` or `.item()`)
+        sample = (powers[powers != 0][:2], zero_force.expand(2, -1) + 0.1)
+        check_transformable(f"effort_rate {type(self).__name__}", lambda P, A: self(P, A, {}), sample, (0, 1))
 
         def rate(P):
             return self(P, zero_force, {})
@@ -198,6 +205,28 @@ class EffortRate:
             P = float(powers[bad][0])
             raise ValueError(
                 f"{type(self).__name__}: f'(P) must have the sign of P (Eq. 8); f'({P}) = {float(slopes[bad][0])}"
+            )
+        self._check_smooth(rate, powers.sort().values)
+
+    def _check_smooth(self, rate, powers: torch.Tensor) -> None:
+        """``f'(b) - f'(a) = integral_a^b f''`` between neighbouring powers (see :meth:`check_properties`)."""
+        curvature = torch.func.vmap(torch.func.grad(torch.func.grad(rate)))
+        a, b = powers[:-1], powers[1:]
+        slope = torch.func.vmap(torch.func.grad(rate))
+        fa, fb, fm = curvature(a), curvature(b), curvature((a + b) / 2)
+        change = slope(b) - slope(a)
+        simpson = (b - a) / 6 * (fa + 4 * fm + fb)
+        scale = slope(a).abs() + slope(b).abs() + (b - a) * (fa.abs() + fm.abs() + fb.abs())
+        finite = torch.isfinite(fa) & torch.isfinite(fb) & torch.isfinite(fm)
+        bad = ~finite | ~((change - simpson).abs() <= 1e-3 * scale + 1e-300)
+        if bad.any():
+            i = int(bad.nonzero()[0])
+            raise ValueError(
+                f"{type(self).__name__}: the effort rate must be smooth, twice continuously differentiable in P, "
+                f"because the solver uses its Hessian; between P = {float(a[i]):.3g} and {float(b[i]):.3g} "
+                f"f' changes by {float(change[i]):.6g} but the integral of f'' is {float(simpson[i]):.6g} "
+                "(a kink such as abs(P) at 0, or a jump of f''); use e.g. P**2, a polynomial, or a smooth "
+                "approximation such as sqrt(P**2 + eps**2) - eps"
             )
 
 
@@ -261,9 +290,34 @@ class BreakingStrength(EffortRate):
 
 @dataclass(frozen=True)
 class CallableRate(EffortRate):
-    """Any ``fn(P) -> f`` written with torch operations."""
+    """Any effort rate of the power alone, ``f = fn(P)``, written with torch operations.
+
+    Args:
+        fn: ``fn(P) -> f`` with ``P`` a 0-d tensor (the power at one node; the transcription batches
+            it with ``torch.func.vmap``) and ``f`` a 0-d tensor. It must satisfy Eqs. 7-8 (``f(0) = 0``,
+            ``f > 0`` elsewhere, ``f'`` with the sign of ``P``) and be smooth, twice continuously
+            differentiable, since the solver uses its Hessian: ``lambda P: P**2 + P**4`` works,
+            ``lambda P: P.abs()`` does not. Checked when a transcription is built.
+
+    Raises:
+        TypeError: if ``fn`` cannot be called as ``fn(P)`` with one 0-d tensor.
+        ValueError: if ``fn(P)`` is not a 0-d tensor.
+    """
 
     fn: Callable[[torch.Tensor], torch.Tensor]
+
+    def __post_init__(self):
+        sample = torch.tensor(0.5, dtype=torch.float64)
+        try:
+            value = self.fn(sample)
+        except TypeError as error:
+            raise TypeError(
+                f"CallableRate.fn: expected fn(P) -> f, called with one 0-d tensor, the power at a node; "
+                f"calling {self.fn!r} so raised TypeError: {error}"
+            ) from error
+        if not isinstance(value, torch.Tensor) or value.shape != ():
+            shown = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
+            raise ValueError(f"CallableRate.fn: expected fn(P) to return a 0-d tensor, got {shown}")
 
     def __call__(self, P, A, p):
         return self.fn(P)

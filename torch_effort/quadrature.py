@@ -39,6 +39,10 @@ class GaussLegendre(Quadrature):
         s, w = _gauss_legendre(int(self.nodes))
         return s.copy(), w.copy()
 
+    @property
+    def n_nodes(self) -> int:  # without computing the nodes (O(n^3))
+        return int(self.nodes)
+
 
 @lru_cache(maxsize=32)
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +73,10 @@ class Simpson(Quadrature):
         w[1:-1:2] = 4.0
         w[2:-1:2] = 2.0
         return s, w / (3.0 * n)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.intervals) + 1
 
 
 def default_quadrature(n_passive_modes: int, n_active_modes: int) -> GaussLegendre:

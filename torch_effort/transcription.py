@@ -34,11 +34,11 @@ from torch.func import grad_and_value, jacrev, vmap
 from torch_effort._batch import selects_all
 from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
-from torch_effort.model import LagrangianModel
+from torch_effort.model import LagrangianModel, check_transformable
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import Quadrature, converged_quadrature, default_quadrature
+from torch_effort.quadrature import GaussLegendre, Quadrature, converged_quadrature, default_quadrature
 
-__all__ = ["Transcription", "ProblemData", "Derivatives"]
+__all__ = ["Transcription", "ProblemData", "Derivatives", "SizeEstimate", "estimate_size", "DEFAULT_MAX_MEMORY"]
 
 # Node-batched passes are split into chunks of at most this many nodes (memory bound). Smaller
 # chunks (2^14) were 1.13-1.15x faster on one thread but up to 1.45x slower on two threads of this
@@ -48,6 +48,85 @@ _NODE_CHUNK = 1 << 16
 _ORDER_PAIRS = torch.triu_indices(3, 3)
 # largest cached table of basis products for the Hessian assembly (numbers; 128 MiB in float64)
 _PRODUCTS_LIMIT = 1 << 24
+# Transcription(max_memory=...) default: the estimate (tables + one element's solve) it refuses above
+DEFAULT_MAX_MEMORY = 4 << 30
+
+
+@dataclass(frozen=True)
+class SizeEstimate:
+    """What a transcription will take, estimated from its sizes alone (:func:`estimate_size`).
+
+    Attributes:
+        tables: bytes the transcription holds or passes through for one solve of one element: basis
+            tables of the effort and constraint nodes, cached basis products, the Gauss-Legendre set-up
+            (``numpy`` forms an ``n x n`` companion matrix) for its rule and for the 4x finer rule that
+            scores every solution (:meth:`Transcription.converged_effort`).
+        per_element: bytes of one batch element's derivatives, Hessian and factors during a solve.
+        setup_operations: floating-point operations of the set-up (dominated by the Gauss-Legendre
+            eigenvalue problems, ``O(n^3)``).
+        iteration_operations: operations per element per solver iteration (factorisations ``O(n^3)``
+            in the number of coefficients ``n``, Hessian assembly).
+    """
+
+    tables: int
+    per_element: int
+    setup_operations: float
+    iteration_operations: float
+
+    def total(self, batch_size: int = 1) -> int:
+        """Bytes for a solve of ``batch_size`` elements at once."""
+        return self.tables + batch_size * self.per_element
+
+    def describe(self) -> str:
+        gib = 1 << 30
+        return (
+            f"{self.total() / gib:.2f} GiB (tables and quadrature set-up {self.tables / gib:.2f} GiB, one "
+            f"element's solve {self.per_element / gib:.2f} GiB); about {self.setup_operations:.1e} operations to "
+            f"set up and {self.iteration_operations:.1e} per element per iteration"
+        )
+
+
+def estimate_size(
+    model: LagrangianModel,
+    n_active_modes: int,
+    n_passive_modes: int,
+    quadrature: Quadrature,
+    constraints: str = "collocation",
+    dtype: torch.dtype = torch.float64,
+) -> SizeEstimate:
+    """Memory and work of a transcription, before building it (the formulas follow what
+    :class:`Transcription` builds; calibrated against peak RSS in tests/test_model_checks.py).
+
+    Returns:
+        :class:`SizeEstimate`.
+    """
+    item = torch.finfo(dtype).bits // 8
+    Dp, Da = model.n_passive, model.n_active
+    D = Dp + Da
+    K = max(n_passive_modes, n_active_modes)
+    Ne = quadrature.n_nodes
+    Nf = (n_passive_modes + 2) if Dp else 0  # constraint functions
+    Nc = 0 if not Dp else (Nf if constraints == "collocation" else Ne)
+    n, m = Dp * n_passive_modes + Da * n_active_modes, Dp * Nf
+    fine = converged_quadrature(n_passive_modes, n_active_modes).n_nodes
+    # mode matrices (N, 3, K): phi_effort, phi_constraint, their concatenation, the converged rule's;
+    # building one passes through about 6 N K more numbers (sines, cosines, the three rows)
+    basis = 3 * K * (2 * (Ne + Nc) + fine) + 6 * K * max(Ne, fine)
+    products = 0
+    for modes in ([n_passive_modes] if Dp else []) + [n_active_modes]:
+        for N in (Ne, Ne + Nc):
+            size = 3 * N * modes * (modes + 1)
+            products += 4 * size if size <= _PRODUCTS_LIMIT else 0  # formed in float64 with 3 temporaries
+    gauss = [N for N in ((Ne,) if isinstance(quadrature, GaussLegendre) else ()) + (fine,)]
+    companion = max(16 * N * N for N in gauss)  # float64 companion matrix and eigvalsh workspace
+    tables = basis * item + products * 8 + Nf * Ne * item + companion
+    # node Hessians (written once, scaled once), the Jacobian and its temporaries, the Hessian of the
+    # Lagrangian, the complete QR of J^T (n x n and m x m) and the step's products
+    node = 2 * 9 * D * D * (Ne + Nc * Dp)
+    per_element = (node + 3 * m * n + 6 * n * n + m * m) * item
+    setup = sum(4 / 3 * N**3 for N in gauss) + 9 * K * (2 * (Ne + Nc) + fine)
+    iteration = 4.0 * n**3 + 2.0 * n * m * m + 6.0 * (Ne + Nc) * K * K * D * D
+    return SizeEstimate(int(tables), int(per_element), float(setup), float(iteration))
 
 
 @dataclass
@@ -118,10 +197,26 @@ class Transcription:
         joint_limits: ``{active name: (lower, upper)}``; such a coordinate is solved through
             ``alpha = lower + (upper - lower) cos^2 x`` (section XIII), so it stays inside the limits.
         dtype, device: of every tensor the transcription makes (float64 by default).
+        max_memory: bytes; refuse a transcription whose estimated memory (:func:`estimate_size`: its
+            tables and quadrature set-up plus one element's solve) exceeds it. Default
+            :data:`DEFAULT_MAX_MEMORY` (4 GiB); ``None`` for no limit. A batch needs about
+            ``per_element`` more per element solved at once (:attr:`size`).
+
+    The model's functions (energies, friction), the power and the effort rate are evaluated once here on
+    a sample state under the ``torch.func`` transforms the derivatives use, so that a Python ``if`` on a
+    tensor or a ``float()`` of one is reported now, naming the function.
+
+    A transcription solves problems of its own model: :meth:`prepare` accepts a problem batch whose
+    model is the same in everything but parameter values (class, coordinates, parameter names and
+    domains, a :class:`~torch_effort.FunctionModel`'s functions; :meth:`LagrangianModel.difference
+    <torch_effort.LagrangianModel.difference>`). Parameter values always come from the problem
+    batch (``ProblemBatch.parameters``, per problem, defaulting to the values of the batch's model), never
+    from the transcription's model.
 
     Raises:
         ValueError: bad mode counts, unknown names, limits on a passive coordinate, ``lower >= upper``,
-            an effort rate violating Eqs. 7-8.
+            an effort rate violating Eqs. 7-8 or not twice differentiable, a model function, power or
+            rate that cannot be transformed, an estimated size above ``max_memory``.
     """
 
     def __init__(
@@ -137,6 +232,7 @@ class Transcription:
         joint_limits: Mapping[str, tuple[float, float]] | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
+        max_memory: float | None = DEFAULT_MAX_MEMORY,
     ) -> None:
         if not isinstance(model, LagrangianModel):
             raise ValueError(f"model: expected a LagrangianModel, got {type(model).__name__}")
@@ -160,6 +256,13 @@ class Transcription:
         )
         if not isinstance(self.quadrature, Quadrature):
             raise ValueError(f"quadrature: expected a Quadrature, got {self.quadrature!r}")
+        self.size = estimate_size(model, self.n_active_modes, self.n_passive_modes, self.quadrature, constraints, dtype)
+        if max_memory is not None and self.size.total() > max_memory:
+            raise ValueError(
+                f"Transcription(n_active_modes={self.n_active_modes}, n_passive_modes={self.n_passive_modes}): "
+                f"estimated memory {self.size.describe()}; exceeds max_memory = {max_memory / (1 << 30):.2f} GiB. "
+                "Use fewer modes, or pass max_memory=<bytes> (None: no limit) if the machine has the memory and time"
+            )
         self.constraint_kind = constraints
         self.power = make_power(power, model)
         self.effort_rate = effort_rate if effort_rate is not None else PowerSquared()
@@ -184,8 +287,18 @@ class Transcription:
         groups.append((Dp, Dp + Da, self.n_active_modes, slice(Dp * self.n_passive_modes, self.n_variables)))
         self._groups = groups
         self._build_nodes()
+        self._check_functions()
 
     # ---- set-up ----------------------------------------------------------------------------
+    def _check_functions(self) -> None:
+        """The user's functions under the derivatives' transforms, one at a time (see the class docstring)."""
+        model = self.model
+        model.check_functions(self.dtype, self.device)
+        Q, Qd, Qdd, p = model.sample_state(dtype=self.dtype, device=self.device)
+        A = vmap(model.generalized_force)(Q, Qd, Qdd, p)
+        check_transformable(f"power {self.power!r}", self.power, (Q, Qd, Qdd, A, p), (0, 1, 2, 3))
+        # the effort rate: in EffortRate.check_properties, before its grid checks
+
     def _check_limits(self, limits):
         out = {}
         for name, bounds in limits.items():
@@ -271,14 +384,22 @@ class Transcription:
     def prepare(self, problems: ProblemBatch) -> ProblemData:
         """Check ``problems`` against this transcription and precompute per-element data.
 
+        The batch's model must be this transcription's model in everything but parameter values; the
+        values used are the batch's (``problems.parameters``), see the class docstring.
+
         Raises:
-            ValueError: if the batch is for another model or outside joint limits.
+            ValueError: if the batch is for another model, outside joint limits, or the model's mass
+                matrix is not positive definite at an element's start or end state (naming the element,
+                the state and the coordinates).
         """
-        if problems.model is not self.model and type(problems.model) is not type(self.model):
+        difference = self.model.difference(problems.model)
+        if difference is not None:
             raise ValueError(
-                f"problems.model: expected {type(self.model).__name__}, got {type(problems.model).__name__}"
+                f"problems.model: expected the transcription's model {type(self.model).__name__} (parameter values "
+                f"may differ: the problems' are used), got a different model ({difference})"
             )
         problems = problems.to(self.dtype, self.device)
+        self._check_boundary_mass(problems)
         x0, x1, v0, v1 = self._boundary_to_solver(problems)
         T = problems.duration
         boundary = boundary_coefficients(x0, x1, v0, v1, T)
@@ -286,6 +407,56 @@ class Transcription:
         base_e = torch.einsum("jrc,bcd->bjrd", self.psi_effort, boundary)
         base_c = torch.einsum("jrc,bcd->bjrd", self.psi_constraint, boundary)
         return ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+
+    def _check_boundary_mass(self, problems: ProblemBatch) -> None:
+        """The mass matrix at every finite element's start and end state, in one batched check."""
+        finite = problems.finite
+        Q = torch.cat([problems.start_position, problems.end_position])
+        Qd = torch.cat([problems.start_velocity, problems.end_velocity])
+        p = {k: torch.cat([v, v]) for k, v in problems.parameters.items()}
+        check = self.model.mass_matrix_check(Q, Qd, p)
+        bad = check.bad & torch.cat([finite, finite])
+        if bad.any():
+            row = int(bad.nonzero()[0])
+            B = problems.batch_size
+            element, state = row % B, ("start", "end")[row // B]
+            values = {k: float(v[row]) for k, v in p.items()}
+            raise ValueError(
+                f"problems: {self.model.describe_mass_defect(float(check.eigenvalue[row]), check.share[row])} at the "
+                f"{state} state of element {element} of {type(self.model).__name__} (parameters {values}); a physical "
+                "kinetic energy is positive definite in the velocities, and Lagrange's passive equations need it "
+                "to be invertible"
+            )
+
+    def mass_defects(self, data: ProblemData, x: torch.Tensor) -> tuple[torch.Tensor, list[str]]:
+        """Elements whose mass matrix is not positive definite at some effort node, batched over elements and nodes.
+
+        Args:
+            data: per-element problem data (:meth:`prepare`), ``B`` rows.
+            x: ``(B, n)`` coefficients.
+
+        Returns:
+            ``(bad (B,) bool, descriptions)``: one line per bad element (in order), naming the
+            coordinates and the time of its worst node.
+        """
+        B, N = x.shape[0], self.effort_nodes.shape[0]
+        Y = self._states(x, data.base_effort, self.phi_effort, data.scales)  # (B, N, 3, D)
+        Q, Qd, _ = self.to_physical(Y[:, :, 0], Y[:, :, 1], Y[:, :, 2])
+        p = {k: v[:, None].expand(B, N).reshape(-1) for k, v in data.parameters.items()}
+        check = self.model.mass_matrix_check(Q.reshape(B * N, -1), Qd.reshape(B * N, -1), p)
+        bad = check.bad.reshape(B, N)
+        # the worst node: the smallest eigenvalue among the bad ones (a non-finite one first)
+        eig = torch.where(bad, check.eigenvalue.reshape(B, N).nan_to_num(-math.inf), math.inf)
+        worst = eig.argmin(dim=1)
+        rows = torch.arange(B, device=x.device) * N + worst
+        lines = []
+        for i in bad.any(dim=1).nonzero().squeeze(1).tolist():  # formatting only, over the bad elements
+            j = int(rows[i])
+            t = float(self.effort_nodes[worst[i]] * data.duration[i])
+            lines.append(
+                f"{self.model.describe_mass_defect(float(check.eigenvalue[j]), check.share[j])} at t0 + {t:.4g}"
+            )
+        return bad.any(dim=1), lines
 
     # ---- trajectory at nodes -----------------------------------------------------------------
     def split(self, x: torch.Tensor) -> list[torch.Tensor]:

@@ -346,6 +346,17 @@ class Solver:
             scale = torch.clamp(HL.diagonal(dim1=1, dim2=2).abs().amax(dim=1), min=1.0)
             saddle = (it.status[ok] == Status.CONVERGED) & (eig[ok] < -self.saddle_tolerance * scale)
             it.status[ok[saddle]] = int(Status.NOT_A_MINIMUM)
+        # a converged element along whose motion the mass matrix is not positive definite is not physical
+        mass_reason = {}
+        converged = (it.status == Status.CONVERGED).nonzero().squeeze(1)
+        if converged.numel():
+            indefinite, lines = tr.mass_defects(problem.data.take(converged), it.x[converged])
+            if lines:
+                it.status[converged[indefinite]] = int(Status.INDEFINITE_MASS)
+                where = [f"element {i}: {line}" for i, line in zip(converged[indefinite].tolist(), lines)]
+                mass_reason[int(Status.INDEFINITE_MASS)] = (
+                    f"{Status.INDEFINITE_MASS.message} ({'; '.join(where[:5])}{'; ...' if len(where) > 5 else ''})"
+                )
         penalty = getattr(state, "penalty", None)
         sol = Solution(
             transcription=tr,
@@ -362,7 +373,7 @@ class Solver:
             reduced_hessian_min_eigenvalue=eig,
             wall_time=time.perf_counter() - start,
             data=problem.data,
-            reasons={**self.reasons(), **self.method.reasons()},
+            reasons={**self.reasons(), **self.method.reasons(), **mass_reason},
             feasibility_tolerance=it.tolerance,
         )
         if throw:
