@@ -248,7 +248,7 @@ def test_oversized_transcription_is_refused_before_building():
     ):
         te.Transcription(te.models.SpringMasses(), 500)
     tr = te.Transcription(te.models.SpringMasses(), 3)
-    assert 0 < tr.size.per_element < tr.size.tables < 64 << 20
+    assert 0 < tr.size.per_element < tr.size.tables < 128 << 20
     with pytest.raises(ValueError, match=r"exceeds max_memory = 0.00 GiB"):
         te.Transcription(te.models.SpringMasses(), 3, max_memory=1000)
     te.Transcription(te.models.SpringMasses(), 3, max_memory=None)

@@ -50,6 +50,9 @@ _ORDER_PAIRS = torch.triu_indices(3, 3)
 _PRODUCTS_LIMIT = 1 << 24
 # Transcription(max_memory=...) default: the estimate (tables + one element's solve) it refuses above
 DEFAULT_MAX_MEMORY = 4 << 30
+# the library's own working memory at its first transforms and solve (peak RSS above the imported
+# library: 84 MiB for toy 2 at N_a = 5, which includes about 40 MiB of tables)
+_RUNTIME_MEMORY = 64 << 20
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,13 @@ class SizeEstimate:
             eigenvalue problems, ``O(n^3)``).
         iteration_operations: operations per element per solver iteration (factorisations ``O(n^3)``
             in the number of coefficients ``n``, Hessian assembly).
+
+    Measured against the peak RSS above the imported library, float64, one element, default ``N_p``
+    and quadrature (estimate / measured, MiB): toy 2 at ``N_a`` = 5: 108 / 113, 10: 400 / 280 (the
+    second products table, counted as an upper bound, is not built for toy 2's linear passive force),
+    20: 131 / 160, 40: 366 / 361, 80: 965 / 882; 3-link chain at 20: 132 / 155, 40: 369 / 349. Toy 2 at
+    ``N_a = 500``: 35107 MiB, about 9e13 operations to set up (the 40016-node converged rule's
+    Gauss-Legendre eigenvalue problem) and 1e13 per iteration.
     """
 
     tables: int
@@ -94,8 +104,10 @@ def estimate_size(
     constraints: str = "collocation",
     dtype: torch.dtype = torch.float64,
 ) -> SizeEstimate:
-    """Memory and work of a transcription, before building it (the formulas follow what
-    :class:`Transcription` builds; calibrated against peak RSS in tests/test_model_checks.py).
+    """Memory and work of a transcription, before building it; the formulas follow what
+    :class:`Transcription` builds and a solve passes through.
+
+    Measured against peak RSS: see :class:`SizeEstimate`.
 
     Returns:
         :class:`SizeEstimate`.
@@ -109,24 +121,27 @@ def estimate_size(
     Nc = 0 if not Dp else (Nf if constraints == "collocation" else Ne)
     n, m = Dp * n_passive_modes + Da * n_active_modes, Dp * Nf
     fine = converged_quadrature(n_passive_modes, n_active_modes).n_nodes
-    # mode matrices (N, 3, K): phi_effort, phi_constraint, their concatenation, the converged rule's;
-    # building one passes through about 6 N K more numbers (sines, cosines, the three rows)
-    basis = 3 * K * (2 * (Ne + Nc) + fine) + 6 * K * max(Ne, fine)
-    products = 0
-    for modes in ([n_passive_modes] if Dp else []) + [n_active_modes]:
-        for N in (Ne, Ne + Nc):
-            size = 3 * N * modes * (modes + 1)
-            products += 4 * size if size <= _PRODUCTS_LIMIT else 0  # formed in float64 with 3 temporaries
-    gauss = [N for N in ((Ne,) if isinstance(quadrature, GaussLegendre) else ()) + (fine,)]
-    companion = max(16 * N * N for N in gauss)  # float64 companion matrix and eigvalsh workspace
-    tables = basis * item + products * 8 + Nf * Ne * item + companion
+    # Held: mode matrices (N, 3, K) of the effort and constraint nodes and their concatenation, the
+    # converged rule's (cached at the end of the first solve), cached basis products; the second
+    # products table ("effort+constraint") only for a model whose passive forces are not linear in the
+    # node states, counted anyway (an upper bound).
+    groups = ([n_passive_modes] if Dp else []) + [n_active_modes]
+    tables = [3 * N * modes * (modes + 1) for modes in groups for N in (Ne, Ne + Nc)]
+    tables = [size for size in tables if size <= _PRODUCTS_LIMIT]  # larger ones are not cached
+    held = (3 * K * (2 * (Ne + Nc) + fine) + Nf * Ne) * item + 8 * sum(tables)
+    # Passed through, one phase at a time (memory freed by one is reused by the next): numpy's float64
+    # companion matrix and eigvalsh workspace (16 n^2 bytes), a rule's mode matrices being formed (about
+    # 6 N K temporaries), or a products table being formed (float64, 3 temporaries of its size).
+    gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []
+    phases = [16 * N * N for N in gauss + [fine]] + [6 * K * fine * item] + [24 * size for size in tables]
+    total_tables = held + max(phases) + _RUNTIME_MEMORY
     # node Hessians (written once, scaled once), the Jacobian and its temporaries, the Hessian of the
     # Lagrangian, the complete QR of J^T (n x n and m x m) and the step's products
     node = 2 * 9 * D * D * (Ne + Nc * Dp)
     per_element = (node + 3 * m * n + 6 * n * n + m * m) * item
-    setup = sum(4 / 3 * N**3 for N in gauss) + 9 * K * (2 * (Ne + Nc) + fine)
+    setup = sum(4 / 3 * N**3 for N in gauss + [fine]) + 9 * K * (2 * (Ne + Nc) + fine)
     iteration = 4.0 * n**3 + 2.0 * n * m * m + 6.0 * (Ne + Nc) * K * K * D * D
-    return SizeEstimate(int(tables), int(per_element), float(setup), float(iteration))
+    return SizeEstimate(int(total_tables), int(per_element), float(setup), float(iteration))
 
 
 @dataclass
