@@ -140,7 +140,8 @@ def test_mass_matrix_check_is_batched():
     p = {"m": torch.tensor([1.0, 0.0, -1.0, math.nan], dtype=torch.float64), "k": torch.ones(4, dtype=torch.float64)}
     check = model.mass_matrix_check(Q, Q, p)
     assert check.bad.tolist() == [False, True, True, True]
-    assert check.eigenvalue[:3].tolist() == [1.0, 0.0, -1.0] and math.isnan(check.eigenvalue[3])
+    assert check.eigenvalue[1:3].tolist() == [0.0, -1.0]
+    assert math.isnan(check.eigenvalue[0]) and math.isnan(check.eigenvalue[3])  # not computed; not finite
     torch.testing.assert_close(check.share[:3], torch.tensor([[0.0, 0.0], [1.0, 1.0], [1.0, 1.0]], dtype=torch.float64))
 
 

@@ -60,9 +60,10 @@ class MassMatrixCheck(NamedTuple):
     """Where the mass matrix ``M = d^2L/dQdot^2`` of ``E`` configurations is not positive definite.
 
     Attributes:
-        bad: ``(E,)`` bool, the smallest eigenvalue is ``<= 100 D eps max|eigenvalue|`` (indefinite,
+        bad: ``(E,)`` bool, the smallest eigenvalue is ``<= 100 D eps max|M_ij|`` (indefinite,
             negative or singular; non-finite counts as bad).
-        eigenvalue: ``(E,)`` the smallest eigenvalue.
+        eigenvalue: ``(E,)`` the smallest eigenvalue where ``bad`` (NaN where ``M`` is not finite),
+            NaN elsewhere (not computed).
         share: ``(E, D)`` each coordinate's share of the eigen-directions with eigenvalues at or below
             that level (row sums to their number; zero rows where ``bad`` is false).
     """
@@ -396,7 +397,8 @@ class LagrangianModel:
         A physical kinetic energy is a positive definite quadratic form in the velocities; a negative
         mass or an indefinite ``T`` makes the least-effort problem meaningless (the solver may still
         "converge"), and a zero mass on a passive coordinate leaves Lagrange's passive equations without
-        an acceleration to solve for. One symmetric eigendecomposition per row (``D x D``).
+        an acceleration to solve for. One ``D x D`` Cholesky factorisation per row, an eigendecomposition
+        per bad row.
 
         Args:
             Q, Qdot: ``(E, D)`` configurations in model coordinates.
@@ -407,13 +409,23 @@ class LagrangianModel:
         """
         M = self.batched_mass_matrix(Q, Qdot, p)
         M = 0.5 * (M + M.mT)
+        E, D = M.shape[0], self.n_coordinates
         finite = torch.isfinite(M).all(dim=2).all(dim=1)
-        values, vectors = torch.linalg.eigh(torch.where(finite[:, None, None], M, torch.zeros_like(M)))
-        level = 100 * self.n_coordinates * torch.finfo(M.dtype).eps * values.abs().amax(dim=1, keepdim=True)
-        low = values <= level  # (E, D) eigen-directions without a positive mass
-        bad = low[:, 0] | ~finite
-        share = ((vectors**2) * low[:, None, :]).sum(dim=2) * bad[:, None]
-        eigenvalue = torch.where(finite, values[:, 0], torch.full_like(values[:, 0], float("nan")))
+        M = torch.where(finite[:, None, None], M, torch.zeros_like(M))
+        # positive definite beyond rounding: a Cholesky factor of M - level I exists (3x cheaper than
+        # eigenvalues); the few rows that fail get their eigenvalues for the message
+        level = 100 * D * torch.finfo(M.dtype).eps * M.abs().amax(dim=(1, 2))
+        eye = torch.eye(D, dtype=M.dtype, device=M.device)
+        _, info = torch.linalg.cholesky_ex(M - level[:, None, None] * eye)
+        bad = (info != 0) | ~finite
+        eigenvalue = M.new_full((E,), float("nan"))
+        share = M.new_zeros(E, D)
+        rows = bad.nonzero().squeeze(1)
+        if rows.numel():
+            values, vectors = torch.linalg.eigh(M[rows])
+            low = values <= level[rows, None]  # eigen-directions without a positive mass
+            share[rows] = ((vectors**2) * low[:, None, :]).sum(dim=2)
+            eigenvalue[rows] = torch.where(finite[rows], values[:, 0], eigenvalue[rows])
         return MassMatrixCheck(bad, eigenvalue, share)
 
     def describe_mass_defect(self, eigenvalue: float, share: torch.Tensor) -> str:
