@@ -123,6 +123,7 @@ class ProblemBatch:
             name: _as_column(f"parameters[{name!r}]", rows[f"parameters[{name!r}]"][0], B)
             for name in self.model.parameters
         }
+        self.model.check_parameters(self.parameters, "parameters")  # each inside the model's declared domain
 
     # ---- construction by coordinate name -----------------------------------------------------
     @classmethod
