@@ -23,7 +23,7 @@ from torch_effort.effort import (
 from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
-from torch_effort.result import Solution, SolveError, Status
+from torch_effort.result import Solution, SolveError, SolveInterrupted, Status
 from torch_effort.solvers import (
     METHODS,
     AugmentedLagrangian,
@@ -74,5 +74,6 @@ __all__ = [
     "solve",
     "Solution",
     "SolveError",
+    "SolveInterrupted",
     "Status",
 ]

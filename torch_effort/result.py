@@ -10,7 +10,7 @@ import torch
 
 from torch_effort.problem import ProblemBatch
 
-__all__ = ["Status", "Solution", "SolveError"]
+__all__ = ["Status", "Solution", "SolveError", "SolveInterrupted"]
 
 
 class Status(enum.IntEnum):
@@ -55,6 +55,23 @@ _MESSAGES = {
 
 class SolveError(RuntimeError):
     """Raised by ``throw=True`` when some elements did not converge; carries the solution."""
+
+    def __init__(self, message: str, solution: Solution) -> None:
+        super().__init__(message)
+        self.solution = solution
+
+
+class SolveInterrupted(KeyboardInterrupt):
+    """A ``KeyboardInterrupt`` (Ctrl-C) during a solve: the elements still running were stopped with
+    ``Status.INTERRUPTED``; ``.solution`` is the partial solution (converged elements included).
+
+    A ``KeyboardInterrupt`` so that ``except Exception`` does not swallow it and a script still stops::
+
+        try:
+            solution = te.solve(tr, problems)
+        except te.SolveInterrupted as e:
+            solution = e.solution
+    """
 
     def __init__(self, message: str, solution: Solution) -> None:
         super().__init__(message)

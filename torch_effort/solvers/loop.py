@@ -12,20 +12,29 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import torch
 
 from torch_effort._batch import selects_all
 from torch_effort._linalg import intra_op_threads, reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
-from torch_effort.result import Solution, Status
+from torch_effort.result import Solution, SolveInterrupted, Status
 from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
 from torch_effort.transcription import Transcription
 
-__all__ = ["Solver", "IterationState", "solve"]
+__all__ = ["Solver", "IterationState", "Interrupt", "solve"]
+
+
+class Interrupt(Protocol):
+    """What :meth:`Solver.solve` accepts as ``interrupt``: anything with ``is_set()``, e.g. a
+    ``threading.Event`` that a signal handler or another thread sets."""
+
+    def is_set(self) -> bool: ...
 
 
 @dataclass
@@ -92,6 +101,9 @@ class Solver:
             threads, wall time: idle, hand-stand 2.00 / 1.86 s, toy 2 B = 256 4.13 / 3.25 s, monkey
             family B = 64 21.2 / 18.6 s; with one other busy process, 2.16 / 4.94 s, 4.53 / 8.56 s
             and 22.1 / 79.8 s. Raise it on a machine of your own with large batches.
+        time_limit: seconds (from the start of :meth:`solve`) after which the elements still running
+            stop with ``TIME_LIMIT``, as an interrupt request stops them (see :meth:`solve`);
+            ``None``: no limit.
     """
 
     method: Method = field(default_factory=_default_method)
@@ -103,6 +115,7 @@ class Solver:
     saddle_tolerance: float = 1e-6
     chunk_size: int | None = None
     threads: int | None = 1
+    time_limit: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
@@ -118,6 +131,9 @@ class Solver:
             isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1
         ):
             raise ValueError(f"Solver.threads: expected None or an integer >= 1, got {self.threads!r}")
+        limit = self.time_limit
+        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 0):
+            raise ValueError(f"Solver.time_limit: expected None or a number > 0 (seconds), got {limit!r}")
         for name, low in (("max_iterations", 0), ("stall_after", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < low:
@@ -182,8 +198,12 @@ class Solver:
             tol = torch.where(stuck, torch.maximum(tol, floor), tol)
         return tol
 
-    def iterate(self, problem: Problem, it: IterationState, state: BatchState) -> None:
-        """One iteration for the elements of ``it`` and ``state`` (all running), updated in place."""
+    def iterate(self, problem: Problem, it: IterationState, state: BatchState, stop: Status | None = None) -> None:
+        """One iteration for the elements of ``it`` and ``state`` (all running), updated in place.
+
+        ``stop`` (``INTERRUPTED`` or ``TIME_LIMIT``): evaluate and test convergence, then give the
+        elements still running that status instead of a step (their figures are those of their iterate).
+        """
         d = problem.derivatives(it.x)
         C, F = d.constraints, d.effort
         lam = self.method.stationarity_multipliers(it.multipliers, state, C)
@@ -225,6 +245,8 @@ class Solver:
         it.best_stationarity = torch.minimum(it.best_stationarity, it.stationarity)
         it.flat = torch.where((viol <= tol) & unchanged & ~improving, it.flat + 1, torch.zeros_like(it.flat))
         it.status[(it.flat >= self.stall_after) & (it.status == Status.RUNNING)] = int(Status.STALLED)
+        if stop is not None:
+            it.status[it.status == Status.RUNNING] = int(stop)
 
         go = (it.status == Status.RUNNING).nonzero().squeeze(1)
         if go.numel() == 0:
@@ -256,8 +278,23 @@ class Solver:
         multipliers: torch.Tensor | None = None,
         *,
         throw: bool = True,
+        interrupt: Interrupt | None = None,
+        callback: Callable[[int, torch.Tensor], object] | None = None,
     ) -> Solution:
         """Solve a batch of problems.
+
+        Stopping early keeps the batch. Before each iteration (each chunk of one, see ``chunk_size``)
+        the loop checks ``interrupt.is_set()`` and :attr:`time_limit`; once either holds, the elements
+        still running are evaluated once more at their iterate (an element found converged then is
+        ``CONVERGED``) and end ``INTERRUPTED`` or ``TIME_LIMIT`` with that iterate and its figures;
+        converged and failed elements keep their status. Nothing global is installed: a command line
+        that wants SIGINT/SIGTERM to stop a solve sets ``interrupt`` from its own signal handler (as
+        ``python -m torch_effort`` does). A ``KeyboardInterrupt`` raised during an iteration (Ctrl-C in
+        a script or a notebook without such a handler) discards that iteration, stops the running
+        elements the same way and raises :class:`~torch_effort.SolveInterrupted`, a
+        ``KeyboardInterrupt`` whose ``.solution`` is the partial :class:`~torch_effort.Solution`
+        (whatever ``throw`` says: a script still stops; a second Ctrl-C while the partial solution is
+        being finished stops at once, without it).
 
         Args:
             transcription: the finite problem (model, basis, quadrature, power, effort rate).
@@ -266,19 +303,54 @@ class Solver:
             multipliers: ``(B, m)`` starting multipliers; default zero, or the least-squares
                 multipliers at ``initial`` when only ``initial`` is given.
             throw: raise :class:`~torch_effort.SolveError` (or ``ValueError`` for non-finite input)
-                naming the elements that did not converge. With ``False``, read ``Solution.status``.
+                naming the elements that did not converge (interrupted ones included). With ``False``,
+                read ``Solution.status``.
+            interrupt: an object with ``is_set()``, e.g. a ``threading.Event``: set, it stops the solve
+                at the next iteration (above).
+            callback: called after each pass of the loop (every running element took one iteration)
+                as ``callback(passes, status)``: the number of passes so far (1, 2, ...) and the
+                ``(B,)`` status codes (read-only; ``Status.RUNNING`` for elements still running). It
+                may set ``interrupt``; what it returns is ignored.
 
         Returns:
             :class:`~torch_effort.Solution`.
 
         Raises:
-            ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``.
+            ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``;
+                ``interrupt`` without ``is_set()``, ``callback`` not callable.
             SolveError: with ``throw=True`` when any element does not converge.
+            SolveInterrupted: a ``KeyboardInterrupt`` during the iterations, carrying the solution.
         """
+        if interrupt is not None and not callable(getattr(interrupt, "is_set", None)):
+            raise ValueError(f"interrupt: expected an object with is_set() (e.g. a threading.Event), got {interrupt!r}")
+        if callback is not None and not callable(callback):
+            raise ValueError(f"callback: expected a callable callback(passes, status), got {callback!r}")
         with intra_op_threads(self.threads if transcription.device.type == "cpu" else None):
-            return self._solve(transcription, problems, initial, multipliers, throw)
+            return self._solve(transcription, problems, initial, multipliers, throw, interrupt, callback)
 
-    def _solve(self, transcription, problems, initial, multipliers, throw) -> Solution:
+    def _stop_requested(self, interrupt, start: float) -> Status | None:
+        if interrupt is not None and interrupt.is_set():
+            return Status.INTERRUPTED
+        if self.time_limit is not None and time.perf_counter() - start >= self.time_limit:
+            return Status.TIME_LIMIT
+        return None
+
+    def _iterate_pass(self, problem: Problem, it: IterationState, state, chunk: int, stop) -> None:
+        """Every running element takes one iteration, in chunks of at most ``chunk``; ``stop()``
+        before each chunk gives ``None`` or the status that ends the running elements there."""
+        B = it.x.shape[0]
+        running = (it.status == Status.RUNNING).nonzero().squeeze(1)
+        for rows in running.split(max(1, chunk)):
+            status = stop()
+            if rows.numel() == B:  # everyone, in one chunk: no gather and scatter
+                self.iterate(problem, it, state, status)
+                continue
+            sub_it, sub_state = it.take(rows), state.take(rows)
+            self.iterate(problem.take(rows), sub_it, sub_state, status)
+            it.put(rows, sub_it)
+            state.put(rows, sub_state)
+
+    def _solve(self, transcription, problems, initial, multipliers, throw, interrupt=None, callback=None) -> Solution:
         tr = transcription
         start = time.perf_counter()
         B = problems.batch_size
@@ -299,19 +371,27 @@ class Solver:
         it = self._start(finite, x0, lam0)
         state = self.method.start(x0, lam0)
         chunk = self.chunk_size if self.chunk_size is not None else (256 if tr.device.type == "cpu" else B)
-        while True:
-            running = (it.status == Status.RUNNING).nonzero().squeeze(1)
-            if running.numel() == 0:
-                break
-            # every running element takes one iteration per pass, in chunks of at most `chunk`
-            for rows in running.split(max(1, chunk)):
-                if rows.numel() == B:  # everyone, in one chunk: no gather and scatter
-                    self.iterate(problem, it, state)
-                    continue
-                sub_it, sub_state = it.take(rows), state.take(rows)
-                self.iterate(problem.take(rows), sub_it, sub_state)
-                it.put(rows, sub_it)
-                state.put(rows, sub_state)
+        passes = 0
+        # a KeyboardInterrupt inside a pass leaves `it` and `state` half updated: keep the pass's
+        # starting point to go back to (a few (B, n) copies, small beside one iteration)
+        saved = (it.clone(), state.clone())
+        try:
+            while bool((it.status == Status.RUNNING).any()):
+                self._iterate_pass(problem, it, state, chunk, lambda: self._stop_requested(interrupt, start))
+                passes += 1
+                if callback is not None:
+                    callback(passes, it.status)
+                saved = (it.clone(), state.clone())
+        except KeyboardInterrupt as interrupted:
+            it, state = saved
+            # evaluate the running elements at the iterate they reached (no step), then finish
+            self._iterate_pass(problem, it, state, chunk, lambda: Status.INTERRUPTED)
+            solution = self._finish(problem, problems, it, state, start, False)
+            raise SolveInterrupted(
+                f"interrupted: {int((solution.status == Status.INTERRUPTED).sum())} of {B} elements were still "
+                "running (Status.INTERRUPTED); the partial solution is this exception's .solution",
+                solution,
+            ) from interrupted
         return self._finish(problem, problems, it, state, start, throw)
 
     @staticmethod
@@ -345,6 +425,8 @@ class Solver:
             f"or for {self.stall_after} iterations the iterate stayed feasible with the effort unchanged beyond "
             "rounding and the stationarity not improving (a badly scaled problem?)",
             int(Status.MAX_ITERATIONS): f"stopped at the iteration limit ({self.max_iterations}) before converging",
+            int(Status.TIME_LIMIT): f"stopped at the solver's time limit ({self.time_limit} s) before converging; "
+            "the iterate reached is kept",
         }
 
     def _finish(self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool) -> Solution:
@@ -395,12 +477,16 @@ def solve(
     solver: Solver | None = None,
     throw: bool = True,
     threads: int | None = None,
+    interrupt: Interrupt | None = None,
+    callback: Callable[[int, torch.Tensor], object] | None = None,
 ) -> Solution:
     """Solve ``problems`` with ``solver`` (default: :meth:`Solver.for_dtype` of the transcription's
     dtype). ``threads``: the CPU threads of this solve; ``None`` takes the solver's
     :attr:`Solver.threads` (default 1; ``Solver(threads=None)`` keeps torch's own setting). See
-    :meth:`Solver.solve` for the other arguments."""
+    :meth:`Solver.solve` for the other arguments (``interrupt`` and ``callback``, and what Ctrl-C does)."""
     solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
     if threads is not None:
         solver = replace(solver, threads=threads)
-    return solver.solve(transcription, problems, initial, multipliers, throw=throw)
+    return solver.solve(
+        transcription, problems, initial, multipliers, throw=throw, interrupt=interrupt, callback=callback
+    )
