@@ -4,6 +4,7 @@ library objects they describe (lightning-hydra-template's test_configs.py, for o
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -328,3 +329,44 @@ def test_solver_method_by_name(name, kind, step):
             assert solver.method.step == step
     # null keeps the library default
     assert type(build_run(compose_config(SMALL)).solver.method) is type(te.Solver().method)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["problem.t1=abc"], "problem.t1: expected a number or a list of numbers, got 'abc'"),
+        (["problem.t0=abc"], "problem.t0: expected a number or a list of numbers, got 'abc'"),
+        (["problem.t1=[1.0,abc]"], "problem.t1: expected a number or a list of numbers, got [1.0, 'abc']"),
+        (["problem.t1=null"], "problem.t1: expected a number or a list of numbers, got None"),
+        (["problem.t1=true"], "problem.t1: expected a number or a list of numbers, got True"),
+        (["problem.t1=[[1.0,2.0]]"], "problem.t1: expected a number or a list of numbers, got [[1.0, 2.0]]"),
+        (["problem.start.q=abc"], "problem.start.q: expected a number or a list of numbers, got 'abc'"),
+        (["problem.end.alpha=[1,x]"], "problem.end.alpha: expected a number or a list of numbers, got [1, 'x']"),
+        (["problem.start_velocity={q:abc}"], "problem.start_velocity.q: expected a number or a list of numbers"),
+        (["problem.end_velocity.q=abc"], "problem.end_velocity.q: expected a number or a list of numbers"),
+        (["problem.parameters={k:abc}"], "problem.parameters.k: expected a number or a list of numbers, got 'abc'"),
+        (["problem.start=abc"], "problem.start: expected {name: value}, got 'abc'"),
+        (["problem.parameters=[1,2]"], "problem.parameters: expected {name: value}, got [1, 2]"),
+        (["problem=toy2_random", "problem.t1=abc"], "problem.t1: expected a number or a list of numbers, got 'abc'"),
+        (["problem=toy2_random", "problem.parameters.m=abc"], "problem.parameters.m: expected a number"),
+        (
+            ["problem=toy2_random", "problem.t1=[1.0,2.0]"],
+            "problem.t1: expected a number (the centre of the random batch), got a list [1.0, 2.0]",
+        ),
+        (["problem=toy2_random", "problem.position_scale=nan"], "problem.position_scale: expected a finite number"),
+    ],
+)
+def test_a_value_that_is_not_a_number_names_the_field(overrides, message):
+    # issue 9 item 5: `problem.t1=abc` was TypeError("new(): invalid data type 'str'"), without the field
+    cfg = compose_config([*overrides, *SMALL])
+    with pytest.raises(InstantiationException, match=re.escape(message)):
+        build_run(cfg)
+
+
+def test_solver_time_limit_option():
+    # the yaml's null is the library default; a value reaches Solver.time_limit and is checked
+    assert compose_config(SMALL).solver.time_limit is None and te.Solver().time_limit is None
+    assert build_run(compose_config(["solver.time_limit=2.5", *SMALL])).solver.time_limit == 2.5
+    assert build_run(compose_config(["solver=float32", "solver.time_limit=3", *SMALL])).solver.time_limit == 3.0
+    with pytest.raises(InstantiationException, match=r"Solver.time_limit: expected None or a number > 0 \(seconds\)"):
+        build_run(compose_config(["solver.time_limit=0", *SMALL]))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -227,6 +228,7 @@ class SolverConfig:
     stationarity_tolerance: float | None = None
     max_iterations: int | None = None
     threads: int | None = 1
+    time_limit: float | None = None
     method: str | None = None
     inner: str | None = None
     options: Any = None
@@ -298,11 +300,35 @@ def _check_model(model: te.LagrangianModel, for_model: str | None) -> None:
         )
 
 
+def _is_number(value: Any) -> bool:
+    # bool is an int to Python, but `problem.t1=true` is a mistake, not 1.0
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _column(label: str, value: Any) -> torch.Tensor:
+    """A number or a list of numbers (or a 0-d/1-d real tensor or array) as a float64 tensor;
+    anything else is a ValueError naming ``label`` and the value given."""
+    if isinstance(value, (list, tuple)):
+        ok = all(_is_number(v) for v in value)
+    elif hasattr(value, "shape") and hasattr(value, "dtype"):  # a tensor or an array from Python
+        t = torch.as_tensor(value)
+        ok = not t.is_complex() and t.dtype != torch.bool
+    else:
+        ok = _is_number(value)
+    if not ok:
+        raise ValueError(f"{label}: expected a number or a list of numbers, got {value!r}")
     t = torch.as_tensor(value, dtype=torch.float64)
     if t.ndim > 1:
         raise ValueError(f"{label}: expected a number or a list of numbers, got shape {tuple(t.shape)}")
     return t
+
+
+def _mapping(label: str, value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{label}: expected {{name: value}}, got {value!r}")
+    return dict(value)
 
 
 def _broadcast(columns: dict[str, torch.Tensor]) -> tuple[int, dict[str, torch.Tensor]]:
@@ -311,7 +337,7 @@ def _broadcast(columns: dict[str, torch.Tensor]) -> tuple[int, dict[str, torch.T
     batch = max(sizes.values(), default=1)
     for label, n in sizes.items():
         if n not in (1, batch):
-            raise ValueError(f"{label}: expected 1 or {batch} values (the batch size), got {n}")
+            raise ValueError(f"problem.{label}: expected 1 or {batch} values (the batch size), got {n}")
     return batch, {label: t.reshape(-1).expand(batch) for label, t in columns.items()}
 
 
@@ -323,19 +349,19 @@ def _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, para
         ("start_velocity", start_velocity, False),
         ("end_velocity", end_velocity, False),
     ):
-        values = dict(values or {})
+        values = _mapping(f"problem.{label}", values)
         unknown = sorted(set(values) - set(model.coordinates))
         if unknown:
-            raise ValueError(f"{label}: unknown coordinates {unknown}; expected names from {model.coordinates}")
+            raise ValueError(f"problem.{label}: unknown coordinates {unknown}; expected names from {model.coordinates}")
         missing = [n for n in model.coordinates if n not in values]
         if required and missing:
-            raise ValueError(f"{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+            raise ValueError(f"problem.{label}: missing coordinates {missing}; expected all of {model.coordinates}")
         for n in model.coordinates:
-            columns[f"{label}.{n}"] = _column(f"{label}.{n}", values.get(n, 0.0))
-    columns["t0"] = _column("t0", t0)
-    columns["t1"] = _column("t1", t1)
-    for n, v in dict(parameters or {}).items():
-        columns[f"parameters.{n}"] = _column(f"parameters.{n}", v)
+            columns[f"{label}.{n}"] = _column(f"problem.{label}.{n}", values.get(n, 0.0))
+    columns["t0"] = _column("problem.t0", t0)
+    columns["t1"] = _column("problem.t1", t1)
+    for n, v in _mapping("problem.parameters", parameters).items():
+        columns[f"parameters.{n}"] = _column(f"problem.parameters.{n}", v)
     return columns
 
 
@@ -439,12 +465,23 @@ def random_problems(
         ValueError: ``batch_size < 1``, a list where a number is expected, and as :func:`named_problems`.
     """
     _check_model(model, for_model)
-    if int(batch_size) != batch_size or batch_size < 1:
-        raise ValueError(f"batch_size: expected an integer >= 1, got {batch_size!r}")
+    if not _is_number(batch_size) or int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"problem.batch_size: expected an integer >= 1, got {batch_size!r}")
+    for name, value in (
+        ("seed", seed),
+        ("position_scale", position_scale),
+        ("velocity_scale", velocity_scale),
+        ("duration_scale", duration_scale),
+        ("parameter_scale", parameter_scale),
+    ):
+        if not _is_number(value) or not math.isfinite(value):
+            raise ValueError(f"problem.{name}: expected a finite number, got {value!r}")
     columns = _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, parameters)
     for label, t in columns.items():
         if t.ndim:
-            raise ValueError(f"{label}: expected a number (the centre of the random batch), got a list")
+            raise ValueError(
+                f"problem.{label}: expected a number (the centre of the random batch), got a list {t.tolist()}"
+            )
     g = torch.Generator().manual_seed(int(seed))
 
     def jitter(base: torch.Tensor, scale: float) -> torch.Tensor:
@@ -568,6 +605,7 @@ def build_solver(
     method: str | None = None,
     inner: str | None = None,
     threads: int | None = 1,
+    time_limit: float | None = None,
 ) -> te.Solver:
     """:meth:`Solver.for_dtype` with the given options (``None`` keeps the dtype's default).
 
@@ -582,6 +620,8 @@ def build_solver(
         inner: the old name of ``method``.
         threads: CPU threads of the solve (:attr:`~torch_effort.Solver.threads`; ``None``: torch's
             own setting, which the ``OMP_NUM_THREADS`` environment variable sets).
+        time_limit: seconds after which the elements still running stop with ``TIME_LIMIT``
+            (:attr:`~torch_effort.Solver.time_limit`; ``None``: no limit).
 
     Raises:
         ValueError: an unknown option or method name.
@@ -614,7 +654,11 @@ def build_solver(
             f"or {sorted(method_fields)} ({type(base.method).__name__})"
         )
     method_options = {k: v for k, v in overrides.items() if k in method_fields and k not in solver_fields}
-    solver_options = {"threads": threads, **{k: v for k, v in overrides.items() if k in solver_fields}}
+    solver_options = {
+        "threads": threads,
+        "time_limit": time_limit,
+        **{k: v for k, v in overrides.items() if k in solver_fields},
+    }
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
