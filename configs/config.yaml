@@ -9,7 +9,9 @@ defaults:
   - _self_
 
 verify: false           # also run torch_effort.verification.verify and save its report
-throw: false            # exit with an error (after saving) if any element did not converge
+throw: false            # log which elements did not converge and why, as an error (exit code 3 either way)
+allow_failures: false   # exit 0 even when some elements did not converge (otherwise exit code 3)
+resume: false           # skip a job whose output dir holds a complete results.json for the same config
 print_limit: 100        # rows of the summary table to print (null: all)
 save_coefficients: true # write coefficients.pt next to results.json
 

@@ -4,6 +4,7 @@ checked in results.json (lightning-hydra-template's test_train.py / test_sweeps.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -61,7 +62,11 @@ def test_toy2_paper_reference_effort(tmp_path, caplog):
     assert saved["coefficients"].shape == (1, 110) and saved["multipliers"].shape == (1, 102)
     assert saved["coefficients"].dtype == torch.float64
     assert saved["coefficients"][0].tolist() == p["coefficients"]
-    assert "CONVERGED" in caplog.text and "effort(conv)" in caplog.text and "time(s)" in caplog.text
+    assert "CONVERGED" in caplog.text and "effort(conv)" in caplog.text
+    # the time column says it is the batch's time divided by B, and a footnote explains it
+    assert "time/B(s)" in caplog.text and "time/B(s): the batch's wall time divided by B" in caplog.text
+    assert "converged 1/1: CONVERGED 1" in caplog.text
+    assert meta["complete"] is True
 
 
 def test_batch_with_a_poisoned_element(tmp_path):
@@ -78,7 +83,9 @@ def test_batch_with_a_poisoned_element(tmp_path):
     results = load_results(run(cfg, tmp_path) and tmp_path)
     statuses = [p["status"] for p in results["problems"]]
     assert statuses == ["CONVERGED", "NONFINITE_INPUT", "CONVERGED"]
-    assert results["problems"][1]["start"]["q"] is None and results["run"]["converged"] == 2
+    # non-finite numbers are strings that say which (strict JSON still), and float() reads them back
+    assert results["problems"][1]["start"]["q"] == "NaN" and results["run"]["converged"] == 2
+    assert math.isnan(float(results["problems"][1]["start"]["q"]))
     assert all(isinstance(p["effort"], float) for i, p in enumerate(results["problems"]) if i != 1)
 
 
@@ -96,7 +103,11 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
 
     class Report:
         def to_dict(self):
-            return {"max_residual": torch.tensor([1e-9], dtype=torch.float64), "worst": float("nan"), "ok": True}
+            return {
+                "max_residual": torch.tensor([1e-9, float("inf"), -float("inf")], dtype=torch.float64),
+                "worst": float("nan"),
+                "ok": True,
+            }
 
         def format_table(self):
             return "stand-in verification table"
@@ -107,7 +118,8 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
     caplog.set_level("INFO", logger="torch_effort.cli")
     run(compose_config(["verify=true", "transcription.n_active_modes=2"]), tmp_path)
     assert isinstance(seen[0], te.Solution) and seen[0].batch_size == 1
-    assert load_results(tmp_path)["verification"] == {"max_residual": [1e-9], "worst": None, "ok": True}
+    verification = {"max_residual": [1e-9, "Infinity", "-Infinity"], "worst": "NaN", "ok": True}
+    assert load_results(tmp_path)["verification"] == verification
     assert "stand-in verification table" in caplog.text
 
 

@@ -4,7 +4,6 @@ and the solver's time limit. The batch is never lost: running elements get ``INT
 
 from __future__ import annotations
 
-import math
 import threading
 
 import pytest

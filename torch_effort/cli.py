@@ -4,6 +4,15 @@ Composes ``configs/config.yaml`` with the ``model``, ``problem``, ``transcriptio
 groups (typed by the schemas in :mod:`torch_effort.config`), solves the batch, logs a summary table
 and writes ``results.json`` and ``coefficients.pt`` into Hydra's output directory. See ``docs/cli.md``.
 
+Exit codes: 0 every element converged (or ``allow_failures=true``); 1 an error (a config that does
+not compose or build, a Python exception: Hydra reports it); 2 a malformed command line (Hydra's
+argument parser); 3 some element did not converge (:data:`EXIT_FAILURES`; in a multirun, after every
+job ran); 130 / 143 stopped by SIGINT / SIGTERM (:data:`EXIT_SIGNAL`). On the first SIGINT or SIGTERM
+the solve stops at its next iteration, the results are saved (``results.json`` marked incomplete,
+the elements still running ``INTERRUPTED``) and the process exits, ending a multirun after the
+current job (``resume=true`` in the same output directory redoes only unfinished jobs); a second
+signal exits at once.
+
 Examples::
 
     python -m torch_effort                                   # toy 2, the paper's boundary conditions
@@ -17,7 +26,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -31,7 +44,7 @@ import torch_effort as te
 from torch_effort._linalg import intra_op_threads
 from torch_effort.config import Run, build_run, choice_name, register_configs
 
-__all__ = ["CONFIG_PATH", "main", "run", "summary_table"]
+__all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table"]
 
 log = logging.getLogger(__name__)
 
@@ -40,15 +53,30 @@ CONFIG_PATH = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "con
 
 register_configs()
 
+EXIT_FAILURES = 3
+"""Exit code of a run in which some element did not converge (unless ``allow_failures=true``)."""
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+"""Exit codes of a run stopped by a signal: ``128 + signal number``, as a shell reports it."""
 
-def _finite(x: float) -> float | None:
-    # results.json is strict JSON (no NaN/Infinity): a non-finite number is written as null
+# top-level keys that change what is printed or the exit code, not what a job computes and saves:
+# a resumed job compares its config with the saved one without them
+_NOT_RESULTS = ("resume", "print_limit", "throw", "allow_failures")
+# output directories of this process's jobs that ended with failed elements (the exit code)
+_FAILED_JOBS: list[str] = []
+
+
+def _number(x: float) -> float | str:
+    # results.json is strict JSON (no NaN/Infinity tokens): non-finite numbers are the strings
+    # "NaN", "Infinity", "-Infinity", which float() reads back
     x = float(x)
-    return x if x == x and abs(x) != float("inf") else None
+    if math.isfinite(x):
+        return x
+    return "NaN" if x != x else ("Infinity" if x > 0 else "-Infinity")
 
 
 def _jsonable(obj: Any) -> Any:
-    """Tensors, numpy values, enums and dataclasses to JSON values (non-finite floats to null)."""
+    """Tensors, numpy values, enums and dataclasses to JSON values (non-finite floats to "NaN",
+    "Infinity", "-Infinity")."""
     if isinstance(obj, torch.Tensor):
         return _jsonable(obj.detach().cpu().tolist())
     if hasattr(obj, "tolist") and not isinstance(obj, (list, tuple, dict, str)):
@@ -58,7 +86,7 @@ def _jsonable(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, float):
-        return _finite(obj)
+        return _number(obj)
     if isinstance(obj, (bool, int, str)) or obj is None:
         return obj
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
@@ -76,34 +104,55 @@ def _describe(obj: Any) -> dict[str, Any]:
     return out
 
 
+def _column(x: float, width: int, decimals: int) -> str:
+    """``x`` in ``width`` characters: fixed point with ``decimals`` where that fits and keeps
+    significant digits, else ``.{decimals}g`` (scientific for huge and tiny numbers)."""
+    fixed = f"{x:>{width}.{decimals}f}"
+    if len(fixed) <= width and (x == 0 or not math.isfinite(x) or abs(x) >= 1e-3):
+        return fixed
+    return f"{x:>{width}.{decimals}g}"
+
+
+def status_counts(statuses) -> str:
+    """``"CONVERGED 62, INFEASIBLE 2"``: how many elements have each status (status names or codes),
+    in the order of :class:`~torch_effort.Status`."""
+    found = [te.Status[s] if isinstance(s, str) else te.Status(int(s)) for s in statuses]
+    return ", ".join(f"{st.name} {found.count(st)}" for st in te.Status if st in found)
+
+
 def summary_table(solution: te.Solution, limit: int | None = None) -> str:
     """One row per problem: status, effort, converged effort, violation, iterations and time.
 
-    ``time`` is the batch's wall time divided by ``B``: a batched solve has no per-element clock.
+    ``time/B`` is the batch's wall time divided by ``B``: a batched solve has no per-element clock
+    (a footnote line says so). Efforts too large for fixed point in their column are written
+    ``.9g``, so the columns stay aligned. The last lines count the statuses.
     """
     rows = solution.summary_rows()
     head = (
         f"{'#':>5} {'status':<15} {'effort':>15} {'effort(conv)':>15} {'violation':>10} "
-        f"{'stationar.':>10} {'iter':>5} {'time(s)':>8}"
+        f"{'stationar.':>10} {'iter':>5} {'time/B(s)':>9}"
     )
     lines = [head, "-" * len(head)]
     for r in rows if limit is None else rows[:limit]:
         lines.append(
-            f"{r['element']:>5} {r['status']:<15} {r['effort']:>15.9f} {r['effort_converged']:>15.9f} "
-            f"{r['violation']:>10.2e} {r['stationarity']:>10.2e} {r['iterations']:>5} {r['time_share_s']:>8.3f}"
+            f"{r['element']:>5} {r['status']:<15} {_column(r['effort'], 15, 9)} "
+            f"{_column(r['effort_converged'], 15, 9)} {r['violation']:>10.2e} {r['stationarity']:>10.2e} "
+            f"{r['iterations']:>5} {r['time_share_s']:>9.3f}"
         )
     if limit is not None and len(rows) > limit:
         lines.append(f"... {len(rows) - limit} more rows in results.json")
+    lines.append("time/B(s): the batch's wall time divided by B (the batch is solved at once)")
     n_ok = int(solution.converged.sum())
-    lines.append(f"converged {n_ok}/{solution.batch_size}; wall time {solution.wall_time:.2f} s for the batch")
+    lines.append(f"converged {n_ok}/{solution.batch_size}: {status_counts(solution.status.tolist())}")
+    lines.append(f"wall time {solution.wall_time:.2f} s for the batch")
     return "\n".join(lines)
 
 
 def _problem_records(run: Run, solution: te.Solution) -> list[dict[str, Any]]:
     pb, names = solution.problems, run.model.coordinates
 
-    def named(t: torch.Tensor, i: int) -> dict[str, float | None]:
-        return {n: _finite(v) for n, v in zip(names, t[i].tolist())}
+    def named(t: torch.Tensor, i: int) -> dict[str, float | str]:
+        return {n: _number(v) for n, v in zip(names, t[i].tolist())}
 
     records = []
     for r in solution.summary_rows():
@@ -116,28 +165,42 @@ def _problem_records(run: Run, solution: te.Solution) -> list[dict[str, Any]]:
                 "end": named(pb.end_position, i),
                 "start_velocity": named(pb.start_velocity, i),
                 "end_velocity": named(pb.end_velocity, i),
-                "t0": _finite(pb.t0[i]),
-                "t1": _finite(pb.t1[i]),
-                "duration": _finite(pb.duration[i]),
-                "parameters": {k: _finite(v[i]) for k, v in pb.parameters.items()},
+                "t0": _number(pb.t0[i]),
+                "t1": _number(pb.t1[i]),
+                "duration": _number(pb.duration[i]),
+                "parameters": {k: _number(v[i]) for k, v in pb.parameters.items()},
                 "status": status.name,
-                "status_message": status.message,
-                "effort": _finite(r["effort"]),
-                "effort_converged": _finite(r["effort_converged"]),
-                "violation": _finite(r["violation"]),
-                "stationarity": _finite(r["stationarity"]),
+                "status_message": solution.reason(status),
+                "effort": _number(r["effort"]),
+                "effort_converged": _number(r["effort_converged"]),
+                "violation": _number(r["violation"]),
+                "stationarity": _number(r["stationarity"]),
                 "iterations": r["iterations"],
-                "min_reduced_eig": _finite(r["min_reduced_eig"]),
-                "time_share_s": r["time_share_s"],
+                "min_reduced_eig": _number(r["min_reduced_eig"]),
+                "time_share_s": _number(r["time_share_s"]),
                 "coefficients": _jsonable(solution.coefficients[i]),
             }
         )
     return records
 
 
+def _config_record(cfg: DictConfig) -> Any:
+    return _jsonable(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True))
+
+
+def _same_job(saved: Any, current: Any) -> bool:
+    """Whether two saved configs describe the same job (ignoring the keys in ``_NOT_RESULTS``)."""
+    if not (isinstance(saved, dict) and isinstance(current, dict)):
+        return False
+    return {k: v for k, v in saved.items() if k not in _NOT_RESULTS} == {
+        k: v for k, v in current.items() if k not in _NOT_RESULTS
+    }
+
+
 def _metadata(cfg: DictConfig, run: Run, solution: te.Solution, wall: float, output_dir: Path) -> dict[str, Any]:
     tr = run.transcription
     return {
+        "complete": False,  # set when everything the job writes is written (see _job)
         "model": cfg.model.name,
         "model_class": type(run.model).__name__,
         "passive": list(run.model.passive),
@@ -161,7 +224,7 @@ def _metadata(cfg: DictConfig, run: Run, solution: te.Solution, wall: float, out
         "torch_version": torch.__version__,
         "torch_effort_version": te.__version__,
         "output_dir": str(output_dir),
-        "config": _jsonable(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)),
+        "config": _config_record(cfg),
     }
 
 
@@ -182,31 +245,105 @@ def _write_json(path: Path, results: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def run(cfg: DictConfig, output_dir: str | os.PathLike) -> dict[str, Any]:
+def _saved_results(cfg: DictConfig, output_dir: Path) -> tuple[dict[str, Any] | None, str]:
+    """The complete results of this job saved in ``output_dir``, or ``None`` and why not."""
+    path = output_dir / "results.json"
+    if not path.exists():
+        return None, f"no results.json in {output_dir}"
+    try:
+        saved = json.loads(path.read_text())
+        meta = saved["run"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return None, f"{path} cannot be read ({type(e).__name__}: {e})"
+    if meta.get("complete") is not True:
+        return None, f"{path} is incomplete (an interrupted job)"
+    if not _same_job(meta.get("config"), _config_record(cfg)):
+        return None, f"{path} was written for another config"
+    if cfg.save_coefficients and not (output_dir / "coefficients.pt").exists():
+        return None, f"{output_dir / 'coefficients.pt'} is missing"
+    return saved, f"{path} is complete for this config"
+
+
+def _failure_text(records: list[dict[str, Any]], limit: int = 10) -> str | None:
+    """Which elements did not converge and why (the ``te.SolveError`` text), from result records."""
+    bad = [p for p in records if p["status"] != "CONVERGED"]
+    if not bad:
+        return None
+    lines = [f"{len(bad)} of {len(records)} problems did not converge:"]
+    for p in bad[:limit]:
+        lines.append(
+            f"  element {p['element']}: {p['status']} ({p['status_message']}); violation={p['violation']}, "
+            f"stationarity={p['stationarity']}, iterations={p['iterations']}"
+        )
+    if len(bad) > limit:
+        lines.append(f"  ... and {len(bad) - limit} more")
+    return "\n".join(lines)
+
+
+def run(cfg: DictConfig, output_dir: str | os.PathLike, *, interrupt: threading.Event | None = None) -> dict[str, Any]:
     """Build, solve, report and save one composed config.
 
     Args:
         cfg: a config composed from ``configs/config.yaml``.
         output_dir: where ``results.json`` and ``coefficients.pt`` go (created if absent).
+        interrupt: set (e.g. by a signal handler), it stops the solve at its next iteration; the
+            results are saved with the elements still running ``INTERRUPTED`` and
+            ``results.json["run"]["complete"]`` false, and verification is skipped.
 
     Returns:
-        The contents written to ``results.json``.
+        The contents written to ``results.json`` (with ``resume=true`` and a complete saved result
+        for this config, the saved contents: nothing is solved).
 
     Raises:
+        ValueError: ``throw=true`` with ``allow_failures=true``; a key the schemas do not know.
         hydra.errors.InstantiationException: a group that does not build (wrapping a ``ValueError``).
         RuntimeError: ``verify=true`` and :mod:`torch_effort.verification` cannot be imported.
-        torch_effort.SolveError: ``throw=true`` and some element did not converge (after saving).
+        torch_effort.SolveError: ``throw=true`` and some element of this solve did not converge
+            (after saving; not for a resumed job, whose saved statuses say it).
     """
+    results, solution = _job(cfg, output_dir, interrupt)
+    if cfg.throw and solution is not None:
+        solution.error_if_failed()
+    return results
+
+
+def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Solution | None]:
     start = time.perf_counter()
+    if cfg.throw and cfg.allow_failures:
+        raise ValueError(
+            "throw and allow_failures: expected at most one of them true, got throw=true and allow_failures=true "
+            "(throw makes a failed element an error, allow_failures makes it exit 0)"
+        )
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.resume:
+        saved, why = _saved_results(cfg, output_dir)
+        if saved is not None:
+            log.info("resume: %s; not solved again (resume=false to redo it)", why)
+            statuses = [p["status"] for p in saved["problems"]]
+            log.info("saved: converged %d/%d: %s", statuses.count("CONVERGED"), len(statuses), status_counts(statuses))
+            return saved, None
+        log.info("resume: %s; solving", why)
     built = build_run(cfg)
     # the solver's thread count (solver.threads) holds for the whole job, verification included
     with intra_op_threads(built.solver.threads if built.device.type == "cpu" else None):
-        return _run(cfg, built, output_dir, start)
+        return _run(cfg, built, output_dir, start, interrupt)
 
 
-def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float) -> dict[str, Any]:
+def _progress(interrupt, every: float = 10.0):
+    """A solve callback that logs the statuses after the first pass and then every ``every`` seconds."""
+    last = [-math.inf]
+
+    def callback(passes: int, status: torch.Tensor) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= every and not (interrupt is not None and interrupt.is_set()):
+            last[0] = now
+            log.info("iteration %d: %s", passes, status_counts(status.tolist()))
+
+    return callback
+
+
+def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt) -> tuple[dict[str, Any], te.Solution]:
     tr, pb = built.transcription, built.problems
     log.info(
         "model %s (%s), %d problem(s), N_a=%d, N_p=%d, quadrature %s, power %s, %s on %s",
@@ -220,48 +357,138 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float) -> dict[st
         str(built.dtype).removeprefix("torch."),
         built.device,
     )
-    solution = te.solve(tr, pb, solver=built.solver, throw=False)
+    keyboard = None
+    try:
+        solution = te.solve(
+            tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=_progress(interrupt)
+        )
+    except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
+        solution, keyboard = e.solution, e
     log.info("summary\n%s", summary_table(solution, cfg.print_limit))
 
     results = {
         "run": _metadata(cfg, built, solution, time.perf_counter() - start, output_dir),
         "problems": _problem_records(built, solution),
     }
-    _write_json(output_dir / "results.json", results)
+    interrupted = keyboard is not None or (interrupt is not None and interrupt.is_set())
+    # coefficients.pt first: a results.json marked complete is the last thing a job writes
     if cfg.save_coefficients:
-        torch.save(
-            {
-                "coefficients": solution.coefficients.detach().cpu(),
-                "multipliers": solution.multipliers.detach().cpu(),
-                "status": solution.status.detach().cpu(),
-                "effort": solution.effort.detach().cpu(),
-                "coordinates": list(built.model.coordinates),
-                "n_active_modes": tr.n_active_modes,
-                "n_passive_modes": tr.n_passive_modes,
-            },
-            output_dir / "coefficients.pt",
-        )
+        _save_coefficients(output_dir / "coefficients.pt", built, solution)
+    results["run"]["complete"] = not interrupted and not cfg.verify
+    _write_json(output_dir / "results.json", results)
     # verification runs after the solve's results are safely on disk
-    if cfg.verify:
+    if cfg.verify and not interrupted:
         report = _verify(solution)
         log.info("verification\n%s", report.format_table())
         results["verification"] = _jsonable(report.to_dict())
+        results["run"]["complete"] = not (interrupt is not None and interrupt.is_set())
         _write_json(output_dir / "results.json", results)
-    log.info("results in %s", output_dir)
-    if cfg.throw:
-        solution.error_if_failed()
-    return results
+    log.info("results in %s%s", output_dir, "" if results["run"]["complete"] else " (incomplete)")
+    if keyboard is not None:
+        raise keyboard
+    return results, solution
+
+
+def _save_coefficients(path: Path, built: Run, solution: te.Solution) -> None:
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save(
+        {
+            "coefficients": solution.coefficients.detach().cpu(),
+            "multipliers": solution.multipliers.detach().cpu(),
+            "status": solution.status.detach().cpu(),
+            "effort": solution.effort.detach().cpu(),
+            "coordinates": list(built.model.coordinates),
+            "n_active_modes": built.transcription.n_active_modes,
+            "n_passive_modes": built.transcription.n_passive_modes,
+        },
+        tmp,
+    )
+    tmp.replace(path)
+
+
+class _StopOnSignal:
+    """While active (in the main thread), the first SIGINT or SIGTERM sets :attr:`event` and is
+    remembered in :attr:`signum`; a second one exits at once with its code. The handlers in place
+    before are restored on exit."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for signum in EXIT_SIGNAL:
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, signum: int, frame) -> None:
+        if self.event.is_set():
+            raise SystemExit(EXIT_SIGNAL[signal.Signals(signum)])
+        self.signum = signum
+        self.event.set()
+        log.warning(
+            "%s: stopping at the next iteration and saving (send it again to stop at once)", signal.Signals(signum).name
+        )
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
-def main(cfg: DictConfig) -> float | None:
-    """Hydra main: solve the composed config into Hydra's output directory.
+def task(cfg: DictConfig) -> float | None:
+    """One Hydra job: solve the composed config into Hydra's output directory.
+
+    Stopped by SIGINT/SIGTERM, it saves what it has and raises ``SystemExit`` with the signal's
+    code (Hydra lets it through, so a multirun ends after this job). A job with failed elements
+    returns normally (a multirun goes on) and is counted for :func:`main`'s exit code.
 
     Returns:
         The mean converged-quadrature effort of the converged elements (``None`` if none converged),
         so a sweeper can minimise it.
     """
-    results = run(cfg, HydraConfig.get().runtime.output_dir)
-    efforts = [p["effort_converged"] for p in results["problems"] if p["status"] == "CONVERGED"]
-    efforts = [e for e in efforts if e is not None]
+    output_dir = HydraConfig.get().runtime.output_dir
+    with _StopOnSignal() as stop:
+        results, _ = _job(cfg, output_dir, stop.event)
+    if stop.signum is not None:
+        code = EXIT_SIGNAL[signal.Signals(stop.signum)]
+        log.warning(
+            "stopped by %s: results saved in %s, marked incomplete (resume=true in this directory redoes the job); "
+            "exit code %d",
+            signal.Signals(stop.signum).name,
+            output_dir,
+            code,
+        )
+        raise SystemExit(code)
+    records = results["problems"]
+    failures = _failure_text(records)
+    if failures is not None:
+        if cfg.throw:
+            log.error("%s", failures)
+        if cfg.allow_failures:
+            log.warning("%d of %d elements did not converge (allow_failures=true: exit code 0)", *_count(records))
+        else:
+            _FAILED_JOBS.append(str(output_dir))
+            log.warning(
+                "%d of %d elements did not converge: exit code %d (allow_failures=true for 0)",
+                *_count(records),
+                EXIT_FAILURES,
+            )
+    efforts = [p["effort_converged"] for p in records if p["status"] == "CONVERGED"]
+    efforts = [e for e in efforts if isinstance(e, float)]
     return sum(efforts) / len(efforts) if efforts else None
+
+
+def _count(records) -> tuple[int, int]:
+    return sum(p["status"] != "CONVERGED" for p in records), len(records)
+
+
+def main() -> None:
+    """``python -m torch_effort``: Hydra's command line (one job, or a multirun of jobs), then the
+    exit code: :data:`EXIT_FAILURES` if a job had elements that did not converge (and not
+    ``allow_failures=true``), else 0. Errors and signals exit on their own codes (module docstring)."""
+    _FAILED_JOBS.clear()
+    task()
+    if _FAILED_JOBS:
+        sys.exit(EXIT_FAILURES)

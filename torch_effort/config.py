@@ -241,7 +241,12 @@ class Config:
 
     Attributes:
         verify: also run :func:`torch_effort.verification.verify` on the solution and save its report.
-        throw: exit with an error (after saving the results) when any element did not converge.
+        throw: when any element did not converge, log which and why (the ``te.SolveError`` text) as
+            an error; the exit code is 3 as without it. From Python, :func:`torch_effort.cli.run`
+            raises the ``SolveError`` (after saving). Contradicts ``allow_failures``.
+        allow_failures: exit 0 even when some elements did not converge (default: exit code 3).
+        resume: skip the solve when the output directory already holds a complete ``results.json``
+            for the same config (an interrupted job's is incomplete, so it is redone).
         print_limit: rows of the summary table to print (null: all).
         save_coefficients: write ``coefficients.pt`` next to ``results.json``.
     """
@@ -252,6 +257,8 @@ class Config:
     solver: Any = MISSING
     verify: bool = False
     throw: bool = False
+    allow_failures: bool = False
+    resume: bool = False
     print_limit: int | None = 100
     save_coefficients: bool = True
 
