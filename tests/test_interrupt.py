@@ -4,7 +4,14 @@ and the solver's time limit. The batch is never lost: running elements get ``INT
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -108,3 +115,115 @@ def test_interrupt_and_callback_are_checked():
         te.solve(tr, pb, interrupt=True)
     with pytest.raises(ValueError, match="callback: expected a callable"):
         te.solve(tr, pb, callback=3)
+
+
+# ---- the command line, with real signals -----------------------------------------------------------
+REPO = Path(__file__).resolve().parents[1]
+SLOW_BATCH = ["+experiment=toy2_batch", "problem.batch_size=256"]  # about 10 iterations of a few 0.1 s
+
+
+class Job:
+    """``python -m torch_effort ...`` in a subprocess whose output lines are collected as they come."""
+
+    def __init__(self, cwd: Path, *overrides: str) -> None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+        cmd = [sys.executable, "-W", f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning", "-m", "torch_effort"]
+        self.proc = subprocess.Popen(
+            [*cmd, *overrides], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
+        self._reader.start()
+
+    @property
+    def output(self) -> str:
+        return "".join(self.lines)
+
+    def wait_for(self, text: str, timeout: float = 300.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"no line with {text!r} (exit code {self.proc.poll()}):\n{self.output[-3000:]}")
+            time.sleep(0.02)
+
+    def signal_and_wait(self, signum: int) -> float:
+        """Send ``signum``; the seconds until the process exits."""
+        sent = time.monotonic()
+        self.proc.send_signal(signum)
+        self.proc.wait(timeout=120)
+        return time.monotonic() - sent
+
+    def finish(self) -> int:
+        code = self.proc.wait(timeout=600)
+        self._reader.join(timeout=10)
+        return code
+
+    def close(self) -> None:
+        if self.proc.poll() is None:  # a test that failed early: do not leave it running
+            self.proc.kill()
+            self.proc.wait(timeout=60)
+        self._reader.join(timeout=10)
+        self.proc.stdout.close()
+
+
+@pytest.fixture
+def start(tmp_path):
+    started = []
+
+    def start(*overrides):
+        started.append(Job(tmp_path, *overrides))
+        return started[-1]
+
+    yield start
+    for job in started:
+        job.close()
+
+
+def load_results(directory: Path) -> dict:
+    return json.loads((directory / "results.json").read_text(), parse_constant=pytest.fail)
+
+
+def check_interrupted(directory: Path) -> None:
+    results = load_results(directory)
+    statuses = [p["status"] for p in results["problems"]]
+    assert results["run"]["complete"] is False
+    assert "INTERRUPTED" in statuses and set(statuses) <= {"INTERRUPTED", "CONVERGED"}, statuses
+    saved = torch.load(directory / "coefficients.pt")
+    assert saved["coefficients"].shape == (256, 110)
+    assert saved["status"].tolist() == [int(te.Status[s]) for s in statuses]
+    assert saved["coefficients"][0].tolist() == results["problems"][0]["coefficients"]
+
+
+def test_sigint_saves_the_batch_and_exits_130(tmp_path, start):
+    out = tmp_path / "out"
+    job = start(*SLOW_BATCH, f"hydra.run.dir={out}")
+    job.wait_for("iteration 1:")  # it is iterating
+    seconds = job.signal_and_wait(signal.SIGINT)
+    assert job.finish() == 130, job.output[-3000:]
+    assert seconds < 20, seconds  # measured 3 s on 2 shared cores, 1.7 s of it the interpreter's exit
+    check_interrupted(out)
+    assert "stopped by SIGINT" in job.output and "Traceback" not in job.output
+
+
+def test_sigterm_ends_a_multirun_and_resume_redoes_only_unfinished_jobs(tmp_path, start):
+    # three jobs, the middle one slow: SIGTERM during it saves it and ends the sweep
+    sweep = tmp_path / "sweep"
+    jobs = [*SLOW_BATCH, "transcription.n_active_modes=10", "problem.batch_size=2,256,3", f"hydra.sweep.dir={sweep}"]
+    job = start("-m", *jobs)
+    job.wait_for("256 problem(s)")
+    job.wait_for("iteration 1: RUNNING 256")
+    job.signal_and_wait(signal.SIGTERM)
+    assert job.finish() == 143, job.output[-3000:]
+    assert load_results(sweep / "0")["run"]["complete"] is True
+    check_interrupted(sweep / "1")
+    assert not (sweep / "2").exists()  # the sweep stopped after the interrupted job
+    first = (sweep / "0" / "results.json").stat().st_mtime_ns
+
+    job = start("-m", *jobs, "resume=true")
+    assert job.finish() == 0, job.output[-3000:]
+    assert job.output.count("not solved again") == 1 and "is incomplete (an interrupted job); solving" in job.output
+    assert (sweep / "0" / "results.json").stat().st_mtime_ns == first  # job 0 was not redone
+    for i, size in enumerate((2, 256, 3)):
+        results = load_results(sweep / str(i))
+        assert results["run"]["complete"] is True and results["run"]["batch_size"] == size
+        assert all(p["status"] == "CONVERGED" for p in results["problems"])
