@@ -3,11 +3,13 @@ checked in results.json (lightning-hydra-template's test_train.py / test_sweeps.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import subprocess
 import sys
+import threading
 import types
 from pathlib import Path
 
@@ -182,3 +184,82 @@ def build_solver_threads(overrides):
     from torch_effort.config import build_run
 
     return build_run(compose_config(overrides)).solver.threads
+
+
+# ---- issue 9 item 8: output and exit codes ----------------------------------------------------------
+def cli(tmp_path, *overrides):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    cmd = [sys.executable, "-W", f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning", "-m", "torch_effort", *overrides]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+FAILING = ["solver.max_iterations=1", "transcription.n_active_modes=4"]  # one SQP step cannot solve it
+
+
+def test_exit_code_3_when_elements_fail_and_a_multirun_goes_on(tmp_path):
+    code, output = cli(tmp_path, "-m", "transcription.n_active_modes=4", "solver.max_iterations=1,1000",
+                       f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
+    assert code == 3, output[-3000:]
+    assert "converged 0/1: MAX_ITERATIONS 1" in output and "exit code 3" in output
+    # the failing job 0 did not stop job 1
+    assert load_results(tmp_path / "sweep" / "0")["problems"][0]["status"] == "MAX_ITERATIONS"
+    assert load_results(tmp_path / "sweep" / "1")["problems"][0]["status"] == "CONVERGED"
+
+
+@pytest.mark.parametrize(
+    "overrides, want, text",
+    [
+        (["allow_failures=true"], 0, "allow_failures=true: exit code 0"),
+        # the SolveError text, not a traceback
+        (["throw=true"], 3, "element 0: MAX_ITERATIONS (stopped at the iteration limit (1) before converging)"),
+        (["throw=true", "allow_failures=true"], 1, "throw and allow_failures: expected at most one of them true"),
+        (["problem.t1=abc"], 1, "problem.t1: expected a number or a list of numbers, got 'abc'"),  # a config error
+    ],
+)
+def test_exit_codes(tmp_path, overrides, want, text):
+    code, output = cli(tmp_path, *FAILING, *overrides, f"hydra.run.dir={tmp_path / 'out'}")
+    assert code == want, output[-3000:]
+    assert text in output
+    if "throw=true" in overrides and want == 3:
+        assert "Traceback" not in output and (tmp_path / "out" / "results.json").exists()
+
+
+def test_summary_table_keeps_its_columns(tmp_path):
+    from torch_effort.cli import summary_table
+
+    tr = te.Transcription(te.models.SpringMasses(), 2)
+    pb = te.ProblemBatch(te.models.SpringMasses(), [[0.8, 0.0]] * 5, [[0.3, 2.2]] * 5, t1=2.0)
+    sol = te.solve(tr, pb)
+    efforts = torch.tensor([5.820486993, 1e80, -3.2e9, float("nan"), 1.5e-7], dtype=torch.float64)
+    sol = dataclasses.replace(sol, effort=efforts, effort_converged=efforts.flip(0))
+    lines = summary_table(sol).splitlines()
+    rows = lines[2:7]
+    assert {len(line) for line in rows} == {len(lines[0])}  # every row as wide as the head
+    assert "5.820486993" in rows[0] and "1e+80" in rows[1] and "-3.2e+09" in rows[2] and "nan" in rows[3]
+    assert "1.5e-07" in rows[4]
+    assert lines[7].startswith("time/B(s): the batch's wall time divided by B")
+    assert lines[8] == "converged 5/5: CONVERGED 5"
+
+
+def test_an_interrupted_run_is_saved_incomplete_and_resume_redoes_it(tmp_path, caplog):
+    caplog.set_level("INFO", logger="torch_effort.cli")
+    overrides = ["transcription.n_active_modes=2", "problem=toy2_random", "problem.batch_size=3"]
+    stop = threading.Event()
+    stop.set()  # before the first iteration
+    results = run(compose_config(overrides), tmp_path, interrupt=stop)
+    assert results["run"]["complete"] is False and load_results(tmp_path) == json.loads(json.dumps(results))
+    assert [p["status"] for p in results["problems"]] == ["INTERRUPTED"] * 3
+    assert torch.load(tmp_path / "coefficients.pt")["status"].tolist() == [int(te.Status.INTERRUPTED)] * 3
+
+    resumed = compose_config([*overrides, "resume=true"])
+    assert [p["status"] for p in run(resumed, tmp_path)["problems"]] == ["CONVERGED"] * 3
+    assert "is incomplete (an interrupted job); solving" in caplog.text
+    caplog.clear()
+    saved = (tmp_path / "results.json").read_text()
+    assert run(resumed, tmp_path) == json.loads(saved) and "not solved again" in caplog.text
+    assert (tmp_path / "results.json").read_text() == saved
+    # another config in the same directory is solved again
+    caplog.clear()
+    run(compose_config([*overrides, "resume=true", "problem.seed=1"]), tmp_path)
+    assert "was written for another config; solving" in caplog.text
