@@ -200,7 +200,7 @@ def test_sigint_saves_the_batch_and_exits_130(tmp_path, start):
     job.wait_for("iteration 1:")  # it is iterating
     seconds = job.signal_and_wait(signal.SIGINT)
     assert job.finish() == 130, job.output[-3000:]
-    assert seconds < 20, seconds  # measured 3 s on 2 shared cores, 1.7 s of it the interpreter's exit
+    assert seconds < 20, seconds  # measured 2.1-2.6 s on 2 shared cores, ~1.7 s of it the interpreter's exit
     check_interrupted(out)
     assert "stopped by SIGINT" in job.output and "Traceback" not in job.output
 

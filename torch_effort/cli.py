@@ -44,7 +44,7 @@ import torch_effort as te
 from torch_effort._linalg import intra_op_threads
 from torch_effort.config import Run, build_run, choice_name, register_configs
 
-__all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table"]
+__all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
 
 log = logging.getLogger(__name__)
 
@@ -252,7 +252,7 @@ def _saved_results(cfg: DictConfig, output_dir: Path) -> tuple[dict[str, Any] | 
         return None, f"no results.json in {output_dir}"
     try:
         saved = json.loads(path.read_text())
-        meta = saved["run"]
+        meta, _ = saved["run"], saved["problems"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         return None, f"{path} cannot be read ({type(e).__name__}: {e})"
     if meta.get("complete") is not True:
