@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 import torch_effort as te
 from torch_effort._linalg import intra_op_threads
 from torch_effort.config import Run, build_run, choice_name, register_configs
+from torch_effort.result import status_counts
 
 __all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
 
@@ -104,48 +105,10 @@ def _describe(obj: Any) -> dict[str, Any]:
     return out
 
 
-def _column(x: float, width: int, decimals: int) -> str:
-    """``x`` in ``width`` characters: fixed point with ``decimals`` where that fits and keeps
-    significant digits, else ``.{decimals}g`` (scientific for huge and tiny numbers)."""
-    fixed = f"{x:>{width}.{decimals}f}"
-    if len(fixed) <= width and (x == 0 or not math.isfinite(x) or abs(x) >= 1e-3):
-        return fixed
-    return f"{x:>{width}.{decimals}g}"
-
-
-def status_counts(statuses) -> str:
-    """``"CONVERGED 62, INFEASIBLE 2"``: how many elements have each status (status names or codes),
-    in the order of :class:`~torch_effort.Status`."""
-    found = [te.Status[s] if isinstance(s, str) else te.Status(int(s)) for s in statuses]
-    return ", ".join(f"{st.name} {found.count(st)}" for st in te.Status if st in found)
-
-
 def summary_table(solution: te.Solution, limit: int | None = None) -> str:
-    """One row per problem: status, effort, converged effort, violation, iterations and time.
-
-    ``time/B`` is the batch's wall time divided by ``B``: a batched solve has no per-element clock
-    (a footnote line says so). Efforts too large for fixed point in their column are written
-    ``.9g``, so the columns stay aligned. The last lines count the statuses.
-    """
-    rows = solution.summary_rows()
-    head = (
-        f"{'#':>5} {'status':<15} {'effort':>15} {'effort(conv)':>15} {'violation':>10} "
-        f"{'stationar.':>10} {'iter':>5} {'time/B(s)':>9}"
-    )
-    lines = [head, "-" * len(head)]
-    for r in rows if limit is None else rows[:limit]:
-        lines.append(
-            f"{r['element']:>5} {r['status']:<15} {_column(r['effort'], 15, 9)} "
-            f"{_column(r['effort_converged'], 15, 9)} {r['violation']:>10.2e} {r['stationarity']:>10.2e} "
-            f"{r['iterations']:>5} {r['time_share_s']:>9.3f}"
-        )
-    if limit is not None and len(rows) > limit:
-        lines.append(f"... {len(rows) - limit} more rows in results.json")
-    lines.append("time/B(s): the batch's wall time divided by B (the batch is solved at once)")
-    n_ok = int(solution.converged.sum())
-    lines.append(f"converged {n_ok}/{solution.batch_size}: {status_counts(solution.status.tolist())}")
-    lines.append(f"wall time {solution.wall_time:.2f} s for the batch")
-    return "\n".join(lines)
+    """The run's summary: :meth:`Solution.format_table` with the ``time/B(s)`` column, every row
+    unless ``limit`` (the rest are in results.json)."""
+    return solution.format_table(limit, time_column=True, more=" in results.json")
 
 
 def _problem_records(run: Run, solution: te.Solution) -> list[dict[str, Any]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +52,22 @@ _MESSAGES = {
         "element's motion: the model is not physical there"
     ),
 }
+
+
+def number_cell(x: float, width: int, decimals: int) -> str:
+    """``x`` in ``width`` characters: fixed point with ``decimals`` where that fits and keeps
+    significant digits, else ``.{decimals}g`` (scientific for huge and tiny numbers)."""
+    fixed = f"{x:>{width}.{decimals}f}"
+    if len(fixed) <= width and (x == 0 or not math.isfinite(x) or abs(x) >= 1e-3):
+        return fixed
+    return f"{x:>{width}.{decimals}g}"
+
+
+def status_counts(statuses) -> str:
+    """``"CONVERGED 62, INFEASIBLE 2"``: how many elements have each status (status names or codes),
+    in the order of :class:`Status`."""
+    found = [Status[s] if isinstance(s, str) else Status(int(s)) for s in statuses]
+    return ", ".join(f"{st.name} {found.count(st)}" for st in Status if st in found)
 
 
 class SolveError(RuntimeError):
@@ -227,23 +244,34 @@ class Solution:
             )
         return rows
 
-    def format_table(self, limit: int | None = 50) -> str:
-        """A plain-text table of :meth:`summary_rows` (first ``limit`` rows)."""
+    def format_table(self, limit: int | None = 50, *, time_column: bool = False, more: str = "") -> str:
+        """A plain-text table of :meth:`summary_rows`: the first ``limit`` rows (``None`` or 0: all),
+        then the status counts and the batch's wall time.
+
+        Efforts that fixed point cannot show in their column (huge, or tiny) are written ``.9g``, so
+        the columns stay aligned. ``time_column`` adds ``time/B(s)``, the batch's wall time divided
+        by ``B`` (a batched solve has no per-element clock; a footnote says so). ``more`` is appended
+        to the "... N more rows" line (e.g. where the other rows are).
+        """
         rows = self.summary_rows()
         head = (
-            f"{'#':>5} {'status':<15} {'effort':>14} {'effort(conv)':>14} {'violation':>10} {'stationar.':>10} "
-            f"{'iter':>5}"
+            f"{'#':>5} {'status':<15} {'effort':>15} {'effort(conv)':>15} {'violation':>10} "
+            f"{'stationar.':>10} {'iter':>5}" + (f" {'time/B(s)':>9}" if time_column else "")
         )
         lines = [head, "-" * len(head)]
         for r in rows[:limit] if limit else rows:
             lines.append(
-                f"{r['element']:>5} {r['status']:<15} {r['effort']:>14.8f} {r['effort_converged']:>14.8f} "
-                f"{r['violation']:>10.2e} {r['stationarity']:>10.2e} {r['iterations']:>5}"
+                f"{r['element']:>5} {r['status']:<15} {number_cell(r['effort'], 15, 9)} "
+                f"{number_cell(r['effort_converged'], 15, 9)} {r['violation']:>10.2e} {r['stationarity']:>10.2e} "
+                f"{r['iterations']:>5}" + (f" {r['time_share_s']:>9.3f}" if time_column else "")
             )
         if limit and len(rows) > limit:
-            lines.append(f"... {len(rows) - limit} more rows")
+            lines.append(f"... {len(rows) - limit} more rows{more}")
+        if time_column:
+            lines.append("time/B(s): the batch's wall time divided by B (the batch is solved at once)")
         n_ok = int(self.converged.sum())
-        lines.append(f"converged {n_ok}/{self.batch_size}; wall time {self.wall_time:.2f} s for the batch")
+        lines.append(f"converged {n_ok}/{self.batch_size}: {status_counts(self.status.tolist())}")
+        lines.append(f"wall time {self.wall_time:.2f} s for the batch")
         return "\n".join(lines)
 
     def __getitem__(self, index) -> Solution:
