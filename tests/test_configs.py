@@ -266,6 +266,9 @@ def test_required_values_are_required():
         build_run(cfg)
 
 
+RANDOM4 = ["problem=toy2_random", "problem.batch_size=4"]
+
+
 @pytest.mark.parametrize(
     "overrides, match",
     [
@@ -288,6 +291,9 @@ def test_required_values_are_required():
         (["solver.inner=filter"], "filter-sqp"),  # the message lists the valid names
         (["solver.method=filter"], "solver.method: expected one of"),
         (["solver.method=filter-sqp", "solver.inner=newton"], "disagree"),
+        ([*RANDOM4, "problem.position_scale=-1"], r"position_scale: expected a half"),
+        ([*RANDOM4, "problem.duration_scale=3"], r"t1: expected values above every t0"),
+        ([*RANDOM4, "problem.seed=-1"], r"problem.seed: expected an integer >= 0"),
         (["solver.max_iterations=-1"], r"Solver.max_iterations: expected an integer >= 0, got -1"),
         (["solver.constraint_tolerance=-1"], r"Solver.constraint_tolerance: expected a finite number > 0, got -1"),
         (["solver.stationarity_tolerance=0"], r"Solver.stationarity_tolerance: expected a finite number > 0"),

@@ -31,6 +31,7 @@ from hydra.utils import instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort.sampling import ProblemDistribution, Uniform
 
 __all__ = [
     "DType",
@@ -451,11 +452,11 @@ def random_problems(
 ) -> te.ProblemBatch:
     """``batch_size`` problems drawn uniformly within ``+-scale`` of the centre problem given by name.
 
-    Perturbed, in this order from one ``torch.Generator`` seeded with ``seed`` (float64 draws, so the
-    problems do not depend on ``dtype``): start positions, end positions, start velocities, end
-    velocities (each ``(B, D)`` in ``Q`` order), ``t1`` and then each listed parameter. ``t0`` and
-    parameters not listed are not perturbed. With the toy-2 centre this draws the same problems as
-    ``tests/problems.py::toy2_family(batch_size, seed)``.
+    A :class:`~torch_effort.sampling.ProblemDistribution` of uniforms around the centre
+    (:meth:`~torch_effort.sampling.ProblemDistribution.sample` with ``seed``: float64 draws, so the
+    problems do not depend on ``dtype``). Every boundary value, ``t1`` and each listed parameter is
+    perturbed; ``t0`` and parameters not listed are not. With the toy-2 centre this draws the same
+    problems as ``tests/problems.py::toy2_family(batch_size, seed)``.
 
     Args:
         model, start, end, start_velocity, end_velocity, t0, t1, parameters, for_model, dtype, device:
@@ -469,7 +470,8 @@ def random_problems(
         ``ProblemBatch`` of ``batch_size`` problems.
 
     Raises:
-        ValueError: ``batch_size < 1``, a list where a number is expected, and as :func:`named_problems`.
+        ValueError: ``batch_size < 1``, a list where a number is expected, a negative scale, a
+            ``duration_scale`` that allows ``t1 <= t0``, and as :func:`named_problems`.
     """
     _check_model(model, for_model)
     if not _is_number(batch_size) or int(batch_size) != batch_size or batch_size < 1:
@@ -483,33 +485,38 @@ def random_problems(
     ):
         if not _is_number(value) or not math.isfinite(value):
             raise ValueError(f"problem.{name}: expected a finite number, got {value!r}")
+        if name != "seed" and value < 0:
+            raise ValueError(f"problem.{name}: expected a half-width >= 0, got {value!r}")
     columns = _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, parameters)
     for label, t in columns.items():
         if t.ndim:
             raise ValueError(
                 f"problem.{label}: expected a number (the centre of the random batch), got a list {t.tolist()}"
             )
-    g = torch.Generator().manual_seed(int(seed))
+    if not float(seed).is_integer() or seed < 0:
+        raise ValueError(f"problem.seed: expected an integer >= 0, got {seed!r}")
 
-    def jitter(base: torch.Tensor, scale: float) -> torch.Tensor:
-        return base + scale * (2 * torch.rand(batch_size, *base.shape, generator=g, dtype=torch.float64) - 1)
+    def around(label: str, scale: float) -> dict[str, Uniform]:
+        return {n: Uniform.around(float(columns[f"{label}.{n}"]), scale) for n in model.coordinates}
 
-    out = {"t0": columns["t0"].expand(batch_size)}
-    for label, scale in (
-        ("start", position_scale),
-        ("end", position_scale),
-        ("start_velocity", velocity_scale),
-        ("end_velocity", velocity_scale),
-    ):
-        centre = torch.stack([columns[f"{label}.{n}"] for n in model.coordinates])
-        drawn = jitter(centre, scale)
-        for i, n in enumerate(model.coordinates):
-            out[f"{label}.{n}"] = drawn[:, i]
-    out["t1"] = jitter(columns["t1"], duration_scale)
-    for label, t in columns.items():
-        if label.startswith("parameters."):
-            out[label] = jitter(t, parameter_scale)
-    return _assemble(model, out, dtype, device)
+    try:
+        distribution = ProblemDistribution(
+            model,
+            start=around("start", position_scale),
+            end=around("end", position_scale),
+            start_velocity=around("start_velocity", velocity_scale),
+            end_velocity=around("end_velocity", velocity_scale),
+            t0=float(columns["t0"]),
+            t1=Uniform.around(float(columns["t1"]), duration_scale),
+            parameters={
+                label.removeprefix("parameters."): Uniform.around(float(t), parameter_scale)
+                for label, t in columns.items()
+                if label.startswith("parameters.")
+            },
+        )
+    except ValueError as e:
+        raise ValueError(f"problem: {e}") from None
+    return distribution.sample(int(batch_size), int(seed), dtype=dtype, device=device)
 
 
 def build_transcription(
