@@ -44,11 +44,47 @@ class GaussLegendre(Quadrature):
         return int(self.nodes)
 
 
+# above this many nodes the rule comes from Newton's method on the three-term recurrence (O(n^2)
+# time, O(n) memory) instead of numpy's companion-matrix eigenvalues (O(n^3) time, O(n^2) memory:
+# 0.3 s at 816 nodes, tens of seconds at the 6416 of the converged rule for N_p = 800)
+_EIGEN_LIMIT = 1000
+
+
 @lru_cache(maxsize=32)
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights on ``[0, 1]``, computed once per ``n`` (``leggauss`` is O(n^3): 0.3 s at 816)."""
-    x, w = np.polynomial.legendre.leggauss(n)
+    """Nodes and weights on ``[0, 1]``, computed once per ``n``."""
+    x, w = np.polynomial.legendre.leggauss(n) if n <= _EIGEN_LIMIT else _legendre_newton(n)
     return (x + 1.0) / 2.0, w / 2.0
+
+
+def _legendre_newton(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on ``[-1, 1]`` by Newton's method from Tricomi's asymptotic
+    guesses, P_n and P_n' by the three-term recurrence, vectorised over the nodes of one half (the
+    rule is symmetric). Converges to rounding in a few steps for every ``n``."""
+    m = (n + 1) // 2
+    k = np.arange(1, m + 1, dtype=np.float64)
+    theta = np.pi * (4 * k - 1) / (4 * n + 2)
+    x = (1 - (n - 1) / (8.0 * n**3) - (39 - 28 / np.sin(theta) ** 2) / (384.0 * n**4)) * np.cos(theta)
+    for _ in range(100):
+        p0, p1 = np.ones_like(x), x.copy()
+        for j in range(2, n + 1):
+            p0, p1 = p1, ((2 * j - 1) * x * p1 - (j - 1) * p0) / j
+        dp = n * (x * p1 - p0) / (x * x - 1)
+        dx = p1 / dp
+        x = x - dx
+        if np.max(np.abs(dx)) <= 4 * np.finfo(np.float64).eps:
+            break
+    p0, p1 = np.ones_like(x), x.copy()
+    for j in range(2, n + 1):
+        p0, p1 = p1, ((2 * j - 1) * x * p1 - (j - 1) * p0) / j
+    dp = n * (x * p1 - p0) / (x * x - 1)
+    w = 2 / ((1 - x * x) * dp * dp)
+    # x is decreasing from near 1; mirror it (the middle node of an odd rule is 0 exactly)
+    if n % 2:
+        x[-1] = 0.0
+    nodes = np.concatenate([-x, x[::-1][n % 2 :]])
+    weights = np.concatenate([w, w[::-1][n % 2 :]])
+    return nodes, weights
 
 
 @dataclass(frozen=True)
