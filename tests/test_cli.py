@@ -263,3 +263,22 @@ def test_an_interrupted_run_is_saved_incomplete_and_resume_redoes_it(tmp_path, c
     caplog.clear()
     run(compose_config([*overrides, "resume=true", "problem.seed=1"]), tmp_path)
     assert "was written for another config; solving" in caplog.text
+
+
+def test_verification_block_keeps_nan_and_infinity_apart():
+    """results.json["verification"] writes NaN and inf as "NaN" and "Infinity", not both as null."""
+    from torch_effort.cli import _jsonable
+    from torch_effort.verification import _FIELDS, verify
+
+    model = te.models.SpringMasses()
+    sol = te.solve(te.Transcription(model, 4, 40), te.ProblemBatch(model, [0.0, 0.0], [1.0, 1.0], t1=2.0))
+    report = verify(sol)
+    nan_field, inf_field = _FIELDS[0], _FIELDS[1]
+    getattr(report, nan_field)[0] = float("nan")
+    getattr(report, inf_field)[0] = float("inf")
+    strict = report.to_dict()["elements"][0]
+    assert strict[nan_field] is None and strict[inf_field] is None
+    kept = _jsonable(report.to_dict(non_finite="keep"))["elements"][0]
+    assert (kept[nan_field], kept[inf_field]) == ("NaN", "Infinity")
+    with pytest.raises(ValueError, match="non_finite: expected 'null' or 'keep', got 'drop'"):
+        report.to_dict(non_finite="drop")

@@ -343,7 +343,7 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
     if cfg.verify and not interrupted:
         report = _verify(solution)
         log.info("verification\n%s", report.format_table())
-        results["verification"] = _jsonable(report.to_dict())
+        results["verification"] = _jsonable(report.to_dict(non_finite="keep"))
         results["run"]["complete"] = not (interrupt is not None and interrupt.is_set())
         _write_json(output_dir / "results.json", results)
     log.info("results in %s%s", output_dir, "" if results["run"]["complete"] else " (incomplete)")

@@ -391,11 +391,20 @@ class VerificationReport:
             out.append(row)
         return out
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary: settings, tolerances and one entry per element (NaN -> None)."""
+    def to_dict(self, non_finite: str = "null") -> dict[str, Any]:
+        """Summary: settings, tolerances and one entry per element.
+
+        Args:
+            non_finite: ``"null"`` writes non-finite figures as ``None`` (strict JSON as it is);
+                ``"keep"`` leaves them as float NaN/inf for a writer that keeps them apart (the
+                command line's results.json writes them as "NaN", "Infinity", "-Infinity").
+        """
+        if non_finite not in ("null", "keep"):
+            raise ValueError(f"non_finite: expected 'null' or 'keep', got {non_finite!r}")
 
         def clean(v):
-            return None if isinstance(v, float) and not math.isfinite(v) else v
+            drop = non_finite == "null" and isinstance(v, float) and not math.isfinite(v)
+            return None if drop else v
 
         return {
             "passed": self.all_passed,
