@@ -36,7 +36,7 @@ from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_ma
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
 from torch_effort.model import LagrangianModel, check_transformable
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import GaussLegendre, Quadrature, converged_quadrature, default_quadrature
+from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature, converged_quadrature, default_quadrature
 
 __all__ = ["Transcription", "ProblemData", "Derivatives", "SizeEstimate", "estimate_size", "DEFAULT_MAX_MEMORY"]
 
@@ -62,11 +62,11 @@ class SizeEstimate:
     Attributes:
         tables: bytes the transcription holds or passes through for one solve of one element: basis
             tables of the effort and constraint nodes, cached basis products, the Gauss-Legendre set-up
-            (``numpy`` forms an ``n x n`` companion matrix) for its rule and for the 4x finer rule that
+            (``numpy`` forms an ``n x n`` companion matrix up to 1000 nodes) for its rule and for the 4x finer rule that
             scores every solution (:meth:`Transcription.converged_effort`).
         per_element: bytes of one batch element's derivatives, Hessian and factors during a solve.
-        setup_operations: floating-point operations of the set-up (dominated by the Gauss-Legendre
-            eigenvalue problems, ``O(n^3)``).
+        setup_operations: floating-point operations of the set-up (the Gauss-Legendre eigenvalue
+            problems, ``O(n^3)`` up to 1000 nodes, the recurrence's ``O(n^2)`` above).
         iteration_operations: operations per element per solver iteration (factorisations ``O(n^3)``
             in the number of coefficients ``n``, Hessian assembly).
 
@@ -130,16 +130,19 @@ def estimate_size(
     tables = [size for size in tables if size <= _PRODUCTS_LIMIT]  # larger ones are not cached
     held = (3 * K * (2 * (Ne + Nc) + fine) + Nf * Ne) * item + 8 * sum(tables)
     # Passed through, one phase at a time (memory freed by one is reused by the next): numpy's float64
-    # companion matrix and eigvalsh workspace (16 n^2 bytes), a rule's mode matrices being formed (about
-    # 6 N K temporaries), or a products table being formed (float64, 3 temporaries of its size).
+    # companion matrix and eigvalsh workspace (16 n^2 bytes) for a rule of at most 1000 nodes (larger
+    # ones come from the O(n) recurrence), a rule's mode matrices being formed (about 6 N K
+    # temporaries), or a products table being formed (float64, 3 temporaries of its size).
     gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []
-    phases = [16 * N * N for N in gauss + [fine]] + [6 * K * fine * item] + [24 * size for size in tables]
+    eigen = [N for N in gauss + [fine] if N <= _EIGEN_LIMIT]
+    phases = [16 * N * N for N in eigen] + [6 * K * fine * item] + [24 * size for size in tables]
     total_tables = held + max(phases) + _RUNTIME_MEMORY
     # node Hessians (written once, scaled once), the Jacobian and its temporaries, the Hessian of the
     # Lagrangian, the complete QR of J^T (n x n and m x m) and the step's products
     node = 2 * 9 * D * D * (Ne + Nc * Dp)
     per_element = (node + 3 * m * n + 6 * n * n + m * m) * item
-    setup = sum(4 / 3 * N**3 for N in gauss + [fine]) + 9 * K * (2 * (Ne + Nc) + fine)
+    newton = [N for N in gauss + [fine] if N > _EIGEN_LIMIT]  # ~5 Newton sweeps of the recurrence
+    setup = sum(4 / 3 * N**3 for N in eigen) + sum(15.0 * N * N for N in newton) + 9 * K * (2 * (Ne + Nc) + fine)
     iteration = 4.0 * n**3 + 2.0 * n * m * m + 6.0 * (Ne + Nc) * K * K * D * D
     return SizeEstimate(int(total_tables), int(per_element), float(setup), float(iteration))
 
