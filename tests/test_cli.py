@@ -104,7 +104,8 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
     seen = []
 
     class Report:
-        def to_dict(self):
+        def to_dict(self, non_finite="null"):
+            assert non_finite == "keep"  # the CLI asks for the raw floats and writes them as strings
             return {
                 "max_residual": torch.tensor([1e-9, float("inf"), -float("inf")], dtype=torch.float64),
                 "worst": float("nan"),
