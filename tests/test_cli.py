@@ -104,7 +104,7 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
     seen = []
 
     class Report:
-        def to_dict(self):
+        def to_dict(self, non_finite="null"):  # the CLI asks for non_finite="keep"
             return {
                 "max_residual": torch.tensor([1e-9, float("inf"), -float("inf")], dtype=torch.float64),
                 "worst": float("nan"),

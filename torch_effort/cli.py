@@ -23,7 +23,6 @@ Examples::
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -43,6 +42,10 @@ from omegaconf import DictConfig, OmegaConf
 import torch_effort as te
 from torch_effort._linalg import intra_op_threads
 from torch_effort.config import Run, build_run, choice_name, register_configs
+from torch_effort.io import describe_options as _describe
+from torch_effort.io import json_number as _number
+from torch_effort.io import jsonable as _jsonable
+from torch_effort.io import write_json
 from torch_effort.result import status_counts
 
 __all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
@@ -64,45 +67,6 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 _NOT_RESULTS = ("resume", "print_limit", "throw", "allow_failures")
 # output directories of this process's jobs that ended with failed elements (the exit code)
 _FAILED_JOBS: list[str] = []
-
-
-def _number(x: float) -> float | str:
-    # results.json is strict JSON (no NaN/Infinity tokens): non-finite numbers are the strings
-    # "NaN", "Infinity", "-Infinity", which float() reads back
-    x = float(x)
-    if math.isfinite(x):
-        return x
-    return "NaN" if x != x else ("Infinity" if x > 0 else "-Infinity")
-
-
-def _jsonable(obj: Any) -> Any:
-    """Tensors, numpy values, enums and dataclasses to JSON values (non-finite floats to "NaN",
-    "Infinity", "-Infinity")."""
-    if isinstance(obj, torch.Tensor):
-        return _jsonable(obj.detach().cpu().tolist())
-    if hasattr(obj, "tolist") and not isinstance(obj, (list, tuple, dict, str)):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float):
-        return _number(obj)
-    if isinstance(obj, (bool, int, str)) or obj is None:
-        return obj
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return _jsonable(dataclasses.asdict(obj))
-    if hasattr(obj, "name") and hasattr(obj, "value"):  # enum
-        return obj.name
-    return repr(obj)
-
-
-def _describe(obj: Any) -> dict[str, Any]:
-    """``{"kind": class name, **fields}`` of a frozen options dataclass (quadrature, effort rate)."""
-    out: dict[str, Any] = {"kind": type(obj).__name__}
-    if dataclasses.is_dataclass(obj):
-        out.update(_jsonable(dataclasses.asdict(obj)))
-    return out
 
 
 def summary_table(solution: te.Solution, limit: int | None = None) -> str:
@@ -203,9 +167,7 @@ def _verify(solution: te.Solution):
 
 
 def _write_json(path: Path, results: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
-    tmp.replace(path)
+    write_json(path, results)
 
 
 def _saved_results(cfg: DictConfig, output_dir: Path) -> tuple[dict[str, Any] | None, str]:
