@@ -6,7 +6,7 @@ and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts
 evaluate the motion at any time.
 """
 
-from torch_effort import models, sampling
+from torch_effort import datasets, models, sampling
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -49,6 +49,7 @@ __all__ = [
     "ProblemBatch",
     "ProblemDistribution",
     "sampling",
+    "datasets",
     "Transcription",
     "verify",
     "VerificationReport",
