@@ -1,0 +1,286 @@
+"""Solution datasets: shards read back as solved, resume, SIGKILL, corruption, other configs, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+from test_sampling import toy2_distribution
+
+import torch_effort as te
+from torch_effort import datasets
+from torch_effort.datasets import MANIFEST, SolutionDataset, generate, read_manifest, shard_name
+
+REPO = Path(__file__).resolve().parents[1]
+N_A = 4
+
+
+@pytest.fixture(scope="module")
+def toy2():
+    distribution = toy2_distribution()
+    return te.Transcription(distribution.model, N_A), distribution
+
+
+def shard_bytes(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("shard-*.parquet"))}
+
+
+def no_solve(*args, **kwargs):
+    raise AssertionError("solved, but nothing should have been")
+
+
+def test_shards_read_back_as_a_direct_solve(toy2, tmp_path):
+    tr, dist = toy2
+    manifest = generate(tmp_path, tr, dist, shard_size=6, n_shards=2, seed=3)
+    assert manifest["complete"] and manifest["rows"] == 12 and manifest["n_shards"] == 2
+    assert sum(manifest["totals"].values()) == 12
+    config = manifest["config"]
+    assert config["model"] == {
+        "class": "SpringMasses",
+        "coordinates": ["q", "alpha"],
+        "parameters": {"m": 1.0, "k": 1.0},
+    }
+    assert config["layout"]["n"] == tr.n_variables and config["layout"]["m"] == tr.n_constraints
+    assert config["layout"]["blocks"][1] == {"coordinate": "alpha", "start": 10 * N_A, "stop": 11 * N_A}
+    assert config["transcription"]["N_a"] == N_A and config["transcription"]["quadrature"]["kind"] == "GaussLegendre"
+    assert config["distribution"] == dist.to_dict() and (config["seed"], config["shard_size"]) == (3, 6)
+    assert read_manifest(tmp_path) == manifest
+
+    data = SolutionDataset(tmp_path)
+    assert len(data) == 12 and data.inputs.shape == (12, len(data.input_names))
+    table = pq.read_table(tmp_path)  # the folder without this package (pandas.read_parquet reads it the same way)
+    assert table.num_rows == 12
+    for i in range(2):
+        sol = te.solve(tr, dist.shard(i, 6, seed=3), throw=False)
+        rows = slice(6 * i, 6 * i + 6)
+        for name, expected in (
+            ("coefficients", sol.coefficients),
+            ("multipliers", sol.multipliers),
+            ("effort", sol.effort),
+            ("effort_converged", sol.effort_converged),
+            ("violation", sol.constraint_violation),
+            ("stationarity", sol.stationarity),
+            ("reduced_hessian_min_eigenvalue", sol.reduced_hessian_min_eigenvalue),
+        ):
+            assert torch.equal(getattr(data, name)[rows], expected), name
+        assert torch.equal(data.status[rows], sol.status) and torch.equal(data.iterations[rows], sol.iterations)
+        pb = sol.problems
+        named = dict(zip(data.input_names, data.inputs[rows].T))
+        assert torch.equal(named["start.q"], pb.start_position[:, 0])
+        assert torch.equal(named["end_velocity.alpha"], pb.end_velocity[:, 1])
+        assert torch.equal(named["duration"], pb.duration) and torch.equal(named["parameters.k"], pb.parameters["k"])
+        shard = pq.read_table(tmp_path / shard_name(i))
+        assert shard.column("status").to_pylist() == [s.name for s in sol.statuses()]
+        assert set(shard.column("start_strategy").to_pylist()) == {"zero"}
+        assert np.array_equal(shard.column("sample").to_numpy(), np.arange(6 * i, 6 * i + 6))
+    # a DataLoader batches the rows
+    batch = next(iter(torch.utils.data.DataLoader(data, batch_size=5)))
+    assert batch["coefficients"].shape == (5, tr.n_variables) and batch["status"].shape == (5,)
+    converged = SolutionDataset(tmp_path, converged_only=True)
+    assert len(converged) == manifest["totals"].get("CONVERGED", 0)
+
+
+def test_a_failed_sample_is_kept_with_its_status(toy2, tmp_path):
+    tr, dist = toy2
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=2)
+    manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=1, seed=0, solver=solver)
+    assert manifest["rows"] == 4 and manifest["totals"] == {"MAX_ITERATIONS": 4}
+    assert pq.read_table(tmp_path).column("status").to_pylist() == ["MAX_ITERATIONS"] * 4
+    assert SolutionDataset(tmp_path).status.tolist() == [int(te.Status.MAX_ITERATIONS)] * 4
+
+
+def test_resume_skips_complete_shards_and_extends(toy2, tmp_path, monkeypatch):
+    tr, dist = toy2
+    generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=1)
+    before = shard_bytes(tmp_path)
+    monkeypatch.setattr(datasets, "solve", no_solve)
+    manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=1)
+    assert manifest["complete"] and shard_bytes(tmp_path) == before
+    monkeypatch.undo()
+    solved = []
+
+    def counting_solve(transcription, problems, **kwargs):
+        solved.append(problems.batch_size)
+        return te.solve(transcription, problems, **kwargs)
+
+    monkeypatch.setattr(datasets, "solve", counting_solve)
+    manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=1)  # one more shard: only it is solved
+    assert solved == [4] and manifest["complete"] and manifest["rows"] == 12
+    assert {k: v for k, v in shard_bytes(tmp_path).items() if k in before} == before
+
+
+def test_deterministic_parquet(toy2, tmp_path):
+    """The same shard written in two folders gives the same bytes (no timestamps in the file)."""
+    tr, dist = toy2
+    for name in ("a", "b"):
+        generate(tmp_path / name, tr, dist, shard_size=4, n_shards=1, seed=5)
+    assert shard_bytes(tmp_path / "a") == shard_bytes(tmp_path / "b")
+    assert set(pq.read_metadata(tmp_path / "a" / shard_name(0)).metadata) == {b"ARROW:schema"}
+
+
+GENERATOR = textwrap.dedent(
+    """
+    import sys
+    import torch_effort as te
+    from test_sampling import toy2_distribution
+    distribution = toy2_distribution()
+    transcription = te.Transcription(distribution.model, {n_a})
+    te.datasets.generate(sys.argv[1], transcription, distribution, shard_size=8, n_shards={n_shards}, seed=11)
+    """
+)
+
+
+def run_generator(folder: Path, n_shards: int, kill_after_first_shard: bool = False) -> None:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests")]), OMP_NUM_THREADS="1")
+    script = GENERATOR.format(n_a=N_A + 2, n_shards=n_shards)
+    proc = subprocess.Popen([sys.executable, "-c", script, str(folder)], env=env, stderr=subprocess.PIPE, text=True)
+    if not kill_after_first_shard:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+        return
+    deadline = time.monotonic() + 300
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                if read_manifest(folder)["shards"]:
+                    break
+            except (FileNotFoundError, ValueError):
+                pass
+            time.sleep(0.002)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the generator ended before it was killed"
+
+
+def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path):
+    n_shards = 6
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    run_generator(killed, n_shards, kill_after_first_shard=True)
+    listed = read_manifest(killed)["shards"]
+    assert 1 <= len(listed) < n_shards and not read_manifest(killed)["complete"]
+    # what a kill at another moment leaves: a half-written temporary, a renamed shard not yet in the manifest
+    (killed / f".{shard_name(n_shards - 2)}.tmp").write_bytes(b"PAR1 half a shard")
+    (killed / shard_name(n_shards - 1)).write_bytes(b"PAR1 a shard the manifest does not list")
+    run_generator(killed, n_shards)
+    run_generator(clean, n_shards)
+    assert read_manifest(killed)["complete"] and len(shard_bytes(clean)) == n_shards
+    assert shard_bytes(killed) == shard_bytes(clean)
+    assert sorted(p.name for p in killed.iterdir()) == sorted(p.name for p in clean.iterdir())
+    assert [s["sha256"] for s in read_manifest(killed)["shards"]] == [
+        s["sha256"] for s in read_manifest(clean)["shards"]
+    ]
+
+
+@pytest.mark.parametrize("damage", ["truncate", "edit", "delete"])
+def test_a_damaged_shard_is_regenerated_with_a_warning(toy2, tmp_path, damage):
+    tr, dist = toy2
+    generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=2)
+    before = shard_bytes(tmp_path)
+    path = tmp_path / shard_name(1)
+    if damage == "truncate":
+        path.write_bytes(before[path.name][:-100])
+    elif damage == "edit":
+        data = bytearray(before[path.name])
+        data[200] ^= 0xFF
+        path.write_bytes(bytes(data))
+    else:
+        path.unlink()
+    with pytest.raises(ValueError, match="shard-00001.parquet: sha256 differs"):
+        SolutionDataset(tmp_path)
+    with pytest.warns(UserWarning, match="shard-00001.parquet (is missing|does not have the sha256)"):
+        manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=2)
+    assert manifest["complete"] and shard_bytes(tmp_path) == before
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"seed": 4}, "seed (there 2, here 4)"),
+        ({"shard_size": 5}, "shard_size (there 4, here 5)"),
+        ({"n_active_modes": N_A + 1}, "layout.n (there 44, here 55)"),
+        ({"t1": (1.5, 2.5)}, "distribution.t1"),
+        ({"max_iterations": 7}, "solver.max_iterations (there 1000, here 7)"),
+    ],
+)
+def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, change, field):
+    tr, dist = toy2
+    generate(tmp_path, tr, dist, shard_size=4, n_shards=1, seed=2)
+    before = shard_bytes(tmp_path)
+    kwargs = dict(shard_size=4, n_shards=1, seed=2)
+    if "n_active_modes" in change:
+        tr = te.Transcription(dist.model, change["n_active_modes"])
+    elif "t1" in change:
+        record = dist.to_dict()
+        record["t1"] = {"kind": "uniform", "low": 1.5, "high": 2.5}
+        dist = te.ProblemDistribution.from_dict(dist.model, record)
+    elif "max_iterations" in change:
+        kwargs["solver"] = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=7)
+    else:
+        kwargs.update(change)
+    monkeypatch.setattr(datasets, "solve", no_solve)
+    with pytest.raises(ValueError, match="holds a dataset made with another config: " + re.escape(field)):
+        generate(tmp_path, tr, dist, **kwargs)
+    assert shard_bytes(tmp_path) == before
+    # the solver's thread count does not change what is computed: the same config
+    threads = dataclasses.replace(te.Solver.for_dtype(torch.float64), threads=2)
+    assert generate(tmp_path, *toy2, shard_size=4, n_shards=1, seed=2, solver=threads)["complete"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_shards": 0}, "n_shards: expected an integer >= 1, got 0"),
+        ({"shard_size": 0}, "shard_size: expected an integer >= 1, got 0"),
+        ({"seed": -1}, "seed: expected an integer >= 0, got -1"),
+        ({"shard_size": 2.5}, "shard_size: expected an integer >= 1, got 2.5"),
+        ({"start_strategy": "best_of_k"}, "start_strategy: expected one of \\['zero'\\], got 'best_of_k'"),
+    ],
+)
+def test_bad_input_names_the_field_before_any_solve(toy2, tmp_path, monkeypatch, kwargs, message):
+    tr, dist = toy2
+    monkeypatch.setattr(datasets, "solve", no_solve)
+    args = {"shard_size": 4, "n_shards": 1, "seed": 0, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        generate(tmp_path / "out", tr, dist, **args)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_distribution_of_another_model_is_refused(toy2, tmp_path):
+    tr, _ = toy2
+    monkey = te.ProblemDistribution(
+        te.models.LazyMonkey(), start={"q": 0.0, "alpha": 0.0}, end={"q": 3.14, "alpha": 0.0}, t1=60.0
+    )
+    with pytest.raises(ValueError, match="distribution: drawn for a LazyMonkey"):
+        generate(tmp_path, tr, monkey, shard_size=4, n_shards=1, seed=0)
+
+
+def test_an_unwritable_folder_is_an_error_before_solving(toy2, tmp_path, monkeypatch):
+    tr, dist = toy2
+    monkeypatch.setattr(datasets, "solve", no_solve)
+    (tmp_path / "a_file").write_text("not a folder")
+    with pytest.raises(OSError, match="a_file/data'?: cannot write a dataset there"):
+        generate(tmp_path / "a_file" / "data", tr, dist, shard_size=4, n_shards=1, seed=0)
+
+
+def test_an_interrupt_stops_without_writing_the_shard_in_flight(toy2, tmp_path):
+    tr, dist = toy2
+    stop = threading.Event()
+    stop.set()
+    manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=0, interrupt=stop)
+    assert not manifest["complete"] and manifest["shards"] == [] and not list(tmp_path.glob("*.parquet"))
+    assert json.loads((tmp_path / MANIFEST).read_text())["complete"] is False
+    assert generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=0)["complete"]
