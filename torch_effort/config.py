@@ -52,6 +52,8 @@ __all__ = [
     "TranscriptionConfig",
     "SolverConfig",
     "Config",
+    "DistributionConfig",
+    "GenerateConfig",
     "register_configs",
     "build_model",
     "named_problems",
@@ -61,6 +63,9 @@ __all__ = [
     "Run",
     "check_keys",
     "build_run",
+    "build_distribution",
+    "Generation",
+    "build_generation",
 ]
 
 
@@ -264,6 +269,48 @@ class Config:
     save_coefficients: bool = True
 
 
+@dataclass
+class DistributionConfig:
+    """A :class:`~torch_effort.sampling.ProblemDistribution` by coordinate name (:func:`build_distribution`).
+
+    A spec is a number (fixed), ``[low, high]`` (uniform) or ``{kind: uniform|normal|fixed, ...}``;
+    give ``t1`` or ``duration``, not both.
+    """
+
+    _target_: str = "torch_effort.config.build_distribution"
+    start: Any = MISSING
+    end: Any = MISSING
+    start_velocity: Any = None
+    end_velocity: Any = None
+    t0: Any = 0.0
+    t1: Any = None
+    duration: Any = None
+    parameters: Any = None
+
+
+@dataclass
+class GenerateConfig:
+    """The primary config of ``python -m torch_effort.generate`` (``configs/generate.yaml``).
+
+    Attributes:
+        name: the dataset's name (set by the ``dataset`` file; the default output folder).
+        output: the dataset's folder (re-running into it resumes; another config there is refused).
+        distribution: the problems (:class:`DistributionConfig`).
+        shard_size, n_shards, seed, start_strategy: as :func:`torch_effort.datasets.generate`.
+    """
+
+    model: Any = MISSING
+    transcription: Any = MISSING
+    solver: Any = MISSING
+    distribution: DistributionConfig = field(default_factory=DistributionConfig)
+    name: str = MISSING
+    output: str = MISSING
+    shard_size: int = 16
+    n_shards: int = 4
+    seed: int = 0
+    start_strategy: str = "zero"
+
+
 _SCHEMAS = {
     ("model", "spring_masses_schema"): SpringMassesConfig,
     ("model", "free_mass_schema"): FreeMassConfig,
@@ -281,6 +328,7 @@ def register_configs() -> None:
     ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them."""
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
+    cs.store(name="generate_schema", node=GenerateConfig)
     for (group, name), node in _SCHEMAS.items():
         cs.store(group=group, name=name, node=node)
 
@@ -728,3 +776,65 @@ def build_run(cfg: DictConfig) -> Run:
     transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
     solver = instantiate(cfg.solver, _convert_="all")
     return Run(model, problems, transcription, solver, dtype, device)
+
+
+def build_distribution(
+    model: te.LagrangianModel,
+    start: Mapping[str, Any],
+    end: Mapping[str, Any],
+    start_velocity: Mapping[str, Any] | None = None,
+    end_velocity: Mapping[str, Any] | None = None,
+    t0: Any = 0.0,
+    t1: Any = None,
+    duration: Any = None,
+    parameters: Mapping[str, Any] | None = None,
+) -> ProblemDistribution:
+    """:class:`~torch_effort.sampling.ProblemDistribution` of ``model`` from plain values (see
+    :class:`DistributionConfig`).
+
+    Raises:
+        ValueError: everything :class:`~torch_effort.sampling.ProblemDistribution` rejects, the
+            message prefixed with ``distribution.``.
+    """
+    try:
+        return ProblemDistribution(
+            model,
+            start=start,
+            end=end,
+            start_velocity=start_velocity or {},
+            end_velocity=end_velocity or {},
+            t0=t0,
+            t1=t1,
+            duration=duration,
+            parameters=parameters or {},
+        )
+    except ValueError as e:
+        raise ValueError(f"distribution.{e}") from None
+
+
+@dataclass
+class Generation:
+    """The library objects a composed ``generate`` config describes."""
+
+    model: te.LagrangianModel
+    distribution: ProblemDistribution
+    transcription: te.Transcription
+    solver: te.Solver
+
+
+def build_generation(cfg: DictConfig) -> Generation:
+    """Instantiate ``cfg.model``, ``cfg.distribution``, ``cfg.transcription`` and ``cfg.solver`` of a
+    config composed from ``configs/generate.yaml``.
+
+    Raises:
+        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
+    """
+    check_keys(cfg)
+    dtype = torch_dtype(cfg.solver.dtype)
+    device = torch.device(cfg.solver.device)
+    model = instantiate(cfg.model, _convert_="all")
+    distribution = instantiate(cfg.distribution, model=model, _convert_="all")
+    transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
+    solver = instantiate(cfg.solver, _convert_="all")
+    return Generation(model, distribution, transcription, solver)

@@ -1,0 +1,20 @@
+# @package _global_
+# The lazy monkey's hand-stand (paper section XIII) with T in [55, 65] and +-0.02 rad of jitter on
+# every boundary angle, at rest at both ends; N_a = 12, N_p = 120 and the paper's power (Eq. 69), as
+# +experiment=handstand. The problem has many local minima close together (issue 10, item 5).
+#   python -m torch_effort.generate +dataset=monkey_handstand
+defaults:
+  - override /model: lazy_monkey
+
+name: monkey_handstand
+shard_size: 16
+n_shards: 4
+transcription:
+  n_active_modes: 12
+  n_passive_modes: 120
+  power: paper
+distribution:
+  start: {q: [-0.02, 0.02], alpha: [-0.02, 0.02]}
+  end: {q: [3.121592653589793, 3.161592653589793], alpha: [-0.02, 0.02]}
+  t0: 0.0
+  duration: [55.0, 65.0]
