@@ -284,3 +284,71 @@ def test_an_interrupt_stops_without_writing_the_shard_in_flight(toy2, tmp_path):
     assert not manifest["complete"] and manifest["shards"] == [] and not list(tmp_path.glob("*.parquet"))
     assert json.loads((tmp_path / MANIFEST).read_text())["complete"] is False
     assert generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=0)["complete"]
+
+
+# ---- the Hydra entry point -------------------------------------------------------------------------
+def compose_generate(overrides=()):
+    from hydra import compose, initialize_config_dir
+
+    from torch_effort.cli import CONFIG_PATH
+
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_datasets"):
+        return compose(config_name="generate", overrides=list(overrides))
+
+
+SMALL = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4"]
+
+
+def test_the_entry_point_writes_what_the_library_writes(tmp_path):
+    """``python -m torch_effort.generate +dataset=toy2`` (a process, as documented) and
+    ``datasets.generate`` of the same composed config give the same shards."""
+    from torch_effort.config import build_generation
+
+    cli, library = tmp_path / "cli", tmp_path / "library"
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+    words = ["+dataset=toy2", *SMALL, f"output={cli}", f"hydra.run.dir={tmp_path / 'run'}"]
+    out = subprocess.run(
+        [sys.executable, "-m", "torch_effort.generate", *words], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "2 shards, 8 problems, converged" in out.stdout + out.stderr
+    cfg = compose_generate(["+dataset=toy2", *SMALL, f"output={library}"])
+    built = build_generation(cfg)
+    assert type(built.model) is te.models.SpringMasses and built.transcription.n_active_modes == 4
+    generate(library, built.transcription, built.distribution, 4, 2, 0, built.solver)
+    assert shard_bytes(cli) == shard_bytes(library) and len(shard_bytes(cli)) == 2
+    assert read_manifest(cli)["config"] == read_manifest(library)["config"]
+
+
+def test_the_monkey_handstand_config_builds_its_family():
+    from torch_effort.config import build_generation
+
+    cfg = compose_generate(["+dataset=monkey_handstand"])
+    assert cfg.output == "datasets/monkey_handstand" and (cfg.shard_size, cfg.n_shards) == (16, 4)
+    built = build_generation(cfg)
+    tr = built.transcription
+    assert type(built.model) is te.models.LazyMonkey and (tr.n_active_modes, tr.n_passive_modes) == (12, 120)
+    pb = built.distribution.shard(0, 256, seed=0)
+    duration = pb.duration
+    assert 55.0 <= float(duration.min()) < 56.0 and 64.0 < float(duration.max()) <= 65.0
+    assert float((pb.end_position[:, 0] - torch.pi).abs().max()) <= 0.02 + 1e-12
+    assert float(pb.start_position.abs().max()) <= 0.02 and bool((pb.start_velocity == 0).all())
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("+distribution.start.x=1.0", "distribution.start: unknown coordinates \\['x'\\]"),
+        ("distribution.end.q=[0.5,0.4]", "distribution.end\\['q'\\]: expected low <= high, got low=0.5, high=0.4"),
+        ("distribution.t1=[-1.0,2.0]", "distribution.t1: expected values above every t0"),
+        ("+distribution.strat=1", "distribution: unknown keys \\['strat'\\]"),
+    ],
+)
+def test_a_bad_dataset_config_names_the_field(override, message):
+    from hydra.errors import InstantiationException
+
+    from torch_effort.config import build_generation
+
+    cfg = compose_generate(["+dataset=toy2", override])
+    with pytest.raises((ValueError, InstantiationException), match=message):
+        build_generation(cfg)
