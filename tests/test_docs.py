@@ -12,11 +12,14 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+import torch_effort as te
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -69,6 +72,17 @@ def _torch_effort(words: list[str], tmp: Path) -> None:
         assert "converged" in (out.stdout + out.stderr)
 
 
+def _generate(words: list[str], tmp: Path) -> None:
+    """``python -m torch_effort.generate ...`` as documented but small (2 shards of 4 problems at
+    N_a = 4; the documented sizes are measured in docs/datasets.md), its dataset read back."""
+    small = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4", "transcription.n_passive_modes=40"]
+    out = _run([sys.executable, "-m", "torch_effort.generate", *words, *small, f"hydra.run.dir={tmp / 'run'}"], tmp)
+    assert "2 shards, 8 problems, converged" in (out.stdout + out.stderr)
+    (manifest,) = [p.parent for p in tmp.glob("**/_manifest.json")]
+    assert len(te.datasets.SolutionDataset(manifest)) == 8
+    shutil.rmtree(manifest)  # the next documented command may name the same folder
+
+
 def _benchmark(words: list[str]) -> None:
     """The script's own parser checks the options, the method specs and the case names."""
     sys.path.insert(0, str(REPO / "scripts"))
@@ -95,6 +109,8 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _bash_line(rest, tmp) if rest else None
     if words and words[0].endswith("python") and words[1:3] == ["-m", "torch_effort"]:
         return _torch_effort(words[3:], tmp)
+    if words and words[0].endswith("python") and words[1:3] == ["-m", "torch_effort.generate"]:
+        return _generate(words[3:], tmp)
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:
         files = [w for w in words[3:] if w.endswith(".py")]
         assert all((REPO / f).is_file() for f in files), files
