@@ -352,3 +352,24 @@ def test_a_bad_dataset_config_names_the_field(override, message):
     cfg = compose_generate(["+dataset=toy2", override])
     with pytest.raises((ValueError, InstantiationException), match=message):
         build_generation(cfg)
+
+
+def test_a_failed_write_keeps_the_shards_before_it(toy2, tmp_path, monkeypatch):
+    """Disk full while writing shard 1: an OSError naming it; shard 0 intact and listed; a re-run finishes."""
+    import errno
+
+    tr, dist = toy2
+    real = datasets.write_atomic
+
+    def full_disk(path, data):
+        if Path(path).name == shard_name(1):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, data)
+
+    monkeypatch.setattr(datasets, "write_atomic", full_disk)
+    with pytest.raises(OSError, match="shard-00001.parquet: could not be written \\(No space left on device\\)"):
+        generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=0)
+    manifest = read_manifest(tmp_path)
+    assert [s["file"] for s in manifest["shards"]] == [shard_name(0)] and not manifest["complete"]
+    monkeypatch.undo()
+    assert generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=0)["complete"]
