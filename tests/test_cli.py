@@ -268,7 +268,7 @@ def test_an_interrupted_run_is_saved_incomplete_and_resume_redoes_it(tmp_path, c
 
 def test_verification_block_keeps_nan_and_infinity_apart():
     """results.json["verification"] writes NaN and inf as "NaN" and "Infinity", not both as null."""
-    from torch_effort.cli import _jsonable
+    from torch_effort.io import jsonable as _jsonable
     from torch_effort.verification import _FIELDS, verify
 
     model = te.models.SpringMasses()
