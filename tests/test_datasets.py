@@ -61,8 +61,13 @@ def test_shards_read_back_as_a_direct_solve(toy2, tmp_path):
 
     data = SolutionDataset(tmp_path)
     assert len(data) == 12 and data.inputs.shape == (12, len(data.input_names))
-    table = pq.read_table(tmp_path)  # the folder without this package (pandas.read_parquet reads it the same way)
+    table = pq.read_table(tmp_path)  # the folder without this package
     assert table.num_rows == 12
+    import pandas  # the dev extra installs it: people open datasets with it
+
+    frame = pandas.read_parquet(tmp_path)
+    assert len(frame) == 12 and list(frame["status"]) == table.column("status").to_pylist()
+    assert list(frame["coefficients"].iloc[0]) == table.column("coefficients")[0].as_py()
     for i in range(2):
         sol = te.solve(tr, dist.shard(i, 6, seed=3), throw=False)
         rows = slice(6 * i, 6 * i + 6)
