@@ -378,3 +378,18 @@ def test_a_failed_write_keeps_the_shards_before_it(toy2, tmp_path, monkeypatch):
     assert [s["file"] for s in manifest["shards"]] == [shard_name(0)] and not manifest["complete"]
     monkeypatch.undo()
     assert generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=0)["complete"]
+
+
+def test_the_throughput_benchmark_runs(tmp_path):
+    """scripts/dataset_benchmark.py (issue 10, item 8) at its smallest: both paths solve the same shards."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "dataset_benchmark", Path(__file__).parents[1] / "scripts/dataset_benchmark.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "b.json"
+    (r,) = bench.main(["--cases", "toy2", "--shards", "2", "--shard-size", "4", "--repeats", "1", "--output", str(out)])
+    assert r["problems"] == 8 and r["ratio"] > 0 and r["disk_bytes_per_problem"] > 0
+    assert r["outside_solve_s"][0] >= 0 and json.loads(out.read_text())[0]["case"] == "toy2"

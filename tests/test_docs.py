@@ -83,18 +83,19 @@ def _generate(words: list[str], tmp: Path) -> None:
     shutil.rmtree(manifest)  # the next documented command may name the same folder
 
 
-def _benchmark(words: list[str]) -> None:
-    """The script's own parser checks the options, the method specs and the case names."""
+def _benchmark(script: str, words: list[str]) -> None:
+    """A benchmark script's own parser checks the options (for scripts/benchmark.py: the method
+    specs and the case names); the runs themselves take minutes to hours."""
     sys.path.insert(0, str(REPO / "scripts"))
     try:
-        import benchmark
+        module = __import__(script)
     finally:
         sys.path.pop(0)
     try:
-        args = benchmark.parse_args(words)
+        args = module.parse_args(words)
     except SystemExit as e:
-        pytest.fail(f"scripts/benchmark.py {shlex.join(words)}: its parser refused the documented options ({e})")
-    assert args.methods and args.cases
+        pytest.fail(f"scripts/{script}.py {shlex.join(words)}: its parser refused the documented options ({e})")
+    assert args.cases
 
 
 def _bash_line(line: str, tmp: Path) -> None:
@@ -115,8 +116,12 @@ def _bash_line(line: str, tmp: Path) -> None:
         files = [w for w in words[3:] if w.endswith(".py")]
         assert all((REPO / f).is_file() for f in files), files
         return None  # the suite itself (CI runs it); the named files exist
-    if words and words[0].endswith("python") and words[1:2] == ["scripts/benchmark.py"]:
-        return _benchmark(words[2:])
+    if (
+        words
+        and words[0].endswith("python")
+        and words[1:2] in (["scripts/benchmark.py"], ["scripts/dataset_benchmark.py"])
+    ):
+        return _benchmark(words[1][len("scripts/") : -len(".py")], words[2:])
     pytest.fail(f"no rule for the documented command {line!r}: add one to tests/test_docs.py")
 
 
