@@ -768,14 +768,21 @@ def build_run(cfg: DictConfig) -> Run:
         ValueError: a key the schemas do not know (see :func:`check_keys`).
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
+    model, transcription, solver, dtype, device = _build_common(cfg)
+    problems = instantiate(cfg.problem, model=model, dtype=dtype, device=device, _convert_="all")
+    return Run(model, problems, transcription, solver, dtype, device)
+
+
+def _build_common(cfg: DictConfig):
+    """The groups the solve and the generation entry points share: check the keys, then build the
+    model, its transcription and the solver in the solver group's dtype and device."""
     check_keys(cfg)
     dtype = torch_dtype(cfg.solver.dtype)
     device = torch.device(cfg.solver.device)
     model = instantiate(cfg.model, _convert_="all")
-    problems = instantiate(cfg.problem, model=model, dtype=dtype, device=device, _convert_="all")
     transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
     solver = instantiate(cfg.solver, _convert_="all")
-    return Run(model, problems, transcription, solver, dtype, device)
+    return model, transcription, solver, dtype, device
 
 
 def build_distribution(
@@ -830,11 +837,6 @@ def build_generation(cfg: DictConfig) -> Generation:
         ValueError: a key the schemas do not know (see :func:`check_keys`).
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
-    check_keys(cfg)
-    dtype = torch_dtype(cfg.solver.dtype)
-    device = torch.device(cfg.solver.device)
-    model = instantiate(cfg.model, _convert_="all")
+    model, transcription, solver, _, _ = _build_common(cfg)
     distribution = instantiate(cfg.distribution, model=model, _convert_="all")
-    transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
-    solver = instantiate(cfg.solver, _convert_="all")
     return Generation(model, distribution, transcription, solver)
