@@ -48,6 +48,7 @@ if __name__ == "__main__":
     for _var in _THREAD_VARIABLES:
         os.environ[_var] = str(_early_threads(sys.argv[1:]))
 
+import dataclasses  # noqa: E402
 import datetime  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
@@ -97,16 +98,7 @@ def toy2_outlier_family(batch: int, seed: int) -> te.ProblemBatch:
     pb = catalogue.toy2_family(batch, seed)
     t1 = pb.t1.clone()
     t1[37::100] = 0.05
-    return te.ProblemBatch(
-        pb.model,
-        pb.start_position,
-        pb.end_position,
-        pb.start_velocity,
-        pb.end_velocity,
-        t0=0.0,
-        t1=t1,
-        parameters=pb.parameters,
-    )
+    return dataclasses.replace(pb, t1=t1)  # re-validated by ProblemBatch.__post_init__
 
 
 CASES = {
@@ -321,8 +313,6 @@ def parse_method(spec: str):
         return method
     if not rest.endswith("]"):
         raise ValueError(f"--methods: expected name[field=value;...], got {spec!r}")
-    import dataclasses
-
     import yaml
 
     known = {f.name for f in dataclasses.fields(method)}

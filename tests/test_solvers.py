@@ -2,6 +2,7 @@
 hopeless elements that end early without touching the others, scale-aware tolerances, and failure
 messages that name each method's own trigger."""
 
+import dataclasses
 import math
 
 import problems as P
@@ -100,16 +101,7 @@ def test_a_few_extreme_elements_cost_little_and_change_nothing_else(method):
     t1 = pb.t1.clone()
     bad = torch.tensor([0, 9])
     t1[bad] = 0.05
-    dirty = te.ProblemBatch(
-        pb.model,
-        pb.start_position,
-        pb.end_position,
-        pb.start_velocity,
-        pb.end_velocity,
-        t0=0.0,
-        t1=t1,
-        parameters=pb.parameters,
-    )
+    dirty = dataclasses.replace(pb, t1=t1)
     solver = te.Solver(method=te.solvers.make_method(method))
     clean = te.solve(tr, pb, solver=solver)
     mixed = te.solve(tr, dirty, solver=solver, throw=False)
@@ -143,16 +135,7 @@ def test_scaled_model_converges_to_the_same_motion():
     rounding level of the constraint terms. Same coefficients, effort 1e16 times larger."""
     tr = te.Transcription(te.models.SpringMasses(), 10, 100)
     pb = P.toy2_family(4, seed=1)
-    big = te.ProblemBatch(
-        pb.model,
-        pb.start_position,
-        pb.end_position,
-        pb.start_velocity,
-        pb.end_velocity,
-        t0=0.0,
-        t1=pb.t1,
-        parameters={"m": 1e8 * pb.parameters["m"], "k": 1e8 * pb.parameters["k"]},
-    )
+    big = dataclasses.replace(pb, parameters={"m": 1e8 * pb.parameters["m"], "k": 1e8 * pb.parameters["k"]})
     small = te.solve(tr, pb)
     large = te.solve(tr, big)
     assert bool((large.feasibility_tolerance > 1e-9).all()) and bool((small.feasibility_tolerance == 1e-10).all())
