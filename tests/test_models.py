@@ -193,3 +193,56 @@ def test_batched_force_equals_the_transcription_node_force(limits):
     Q, Qd, Qdd = tr.to_physical(y[:, 0], y[:, 1], y[:, 2])
     node_force = vmap(lambda yy: tr.node_physics(yy, {})[3])(y)
     torch.testing.assert_close(model.batched_generalized_force(Q, Qd, Qdd, {}), node_force, rtol=1e-12, atol=1e-12)
+
+
+def test_points_of_chain_and_monkey_are_the_link_ends():
+    """Geometry: the bar at the origin, each link's far end at the summed link vectors (y up)."""
+    chain = te.models.HangingChain(3, length1=1.0, length2=0.5, length3=2.0)
+    Q = torch.tensor([[0.0, 0.0, 0.0], [math.pi / 2, -math.pi / 2, math.pi]], dtype=torch.float64)
+    pts = chain.points(Q)
+    assert pts.shape == (2, 4, 2) and chain.point_names == ("bar", "joint2", "joint3", "end")
+    assert chain.point_parents == (-1, 0, 1, 2)
+    torch.testing.assert_close(
+        pts[0], torch.tensor([[0.0, 0.0], [0.0, -1.0], [0.0, -1.5], [0.0, -3.5]], dtype=torch.float64)
+    )
+    torch.testing.assert_close(
+        pts[1], torch.tensor([[0.0, 0.0], [1.0, 0.0], [1.0, -0.5], [1.0, 1.5]], dtype=torch.float64)
+    )
+    # per-problem parameters broadcast against the leading dimensions
+    longer = chain.points(Q, {"length1": torch.tensor([2.0, 3.0], dtype=torch.float64)})
+    torch.testing.assert_close(longer[:, 1], torch.tensor([[0.0, -2.0], [3.0, 0.0]], dtype=torch.float64))
+    monkey = te.models.LazyMonkey()
+    handstand = monkey.points(torch.tensor([math.pi, 0.0], dtype=torch.float64))
+    torch.testing.assert_close(handstand, torch.tensor([[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]], dtype=torch.float64))
+
+
+def test_models_without_geometry_say_so():
+    model = te.models.SpringMasses()
+    assert not model.has_geometry
+    with pytest.raises(ValueError, match="SpringMasses has no geometry"):
+        model.points(torch.zeros(2, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"Q must have shape \(\.\.\., 2\)"):
+        te.models.LazyMonkey().points(torch.zeros(3, dtype=torch.float64))
+
+
+def test_function_model_takes_its_own_points():
+    def points(Q, p):
+        x = Q[..., :1] + Q[..., 1:]
+        return torch.stack((torch.cat((Q[..., :1], x), -1), torch.zeros_like(torch.cat((x, x), -1))), -1)
+
+    model = te.FunctionModel(
+        ["q"], ["a"], kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(), points=points, point_names=["base", "tip"]
+    )
+    assert model.has_geometry and model.point_parents == (-1, 0)
+    torch.testing.assert_close(model.points(torch.tensor([1.0, 2.0])), torch.tensor([[1.0, 0.0], [3.0, 0.0]]))
+    with pytest.raises(ValueError, match="points and point_names together"):
+        te.FunctionModel(["q"], ["a"], kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(), points=points)
+    with pytest.raises(ValueError, match="point_parents"):
+        te.FunctionModel(
+            ["q"],
+            ["a"],
+            kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(),
+            points=points,
+            point_names=["base", "tip"],
+            point_parents=[-1, 1],
+        )

@@ -34,6 +34,12 @@ Model checks (one home each, all here):
 * sameness: :meth:`LagrangianModel.difference` compares two models in everything but parameter values;
 * transforms: :meth:`LagrangianModel.check_functions` runs the user's functions once under ``vmap`` and
   nested ``jacrev`` and names the function that cannot be transformed (see :func:`check_transformable`).
+
+Geometry (for drawing, animations and motion files): a model that knows where its body is defines
+:meth:`LagrangianModel.points` (named points of the body, e.g. joints and ends, in the plane or in
+space) with :attr:`~LagrangianModel.point_names` and :attr:`~LagrangianModel.point_parents` (the
+skeleton: each point's parent point, ``-1`` for a root). :attr:`~LagrangianModel.has_geometry` says
+whether it does; a :class:`FunctionModel` takes ``points=`` as a function.
 """
 
 from __future__ import annotations
@@ -141,6 +147,10 @@ class LagrangianModel:
     active: tuple[str, ...] = ()
     default_parameters: Mapping[str, float] = {}
     parameter_domains: Mapping[str, str] = {}
+    # geometry (optional): names of the points that :meth:`points` returns, and each point's parent
+    # (index into point_names, -1 for a root such as a fixed pivot); empty when the model has none
+    point_names: tuple[str, ...] = ()
+    point_parents: tuple[int, ...] = ()
 
     def __init__(self, **parameters: float) -> None:
         merged = dict(self.default_parameters)
@@ -503,6 +513,41 @@ class LagrangianModel:
     def _defines_lagrangian(self) -> bool:
         return type(self).lagrangian is not LagrangianModel.lagrangian
 
+    @property
+    def has_geometry(self) -> bool:
+        """Whether the model says where its body is (:meth:`points`)."""
+        return bool(self.point_names)
+
+    def points(self, Q: torch.Tensor, parameters: Mapping[str, torch.Tensor | float] | None = None) -> torch.Tensor:
+        """Positions of the body's named points (:attr:`point_names`) for configurations ``Q``.
+
+        Args:
+            Q: ``(..., D)`` coordinates (any leading shape, e.g. ``(B, N, D)`` for B motions at N times).
+            parameters: model parameters, floats or tensors broadcastable to ``Q.shape[:-1]`` (per
+                problem values); default the model's own :attr:`parameters`.
+
+        Returns:
+            ``(..., n_points, dim)`` positions, ``dim`` 2 (a plane, ``x`` right, ``y`` up) or 3.
+
+        Raises:
+            ValueError: when the model has no geometry, or ``Q``'s last dimension is not ``D``.
+        """
+        if not self.has_geometry:
+            raise ValueError(
+                f"{type(self).__name__} has no geometry: define points(), point_names and point_parents in the "
+                "model (FunctionModel: pass points=, point_names= and point_parents=) to draw or animate it"
+            )
+        if Q.shape[-1:] != (self.n_coordinates,):
+            raise ValueError(
+                f"{type(self).__name__}.points: Q must have shape (..., {self.n_coordinates}), got {tuple(Q.shape)}"
+            )
+        merged = {**self.parameters, **(parameters or {})}
+        p = {k: torch.as_tensor(v, dtype=Q.dtype, device=Q.device) for k, v in merged.items()}
+        return self._points(Q, p)
+
+    def _points(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(passive={self.passive}, active={self.active}, parameters={self.parameters})"
 
@@ -531,6 +576,11 @@ class FunctionModel(LagrangianModel):
         parameters: parameter names and default values.
         parameter_domains: optional name -> ``"positive"``, ``"nonnegative"`` or ``"real"`` (see
             :class:`LagrangianModel`), e.g. ``{"m": "positive"}``.
+        points: optional geometry ``points(Q, p) -> (..., n_points, dim)`` for ``Q`` of shape
+            ``(..., D)`` and parameters broadcastable to ``Q.shape[:-1]`` (see
+            :meth:`LagrangianModel.points`); needs ``point_names``.
+        point_names: names of the points ``points`` returns.
+        point_parents: each point's parent index (``-1`` for a root); default a chain ``(-1, 0, 1, ...)``.
 
     Two FunctionModels are the same model (:meth:`~LagrangianModel.difference`) only when they hold
     the same function objects: pass one model to the problems and the transcription.
@@ -555,6 +605,9 @@ class FunctionModel(LagrangianModel):
         nonconservative_force: Callable[..., torch.Tensor] | None = None,
         parameters: Mapping[str, float] | None = None,
         parameter_domains: Mapping[str, str] | None = None,
+        points: Callable[..., torch.Tensor] | None = None,
+        point_names: Sequence[str] | None = None,
+        point_parents: Sequence[int] | None = None,
     ) -> None:
         if lagrangian is None and kinetic_energy is None:
             raise ValueError("FunctionModel: give kinetic_energy (and potential_energy) or lagrangian; got neither")
@@ -565,7 +618,24 @@ class FunctionModel(LagrangianModel):
         self.default_parameters = dict(parameters or {})
         self.parameter_domains = dict(parameter_domains or {})
         self._T, self._U, self._L, self._g = kinetic_energy, potential_energy, lagrangian, nonconservative_force
+        if (points is None) != (point_names is None):
+            raise ValueError("FunctionModel: give points and point_names together (geometry), or neither")
+        self._points_fn = points
+        self.point_names = tuple(point_names or ())
+        self.point_parents = (
+            tuple(point_parents) if point_parents is not None else tuple(range(-1, len(self.point_names) - 1))
+        )
+        if len(self.point_parents) != len(self.point_names) or any(
+            not -1 <= parent < i for i, parent in enumerate(self.point_parents)
+        ):
+            raise ValueError(
+                f"FunctionModel.point_parents: expected one parent per point, each -1 or an earlier point's index, "
+                f"got {self.point_parents} for {len(self.point_names)} points"
+            )
         super().__init__()
+
+    def _points(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        return self._points_fn(Q, p)
 
     def kinetic_energy(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
         if self._T is None:
@@ -587,5 +657,11 @@ class FunctionModel(LagrangianModel):
         return self._L is not None
 
     def _identity(self) -> dict[str, object]:
-        names = {"_T": "kinetic_energy", "_U": "potential_energy", "_L": "lagrangian", "_g": "nonconservative_force"}
+        names = {
+            "_T": "kinetic_energy",
+            "_U": "potential_energy",
+            "_L": "lagrangian",
+            "_g": "nonconservative_force",
+            "_points_fn": "points",
+        }
         return {names.get(k, k): v for k, v in super()._identity().items()}

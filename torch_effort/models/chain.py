@@ -37,7 +37,20 @@ class HangingChain(LagrangianModel):
         defaults["g"] = 1.0
         self.default_parameters = defaults
         self.parameter_domains = {name: "positive" for name in defaults} | {"g": "nonnegative"}
+        self.point_names = ("bar", *(f"joint{i}" for i in range(2, self.n_links + 1)), "end")
+        self.point_parents = tuple(range(-1, self.n_links))
         super().__init__(**parameters)
+
+    def _points(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        """The bar at the origin, then each link's far end: ``(..., n_links + 1, 2)``, ``y`` up."""
+        angles = torch.cumsum(Q, dim=-1)
+        lengths = torch.stack(
+            torch.broadcast_tensors(*(p[f"length{i + 1}"] * torch.ones_like(Q[..., 0]) for i in range(self.n_links))),
+            dim=-1,
+        )
+        steps = torch.stack((lengths * torch.sin(angles), -lengths * torch.cos(angles)), dim=-1)
+        origin = torch.zeros_like(steps[..., :1, :])
+        return torch.cat((origin, origin + torch.cumsum(steps, dim=-2)), dim=-2)
 
     def _links(self, Q: torch.Tensor, Qdot: torch.Tensor):
         angles = torch.cumsum(Q, dim=0)

@@ -26,6 +26,15 @@ class LazyMonkey(LagrangianModel):
     passive = ("q",)
     active = ("alpha",)
     default_parameters: dict[str, float] = {}
+    point_names = ("hands", "hips", "feet")
+    point_parents = (-1, 0, 1)
+
+    def _points(self, Q: torch.Tensor, p: Params) -> torch.Tensor:
+        """Hands on the bar at the origin, hips and feet; rods of length 1 (``r``): ``(..., 3, 2)``."""
+        angles = torch.cumsum(Q, dim=-1)
+        steps = torch.stack((torch.sin(angles), -torch.cos(angles)), dim=-1)
+        origin = torch.zeros_like(steps[..., :1, :])
+        return torch.cat((origin, origin + torch.cumsum(steps, dim=-2)), dim=-2)
 
     def kinetic_energy(self, Q: torch.Tensor, Qdot: torch.Tensor, p: Params) -> torch.Tensor:
         qd, ad = Qdot[0], Qdot[1]
