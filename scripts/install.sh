@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Create .venv (if needed) and install torch-effort with its test extras (dev, and the baselines
-# CasADi/IPOPT and SciPy, which the benchmark tests compare against).
+# Create .venv (if needed) and install torch-effort with every extra its tests use: dev, the baselines
+# (CasADi/IPOPT and SciPy, which the benchmark tests compare against), surrogate (+ tract, an
+# independent ONNX engine), plot, motion and cluster (Ray and the Hydra launchers).
 # torch: the CPU build torch==2.13.0 goes in first when no torch is installed (a plain `pip install
 # torch` would pull a multi-GB CUDA build); an existing torch in the venv is kept.
 set -euo pipefail
@@ -10,5 +11,5 @@ PY=${PYTHON:-python3}
 # shellcheck disable=SC1091
 . .venv/bin/activate
 python -c "import torch" 2>/dev/null || python -m pip install -q torch==2.13.0
-python -m pip install -q -e ".[dev,baselines]"
+python -m pip install -q -e ".[dev,baselines,surrogate,surrogate-check,plot,motion,cluster]"
 python -c "import torch, torch_effort; print('torch', torch.__version__, '| torch_effort', torch_effort.__version__)"
