@@ -13,3 +13,6 @@ PY=${PYTHON:-python3}
 python -c "import torch" 2>/dev/null || python -m pip install -q torch==2.13.0
 python -m pip install -q -e ".[dev,baselines,surrogate,surrogate-check,plot,motion,cluster]"
 python -c "import torch, torch_effort; print('torch', torch.__version__, '| torch_effort', torch_effort.__version__)"
+# the Khronos glTF validator (npm gltf-validator, pinned in tools/gltf/package-lock.json) that tests/test_motion.py
+# runs on the .glb it writes; quiet, and a second run changes nothing; without npm that test is skipped
+command -v npm >/dev/null && { npm install --prefix tools/gltf --no-audit --no-fund --loglevel=error >/dev/null || echo "install.sh: npm install in tools/gltf failed: the glTF validator test will be skipped" >&2; }
