@@ -15,4 +15,4 @@ python -m pip install -q -e ".[dev,baselines,surrogate,surrogate-check,plot,moti
 python -c "import torch, torch_effort; print('torch', torch.__version__, '| torch_effort', torch_effort.__version__)"
 # the Khronos glTF validator (npm gltf-validator, pinned in tools/gltf/package-lock.json) that tests/test_motion.py
 # runs on the .glb it writes; quiet, and a second run changes nothing; without npm that test is skipped
-command -v npm >/dev/null && { npm install --prefix tools/gltf --no-audit --no-fund --loglevel=error >/dev/null || echo "install.sh: npm install in tools/gltf failed: the glTF validator test will be skipped" >&2; }
+if command -v npm >/dev/null; then npm install --prefix tools/gltf --no-audit --no-fund --loglevel=error >/dev/null || echo "install.sh: npm install in tools/gltf failed: the glTF validator test will be skipped" >&2; fi
