@@ -896,7 +896,9 @@ def read_bvh(path: str | os.PathLike) -> dict[str, Any]:
         joint name -> ``(3,)`` ; ``parents`` joint name -> parent name (None for the root);
         ``channels`` joint name -> channel names.
     """
-    import bvhio
+    with warnings.catch_warnings():  # bvhio imports PyGLM by its old name, which PyGLM 2.8 warns about
+        warnings.filterwarnings("ignore", 'Importing PyGLM via "import glm"', PendingDeprecationWarning)
+        import bvhio
 
     container = bvhio.readAsBvh(str(path))
     out: dict[str, Any] = {
