@@ -251,6 +251,25 @@ def test_gltf_of_a_function_model_with_its_own_points(tmp_path):
         np.testing.assert_allclose(world[name], points[:, k], rtol=0, atol=1e-5)
 
 
+def test_units_scale_lengths_and_keyframe_times(handstand, tmp_path):
+    """A monkey of rods r = 0.5 m under g = 9.81 m/s^2: the model's time unit is sqrt(r / 3 g) s; at 30 frames
+    per second of that clock the frames are 1 / (30 unit) apart in model time, the angles unchanged."""
+    unit = math.sqrt(0.5 / (3 * 9.81))
+    options = {"fps": 30.0, "length_unit": 0.5, "time_unit": unit}
+    read = motion.read_gltf(motion.write_motion(handstand, tmp_path / "metres.glb", "gltf", **options))
+    frames = 1 + math.floor(20.0 * unit * 30.0)  # 20 model units = 2.61 s: 79 frames
+    assert len(read["times"]) == frames == 79
+    np.testing.assert_allclose(read["times"], np.arange(frames) / 30.0, rtol=1e-6, atol=0)
+    np.testing.assert_allclose(read["rest"]["hips"][0], [0.0, -0.5, 0.0], atol=1e-15)
+    Q, _ = expected(handstand, np.arange(frames) / (30.0 * unit))
+    np.testing.assert_allclose(read["angle"]["hips"], Q[:, 1], rtol=0, atol=ANGLE_TOLERANCE)
+    assert (read["extras"]["length_unit"], read["extras"]["time_unit"]) == (0.5, unit)
+    bvh = motion.read_bvh(motion.write_motion(handstand, tmp_path / "metres.bvh", "bvh", **options))
+    assert bvh["frames"] == 79 and bvh["frame_time"] == pytest.approx(1 / 30.0, rel=1e-7)
+    np.testing.assert_allclose(bvh["end_sites"]["hips"], [0.0, -0.5, 0.0], atol=1e-7)
+    np.testing.assert_allclose(bvh["angle"]["hips"], Q[:, 1], rtol=0, atol=ANGLE_TOLERANCE)
+
+
 def run_validator(paths):
     if shutil.which("node") is None:
         pytest.skip("node is not installed (the Khronos glTF validator runs on node)")
@@ -368,6 +387,12 @@ def test_bad_options_name_the_option(format, tmp_path):
         motion.write_motion(solution, tmp_path / "missing" / "out", format)
     with pytest.raises(ValueError, match=r"^path: expected a file name, got the folder"):
         motion.write_motion(solution, tmp_path, format)
+    for unit in ("length_unit", "time_unit"):
+        with pytest.raises(ValueError, match=rf"^{unit}: expected a finite number > 0"):
+            motion.write_motion(solution, path, format, **{unit: -2.0})
+        if format == "csv":
+            with pytest.raises(ValueError, match=rf"^{unit}: the CSV holds the model's own units"):
+                motion.write_motion(solution, path, format, **{unit: 2.0})
     with pytest.raises(ValueError, match=r"^format: expected one of \('csv', 'gltf', 'bvh'\), got 'fbx'"):
         motion.write_motion(solution, path, "fbx")
     assert not path.exists()

@@ -34,13 +34,13 @@ from __future__ import annotations
 
 import base64
 import csv
+import dataclasses
 import json
 import math
 import os
 import struct
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +76,7 @@ _ROTATION_AXIS = "z"
 
 
 # ---- skeleton ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Skeleton:
     """Joints of a planar tree of points, in an order where a parent comes before its children.
 
@@ -169,7 +169,7 @@ def skeleton(point_names: Sequence[str], point_parents: Sequence[int]) -> Skelet
     return Skeleton(n, par, pts, lnk)
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Pose:
     """A skeleton's joints over ``N`` frames (local to each joint's parent; numpy float64).
 
@@ -265,18 +265,37 @@ def _check_fps(fps: Any) -> float:
     return float(fps)
 
 
+def _check_unit(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        what = "metres" if name == "length_unit" else "seconds"
+        raise ValueError(f"{name}: expected a finite number > 0 ({what} per model unit), got {value!r}")
+    return float(value)
+
+
 def check_motion_options(
-    format: str, *, fps: float = 30.0, model: Any = None, path: str | os.PathLike | None = None
+    format: str,
+    *,
+    fps: float = 30.0,
+    model: Any = None,
+    path: str | os.PathLike | None = None,
+    length_unit: float = 1.0,
+    time_unit: float = 1.0,
 ) -> None:
-    """Check what :func:`write_motion` will be given, before a solve: the format, the frame rate, that
-    the model has a planar geometry where the format needs one, and that ``path`` can be written.
+    """Check what :func:`write_motion` will be given, before a solve: the format, the frame rate, the
+    units, that the model has a planar geometry where the format needs one, and that ``path`` can be
+    written.
 
     Raises:
-        ValueError: naming the option (``format``, ``fps``, ``path``) and what was expected.
+        ValueError: naming the option (``format``, ``fps``, ``length_unit``, ``time_unit``, ``path``) and
+            what was expected.
     """
     if format not in FORMATS:
         raise ValueError(f"format: expected one of {FORMATS}, got {format!r}")
     _check_fps(fps)
+    for name, value in (("length_unit", length_unit), ("time_unit", time_unit)):
+        _check_unit(name, value)
+        if format == "csv" and value != 1.0:
+            raise ValueError(f"{name}: the CSV holds the model's own units (1.0), got {value!r}")
     if model is not None and format != "csv":
         _check_geometry(model, format)
     if path is not None:
@@ -344,7 +363,7 @@ def _warn_unconverged(solution: Solution, indices: list[int]) -> None:
         )
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class _Frames:
     """One element sampled at its frames: the evaluated states (numpy float64) and, with geometry, points."""
 
@@ -385,6 +404,8 @@ def write_motion(
     fps: float = 30.0,
     time_range: tuple[float, float] | None = None,
     element: int | None = 0,
+    length_unit: float = 1.0,
+    time_unit: float = 1.0,
 ) -> Path:
     """Write the motion of one element (``csv``: or every element) of ``solution`` to ``path``.
 
@@ -392,9 +413,12 @@ def write_motion(
         solution: a solve's result (a failed element is written too, with a ``UserWarning``).
         path: the file to write (replaced atomically); its folder must exist.
         format: ``"csv"``, ``"gltf"`` (``.glb``, or JSON ``.gltf`` for a path with that suffix) or ``"bvh"``.
-        fps: frames per unit of model time (> 0); frames at ``start + k / fps``.
+        fps: frames per unit of model time (> 0; per second of the file's clock where ``time_unit`` is
+            given): frames at ``start + k / (fps * time_unit)`` in model time.
         time_range: ``(start, end)`` in model time within the element's ``[t0, t1]``; default all of it.
         element: the batch element; ``None`` for every element (CSV only, with an ``element`` column).
+        length_unit: metres per model length unit (glTF and BVH; the CSV keeps the model's units).
+        time_unit: seconds per model time unit (glTF and BVH), e.g. ``sqrt(r / 3 g)`` for the lazy monkey.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
@@ -406,8 +430,12 @@ def write_motion(
     """
     if format not in FORMATS:
         raise ValueError(f"format: expected one of {FORMATS}, got {format!r}")
-    writer = {"csv": write_csv, "gltf": write_gltf, "bvh": write_bvh}[format]
-    return writer(solution, path, fps=fps, time_range=time_range, element=element)
+    options = {"fps": fps, "time_range": time_range, "element": element}
+    if format == "csv":
+        check_motion_options(format, fps=fps, length_unit=length_unit, time_unit=time_unit)
+        return write_csv(solution, path, **options)
+    writer = write_gltf if format == "gltf" else write_bvh
+    return writer(solution, path, length_unit=length_unit, time_unit=time_unit, **options)
 
 
 def write_csv(
@@ -469,23 +497,30 @@ def write_csv(
     return _write(path, ("\n".join(lines) + "\n").encode())
 
 
-def _planar_pose(solution: Solution, element: Any, time_range: Any, fps: float, format: str):
+def _planar_pose(
+    solution: Solution, element: Any, time_range: Any, fps: float, format: str, length_unit: float, time_unit: float
+):
+    """One element's frames and pose; ``fps`` frames per second of the file, ``time_unit`` seconds per
+    model time unit, translations in metres (``length_unit`` per model length unit)."""
     model = solution.transcription.model
     (i,) = _check_element(solution, element, False, format)
     fps = _check_fps(fps)
     _check_geometry(model, format)
     _range_for(solution, i, time_range)
-    fr = _sample(solution, i, time_range, fps, True)
+    fr = _sample(solution, i, time_range, fps * time_unit, True)
     if fr.points.shape[-1] != 2:
         raise ValueError(
             f"format={format!r}: only planar geometry is written (points of dimension 2); "
             f"{type(model).__name__}.points gives dimension {fr.points.shape[-1]}"
         )
     sk = skeleton(model.point_names, model.point_parents)
-    return i, fr, pose_from_points(fr.points, sk)
+    pose = pose_from_points(fr.points, sk)
+    return i, fr, dataclasses.replace(pose, translation=pose.translation * length_unit)
 
 
-def _metadata(solution: Solution, i: int, fr: _Frames, fps: float, pose: Pose) -> dict[str, Any]:
+def _metadata(
+    solution: Solution, i: int, fr: _Frames, fps: float, pose: Pose, length_unit: float, time_unit: float
+) -> dict[str, Any]:
     model = solution.transcription.model
     sk = pose.skeleton
     names = model.point_names
@@ -508,8 +543,10 @@ def _metadata(solution: Solution, i: int, fr: _Frames, fps: float, pose: Pose) -
         "t0_t1": [float(solution.problems.t0[i]), float(solution.problems.t1[i])],
         "fps": fps,
         "frames": len(fr.times),
-        "units": "lengths in the model's length unit (read as metres), times in its time unit (as seconds), "
-        "keyframe times from the first frame",
+        "length_unit": length_unit,
+        "time_unit": time_unit,
+        "units": f"one model length unit is {length_unit!r} m, one model time unit {time_unit!r} s; keyframe times "
+        "in seconds from the first frame; time_range and t0_t1 in model time",
         "joints": joints,
     }
 
@@ -579,8 +616,10 @@ def _box(bottom: float, top: float, half_width: float) -> tuple[np.ndarray, np.n
     return unit * scale + offset, np.array(normals), np.array(indices, dtype=np.uint16)
 
 
-def _gltf_document(solution: Solution, element: Any, time_range: Any, fps: float) -> tuple[dict, bytes]:
-    i, fr, pose = _planar_pose(solution, element, time_range, fps, "gltf")
+def _gltf_document(
+    solution: Solution, element: Any, time_range: Any, fps: float, length_unit: float, time_unit: float
+) -> tuple[dict, bytes]:
+    i, fr, pose = _planar_pose(solution, element, time_range, fps, "gltf", length_unit, time_unit)
     sk = pose.skeleton
     buf = _Buffer()
     lengths = [
@@ -609,7 +648,7 @@ def _gltf_document(solution: Solution, element: Any, time_range: Any, fps: float
                 marker = len(meshes) - 1
             node["mesh"] = marker
         nodes.append(node)
-    times = buf.add((fr.times - fr.times[0]).astype(np.float32), "SCALAR", bounds=True)
+    times = buf.add(((fr.times - fr.times[0]) * time_unit).astype(np.float32), "SCALAR", bounds=True)
     samplers, channels = [], []
     for j in sk.rotating:
         rotation = buf.add(_quaternions(pose.angle[:, j]), "VEC4")
@@ -624,7 +663,7 @@ def _gltf_document(solution: Solution, element: Any, time_range: Any, fps: float
         "asset": {
             "version": "2.0",
             "generator": f"{_GENERATOR} {_version()}",
-            "extras": jsonable(_metadata(solution, i, fr, fps, pose)),
+            "extras": jsonable(_metadata(solution, i, fr, fps, pose, length_unit, time_unit)),
         },
         "scene": 0,
         "scenes": [{"name": f"{model} element {i}", "nodes": [0]}],
@@ -692,6 +731,8 @@ def write_gltf(
     fps: float = 30.0,
     time_range: tuple[float, float] | None = None,
     element: int = 0,
+    length_unit: float = 1.0,
+    time_unit: float = 1.0,
 ) -> Path:
     """A glTF 2.0 scene of one element's motion: binary ``.glb``, or JSON ``.gltf`` (buffer embedded as a
     data URI) when ``path`` ends in ``.gltf``. See :func:`write_motion` for the arguments.
@@ -710,10 +751,10 @@ def write_gltf(
         ValueError: as :func:`write_motion`.
     """
     fps = _check_fps(fps)
-    path_ = Path(path)
+    length_unit, time_unit = _check_unit("length_unit", length_unit), _check_unit("time_unit", time_unit)
     _planar_checks(solution, element, time_range, "gltf")
-    path_ = _check_path(path_)
-    doc, data = _gltf_document(solution, element, time_range, fps)
+    path_ = _check_path(path)
+    doc, data = _gltf_document(solution, element, time_range, fps, length_unit, time_unit)
     _warn_unconverged(solution, [element])
     if path_.suffix.lower() == ".gltf":
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode()
@@ -741,6 +782,8 @@ def write_bvh(
     fps: float = 30.0,
     time_range: tuple[float, float] | None = None,
     element: int = 0,
+    length_unit: float = 1.0,
+    time_unit: float = 1.0,
 ) -> Path:
     """A BVH file of one element's motion (see :func:`write_motion` for the arguments).
 
@@ -758,9 +801,10 @@ def write_bvh(
         ValueError: as :func:`write_motion`.
     """
     fps = _check_fps(fps)
+    length_unit, time_unit = _check_unit("length_unit", length_unit), _check_unit("time_unit", time_unit)
     _planar_checks(solution, element, time_range, "bvh")
     path_ = _check_path(path)
-    _, fr, pose = _planar_pose(solution, element, time_range, fps, "bvh")
+    _, fr, pose = _planar_pose(solution, element, time_range, fps, "bvh", length_unit, time_unit)
     sk = pose.skeleton
     children = sk.children
     lines = ["HIERARCHY"]
