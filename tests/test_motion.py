@@ -45,7 +45,7 @@ def branching_points(Q, p):
     first at relative angle b, and the second arm telescoping: length 1.5 + 0.5 sin(b)."""
     x, a, b = Q[..., 0], Q[..., 1], Q[..., 2]
     cart = torch.stack((x, torch.zeros_like(x)), dim=-1)
-    left = cart + p["arm"] * torch.stack((torch.sin(a), -torch.cos(a)), dim=-1)
+    left = cart + p["arm"][..., None] * torch.stack((torch.sin(a), -torch.cos(a)), dim=-1)
     hand = left + torch.stack((torch.sin(a + b), -torch.cos(a + b)), dim=-1)
     reach = 1.5 + 0.5 * torch.sin(b)
     right = cart + torch.stack((reach * torch.sin(b), -reach * torch.cos(b)), dim=-1)
@@ -166,9 +166,9 @@ def test_csv_every_element_with_frame_rate_and_time_range(tmp_path):
     for i in range(2):
         rows = table["element"] == i
         np.testing.assert_allclose(table["t"][rows], times, rtol=0, atol=1e-15)
-        Q, points = expected(solution, table["t"][rows], element=i)
-        np.testing.assert_array_equal(table["b"][rows], Q[:, 2])
-        np.testing.assert_array_equal(table["right_x"][rows], points[:, 3, 0])
+        Q, points = expected(solution, table["t"][rows], element=i)  # one element alone: equal to rounding
+        np.testing.assert_allclose(table["b"][rows], Q[:, 2], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(table["right_x"][rows], points[:, 3, 0], rtol=0, atol=1e-13)
     assert not np.array_equal(table["a"][table["element"] == 0], table["a"][table["element"] == 1])
 
 

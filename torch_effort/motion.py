@@ -72,7 +72,6 @@ _GENERATOR = "torch-effort"
 # a link's translation is animated only when it moves by more than this (relative to the body's size):
 # rounding in points() stays far below it, a link that really changes length far above
 _STATIC_TOLERANCE = 1e-9
-_ROTATION_AXIS = "z"
 
 
 # ---- skeleton ------------------------------------------------------------------------------------
@@ -191,12 +190,6 @@ class Pose:
     translation: np.ndarray
     animated: np.ndarray
 
-    def link_lengths(self) -> np.ndarray:
-        """``(J,)`` the distance from each joint to its parent at the first frame (0 for the root)."""
-        out = np.hypot(self.translation[0, :, 0], self.translation[0, :, 1])
-        out[0] = 0.0
-        return out
-
 
 def pose_from_points(points: torch.Tensor | np.ndarray, sk: Skeleton) -> Pose:
     """Joint angles and offsets of a planar tree from its points' positions at ``N`` frames.
@@ -239,7 +232,7 @@ def pose_from_points(points: torch.Tensor | np.ndarray, sk: Skeleton) -> Pose:
     c, s = np.cos(parent_world), np.sin(parent_world)
     translation = np.stack((c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]), axis=-1)
     size = max(1.0, float(np.abs(P).max()))
-    animated = (np.abs(translation - translation[:1]).max(axis=(0, 2)) > _STATIC_TOLERANCE * size) if N else None
+    animated = np.abs(translation - translation[:1]).max(axis=(0, 2)) > _STATIC_TOLERANCE * size
     return Pose(sk, angle, world, translation, animated)
 
 
@@ -373,18 +366,27 @@ class _Frames:
     points: np.ndarray | None  # (N, n_points, 2|3)
 
 
-def _sample(solution: Solution, i: int, time_range: Any, fps: float, geometry: bool) -> _Frames:
-    start, end = _range_for(solution, i, time_range)
-    t = frame_times(start, end, fps)
-    one = solution[i]
-    ev = one.evaluate(t)
-    values = {k: v[0].detach().cpu().double().numpy() for k, v in ev.items()}
+def _sample(solution: Solution, indices: list[int], time_range: Any, fps: float, geometry: bool) -> list[_Frames]:
+    """The elements ``indices`` at their frames, evaluated in one batch (rows padded with their last time)."""
+    times = [frame_times(*_range_for(solution, i, time_range), fps) for i in indices]
+    width = max(len(t) for t in times)
+    padded = torch.stack([torch.cat((t, t[-1:].expand(width - len(t)))) for t in times])
+    part = solution[indices]
+    ev = part.evaluate(padded)
+    values = {k: v.detach().cpu().double().numpy() for k, v in ev.items()}
     points = None
-    model = solution.transcription.model
     if geometry:
-        params = {k: v[0] for k, v in one.problems.parameters.items()}
-        points = model.points(ev["position"][0], params).detach().cpu().double().numpy()
-    return _Frames(i, t.numpy(), values, points)
+        params = {k: v[:, None] for k, v in part.problems.parameters.items()}
+        points = solution.transcription.model.points(ev["position"], params).detach().cpu().double().numpy()
+    return [
+        _Frames(
+            i,
+            t.numpy(),
+            {k: v[row, : len(t)] for k, v in values.items()},
+            points[row, : len(t)] if points is not None else None,
+        )
+        for row, (i, t) in enumerate(zip(indices, times))
+    ]
 
 
 def _write(path: Path, data: bytes) -> Path:
@@ -471,9 +473,8 @@ def write_csv(
     header += coords + [f"{c}_dot" for c in coords] + [f"{c}_ddot" for c in coords] + [f"A_{c}" for c in coords]
     header.append("P")
     blocks, dim = [], 2
-    for i in indices:
-        fr = _sample(solution, i, time_range, fps, geometry)
-        v = fr.values
+    for fr in _sample(solution, indices, time_range, fps, geometry):
+        i, v = fr.element, fr.values
         cols = [fr.times[:, None], v["position"], v["velocity"], v["acceleration"], v["force"], v["power"][:, None]]
         if geometry:
             dim = fr.points.shape[-1]
@@ -507,7 +508,7 @@ def _planar_pose(
     fps = _check_fps(fps)
     _check_geometry(model, format)
     _range_for(solution, i, time_range)
-    fr = _sample(solution, i, time_range, fps * time_unit, True)
+    (fr,) = _sample(solution, [i], time_range, fps * time_unit, True)
     if fr.points.shape[-1] != 2:
         raise ValueError(
             f"format={format!r}: only planar geometry is written (points of dimension 2); "
