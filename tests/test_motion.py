@@ -312,6 +312,18 @@ def test_a_failed_element_is_written_with_a_warning_and_its_status(tmp_path):
     assert motion.read_gltf(path)["extras"]["status"] == "MAX_ITERATIONS"
 
 
+def test_coarse_frames_warn_and_a_non_finite_motion_is_refused(tmp_path):
+    fast = made_up_solution(BRANCHING, [2.0], seed=0, scale=3.0)  # the forearm turns 3.1 rad in half a unit
+    with pytest.warns(UserWarning, match=r"^fps: joint 'left' turns by up to 3.\d+ rad between frames at fps=2.0"):
+        motion.write_gltf(fast, tmp_path / "coarse.glb", fps=2.0)
+    motion.write_gltf(fast, tmp_path / "fine.glb", fps=30.0)  # 0.2 rad a frame: no warning (warnings are errors)
+    fast.coefficients[0, 3] = float("nan")
+    for format in ("gltf", "bvh"):
+        with pytest.raises(ValueError, match=rf"^element: element 0's motion is not finite .* a {format} file"):
+            motion.write_motion(fast, tmp_path / f"nan.{format}", format)
+    assert np.isnan(motion.read_csv(motion.write_csv(fast, tmp_path / "nan.csv"))["x"]).all()
+
+
 # ---- BVH ----------------------------------------------------------------------------------------------
 def bvh_motion_table(path):
     """The MOTION numbers of a BVH file as text gives them (doubles), without bvhio: ``(frames, channels)``."""

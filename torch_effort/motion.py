@@ -72,6 +72,9 @@ _GENERATOR = "torch-effort"
 # a link's translation is animated only when it moves by more than this (relative to the body's size):
 # rounding in points() stays far below it, a link that really changes length far above
 _STATIC_TOLERANCE = 1e-9
+# the most a link may turn between frames before the writers warn: the shorter way round between two
+# keyframes, which slerp and np.unwrap take, is the true one only below pi
+_MAX_STEP = math.pi / 2
 
 
 # ---- skeleton ------------------------------------------------------------------------------------
@@ -368,6 +371,8 @@ class _Frames:
 
 def _sample(solution: Solution, indices: list[int], time_range: Any, fps: float, geometry: bool) -> list[_Frames]:
     """The elements ``indices`` at their frames, evaluated in one batch (rows padded with their last time)."""
+    if not indices:
+        return []
     times = [frame_times(*_range_for(solution, i, time_range), fps) for i in indices]
     width = max(len(t) for t in times)
     padded = torch.stack([torch.cat((t, t[-1:].expand(width - len(t)))) for t in times])
@@ -514,8 +519,23 @@ def _planar_pose(
             f"format={format!r}: only planar geometry is written (points of dimension 2); "
             f"{type(model).__name__}.points gives dimension {fr.points.shape[-1]}"
         )
+    if not np.isfinite(fr.points).all():
+        raise ValueError(
+            f"element: element {i}'s motion is not finite (status {Status(int(solution.status[i])).name}); "
+            f"a {format} file cannot hold it (the CSV can)"
+        )
     sk = skeleton(model.point_names, model.point_parents)
     pose = pose_from_points(fr.points, sk)
+    step = np.abs(np.diff(pose.world_angle, axis=0)).max(axis=0, initial=0.0)
+    if step.max(initial=0.0) > _MAX_STEP:
+        j = int(step.argmax())
+        warnings.warn(
+            f"fps: joint {sk.names[j]!r} turns by up to {step[j]:.3g} rad between frames at fps={fps!r}; above "
+            f"{_MAX_STEP:.3g} rad a viewer's interpolation (and the angles' unwrapping) may take the wrong way "
+            "round: raise fps",
+            UserWarning,
+            stacklevel=3,
+        )
     return i, fr, dataclasses.replace(pose, translation=pose.translation * length_unit)
 
 
