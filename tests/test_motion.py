@@ -3,6 +3,7 @@ the Khronos glTF validator on what is written; bad options."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import shutil
@@ -21,6 +22,14 @@ REPO = Path(__file__).resolve().parents[1]
 VALIDATOR = REPO / "tools" / "gltf"
 ANGLE_TOLERANCE = 1e-6  # glTF and bvhio hold rotations in float32 (about 1e-7 rad); the CSV and BVH text are exact
 FPS = 30.0
+
+
+def needs(*modules):
+    """Skip unless the readers' libraries (the ``motion`` extra, which scripts/install.sh installs) are there
+    (looked up, not imported: bvhio's import warns, which motion.read_bvh silences where it imports it)."""
+    for module in modules:
+        if importlib.util.find_spec(module) is None:
+            pytest.skip(f"{module} is not installed (pip install '.[motion]')")
 
 
 # ---- the motions -----------------------------------------------------------------------------------
@@ -186,6 +195,7 @@ def expected_positions(solution, times):
 
 # ---- glTF ---------------------------------------------------------------------------------------------
 def test_gltf_angles_times_and_metadata_of_the_handstand(handstand, tmp_path):
+    needs("pygltflib")
     read = motion.read_gltf(motion.write_motion(handstand, tmp_path / "handstand.glb", "gltf"))
     times = np.arange(601) / FPS
     np.testing.assert_allclose(read["times"], times, rtol=1e-7, atol=0)  # float32 keyframe times, seconds
@@ -207,6 +217,7 @@ def test_gltf_angles_times_and_metadata_of_the_handstand(handstand, tmp_path):
 
 
 def test_gltf_of_the_chain_reads_back_as_its_angles(chain_swing, tmp_path):
+    needs("pygltflib")
     read = motion.read_gltf(motion.write_gltf(chain_swing, tmp_path / "chain.gltf", fps=20.0, time_range=(0.5, 2.5)))
     times = 0.5 + np.arange(41) / 20.0
     np.testing.assert_allclose(read["times"], times - 0.5, rtol=1e-7, atol=1e-12)
@@ -234,6 +245,7 @@ def test_skeleton_of_a_branching_tree():
 def test_gltf_of_a_function_model_with_its_own_points(tmp_path):
     """Angles derived from points alone: the arms' absolute angles a and b, the forearm's relative b, a
     root that moves (translation channel) and an arm that changes length (translation channel)."""
+    needs("pygltflib")
     solution = made_up_solution(BRANCHING, [2.0], seed=2)
     read = motion.read_gltf(motion.write_motion(solution, tmp_path / "branching.glb", "gltf", fps=25))
     times = np.arange(51) / 25
@@ -254,6 +266,7 @@ def test_gltf_of_a_function_model_with_its_own_points(tmp_path):
 def test_units_scale_lengths_and_keyframe_times(handstand, tmp_path):
     """A monkey of rods r = 0.5 m under g = 9.81 m/s^2: the model's time unit is sqrt(r / 3 g) s; at 30 frames
     per second of that clock the frames are 1 / (30 unit) apart in model time, the angles unchanged."""
+    needs("pygltflib", "bvhio")
     unit = math.sqrt(0.5 / (3 * 9.81))
     options = {"fps": 30.0, "length_unit": 0.5, "time_unit": unit}
     read = motion.read_gltf(motion.write_motion(handstand, tmp_path / "metres.glb", "gltf", **options))
@@ -306,6 +319,7 @@ def test_gltf_files_pass_the_khronos_validator(handstand, chain_swing, tmp_path)
 
 
 def test_a_failed_element_is_written_with_a_warning_and_its_status(tmp_path):
+    needs("pygltflib")
     solution = made_up_solution(BRANCHING, [2.0], seed=4, status=te.Status.MAX_ITERATIONS)
     with pytest.warns(UserWarning, match=r"did not converge: element 0 \(MAX_ITERATIONS\)"):
         path = motion.write_motion(solution, tmp_path / "failed.glb", "gltf")
@@ -333,6 +347,7 @@ def bvh_motion_table(path):
 
 
 def test_bvh_of_the_handstand_parses_back_with_bvhio(handstand, tmp_path):
+    needs("bvhio")
     path = motion.write_motion(handstand, tmp_path / "handstand.bvh", "bvh", fps=15)
     read = motion.read_bvh(path)
     assert read["frames"] == 301 and read["frame_time"] == pytest.approx(1 / 15, rel=1e-7)
@@ -351,6 +366,7 @@ def test_bvh_of_the_handstand_parses_back_with_bvhio(handstand, tmp_path):
 
 
 def test_bvh_of_a_chain_and_of_a_branching_model(chain_swing, tmp_path):
+    needs("bvhio")
     read = motion.read_bvh(motion.write_bvh(chain_swing, tmp_path / "chain.bvh", time_range=(1.0, 3.0)))
     times = 1.0 + np.arange(61) / FPS
     Q, points = expected(chain_swing, times)

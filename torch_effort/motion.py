@@ -35,6 +35,7 @@ from __future__ import annotations
 import base64
 import csv
 import dataclasses
+import importlib
 import json
 import math
 import os
@@ -878,6 +879,13 @@ def _num(x: float) -> str:
 
 
 # ---- readers -------------------------------------------------------------------------------------
+def _optional(module: str, function: str) -> Any:
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        raise ImportError(f"{function} needs {module}: pip install 'torch-effort[motion]'") from e
+
+
 def read_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """The columns of a CSV written by :func:`write_csv`: name -> ``(rows,)`` float64 array (``element``:
     int64), in file order."""
@@ -904,8 +912,7 @@ def read_gltf(path: str | os.PathLike) -> dict[str, Any]:
     Raises:
         ValueError: a rotation that is not about ``z``.
     """
-    import pygltflib
-
+    pygltflib = _optional("pygltflib", "read_gltf")
     gltf = pygltflib.GLTF2().load(str(path))
     gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
     blob = gltf.binary_blob()
@@ -963,7 +970,7 @@ def read_bvh(path: str | os.PathLike) -> dict[str, Any]:
     """
     with warnings.catch_warnings():  # bvhio imports PyGLM by its old name, which PyGLM 2.8 warns about
         warnings.filterwarnings("ignore", 'Importing PyGLM via "import glm"', PendingDeprecationWarning)
-        import bvhio
+        bvhio = _optional("bvhio", "read_bvh")
 
     container = bvhio.readAsBvh(str(path))
     out: dict[str, Any] = {
