@@ -128,7 +128,8 @@ def skeleton(point_names: Sequence[str], point_parents: Sequence[int]) -> Skelet
         the :class:`Skeleton`.
 
     Raises:
-        ValueError: no points, lengths that differ, or a parent that is not an earlier point.
+        ValueError: no points, names that repeat, lengths that differ, or a parent that is not an earlier
+            point.
     """
     names, parents = tuple(point_names), tuple(int(p) for p in point_parents)
     if not names or len(parents) != len(names) or any(not -1 <= p < i for i, p in enumerate(parents)):
@@ -136,6 +137,8 @@ def skeleton(point_names: Sequence[str], point_parents: Sequence[int]) -> Skelet
             f"point_parents: expected one parent per point, each -1 or an earlier point's index, got {parents} "
             f"for points {names}"
         )
+    if len(set(names)) != len(names):
+        raise ValueError(f"point_names: expected unique names, got {names}")
     kids: list[list[int]] = [[] for _ in names]
     for i, p in enumerate(parents):
         if p >= 0:
@@ -149,25 +152,24 @@ def skeleton(point_names: Sequence[str], point_parents: Sequence[int]) -> Skelet
         used.add(name)
         return name
 
-    def add(point: int, parent: int) -> None:
-        below = kids[point]
-        link = below[0] if len(below) == 1 else -1
-        joints.append((names[point], parent, point, link))
-        here = len(joints) - 1
-        if len(below) == 1:
-            add(below[0], here)
-        elif len(below) > 1:
-            for child in below:
-                joints.append((fresh(f"{names[point]}_to_{names[child]}"), here, point, child))
-                add(child, len(joints) - 1)
-
     roots = [i for i, p in enumerate(parents) if p < 0]
-    top = -1
+    # depth first, children in the points' order: (point, parent joint, link) where link >= 0 is the
+    # extra joint at ``point`` for its link to ``link``, and -1 is the joint of ``point`` itself
+    stack = [(r, -1 if len(roots) == 1 else 0, -1) for r in reversed(roots)]
     if len(roots) > 1:
         joints.append((fresh("origin"), -1, -1, -1))
-        top = 0
-    for r in roots:
-        add(r, top)
+    while stack:
+        point, parent, link = stack.pop()
+        if link >= 0:
+            joints.append((fresh(f"{names[point]}_to_{names[link]}"), parent, point, link))
+            stack.append((link, len(joints) - 1, -1))
+            continue
+        below = kids[point]
+        joints.append((names[point], parent, point, below[0] if len(below) == 1 else -1))
+        if len(below) == 1:
+            stack.append((below[0], len(joints) - 1, -1))
+        elif len(below) > 1:
+            stack.extend((point, len(joints) - 1, child) for child in reversed(below))
     n, par, pts, lnk = zip(*joints)
     return Skeleton(n, par, pts, lnk)
 
