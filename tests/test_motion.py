@@ -148,6 +148,8 @@ def test_csv_holds_evaluate_exactly(handstand, tmp_path):
         "A_alpha",
         "P",
         *(f"{p}_{a}" for p in ("hands", "hips", "feet") for a in "xy"),
+        "hands_angle",
+        "hips_angle",
     ]
     times = torch.arange(601, dtype=torch.float64) / FPS  # T = 20 at 30 frames per unit: 601 frames, both ends
     np.testing.assert_array_equal(table["t"], times.numpy())
@@ -160,6 +162,8 @@ def test_csv_holds_evaluate_exactly(handstand, tmp_path):
     np.testing.assert_array_equal(table["P"], ev["power"])
     _, points = expected(handstand, times)
     np.testing.assert_array_equal(table["feet_y"], points[:, 2, 1])
+    np.testing.assert_allclose(table["hands_angle"], ev["position"][:, 0], rtol=0, atol=1e-12)  # q, from points
+    np.testing.assert_allclose(table["hips_angle"], ev["position"][:, 1], rtol=0, atol=1e-12)  # alpha
     assert (table["q"][0], table["alpha"][0]) == (0.0, 0.0)
     assert abs(table["q"][-1] - math.pi) < 1e-9 and abs(table["feet_y"][-1] - 2.0) < 1e-9  # upside down
 
@@ -178,6 +182,8 @@ def test_csv_every_element_with_frame_rate_and_time_range(tmp_path):
         Q, points = expected(solution, table["t"][rows], element=i)  # one element alone: equal to rounding
         np.testing.assert_allclose(table["b"][rows], Q[:, 2], rtol=0, atol=1e-13)
         np.testing.assert_allclose(table["right_x"][rows], points[:, 3, 0], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(table["cart_to_left_angle"][rows], Q[:, 1], rtol=0, atol=1e-12)  # a
+        np.testing.assert_allclose(table["left_angle"][rows], Q[:, 2], rtol=0, atol=1e-12)  # b, relative
     assert not np.array_equal(table["a"][table["element"] == 0], table["a"][table["element"] == 1])
 
 

@@ -460,8 +460,9 @@ def write_csv(
 
     Columns: ``element`` (only for ``element=None``), ``t``, then per coordinate ``c`` of the model
     ``c``, ``c_dot``, ``c_ddot``, ``A_c``, then ``P``, then for a model with geometry ``<point>_x``,
-    ``<point>_y`` (and ``_z`` in space) per point. Every float is ``repr(float)``: it reads back as the
-    same double.
+    ``<point>_y`` (and ``_z`` in space) per point, and for a planar one ``<joint>_angle`` per turning
+    joint of :func:`skeleton` (radians, :func:`pose_from_points`: what the glTF and BVH files hold).
+    Every float is ``repr(float)``: it reads back as the same double.
 
     Returns:
         ``path``.
@@ -481,18 +482,26 @@ def write_csv(
     header += coords + [f"{c}_dot" for c in coords] + [f"{c}_ddot" for c in coords] + [f"A_{c}" for c in coords]
     header.append("P")
     blocks, dim = [], 2
+    sk = skeleton(model.point_names, model.point_parents) if geometry else None
     for fr in _sample(solution, indices, time_range, fps, geometry):
         i, v = fr.element, fr.values
         cols = [fr.times[:, None], v["position"], v["velocity"], v["acceleration"], v["force"], v["power"][:, None]]
         if geometry:
             dim = fr.points.shape[-1]
             cols.append(fr.points.reshape(len(fr.times), -1))
+        if geometry and dim == 2:  # the joint angles the glTF and BVH files hold
+            if np.isfinite(fr.points).all():
+                cols.append(pose_from_points(fr.points, sk).angle[:, list(sk.rotating)])
+            else:
+                cols.append(np.full((len(fr.times), len(sk.rotating)), math.nan))
         block = np.concatenate(cols, axis=1)
         if element is None:
             block = np.concatenate((np.full((len(block), 1), i, dtype=float), block), axis=1)
         blocks.append(block)
     if geometry:
         header += [f"{p}_{a}" for p in model.point_names for a in "xyz"[:dim]]
+        if dim == 2:
+            header += [f"{sk.names[j]}_angle" for j in sk.rotating]
     if len(set(header)) != len(header):
         raise ValueError(f"CSV columns would repeat a name; the model's coordinate and point names give {header}")
     _warn_unconverged(solution, indices)
