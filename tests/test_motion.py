@@ -319,7 +319,7 @@ def test_gltf_files_pass_the_khronos_validator(handstand, chain_swing, tmp_path)
         issues = report["issues"]
         messages = [(m["code"], m.get("pointer")) for m in issues["messages"]]
         assert issues["numErrors"] == 0, (path.name, messages)
-        assert issues["numWarnings"] == 0, (path.name, messages)  # none today: keep it so
+        assert issues["numWarnings"] == 0 and issues["numInfos"] == 0, (path.name, messages)  # none today
         assert report["info"]["animationCount"] == 1 and report["info"]["generator"].startswith("torch-effort")
     assert reports[0]["info"]["drawCallCount"] == 3  # two rods and the feet's marker
 
