@@ -681,13 +681,15 @@ def _gltf_document(
                 marker = len(meshes) - 1
             node["mesh"] = marker
         nodes.append(node)
-    times = buf.add(((fr.times - fr.times[0]) * time_unit).astype(np.float32), "SCALAR", bounds=True)
+    moving = np.flatnonzero(pose.animated).tolist()
+    if sk.rotating or moving:  # keyframe times only where a channel uses them (an unused accessor is a warning)
+        times = buf.add(((fr.times - fr.times[0]) * time_unit).astype(np.float32), "SCALAR", bounds=True)
     samplers, channels = [], []
     for j in sk.rotating:
         rotation = buf.add(_quaternions(pose.angle[:, j]), "VEC4")
         samplers.append({"input": times, "interpolation": "LINEAR", "output": rotation})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "rotation"}})
-    for j in np.flatnonzero(pose.animated).tolist():
+    for j in moving:
         xyz = np.concatenate((pose.translation[:, j], np.zeros((len(fr.times), 1))), axis=1)
         samplers.append({"input": times, "interpolation": "LINEAR", "output": buf.add(xyz, "VEC3")})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "translation"}})
