@@ -14,6 +14,7 @@ allow_failures: false   # exit 0 even when some elements did not converge (other
 resume: false           # skip a job whose output dir holds a complete results.json for the same config
 print_limit: 100        # rows of the summary table to print (null: all)
 save_coefficients: true # write coefficients.pt next to results.json
+progress: auto          # auto (a bar on a terminal, else a log line every 10 s) | bar | log | none
 
 hydra:
   job:

@@ -34,6 +34,7 @@ from torch_effort.solvers import (
     MethodOfMultipliers,
     Newton,
     PrimalDualNewton,
+    Progress,
     Solver,
     solve,
 )
@@ -78,6 +79,7 @@ __all__ = [
     "FilterSQP",
     "BacktrackingLineSearch",
     "solve",
+    "Progress",
     "Solution",
     "SolveError",
     "SolveInterrupted",

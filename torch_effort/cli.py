@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import signal
 import sys
@@ -46,6 +45,7 @@ from torch_effort.io import describe_options as _describe
 from torch_effort.io import json_number as _number
 from torch_effort.io import jsonable as _jsonable
 from torch_effort.io import write_json
+from torch_effort.progress import SolveProgress
 from torch_effort.result import status_counts
 
 __all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
@@ -64,7 +64,7 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 # top-level keys that change what is printed or the exit code, not what a job computes and saves:
 # a resumed job compares its config with the saved one without them
-_NOT_RESULTS = ("resume", "print_limit", "throw", "allow_failures")
+_NOT_RESULTS = ("resume", "print_limit", "throw", "allow_failures", "progress")
 # output directories of this process's jobs that ended with failed elements (the exit code)
 _FAILED_JOBS: list[str] = []
 
@@ -255,19 +255,6 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
         return _run(cfg, built, output_dir, start, interrupt)
 
 
-def _progress(interrupt, every: float = 10.0):
-    """A solve callback that logs the statuses after the first pass and then every ``every`` seconds."""
-    last = [-math.inf]
-
-    def callback(passes: int, status: torch.Tensor) -> None:
-        now = time.perf_counter()
-        if now - last[0] >= every and not (interrupt is not None and interrupt.is_set()):
-            last[0] = now
-            log.info("iteration %d: %s", passes, status_counts(status.tolist()))
-
-    return callback
-
-
 def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt) -> tuple[dict[str, Any], te.Solution]:
     tr, pb = built.transcription, built.problems
     log.info(
@@ -283,12 +270,12 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
         built.device,
     )
     keyboard = None
-    try:
-        solution = te.solve(
-            tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=_progress(interrupt)
-        )
-    except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
-        solution, keyboard = e.solution, e
+    # progress: a bar on a terminal, a log line every 10 s elsewhere (closed before the summary)
+    with SolveProgress(cfg.progress, interrupt=interrupt, logger=log) as progress:
+        try:
+            solution = te.solve(tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=progress)
+        except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
+            solution, keyboard = e.solution, e
     log.info("summary\n%s", summary_table(solution, cfg.print_limit))
 
     results = {

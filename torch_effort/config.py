@@ -255,6 +255,8 @@ class Config:
             for the same config (an interrupted job's is incomplete, so it is redone).
         print_limit: rows of the summary table to print (null: all).
         save_coefficients: write ``coefficients.pt`` next to ``results.json``.
+        progress: ``auto`` (a bar on a terminal, else a log line every 10 s), ``bar``, ``log`` or
+            ``none`` (:class:`torch_effort.progress.SolveProgress`).
     """
 
     model: Any = MISSING
@@ -267,6 +269,7 @@ class Config:
     resume: bool = False
     print_limit: int | None = 100
     save_coefficients: bool = True
+    progress: str = "auto"
 
 
 @dataclass

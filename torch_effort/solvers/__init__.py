@@ -23,7 +23,7 @@ import torch
 from torch_effort.solvers.augmented_lagrangian import AugmentedLagrangianSQP
 from torch_effort.solvers.filter_sqp import FilterSQP
 from torch_effort.solvers.line_search import BacktrackingLineSearch
-from torch_effort.solvers.loop import IterationState, Solver, solve
+from torch_effort.solvers.loop import IterationState, Progress, Solver, solve
 from torch_effort.solvers.multipliers import MethodOfMultipliers
 from torch_effort.solvers.primal_dual import PrimalDualNewton
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem, Step
@@ -32,6 +32,7 @@ from torch_effort.solvers.steps import ShiftSchedule
 __all__ = [
     "Solver",
     "solve",
+    "Progress",
     "Method",
     "METHODS",
     "default_method",

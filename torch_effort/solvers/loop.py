@@ -10,6 +10,7 @@ scores the coefficients under a converged quadrature.
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from collections.abc import Callable
@@ -27,7 +28,7 @@ from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
 from torch_effort.transcription import Transcription
 
-__all__ = ["Solver", "IterationState", "Interrupt", "solve"]
+__all__ = ["Solver", "IterationState", "Interrupt", "Progress", "solve"]
 
 
 class Interrupt(Protocol):
@@ -55,6 +56,82 @@ class IterationState(BatchState):
     effort: torch.Tensor  # (B,)
     violation: torch.Tensor  # (B,)
     stationarity: torch.Tensor  # (B,)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a solve stands after a pass of the loop: what :meth:`Solver.solve` passes to its ``callback``.
+
+    Attributes:
+        iteration: passes so far (1, 2, ...); in each pass every running element took one iteration.
+        batch_size: ``B``, the elements of the solve.
+        running: elements still running.
+        converged: elements converged so far (``Status.CONVERGED``; the saddle and mass checks after
+            the loop may still change a few).
+        failed: elements that stopped without converging (``B - running - converged``).
+        worst_violation: the largest ``max |C|`` among the running elements at their last evaluation
+            (``nan`` when none is running).
+        elapsed_s: seconds since the solve started.
+        status: ``(B,)`` status codes (the loop's own tensor: read it, do not change it).
+    """
+
+    iteration: int
+    batch_size: int
+    running: int
+    converged: int
+    failed: int
+    worst_violation: float
+    elapsed_s: float
+    status: torch.Tensor
+
+    @property
+    def done(self) -> int:
+        """Elements no longer running (``converged + failed``)."""
+        return self.batch_size - self.running
+
+
+def _progress(passes: int, it: IterationState, start: float) -> Progress:
+    """The :class:`Progress` of ``it`` (one device-to-host copy of three numbers)."""
+    running = it.status == Status.RUNNING
+    worst = torch.where(running, it.violation, torch.full_like(it.violation, -math.inf)).amax()
+    counts = torch.stack([running.sum().to(worst.dtype), (it.status == Status.CONVERGED).sum().to(worst.dtype), worst])
+    n_running, n_converged, worst_value = counts.tolist()
+    B = int(it.status.shape[0])
+    return Progress(
+        iteration=passes,
+        batch_size=B,
+        running=int(n_running),
+        converged=int(n_converged),
+        failed=B - int(n_running) - int(n_converged),
+        worst_violation=worst_value if n_running else math.nan,
+        elapsed_s=time.perf_counter() - start,
+        status=it.status,
+    )
+
+
+def _callback_takes_progress(callback: Callable) -> bool:
+    """Whether ``callback`` is called with one :class:`Progress` (``True``) or, as before, with
+    ``(passes, status)`` (a callable that takes exactly two positional arguments).
+
+    Raises:
+        ValueError: ``callback`` is not callable, or takes neither one argument nor two.
+    """
+    if not callable(callback):
+        raise ValueError(f"callback: expected a callable callback(progress), got {callback!r}")
+    try:
+        signature = inspect.signature(callback)
+    except (TypeError, ValueError):  # a builtin without a signature: the current convention
+        return True
+    for args, new in (((None,), True), ((None, None), False)):
+        try:
+            signature.bind(*args)
+        except TypeError:
+            continue
+        return new
+    raise ValueError(
+        f"callback: expected a callable callback(progress) (or the older callback(passes, status)), "
+        f"got {callback!r} with signature {signature}"
+    )
 
 
 def _default_method():
@@ -279,7 +356,7 @@ class Solver:
         *,
         throw: bool = True,
         interrupt: Interrupt | None = None,
-        callback: Callable[[int, torch.Tensor], object] | None = None,
+        callback: Callable[[Progress], object] | None = None,
     ) -> Solution:
         """Solve a batch of problems.
 
@@ -308,23 +385,30 @@ class Solver:
             interrupt: an object with ``is_set()``, e.g. a ``threading.Event``: set, it stops the solve
                 at the next iteration (above).
             callback: called after each pass of the loop (every running element took one iteration)
-                as ``callback(passes, status)``: the number of passes so far (1, 2, ...) and the
-                ``(B,)`` status codes (read-only; ``Status.RUNNING`` for elements still running). It
-                may set ``interrupt``; what it returns is ignored.
+                as ``callback(progress)`` with a :class:`Progress` (iteration, elements running and
+                converged, worst violation among the running ones, elapsed time; building it costs
+                one device-to-host copy a pass). A callable of two positional arguments is called as
+                before, ``callback(passes, status)``: the passes so far (1, 2, ...) and the ``(B,)``
+                status codes (read-only). It may set ``interrupt``; what it returns is ignored.
 
         Returns:
             :class:`~torch_effort.Solution`.
 
         Raises:
             ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``;
-                ``interrupt`` without ``is_set()``, ``callback`` not callable.
+                ``interrupt`` without ``is_set()``, ``callback`` not callable (or taking neither one
+                argument nor two).
             SolveError: with ``throw=True`` when any element does not converge.
             SolveInterrupted: a ``KeyboardInterrupt`` during the iterations, carrying the solution.
         """
         if interrupt is not None and not callable(getattr(interrupt, "is_set", None)):
             raise ValueError(f"interrupt: expected an object with is_set() (e.g. a threading.Event), got {interrupt!r}")
-        if callback is not None and not callable(callback):
-            raise ValueError(f"callback: expected a callable callback(passes, status), got {callback!r}")
+        if callback is not None and not _callback_takes_progress(callback):
+            old = callback
+
+            def callback(progress: Progress) -> None:
+                old(progress.iteration, progress.status)
+
         with intra_op_threads(self.threads if transcription.device.type == "cpu" else None):
             return self._solve(transcription, problems, initial, multipliers, throw, interrupt, callback)
 
@@ -380,7 +464,7 @@ class Solver:
                 self._iterate_pass(problem, it, state, chunk, lambda: self._stop_requested(interrupt, start))
                 passes += 1
                 if callback is not None:
-                    callback(passes, it.status)
+                    callback(_progress(passes, it, start))
                 saved = (it.clone(), state.clone())
         except KeyboardInterrupt as interrupted:
             it, state = saved
@@ -489,7 +573,7 @@ def solve(
     throw: bool = True,
     threads: int | None = None,
     interrupt: Interrupt | None = None,
-    callback: Callable[[int, torch.Tensor], object] | None = None,
+    callback: Callable[[Progress], object] | None = None,
 ) -> Solution:
     """Solve ``problems`` with ``solver`` (default: :meth:`Solver.for_dtype` of the transcription's
     dtype). ``threads``: the CPU threads of this solve; ``None`` takes the solver's
