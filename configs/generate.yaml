@@ -15,6 +15,13 @@ shard_size: 16            # problems per shard (one batched solve, one Parquet f
 n_shards: 4               # shards to have; a re-run with more extends the dataset
 seed: 0                   # shard i depends only on (seed, i)
 start_strategy: zero      # zero: every element from zero coefficients (the only strategy so far)
+# which shards this job does (several jobs may write one folder at once; docs/cluster.md):
+shards: null              # null: all 0..n_shards-1; "start:stop" a slice (-m shards=0:8,8:16)
+part: 0                   # ... split into `parts` contiguous blocks, of which this job does block `part`
+parts: 1                  #     (-m part=range(8) parts=8 with hydra/launcher=joblib, submitit_slurm, ray)
+engine: local             # local: solve here; ray: one Ray task per shard (ray_address: null = local or RAY_ADDRESS)
+ray_address: null
+progress: auto            # auto (a bar on a terminal, else log lines) | bar | log | none
 
 hydra:
   job:

@@ -300,6 +300,13 @@ class GenerateConfig:
         output: the dataset's folder (re-running into it resumes; another config there is refused).
         distribution: the problems (:class:`DistributionConfig`).
         shard_size, n_shards, seed, start_strategy: as :func:`torch_effort.datasets.generate`.
+        shards, part, parts: the shards this job does (:func:`torch_effort.datasets.shard_range`):
+            ``shards`` null (all) or ``"start:stop"``, split into ``parts`` blocks of which this job
+            does block ``part`` (a multirun: ``-m part=range(4) parts=4`` or ``-m shards=0:8,8:16``).
+        engine: ``local`` (this process) or ``ray`` (one Ray task per shard,
+            :func:`torch_effort.datasets.generate_ray`, joining ``ray_address``).
+        ray_address: the Ray cluster to join (null: ``RAY_ADDRESS`` or a local instance; ``auto``).
+        progress: ``auto`` (a bar on a terminal, else log lines), ``bar``, ``log`` or ``none``.
     """
 
     model: Any = MISSING
@@ -312,6 +319,12 @@ class GenerateConfig:
     n_shards: int = 4
     seed: int = 0
     start_strategy: str = "zero"
+    shards: str | None = None
+    part: int = 0
+    parts: int = 1
+    engine: str = "local"
+    ray_address: str | None = None
+    progress: str = "auto"
 
 
 _SCHEMAS = {

@@ -19,6 +19,7 @@ The file format, the manifest's fields and the resume rules are in ``docs/datase
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -28,13 +29,20 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+try:  # manifest updates from concurrent jobs are serialised with flock (not on Windows)
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
+
 from torch_effort.io import describe_options, jsonable, write_atomic, write_json
+from torch_effort.progress import GenerationProgress, format_duration
 from torch_effort.result import Solution, Status
 from torch_effort.sampling import ProblemDistribution
 from torch_effort.solvers import Solver, solve
@@ -45,7 +53,11 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST",
     "START_STRATEGIES",
+    "LOCK",
     "generate",
+    "generate_ray",
+    "shard_range",
+    "summary_table",
     "dataset_config",
     "shard_name",
     "shard_table",
@@ -344,6 +356,256 @@ def _check_writable(folder: Path) -> None:
 
 
 # ---- generation ------------------------------------------------------------------------------------
+LOCK = "_manifest.lock"
+"""The lock file that serialises manifest updates of processes generating into the same folder."""
+
+
+def shard_range(shards: Any, n_shards: int, part: int = 0, parts: int = 1) -> range:
+    """The shards one job generates: ``shards`` (all of ``0 .. n_shards - 1`` by default), split into
+    ``parts`` contiguous blocks of which this job does block ``part`` (the first blocks one shard
+    larger when they do not divide evenly).
+
+    Args:
+        shards: ``None`` (all), ``"start:stop"`` (either side may be empty), ``(start, stop)`` or a
+            ``range`` of step 1; ``0 <= start < stop <= n_shards``.
+        n_shards: the dataset's shards.
+        part: this job's block, ``0 <= part < parts`` (e.g. a Hydra sweep ``part=range(8) parts=8``).
+        parts: blocks, ``>= 1``; a block may be empty when ``parts`` exceeds the shards.
+
+    Returns:
+        The range of shard indices.
+
+    Raises:
+        ValueError: naming ``shards``, ``part`` or ``parts`` and the value given.
+    """
+    n_shards = _integer("n_shards", n_shards, 1)
+    parts = _integer("parts", parts, 1)
+    part = _integer("part", part, 0)
+    if part >= parts:
+        raise ValueError(f"part: expected an integer in [0, parts = {parts}), got {part!r}")
+    if shards is None:
+        start, stop = 0, n_shards
+    else:
+        try:
+            if isinstance(shards, str):
+                low, sep, high = shards.partition(":")
+                if not sep:
+                    raise ValueError
+                start = int(low) if low.strip() else 0
+                stop = int(high) if high.strip() else n_shards
+            elif isinstance(shards, range) and shards.step == 1:
+                start, stop = shards.start, shards.stop
+            elif isinstance(shards, Sequence) and len(shards) == 2 and all(_is_index(v) for v in shards):
+                start, stop = int(shards[0]), int(shards[1])
+            else:
+                raise ValueError
+        except ValueError:
+            raise ValueError(
+                f'shards: expected null, "start:stop", [start, stop] or a range of step 1, got {shards!r}'
+            ) from None
+        if not 0 <= start < stop <= n_shards:
+            raise ValueError(f"shards: expected 0 <= start < stop <= n_shards = {n_shards}, got {shards!r}")
+    size, extra = divmod(stop - start, parts)
+    first = start + part * size + min(part, extra)
+    return range(first, first + size + (1 if part < extra else 0))
+
+
+def _is_index(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer))
+
+
+@contextlib.contextmanager
+def _manifest_lock(folder: Path):
+    """Hold an exclusive ``flock`` on ``folder/_manifest.lock`` (released when the process dies, so a
+    killed job leaves no stale lock). Where the file system has no ``flock`` (some parallel file
+    systems, or no ``fcntl``: Windows) it warns once and goes on unlocked: concurrent jobs may then
+    drop each other's manifest entries, and a re-run redoes the unlisted shards (identical bytes)."""
+    global _warned_no_lock
+    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        locked = False
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                locked = True
+            except OSError as e:
+                reason = e.strerror or str(e)
+        else:
+            reason = "no fcntl on this platform"
+        if not locked and not _warned_no_lock:
+            _warned_no_lock = True
+            warnings.warn(
+                f"{folder / LOCK}: cannot lock it ({reason}); concurrent jobs writing this folder may drop "
+                "each other's manifest entries (a re-run restores them)",
+                stacklevel=3,
+            )
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+_warned_no_lock = False
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What solving a shard needs (picklable: Ray sends it to its workers once)."""
+
+    transcription: Transcription
+    distribution: ProblemDistribution
+    shard_size: int
+    seed: int
+    solver: Solver
+    start_strategy: str
+
+
+def _solve_shard(job: _Job, i: int, interrupt: Any = None, callback: Any = None) -> tuple[bytes, dict] | None:
+    """Solve shard ``i``: its Parquet bytes and manifest entry, or ``None`` when ``interrupt`` was set
+    during the solve (a shard with ``INTERRUPTED`` elements is not written: a re-run redoes it)."""
+    t = time.perf_counter()
+    tr = job.transcription
+    problems = job.distribution.shard(i, job.shard_size, job.seed, dtype=tr.dtype, device=tr.device)
+    solution = solve(tr, problems, solver=job.solver, throw=False, interrupt=interrupt, callback=callback)
+    if interrupt is not None and interrupt.is_set():
+        return None
+    data = _parquet_bytes(shard_table(solution, job.distribution, i, job.start_strategy))
+    counts = Counter(Status(int(c)).name for c in solution.status.tolist())
+    entry = {
+        "index": i,
+        "file": shard_name(i),
+        "rows": solution.batch_size,
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+        "status_counts": {st.name: counts[st.name] for st in Status if counts[st.name]},
+        "solve_wall_time_s": solution.wall_time,
+        "wall_time_s": time.perf_counter() - t,
+    }
+    return data, entry
+
+
+def _ray_shard(job: _Job, i: int) -> tuple[bytes, dict]:
+    """A Ray task: shard ``i`` solved in a worker (the driver writes it)."""
+    out = _solve_shard(job, i)
+    assert out is not None  # no interrupt in a worker: the driver cancels the task instead
+    return out
+
+
+class _Generation:
+    """One process's generation into a folder: checks, the resume scan, shard writes, manifest merges.
+
+    The manifest is read, updated and rewritten under :data:`LOCK`, so jobs that generate disjoint
+    shard ranges into the same folder at once (a Hydra multirun, SLURM array jobs) all end up listed.
+    Each process adds its own elapsed time to the manifest's ``wall_time_s``.
+    """
+
+    def __init__(self, folder, transcription, distribution, shard_size, n_shards, seed, solver, start_strategy, shards):
+        self.clock = time.perf_counter()
+        shard_size = _integer("shard_size", shard_size, 1)
+        self.n_shards = n_shards = _integer("n_shards", n_shards, 1)
+        seed = _integer("seed", seed, 0)
+        if start_strategy not in START_STRATEGIES:
+            raise ValueError(f"start_strategy: expected one of {list(START_STRATEGIES)}, got {start_strategy!r}")
+        if not isinstance(transcription, Transcription):
+            raise ValueError(f"transcription: expected a Transcription, got {type(transcription).__name__}")
+        if not isinstance(distribution, ProblemDistribution):
+            raise ValueError(f"distribution: expected a ProblemDistribution, got {type(distribution).__name__}")
+        model = transcription.model
+        if type(distribution.model) is not type(model) or distribution.model.coordinates != model.coordinates:
+            raise ValueError(
+                f"distribution: drawn for a {type(distribution.model).__name__} "
+                f"{list(distribution.model.coordinates)}, but the transcription's model is a "
+                f"{type(model).__name__} {list(model.coordinates)}"
+            )
+        self.range = shards if isinstance(shards, range) else shard_range(shards, n_shards)
+        solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
+        self.job = _Job(transcription, distribution, shard_size, seed, solver, start_strategy)
+        self.config = dataset_config(transcription, distribution, shard_size, seed, solver, start_strategy)
+        self.columns = _input_columns(distribution)
+        _pyarrow()
+
+        self.folder = folder = Path(folder)
+        _check_writable(folder)
+        self.contributed = 0.0  # seconds of this process already added to the manifest's wall_time_s
+        saved = self._check_saved()  # before any solve: another config is refused here
+        damaged = []
+        listed = {int(e["index"]): e for e in (saved or {}).get("shards", [])}
+        for i in self.range:
+            entry = listed.get(i)
+            if entry is None:
+                continue
+            digest = _sha256(folder / entry["file"])
+            if digest != entry["sha256"]:
+                damaged.append(i)
+                why = "is missing" if digest is None else "does not have the sha256 the manifest records"
+                warnings.warn(f"{entry['file']} {why} (truncated or edited?); regenerating it", stacklevel=3)
+        self.todo = [i for i in self.range if i not in listed or i in damaged]
+        for i in self.todo:  # temporaries left by a killed run (only this job's shards: others may be in flight)
+            (folder / f".{shard_name(i)}.tmp").unlink(missing_ok=True)
+        log.info(
+            "%s: %d of %d shards (%d..%d of %d) of %d problems to solve",
+            folder,
+            len(self.todo),
+            len(self.range),
+            self.range.start,
+            self.range.stop - 1,
+            n_shards,
+            shard_size,
+        )
+        self.manifest = self.merge({}, drop=damaged)
+
+    def _check_saved(self) -> dict[str, Any] | None:
+        if not (self.folder / MANIFEST).exists():
+            return None
+        saved = read_manifest(self.folder)
+        diff = _first_difference(saved.get("config"), self.config)
+        if diff is not None:
+            raise ValueError(
+                f"folder {str(self.folder)!r} holds a dataset made with another config: {diff}; "
+                "use another folder (or delete this one)"
+            )
+        return saved
+
+    def merge(self, entries: Mapping[int, dict[str, Any]], drop: Sequence[int] = ()) -> dict[str, Any]:
+        """Rewrite the manifest, under the lock, as the saved one with ``drop`` removed and ``entries`` added."""
+        with _manifest_lock(self.folder):
+            saved = self._check_saved()
+            listed = {int(e["index"]): e for e in (saved or {}).get("shards", [])}
+            for i in drop:
+                listed.pop(i, None)
+            listed.update(entries)
+            now = time.perf_counter() - self.clock
+            wall = float((saved or {}).get("wall_time_s") or 0.0) + now - self.contributed
+            self.contributed = now
+            complete = all(i in listed for i in range(self.n_shards))
+            record = _manifest(self.config, self.n_shards, listed, self.columns, wall, complete)
+            write_json(self.folder / MANIFEST, record)
+        self.manifest = record
+        return record
+
+    def write(self, data: bytes, entry: dict[str, Any]) -> None:
+        """Write a solved shard (atomically), then list it in the manifest.
+
+        Raises:
+            OSError: the write failed; the manifest lists the shards written before it.
+        """
+        name = entry["file"]
+        try:
+            write_atomic(self.folder / name, data)
+        except OSError as e:
+            self.merge({})
+            why = f"{self.folder / name}: could not be written ({e.strerror or e}); the shards before it are intact"
+            raise OSError(e.errno, why) from e
+        self.merge({int(entry["index"]): entry})
+        counts = entry["status_counts"]
+        log.debug("%s: %d/%d converged, %.2f s", name, counts.get("CONVERGED", 0), entry["rows"], entry["wall_time_s"])
+
+
+def _reporter(progress: str | GenerationProgress) -> GenerationProgress:
+    if isinstance(progress, GenerationProgress):
+        return progress
+    return GenerationProgress(progress, logger=log)
+
+
 def generate(
     folder: str | os.PathLike,
     transcription: Transcription,
@@ -354,13 +616,16 @@ def generate(
     solver: Solver | None = None,
     *,
     start_strategy: str = "zero",
+    shards: Any = None,
+    progress: str | GenerationProgress = "none",
     interrupt: Any = None,
 ) -> dict[str, Any]:
     """Solve ``n_shards`` shards of ``distribution`` into Parquet files in ``folder``, resumably.
 
     Shard ``i`` is ``distribution.shard(i, shard_size, seed)`` solved as one batch with
     ``solve(transcription, problems, solver=solver, throw=False)``; every problem is kept, failed ones
-    with their status. After each shard ``_manifest.json`` is rewritten (atomically).
+    with their status. After each shard ``_manifest.json`` is rewritten (atomically, under a lock, so
+    that several processes may generate disjoint ``shards`` into one folder at once).
 
     Args:
         folder: the dataset's folder (created if absent).
@@ -368,121 +633,176 @@ def generate(
             distribution's.
         distribution: the problems.
         shard_size: problems per shard, ``>= 1``.
-        n_shards: shards to have in the folder, ``>= 1`` (a re-run with more extends the dataset).
+        n_shards: shards the dataset has, ``>= 1`` (a re-run with more extends it).
         seed: the dataset's seed, ``>= 0``; shard ``i`` depends only on ``(seed, i)``.
         solver: default :meth:`Solver.for_dtype` of the transcription's dtype.
         start_strategy: how each element starts: ``"zero"`` (zero coefficients; the only one so far).
+        shards: the shards this call generates (the others may be another job's): ``None`` (all),
+            ``"start:stop"``, ``(start, stop)`` or a ``range`` (:func:`shard_range`). Only these are
+            checked against their sha256 and (re)solved.
+        progress: ``"none"``, ``"log"`` (a line per shard, at most one every 10 s, with the converged
+            fraction and an ETA), ``"bar"`` (tqdm on stderr) or ``"auto"`` (a bar on a terminal, else
+            log lines), or a :class:`torch_effort.progress.GenerationProgress` (whose counts then
+            tell what this call solved).
         interrupt: an object with ``is_set()`` (e.g. a ``threading.Event`` set by a signal handler):
             once set, the shard being solved is dropped (not written) and generation stops, with the
             manifest's ``complete`` false.
 
     Returns:
-        The manifest written (see ``docs/datasets.md``).
+        The manifest written (see ``docs/datasets.md``); ``complete`` is true when every shard
+        ``0 .. n_shards - 1`` is listed, whichever job wrote it.
 
     Raises:
-        ValueError: ``shard_size``, ``n_shards`` or ``seed`` out of range, an unknown start strategy, a
-            distribution for another model, or a folder whose manifest was made with another config
-            (naming the first differing field); all before any solve.
+        ValueError: ``shard_size``, ``n_shards``, ``seed``, ``shards`` or ``progress`` out of range, an
+            unknown start strategy, a distribution for another model, or a folder whose manifest was
+            made with another config (naming the first differing field); all before any solve.
         OSError: the folder cannot be written (before any solve), or a write failed (disk full): the
             shards written before are intact and listed in the manifest.
 
     Warns:
-        UserWarning: a shard listed in the manifest whose file is missing or whose sha256 differs
-            (truncated, edited), naming it; it is regenerated.
+        UserWarning: a shard of ``shards`` listed in the manifest whose file is missing or whose
+            sha256 differs (truncated, edited), naming it; it is regenerated.
     """
-    start_clock = time.perf_counter()
-    shard_size = _integer("shard_size", shard_size, 1)
-    n_shards = _integer("n_shards", n_shards, 1)
-    seed = _integer("seed", seed, 0)
-    if start_strategy not in START_STRATEGIES:
-        raise ValueError(f"start_strategy: expected one of {list(START_STRATEGIES)}, got {start_strategy!r}")
-    if not isinstance(transcription, Transcription):
-        raise ValueError(f"transcription: expected a Transcription, got {type(transcription).__name__}")
-    if not isinstance(distribution, ProblemDistribution):
-        raise ValueError(f"distribution: expected a ProblemDistribution, got {type(distribution).__name__}")
-    model = transcription.model
-    if type(distribution.model) is not type(model) or distribution.model.coordinates != model.coordinates:
-        raise ValueError(
-            f"distribution: drawn for a {type(distribution.model).__name__} {list(distribution.model.coordinates)}, "
-            f"but the transcription's model is a {type(model).__name__} {list(model.coordinates)}"
+    report = _reporter(progress)  # checks the mode before any solve
+    run = _Generation(folder, transcription, distribution, shard_size, n_shards, seed, solver, start_strategy, shards)
+    with report.start(len(run.todo), run.job.shard_size):
+        for i in run.todo:
+            if interrupt is not None and interrupt.is_set():
+                break
+            out = _solve_shard(run.job, i, interrupt=interrupt, callback=report.solve_callback())
+            if out is None:
+                break
+            run.write(*out)
+            report.shard_done(out[1])
+    return run.merge({})
+
+
+def generate_ray(
+    folder: str | os.PathLike,
+    transcription: Transcription,
+    distribution: ProblemDistribution,
+    shard_size: int,
+    n_shards: int,
+    seed: int,
+    solver: Solver | None = None,
+    *,
+    start_strategy: str = "zero",
+    shards: Any = None,
+    progress: str | GenerationProgress = "none",
+    interrupt: Any = None,
+    address: str | None = None,
+    num_cpus: float = 1,
+    max_in_flight: int | None = None,
+) -> dict[str, Any]:
+    """:func:`generate` with one Ray task per shard: the shards are solved by Ray's workers (on this
+    machine or a cluster) and written, in the order they finish, by this process (the driver), so
+    the folder needs to be reachable from the driver only. The shards are those of :func:`generate`,
+    byte for byte, and the manifest lists the same entries.
+
+    Args:
+        folder, transcription, distribution, shard_size, n_shards, seed, solver, start_strategy,
+            shards, progress: as :func:`generate` (the bar moves once per shard).
+        interrupt: once set, the tasks not finished are cancelled and the shards written so far kept.
+        address: the cluster to join when Ray is not initialised yet (``ray.init(address=...)``:
+            ``None`` starts a local instance unless ``RAY_ADDRESS`` is set, ``"auto"`` joins the one
+            running on this machine); this call shuts down only an instance it started. Workers must
+            be able to import ``torch_effort`` (installed there, or a ``runtime_env``).
+        num_cpus: CPUs Ray reserves per task (a solve uses the solver's ``threads``, default 1).
+        max_in_flight: tasks submitted at once (default: every shard to do; Ray queues them).
+
+    Returns:
+        The manifest written.
+
+    Raises:
+        ImportError: Ray is not installed (``pip install "torch-effort[cluster]"``).
+        ValueError: as :func:`generate`; ``num_cpus`` or ``max_in_flight`` not positive; all before
+            Ray starts.
+        OSError: as :func:`generate`.
+        ray.exceptions.RayTaskError: a task failed (the shards written before are listed).
+    """
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError('generate_ray needs Ray: pip install "torch-effort[cluster]" (or ray)') from e
+    if not (isinstance(num_cpus, (int, float)) and not isinstance(num_cpus, bool) and num_cpus > 0):
+        raise ValueError(f"num_cpus: expected a number > 0, got {num_cpus!r}")
+    if max_in_flight is not None:
+        max_in_flight = _integer("max_in_flight", max_in_flight, 1)
+    report = _reporter(progress)  # checks the mode before any solve
+    run = _Generation(folder, transcription, distribution, shard_size, n_shards, seed, solver, start_strategy, shards)
+    if not run.todo:
+        return run.merge({})
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, log_to_driver=False, include_dashboard=False)
+    try:
+        job = ray.put(run.job)
+        task = ray.remote(num_cpus=num_cpus, max_retries=1)(_ray_shard)
+        queue, pending = list(run.todo), {}
+        limit = max_in_flight or len(queue)
+        with report.start(len(run.todo), run.job.shard_size):
+            while queue or pending:
+                if interrupt is not None and interrupt.is_set():
+                    for ref in pending:
+                        ray.cancel(ref)
+                    break
+                while queue and len(pending) < limit:
+                    i = queue.pop(0)
+                    pending[task.remote(job, i)] = i
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                for ref in ready:
+                    pending.pop(ref)
+                    data, entry = ray.get(ref)
+                    run.write(data, entry)
+                    report.shard_done(entry)
+    finally:
+        if started:
+            ray.shutdown()
+    return run.merge({})
+
+
+def summary_table(manifest: Mapping[str, Any], run: Any = None) -> str:
+    """The closing table of a generation: this run's and the dataset's shards, problems, converged
+    (count and share), problems/s and disk size.
+
+    Args:
+        manifest: the manifest :func:`generate` returned.
+        run: this run's :class:`~torch_effort.progress.GenerationProgress` (its ``shards``,
+            ``problems``, ``converged`` and ``elapsed_s``), or ``None`` for the dataset's row only.
+
+    Returns:
+        The table, one line per row, with a header.
+    """
+    rows = []
+    if run is not None:
+        rate = run.problems / run.elapsed_s if run.elapsed_s > 0 and run.problems else float("nan")
+        rows.append(("this run", str(run.shards), run.problems, run.converged, rate, run.elapsed_s, None))
+    listed = manifest["shards"]
+    problems = int(manifest["rows"])
+    converged = int(manifest["totals"].get(Status.CONVERGED.name, 0))
+    solving = sum(float(s["wall_time_s"]) for s in listed)
+    rate = problems / solving if solving > 0 else float("nan")
+    disk = sum(int(s["bytes"]) for s in listed)
+    shards = f"{len(listed)}/{manifest['n_shards']}"
+    rows.append(("dataset", shards, problems, converged, rate, float(manifest["wall_time_s"]), disk))
+
+    def size(n: int | None, per: int) -> str:
+        if n is None:
+            return "-"
+        unit = next((u for u, k in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)) if n >= k), "B")
+        scale = {"GB": 1e9, "MB": 1e6, "kB": 1e3, "B": 1.0}[unit]
+        return f"{n / scale:.1f} {unit} ({n / max(1, per):.0f} B/problem)"
+
+    head = f"{'':10s} {'shards':>10s} {'problems':>9s} {'converged':>17s} {'problems/s':>11s} {'time':>12s}  disk"
+    lines = [head]
+    for name, n_shards, n, ok, per_s, seconds, nbytes in rows:
+        share = f"{ok} ({100.0 * ok / n:.1f}%)" if n else "0"
+        lines.append(
+            f"{name:10s} {n_shards:>10s} {n:>9d} {share:>17s} {per_s:>11.2f} {format_duration(seconds):>12s}  "
+            f"{size(nbytes, n)}"
         )
-    solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
-    config = dataset_config(transcription, distribution, shard_size, seed, solver, start_strategy)
-    columns = _input_columns(distribution)
-    _pyarrow()
-
-    folder = Path(folder)
-    _check_writable(folder)
-    done: dict[int, dict[str, Any]] = {}
-    previous_wall = 0.0
-    if (folder / MANIFEST).exists():
-        saved = read_manifest(folder)
-        diff = _first_difference(saved.get("config"), config)
-        if diff is not None:
-            raise ValueError(
-                f"folder {str(folder)!r} holds a dataset made with another config: {diff}; "
-                "use another folder (or delete this one)"
-            )
-        previous_wall = float(saved.get("wall_time_s") or 0.0)
-        for entry in saved.get("shards", []):
-            path = folder / entry["file"]
-            digest = _sha256(path)
-            if digest == entry["sha256"]:
-                done[int(entry["index"])] = entry
-            else:
-                why = "is missing" if digest is None else "does not have the sha256 the manifest records"
-                warnings.warn(f"{entry['file']} {why} (truncated or edited?); regenerating it", stacklevel=2)
-    for tmp in folder.glob(".shard-*.parquet.tmp"):  # left by a killed run
-        tmp.unlink(missing_ok=True)
-
-    def wall() -> float:
-        return previous_wall + time.perf_counter() - start_clock
-
-    def write_manifest(complete: bool) -> dict[str, Any]:
-        record = _manifest(config, n_shards, done, columns, wall(), complete)
-        write_json(folder / MANIFEST, record)
-        return record
-
-    todo = [i for i in range(n_shards) if i not in done]
-    log.info(
-        "%s: %d of %d shards of %d problems to solve (%d complete)",
-        folder,
-        len(todo),
-        n_shards,
-        shard_size,
-        n_shards - len(todo),
-    )
-    write_manifest(not todo)
-    for i in todo:
-        if interrupt is not None and interrupt.is_set():
-            break
-        t = time.perf_counter()
-        problems = distribution.shard(i, shard_size, seed, dtype=transcription.dtype, device=transcription.device)
-        solution = solve(transcription, problems, solver=solver, throw=False, interrupt=interrupt)
-        if interrupt is not None and interrupt.is_set():
-            break  # a shard with INTERRUPTED elements is not written: a re-run redoes it
-        data = _parquet_bytes(shard_table(solution, distribution, i, start_strategy))
-        name = shard_name(i)
-        try:
-            write_atomic(folder / name, data)
-        except OSError as e:
-            write_manifest(False)
-            why = f"{folder / name}: could not be written ({e.strerror or e}); the shards before it are intact"
-            raise OSError(e.errno, why) from e
-        counts = Counter(Status(int(c)).name for c in solution.status.tolist())
-        done[i] = {
-            "index": i,
-            "file": name,
-            "rows": solution.batch_size,
-            "sha256": hashlib.sha256(data).hexdigest(),
-            "bytes": len(data),
-            "status_counts": {st.name: counts[st.name] for st in Status if counts[st.name]},
-            "solve_wall_time_s": solution.wall_time,
-            "wall_time_s": time.perf_counter() - t,
-        }
-        log.info("%s: %d/%d converged, %.2f s", name, counts["CONVERGED"], solution.batch_size, done[i]["wall_time_s"])
-        write_manifest(False)
-    return write_manifest(all(i in done for i in range(n_shards)))
+    lines.insert(1, "-" * max(len(line) for line in lines))
+    return "\n".join(lines)
 
 
 # ---- reading ---------------------------------------------------------------------------------------

@@ -4,7 +4,8 @@ Two reporters, both driven by the solver's per-pass :class:`~torch_effort.Progre
 
 * :class:`SolveProgress`, a ``callback`` for :func:`torch_effort.solve`: a bar over the batch's
   elements (done = converged or failed) with the iteration, the converged count and the worst
-  violation among the running elements; or a log line every ``every`` seconds.
+  violation among the running elements; or a log line every ``every`` seconds
+  (``iteration 12: CONVERGED 60, RUNNING 4; worst violation 3.1e-09; 2 s``).
 * :class:`GenerationProgress`, for :func:`torch_effort.datasets.generate`: a bar over the problems of
   the shards to solve, moving within a shard as its elements finish, with the shards written, the
   converged fraction and tqdm's ETA; or a log line per shard (at most one every ``every`` seconds,
@@ -25,6 +26,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any, TextIO
 
+from torch_effort.result import status_counts
 from torch_effort.solvers import Progress
 
 __all__ = ["MODES", "resolve_mode", "SolveProgress", "GenerationProgress", "format_duration"]
@@ -129,12 +131,9 @@ class SolveProgress:
         if now - self._logged >= self.every:
             self._logged = now
             self.logger.info(
-                "iteration %d: %d running, %d converged, %d failed of %d; worst violation %s; %s",
+                "iteration %d: %s; worst violation %s; %s",
                 progress.iteration,
-                progress.running,
-                progress.converged,
-                progress.failed,
-                progress.batch_size,
+                status_counts(progress.status.tolist()),
                 _violation(progress),
                 format_duration(progress.elapsed_s),
             )
@@ -163,17 +162,20 @@ def _violation(p: Progress) -> str:
 class GenerationProgress:
     """What :func:`torch_effort.datasets.generate` reports as it solves shards.
 
+    :func:`~torch_effort.datasets.generate` makes one from its ``progress`` mode, or takes one made by
+    the caller (who reads the counts afterwards, e.g. for :func:`~torch_effort.datasets.summary_table`),
+    and calls :meth:`start` once it knows the shards to solve.
+
     Args:
         mode: ``bar``, ``log``, ``none`` or ``auto`` (:func:`resolve_mode`).
-        n_shards: the shards this run solves.
-        shard_size: problems per shard.
         every: at most one log line every ``every`` seconds (the last shard is always logged).
         logger: where log lines go (default this module's).
         stream: the bar's stream (default ``sys.stderr``).
 
     Attributes:
+        n_shards, shard_size: the shards this run solves and their size (set by :meth:`start`).
         shards, problems, converged: written by this run so far.
-        elapsed_s: seconds since construction.
+        elapsed_s: seconds since :meth:`start` (or construction).
 
     Raises:
         ValueError: an unknown ``mode`` or ``every <= 0``.
@@ -181,9 +183,7 @@ class GenerationProgress:
 
     def __init__(
         self,
-        mode: str,
-        n_shards: int,
-        shard_size: int,
+        mode: str = "auto",
         *,
         every: float = 10.0,
         logger: logging.Logger | None = None,
@@ -192,14 +192,23 @@ class GenerationProgress:
         if not (isinstance(every, (int, float)) and every > 0):
             raise ValueError(f"every: expected a number of seconds > 0, got {every!r}")
         self.mode = resolve_mode(mode, stream)
-        self.n_shards, self.shard_size, self.every = n_shards, shard_size, float(every)
+        self.every = float(every)
         self.logger = logger if logger is not None else _log
+        self.stream = stream
+        self.n_shards = self.shard_size = 0
         self.shards = self.problems = self.converged = 0
         self._start = time.perf_counter()
         self._logged = -math.inf
-        self._bar = _bar(n_shards * shard_size, "generate", "problem", stream) if self.mode == "bar" else None
-        if self._bar is not None:
+        self._bar = None
+
+    def start(self, n_shards: int, shard_size: int) -> GenerationProgress:
+        """Begin a run of ``n_shards`` shards of ``shard_size`` problems (draws the bar); returns itself."""
+        self.n_shards, self.shard_size = int(n_shards), int(shard_size)
+        self._start = time.perf_counter()
+        if self.mode == "bar" and self._bar is None:
+            self._bar = _bar(self.n_shards * self.shard_size, "generate", "problem", self.stream)
             self._bar.set_postfix_str(self._postfix(), refresh=False)
+        return self
 
     @property
     def elapsed_s(self) -> float:
