@@ -48,12 +48,34 @@ from torch_effort.io import write_json
 from torch_effort.progress import SolveProgress
 from torch_effort.result import status_counts
 
-__all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
+__all__ = [
+    "CONFIG_PATH",
+    "config_path",
+    "EXIT_FAILURES",
+    "EXIT_SIGNAL",
+    "main",
+    "task",
+    "run",
+    "summary_table",
+    "status_counts",
+]
 
 log = logging.getLogger(__name__)
 
-# The repository's configs/, found from this file so the entry point works from any directory.
-CONFIG_PATH = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
+
+def config_path() -> str:
+    """The Hydra config folder of the entry points, found from this file (so they run from any folder):
+    the checkout's top-level ``configs/`` when this package sits in a source checkout (editable
+    install, ``PYTHONPATH``), else the copy a wheel ships as ``torch_effort/_configs`` (``setup.py``)."""
+    package = Path(__file__).resolve().parent
+    checkout = package.parent / "configs"
+    if (checkout / "config.yaml").is_file() and (package.parent / "pyproject.toml").is_file():
+        return str(checkout)
+    return str(package / "_configs")
+
+
+CONFIG_PATH = config_path()
+"""The folder :func:`config_path` found."""
 
 register_configs()
 
