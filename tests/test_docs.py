@@ -27,6 +27,7 @@ FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 # blocks that take too long for the suite; each entry says what covers it instead
 LONG = {
     ("verification.md", "for Np in (130, 140, 160, 200, 240)"): "the verification tests check these figures",
+    ("cluster.md", "te.datasets.generate_ray("): "tests/test_cluster.py runs generate_ray on a local Ray instance",
 }
 
 
@@ -72,9 +73,35 @@ def _torch_effort(words: list[str], tmp: Path) -> None:
         assert "converged" in (out.stdout + out.stderr)
 
 
+def _compose_multirun(words: list[str]) -> None:
+    """A multirun through a Hydra launcher (SLURM, a Ray cluster, local processes): its config is
+    composed with the first value of each sweep, the launcher's options included, and the job's
+    objects built; tests/test_cluster.py runs the joblib and submitit_local launchers themselves."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from torch_effort.cli import CONFIG_PATH
+    from torch_effort.config import build_generation
+
+    parser, overrides = OverridesParser.create(), []
+    for word in words:
+        if word not in ("-m", "--multirun"):
+            o = parser.parse_override(word)
+            first = next(iter(o.sweep_string_iterator())) if o.is_sweep_override() else None
+            overrides.append(word if first is None else f"{word.split('=', 1)[0]}={first}")
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_docs"):
+        launcher = compose(config_name="generate", overrides=overrides, return_hydra_config=True).hydra.launcher
+        job = compose(config_name="generate", overrides=overrides)
+    assert launcher._target_.startswith("hydra_plugins.")
+    te.datasets.shard_range(job.shards, job.n_shards, job.part, job.parts)
+    build_generation(job)
+
+
 def _generate(words: list[str], tmp: Path) -> None:
     """``python -m torch_effort.generate ...`` as documented but small (2 shards of 4 problems at
     N_a = 4; the documented sizes are measured in docs/datasets.md), its dataset read back."""
+    if any(w.startswith("hydra/launcher=") for w in words):
+        return _compose_multirun(words)
     small = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4", "transcription.n_passive_modes=40"]
     out = _run([sys.executable, "-m", "torch_effort.generate", *words, *small, f"hydra.run.dir={tmp / 'run'}"], tmp)
     assert "2 shards, 8 problems, converged" in (out.stdout + out.stderr)
