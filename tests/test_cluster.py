@@ -196,3 +196,17 @@ def test_hugging_face_datasets_reads_a_dataset(serial, tmp_path):
     assert data["effort"] == table.column("effort").to_pylist()
     assert data["coefficients"] == table.column("coefficients").to_pylist()
     assert data["status"] == ["CONVERGED"] * 16
+
+
+def test_the_shard_cost_script_measures_a_shard(tmp_path):
+    """scripts/shard_cost.py (docs/cluster.md's recipe for 10^6 samples) at 4 problems."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("shard_cost", REPO / "scripts" / "shard_cost.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    record = script.main(["toy2", "4", str(tmp_path / "ds")])
+    (shard,) = read_manifest(tmp_path / "ds")["shards"]
+    assert record["bytes"] == shard["bytes"] == (tmp_path / "ds" / "shard-00000.parquet").stat().st_size
+    assert record["bytes_per_problem"] == round(shard["bytes"] / 4) and record["status_counts"] == {"CONVERGED": 4}
+    assert 0 < record["cpu_s"] and record["cpu_per_problem_s"] == pytest.approx(record["cpu_s"] / 4, abs=0.0013)
