@@ -210,3 +210,15 @@ def test_the_shard_cost_script_measures_a_shard(tmp_path):
     assert record["bytes"] == shard["bytes"] == (tmp_path / "ds" / "shard-00000.parquet").stat().st_size
     assert record["bytes_per_problem"] == round(shard["bytes"] / 4) and record["status_counts"] == {"CONVERGED": 4}
     assert 0 < record["cpu_s"] and record["cpu_per_problem_s"] == pytest.approx(record["cpu_s"] / 4, abs=0.0013)
+
+
+def test_without_flock_a_warning_and_the_same_dataset(built, serial, tmp_path, monkeypatch):
+    """A file system without flock (here: no fcntl): one warning, the manifest written through a
+    private temporary name (no shared one for unlocked writers to clash on), the same dataset."""
+    monkeypatch.setattr(datasets, "fcntl", None)
+    monkeypatch.setattr(datasets, "_warned_no_lock", False)
+    with pytest.warns(UserWarning, match=r"_manifest.lock: cannot lock it \(no fcntl on this platform\)") as caught:
+        manifest = generate(*args(built, tmp_path))
+    assert len(caught) == 1 and manifest["complete"]
+    assert shard_bytes(tmp_path) == shard_bytes(serial) and entries(tmp_path) == entries(serial)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in serial.iterdir())

@@ -345,10 +345,14 @@ def _manifest(config, n_shards, shards, columns, wall_time, complete) -> dict[st
     }
 
 
+def _writer_id() -> str:
+    return f"{platform.node() or 'host'}-{os.getpid()}-{os.urandom(4).hex()}"
+
+
 def _check_writable(folder: Path) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".write-test-{os.getpid()}"
+        probe = folder / f".write-test-{_writer_id()}"  # unique: jobs on other hosts may share a pid
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as e:
@@ -417,9 +421,10 @@ def _is_index(value: Any) -> bool:
 @contextlib.contextmanager
 def _manifest_lock(folder: Path):
     """Hold an exclusive ``flock`` on ``folder/_manifest.lock`` (released when the process dies, so a
-    killed job leaves no stale lock). Where the file system has no ``flock`` (some parallel file
-    systems, or no ``fcntl``: Windows) it warns once and goes on unlocked: concurrent jobs may then
-    drop each other's manifest entries, and a re-run redoes the unlisted shards (identical bytes)."""
+    killed job leaves no stale lock); yields whether the lock is held. Where the file system has no
+    ``flock`` (some parallel file systems, or no ``fcntl``: Windows) it warns once and goes on
+    unlocked: concurrent jobs may then drop each other's manifest entries, and a re-run redoes the
+    unlisted shards (identical bytes)."""
     global _warned_no_lock
     fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -439,7 +444,7 @@ def _manifest_lock(folder: Path):
                 "each other's manifest entries (a re-run restores them)",
                 stacklevel=3,
             )
-        yield
+        yield locked
     finally:
         os.close(fd)  # releases the lock
 
@@ -567,7 +572,7 @@ class _Generation:
 
     def merge(self, entries: Mapping[int, dict[str, Any]], drop: Sequence[int] = ()) -> dict[str, Any]:
         """Rewrite the manifest, under the lock, as the saved one with ``drop`` removed and ``entries`` added."""
-        with _manifest_lock(self.folder):
+        with _manifest_lock(self.folder) as locked:
             saved = self._check_saved()
             listed = {int(e["index"]): e for e in (saved or {}).get("shards", [])}
             for i in drop:
@@ -578,7 +583,12 @@ class _Generation:
             self.contributed = now
             complete = all(i in listed for i in range(self.n_shards))
             record = _manifest(self.config, self.n_shards, listed, self.columns, wall, complete)
-            write_json(self.folder / MANIFEST, record)
+            if locked:
+                write_json(self.folder / MANIFEST, record)
+            else:  # unlocked writers must not share write_atomic's temporary name: a private one, renamed
+                private = self.folder / f"_manifest.{_writer_id()}.json"
+                write_json(private, record)
+                os.replace(private, self.folder / MANIFEST)
         self.manifest = record
         return record
 
