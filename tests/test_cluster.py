@@ -222,3 +222,11 @@ def test_without_flock_a_warning_and_the_same_dataset(built, serial, tmp_path, m
     assert len(caught) == 1 and manifest["complete"]
     assert shard_bytes(tmp_path) == shard_bytes(serial) and entries(tmp_path) == entries(serial)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in serial.iterdir())
+
+
+def test_an_empty_part_solves_nothing_and_a_range_past_n_shards_is_refused(built, tmp_path, monkeypatch):
+    monkeypatch.setattr(datasets, "solve", lambda *a, **k: pytest.fail("solved, but the part is empty"))
+    manifest = generate(*args(built, tmp_path), shards=shard_range(None, 4, part=5, parts=6))
+    assert manifest["shards"] == [] and not manifest["complete"]
+    with pytest.raises(ValueError, match=r"shards: expected 0 <= start < stop <= n_shards = 4, got range\(0, 9\)"):
+        generate(*args(built, tmp_path), shards=range(0, 9))

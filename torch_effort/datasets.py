@@ -521,7 +521,10 @@ class _Generation:
                 f"{list(distribution.model.coordinates)}, but the transcription's model is a "
                 f"{type(model).__name__} {list(model.coordinates)}"
             )
-        self.range = shards if isinstance(shards, range) else shard_range(shards, n_shards)
+        if isinstance(shards, range) and shards.step == 1 and 0 <= shards.start <= shards.stop <= n_shards:
+            self.range = shards  # an empty block of shard_range(..., part, parts) included
+        else:
+            self.range = shard_range(shards, n_shards)
         solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
         self.job = _Job(transcription, distribution, shard_size, seed, solver, start_strategy)
         self.config = dataset_config(transcription, distribution, shard_size, seed, solver, start_strategy)
@@ -547,7 +550,7 @@ class _Generation:
         for i in self.todo:  # temporaries left by a killed run (only this job's shards: others may be in flight)
             (folder / f".{shard_name(i)}.tmp").unlink(missing_ok=True)
         log.info(
-            "%s: %d of %d shards (%d..%d of %d) of %d problems to solve",
+            "%s: %d of the %d shards [%d, %d) of %d, of %d problems, to solve",
             folder,
             len(self.todo),
             len(self.range),

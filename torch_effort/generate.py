@@ -73,10 +73,10 @@ def task(cfg: DictConfig) -> None:
     tr = built.transcription
     output = _output(cfg)
     log.info(
-        "dataset %s: shards %d..%d of %d, %d %s problems each, N_a=%d, N_p=%d, seed %d, %s engine, into %s",
+        "dataset %s: shards [%d, %d) of %d, %d %s problems each, N_a=%d, N_p=%d, seed %d, %s engine, into %s",
         cfg.name,
         shards.start,
-        shards.stop - 1,
+        shards.stop,
         cfg.n_shards,
         cfg.shard_size,
         type(built.model).__name__,
