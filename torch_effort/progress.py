@@ -5,7 +5,8 @@ Two reporters, both driven by the solver's per-pass :class:`~torch_effort.Progre
 * :class:`SolveProgress`, a ``callback`` for :func:`torch_effort.solve`: a bar over the batch's
   elements (done = converged or failed) with the iteration, the converged count and the worst
   violation among the running elements; or a log line every ``every`` seconds
-  (``iteration 1: RUNNING 64; worst violation 1.4e+00; 3 s``, then ``CONVERGED 60, RUNNING 4``, ...).
+  (``iteration 1: RUNNING 64; worst violation 1.4e+00; 3 s``: the status counts as
+  :func:`~torch_effort.result.status_counts` writes them).
 * :class:`GenerationProgress`, for :func:`torch_effort.datasets.generate`: a bar over the problems of
   the shards to solve, moving within a shard as its elements finish, with the shards written, the
   converged fraction and tqdm's ETA; or a log line per shard (at most one every ``every`` seconds,
