@@ -1,5 +1,5 @@
 """Datasets past one process (issue 10 item 7): shard ranges, the locked manifest merge, Ray tasks,
-Hydra's joblib and submitit launchers, and Hugging Face ``datasets`` reading a dataset.
+Hydra's joblib, submitit and Ray launchers, and Hugging Face ``datasets`` reading a dataset.
 
 Every multi-process run is compared with serial generation of the same config: the same shard bytes
 (sha256) and the same manifest entries. The reference is 4 shards of 4 toy-2 problems at N_a = 4,
@@ -179,6 +179,15 @@ def test_a_joblib_multirun_of_parts_equals_serial(serial, tmp_path):
 def test_a_submitit_local_multirun_of_slices_equals_serial(serial, tmp_path):
     """``hydra/launcher=submitit_local`` (what ``submitit_slurm`` runs on a cluster), two slices."""
     multirun(tmp_path, f"output={tmp_path / 'ds'}", "shards=0:2,2:4", "hydra/launcher=submitit_local")
+    folder = tmp_path / "ds"
+    assert read_manifest(folder)["complete"]
+    assert shard_bytes(folder) == shard_bytes(serial) and entries(folder) == entries(serial)
+
+
+def test_a_ray_launcher_multirun_of_parts_equals_serial(serial, tmp_path):
+    """``hydra/launcher=ray`` (hydra-ray-launcher): each job a Ray task on a local instance it starts."""
+    words = ["output=ds", "parts=2", "part=range(2)", "hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2"]
+    multirun(tmp_path, *words, "+hydra.launcher.ray.init.include_dashboard=false")
     folder = tmp_path / "ds"
     assert read_manifest(folder)["complete"]
     assert shard_bytes(folder) == shard_bytes(serial) and entries(folder) == entries(serial)
