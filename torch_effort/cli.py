@@ -37,18 +37,30 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 import torch_effort as te
 from torch_effort._linalg import intra_op_threads
-from torch_effort.config import Run, build_run, choice_name, register_configs
+from torch_effort.config import MOTION_FORMATS, OutputPlan, Run, build_output, build_run, choice_name, register_configs
 from torch_effort.io import describe_options as _describe
 from torch_effort.io import json_number as _number
 from torch_effort.io import jsonable as _jsonable
 from torch_effort.io import write_json
 from torch_effort.result import status_counts
 
-__all__ = ["CONFIG_PATH", "EXIT_FAILURES", "EXIT_SIGNAL", "main", "task", "run", "summary_table", "status_counts"]
+__all__ = [
+    "CONFIG_PATH",
+    "EXIT_FAILURES",
+    "EXIT_SIGNAL",
+    "main",
+    "task",
+    "run",
+    "summary_table",
+    "status_counts",
+    "write_outputs",
+    "GatherSweep",
+]
 
 log = logging.getLogger(__name__)
 
@@ -184,7 +196,7 @@ def _saved_results(cfg: DictConfig, output_dir: Path) -> tuple[dict[str, Any] | 
         return None, f"{path} is incomplete (an interrupted job)"
     if not _same_job(meta.get("config"), _config_record(cfg)):
         return None, f"{path} was written for another config"
-    if cfg.save_coefficients and not (output_dir / "coefficients.pt").exists():
+    if cfg.save_coefficients and cfg.output.coefficients and not (output_dir / "coefficients.pt").exists():
         return None, f"{output_dir / 'coefficients.pt'} is missing"
     return saved, f"{path} is complete for this config"
 
@@ -240,7 +252,10 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
             "(throw makes a failed element an error, allow_failures makes it exit 0)"
         )
     output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
+    # what the run writes, checked (formats, frame rates, writable folders) before anything is solved
+    plan = build_output(OmegaConf.to_container(cfg.output, resolve=True, enum_to_str=True), output_dir)
+    if cfg.resume and not plan.results:
+        raise ValueError("resume=true needs results.json: expected output.results=true, got false")
     if cfg.resume:
         saved, why = _saved_results(cfg, output_dir)
         if saved is not None:
@@ -250,9 +265,10 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
             return saved, None
         log.info("resume: %s; solving", why)
     built = build_run(cfg)
+    plan = plan.for_model(built.model, built.problems.batch_size)  # e.g. an animation of a model without geometry
     # the solver's thread count (solver.threads) holds for the whole job, verification included
     with intra_op_threads(built.solver.threads if built.device.type == "cpu" else None):
-        return _run(cfg, built, output_dir, start, interrupt)
+        return _run(cfg, built, output_dir, start, interrupt, plan)
 
 
 def _progress(interrupt, every: float = 10.0):
@@ -268,7 +284,9 @@ def _progress(interrupt, every: float = 10.0):
     return callback
 
 
-def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt) -> tuple[dict[str, Any], te.Solution]:
+def _run(
+    cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt, plan: OutputPlan
+) -> tuple[dict[str, Any], te.Solution]:
     tr, pb = built.transcription, built.problems
     log.info(
         "model %s (%s), %d problem(s), N_a=%d, N_p=%d, quadrature %s, power %s, %s on %s",
@@ -289,7 +307,15 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
         )
     except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
         solution, keyboard = e.solution, e
-    log.info("summary\n%s", summary_table(solution, cfg.print_limit))
+    if plan.summary:
+        log.info("summary\n%s", summary_table(solution, cfg.print_limit))
+    else:
+        log.info(
+            "converged %d/%d: %s",
+            int(solution.converged.sum()),
+            solution.batch_size,
+            status_counts(solution.status.tolist()),
+        )
 
     results = {
         "run": _metadata(cfg, built, solution, time.perf_counter() - start, output_dir),
@@ -297,21 +323,97 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
     }
     interrupted = keyboard is not None or (interrupt is not None and interrupt.is_set())
     # coefficients.pt first: a results.json marked complete is the last thing a job writes
-    if cfg.save_coefficients:
+    if cfg.save_coefficients and plan.coefficients:
         _save_coefficients(output_dir / "coefficients.pt", built, solution)
-    results["run"]["complete"] = not interrupted and not cfg.verify
-    _write_json(output_dir / "results.json", results)
+    # figures, animation and motion files come after the solve's results are safely on disk
+    pending = bool(plan.plot_formats or plan.animation_formats or plan.motion_formats) and not interrupted
+    results["run"]["complete"] = not interrupted and not cfg.verify and not pending
+    if plan.results:
+        _write_json(output_dir / "results.json", results)
     # verification runs after the solve's results are safely on disk
     if cfg.verify and not interrupted:
         report = _verify(solution)
         log.info("verification\n%s", report.format_table())
         results["verification"] = _jsonable(report.to_dict(non_finite="keep"))
+        results["run"]["complete"] = not (interrupt is not None and interrupt.is_set()) and not pending
+        if plan.results:
+            _write_json(output_dir / "results.json", results)
+    if pending and not (interrupt is not None and interrupt.is_set()):
+        written = write_outputs(plan, solution, output_dir)
+        results["run"]["outputs"] = [str(p.relative_to(output_dir)) for p in written]
         results["run"]["complete"] = not (interrupt is not None and interrupt.is_set())
-        _write_json(output_dir / "results.json", results)
+        if plan.results:
+            _write_json(output_dir / "results.json", results)
+    elif pending:
+        log.warning("interrupted: figures, animation and motion files not written")
     log.info("results in %s%s", output_dir, "" if results["run"]["complete"] else " (incomplete)")
     if keyboard is not None:
         raise keyboard
     return results, solution
+
+
+def write_outputs(plan: OutputPlan, solution: te.Solution, output_dir: str | os.PathLike) -> list[Path]:
+    """Write the figure, animation and motion files a checked :class:`~torch_effort.config.OutputPlan`
+    asks for (into ``plan.folder``): ``solution.<png|svg>``, ``animation.<gif|mp4>`` and
+    ``motion.<csv|glb|bvh>``.
+
+    Args:
+        plan: from :func:`~torch_effort.config.build_output` and :meth:`~torch_effort.config.OutputPlan.for_model`.
+        solution: the run's solution.
+        output_dir: the run directory (where the log says the files are).
+
+    Returns:
+        The paths written, in that order.
+    """
+    written: list[Path] = []
+    folder = Path(plan.folder)
+    if plan.plot_formats:
+        from torch_effort.plot import plot_solution, save_figure
+
+        fig = plot_solution(solution, elements=plan.plot_elements, n_times=plan.plot_n_times)
+        for fmt in plan.plot_formats:
+            written.append(save_figure(fig, folder / f"solution.{fmt}"))
+        shown = plan.plot_elements or list(range(min(solution.batch_size, 4)))
+        if len(shown) < solution.batch_size:
+            log.info(
+                "plot: elements %s of %d drawn (output.plot.elements for others)", list(shown), solution.batch_size
+            )
+    if plan.animation_formats:
+        from torch_effort.animation import animate
+
+        for fmt in plan.animation_formats:
+            info = animate(solution, folder / f"animation.{fmt}", **plan.animation)
+            log.info("animation: %s, %d frames at %.4g fps", info.path.name, info.n_frames, info.fps)
+            written.append(info.path)
+    if plan.motion_formats:
+        from torch_effort.motion import write_motion
+
+        for fmt in plan.motion_formats:
+            path = folder / f"motion{MOTION_FORMATS[fmt]}"
+            write_motion(solution, path, fmt, **plan.motion)
+            written.append(path)
+    if written:
+        log.info("outputs: %s", ", ".join(str(p.relative_to(Path(output_dir).resolve())) for p in written))
+    return written
+
+
+class GatherSweep(Callback):
+    """Hydra callback (``hydra.callbacks.gather_sweep`` in ``configs/config.yaml``): when a multirun
+    ends, draw the effort against duration over its jobs' ``results.json``
+    (:func:`torch_effort.plot.gather_sweep`) into the sweep folder, as ``output.plot`` asks
+    (``output.plot.sweep=false``: not drawn)."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        output = config.get("output")
+        if output is None or not (output.plot.enabled and output.plot.sweep and output.results):
+            return
+        sweep_dir = Path(config.hydra.sweep.dir)
+        if not any(sweep_dir.glob("**/results.json")):
+            return
+        from torch_effort.plot import gather_sweep
+
+        written = gather_sweep(sweep_dir, list(output.plot.formats))
+        log.info("effort against duration over the multirun: %s", ", ".join(str(p) for p in written))
 
 
 def _save_coefficients(path: Path, built: Run, solution: te.Solution) -> None:

@@ -66,6 +66,14 @@ __all__ = [
     "build_distribution",
     "Generation",
     "build_generation",
+    "AnimationWhen",
+    "PlotOutputConfig",
+    "AnimationOutputConfig",
+    "MotionOutputConfig",
+    "OutputConfig",
+    "MOTION_FORMATS",
+    "OutputPlan",
+    "build_output",
 ]
 
 
@@ -240,6 +248,66 @@ class SolverConfig:
     options: Any = None
 
 
+# ---- output group ---------------------------------------------------------------------------------
+class AnimationWhen(enum.Enum):
+    """When a run writes its animation: ``auto`` (if the model has a geometry), ``always`` (a model
+    without one is an error before the solve) or ``never``."""
+
+    auto = "auto"
+    always = "always"
+    never = "never"
+
+
+@dataclass
+class PlotOutputConfig:
+    """Figures of the solution (:func:`torch_effort.plot.plot_solution`), and of a multirun's efforts
+    against duration (``sweep``, written into the sweep folder when the multirun ends)."""
+
+    enabled: bool = True
+    formats: list[str] = field(default_factory=lambda: ["png"])
+    elements: Any = None
+    n_times: int = 400
+    sweep: bool = True
+
+
+@dataclass
+class AnimationOutputConfig:
+    """An animation of one element (:func:`torch_effort.animation.animate`)."""
+
+    when: AnimationWhen = AnimationWhen.auto
+    formats: list[str] = field(default_factory=lambda: ["gif"])
+    element: int = 0
+    fps: float = 20.0
+    duration: float | None = 10.0
+    time_range: Any = None
+    size: int = 480
+
+
+@dataclass
+class MotionOutputConfig:
+    """Motion files of one element (``torch_effort.motion.write_motion``): ``csv``, ``gltf`` (``.glb``), ``bvh``."""
+
+    formats: list[str] = field(default_factory=list)
+    fps: float = 30.0
+    time_range: Any = None
+    element: int = 0
+
+
+@dataclass
+class OutputConfig:
+    """The ``output`` group: what a run writes, all of it under Hydra's run directory (``folder``
+    is a sub-folder of it for the figures, animations and motion files; ``.``: the run directory)."""
+
+    name: str = MISSING
+    folder: str = "."
+    summary: bool = True
+    results: bool = True
+    coefficients: bool = True
+    plot: PlotOutputConfig = field(default_factory=PlotOutputConfig)
+    animation: AnimationOutputConfig = field(default_factory=AnimationOutputConfig)
+    motion: MotionOutputConfig = field(default_factory=MotionOutputConfig)
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -254,7 +322,9 @@ class Config:
         resume: skip the solve when the output directory already holds a complete ``results.json``
             for the same config (an interrupted job's is incomplete, so it is redone).
         print_limit: rows of the summary table to print (null: all).
-        save_coefficients: write ``coefficients.pt`` next to ``results.json``.
+        save_coefficients: write ``coefficients.pt`` next to ``results.json`` (the older switch;
+            ``output.coefficients`` is the other: both must be true).
+        output: what the run writes (the ``output`` group, :class:`OutputConfig`).
     """
 
     model: Any = MISSING
@@ -267,6 +337,7 @@ class Config:
     resume: bool = False
     print_limit: int | None = 100
     save_coefficients: bool = True
+    output: Any = MISSING
 
 
 @dataclass
@@ -320,6 +391,7 @@ _SCHEMAS = {
     ("problem", "random_problems_schema"): RandomProblemsConfig,
     ("transcription", "transcription_schema"): TranscriptionConfig,
     ("solver", "solver_schema"): SolverConfig,
+    ("output", "output_schema"): OutputConfig,
 }
 
 
@@ -840,3 +912,245 @@ def build_generation(cfg: DictConfig) -> Generation:
     model, transcription, solver, _, _ = _build_common(cfg)
     distribution = instantiate(cfg.distribution, model=model, _convert_="all")
     return Generation(model, distribution, transcription, solver)
+
+
+# ---- output plan (what a run writes; checked before the solve) ------------------------------------
+FIGURE_FORMATS = ("png", "svg")
+ANIMATION_FORMATS = ("gif", "mp4")
+MOTION_FORMATS = {"csv": ".csv", "gltf": ".glb", "bvh": ".bvh"}
+"""Motion-file formats of ``output.motion.formats`` and the suffix each is written with."""
+
+
+@dataclass(frozen=True)
+class OutputPlan:
+    """The checked ``output`` group of a run (:func:`build_output`).
+
+    Attributes:
+        name: the group's choice (``default``, ``minimal``, ``all``, ...).
+        folder: where figures, animations and motion files go (the run directory or a folder in it).
+        summary, results, coefficients: log the summary table; write ``results.json``; write
+            ``coefficients.pt``.
+        plot_formats: formats of ``solution.<format>`` (empty: no figure).
+        plot_elements: elements drawn (``None``: the first four).
+        plot_n_times: times per element in the figure.
+        sweep_formats: formats of a multirun's ``effort_vs_duration.<format>`` (empty: none).
+        animation_formats: formats of ``animation.<format>`` (empty: none; with ``when=auto`` and a
+            model without geometry, emptied by :meth:`for_model`).
+        animation: the keyword arguments of :func:`torch_effort.animation.animate` (element, fps,
+            duration, time_range, size).
+        motion_formats: formats of ``motion.<suffix>`` (:data:`MOTION_FORMATS`).
+        motion: the keyword arguments of ``torch_effort.motion.write_motion`` (fps, time_range, element).
+    """
+
+    name: str
+    folder: Any
+    summary: bool
+    results: bool
+    coefficients: bool
+    plot_formats: tuple[str, ...]
+    plot_elements: tuple[int, ...] | None
+    plot_n_times: int
+    sweep_formats: tuple[str, ...]
+    animation_when: str
+    animation_formats: tuple[str, ...]
+    animation: dict[str, Any]
+    motion_formats: tuple[str, ...]
+    motion: dict[str, Any]
+
+    def for_model(self, model: te.LagrangianModel, batch_size: int) -> OutputPlan:
+        """The plan for a run of ``batch_size`` problems of ``model``: animation dropped under
+        ``when=auto`` for a model without geometry, everything else checked against the model.
+
+        Raises:
+            ValueError: ``when=always`` (or glTF/BVH motion files) for a model without geometry; an
+                element index (``output.plot.elements``, ``output.animation.element``,
+                ``output.motion.element``) outside the batch; motion files without ``torch_effort.motion``.
+        """
+        name = type(model).__name__
+        formats = self.animation_formats
+        if formats and not model.has_geometry:
+            if self.animation_when == "always":
+                raise ValueError(
+                    f"output.animation.when=always: model {name} has no geometry (points(), point_names), so it "
+                    "cannot be animated; set output.animation.when=auto (animate when there is a geometry) or never"
+                )
+            formats = ()
+        drawn = [f for f in self.motion_formats if f != "csv"]
+        if drawn and not model.has_geometry:
+            raise ValueError(
+                f"output.motion.formats: {drawn} need a model with geometry (a skeleton); model {name} has none "
+                "(csv needs none)"
+            )
+        for label, indices, used in (
+            ("output.plot.elements", self.plot_elements or (), bool(self.plot_formats)),
+            ("output.animation.element", (self.animation["element"],), bool(formats)),
+            ("output.motion.element", (self.motion["element"],), bool(self.motion_formats)),
+        ):
+            bad = [i for i in indices if i >= batch_size]
+            if used and bad:
+                raise ValueError(f"{label}: expected indices in 0..{batch_size - 1} (the batch), got {bad}")
+        return replace(self, animation_formats=formats)
+
+
+def _formats(label: str, value: Any, allowed: Sequence[str]) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    values = [value] if isinstance(value, str) else list(value)
+    bad = [v for v in values if v not in allowed]
+    if bad:
+        raise ValueError(f"{label}: unknown formats {bad}; expected names from {list(allowed)}")
+    return tuple(dict.fromkeys(values))  # in order, once each
+
+
+def _positive_number(label: str, value: Any, *, optional: bool = False) -> float | None:
+    if value is None and optional:
+        return None
+    if not (_is_number(value) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{label}: expected a number > 0{' or null' if optional else ''}, got {value!r}")
+    return float(value)
+
+
+def _index(label: str, value: Any) -> int:
+    if not (_is_number(value) and float(value).is_integer() and value >= 0):
+        raise ValueError(f"{label}: expected an element index (an integer >= 0), got {value!r}")
+    return int(value)
+
+
+def _time_range(label: str, value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if not (isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2) or not all(
+        _is_number(v) and math.isfinite(v) for v in value
+    ):
+        raise ValueError(f"{label}: expected [start, end] (two numbers) or null, got {value!r}")
+    if not value[0] < value[1]:
+        raise ValueError(f"{label}: expected start < end, got {list(value)}")
+    return float(value[0]), float(value[1])
+
+
+def _writable_folder(label: str, folder: Any) -> None:
+    import tempfile
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check-"):
+            pass
+    except OSError as e:
+        raise ValueError(f"{label}: cannot write to {str(folder)!r} ({type(e).__name__}: {e})") from None
+
+
+def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
+    """Check the ``output`` group (a plain mapping of :class:`OutputConfig`) against the run's folder.
+
+    Checks what can be checked before the model is built: format names, frame rates, durations,
+    time ranges, sizes, element indices >= 0, the plotting packages a chosen output needs, and that
+    the run directory and ``output.folder`` (a folder inside it) can be written.
+    :meth:`OutputPlan.for_model` checks the rest once the model and the batch are built.
+
+    Args:
+        output: ``OmegaConf.to_container(cfg.output)``.
+        output_dir: the run directory (Hydra's ``runtime.output_dir``).
+
+    Returns:
+        :class:`OutputPlan`.
+
+    Raises:
+        ValueError: naming the option (``output.animation.fps``, ``output.folder``, ...), the
+            expected and the given value; a folder that cannot be written; a missing plotting
+            package (``pip install torch-effort[plot]``).
+    """
+    from pathlib import Path
+
+    o = dict(output)
+    plot, animation, motion = dict(o.get("plot") or {}), dict(o.get("animation") or {}), dict(o.get("motion") or {})
+    when = choice_name(animation.get("when", "auto"))
+    if when not in AnimationWhen.__members__:
+        raise ValueError(f"output.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
+
+    plot_formats = _formats("output.plot.formats", plot.get("formats"), FIGURE_FORMATS) if plot.get("enabled") else ()
+    sweep_formats = plot_formats if plot.get("sweep", True) else ()
+    elements = plot.get("elements")
+    if elements is not None:
+        elements = tuple(
+            _index("output.plot.elements", e) for e in ([elements] if _is_number(elements) else list(elements))
+        )
+        if not elements:
+            raise ValueError("output.plot.elements: expected an index, a list of indices or null, got []")
+    n_times = plot.get("n_times", 400)
+    if not (_is_number(n_times) and float(n_times).is_integer() and n_times >= 2):
+        raise ValueError(f"output.plot.n_times: expected an integer >= 2, got {n_times!r}")
+
+    animation_formats = () if when == "never" else _formats(
+        "output.animation.formats", animation.get("formats"), ANIMATION_FORMATS
+    )  # fmt: skip
+    if when == "always" and not animation_formats:
+        raise ValueError("output.animation.formats: expected at least one of ['gif', 'mp4'] with when=always, got []")
+    fps = _positive_number("output.animation.fps", animation.get("fps", 20.0))
+    if "gif" in animation_formats and fps > 50:
+        raise ValueError(f"output.animation.fps: a GIF shows at most 50 frames per second, got {fps!r} (or write mp4)")
+    size = animation.get("size", 480)
+    if not (_is_number(size) and float(size).is_integer() and size >= 64 and size % 16 == 0):
+        raise ValueError(f"output.animation.size: expected a multiple of 16 >= 64 (pixels), got {size!r}")
+    animate = {
+        "element": _index("output.animation.element", animation.get("element", 0)),
+        "fps": fps,
+        "duration": _positive_number("output.animation.duration", animation.get("duration"), optional=True),
+        "time_range": _time_range("output.animation.time_range", animation.get("time_range")),
+        "size": int(size),
+    }
+    motion_formats = _formats("output.motion.formats", motion.get("formats"), tuple(MOTION_FORMATS))
+    write_motion = {
+        "fps": _positive_number("output.motion.fps", motion.get("fps", 30.0)),
+        "time_range": _time_range("output.motion.time_range", motion.get("time_range")),
+        "element": _index("output.motion.element", motion.get("element", 0)),
+    }
+
+    from torch_effort.plot import require_plotting
+
+    needs = []
+    if plot_formats or animation_formats:
+        needs.append(("output.plot" if plot_formats else "output.animation", "matplotlib"))
+    if "gif" in animation_formats:
+        needs.append(("output.animation.formats", "PIL"))
+    if "mp4" in animation_formats:
+        needs += [("output.animation.formats", "imageio"), ("output.animation.formats", "imageio_ffmpeg")]
+    for label, module in needs:
+        try:
+            require_plotting(module)
+        except ImportError as e:
+            raise ValueError(f"{label}: {e} (or choose output=minimal)") from None
+    if motion_formats:
+        import importlib.util
+
+        if importlib.util.find_spec("torch_effort.motion") is None:
+            raise ValueError(
+                f"output.motion.formats: {list(motion_formats)} need torch_effort.motion, which this installation "
+                "lacks; set output.motion.formats=[]"
+            )
+
+    run_dir = Path(output_dir)
+    _writable_folder("hydra.run.dir (the run directory)", run_dir)
+    folder_name = str(o.get("folder", "."))
+    folder = (run_dir / folder_name).resolve()
+    if Path(folder_name).is_absolute() or not folder.is_relative_to(run_dir.resolve()):
+        raise ValueError(
+            f"output.folder: expected a folder inside the run directory (relative, no '..'), got {folder_name!r}"
+        )
+    if plot_formats or animation_formats or motion_formats:
+        _writable_folder("output.folder", folder)
+    return OutputPlan(
+        name=str(o.get("name", "?")),
+        folder=folder,
+        summary=bool(o.get("summary", True)),
+        results=bool(o.get("results", True)),
+        coefficients=bool(o.get("coefficients", True)),
+        plot_formats=plot_formats,
+        plot_elements=elements,
+        plot_n_times=int(n_times),
+        sweep_formats=sweep_formats,
+        animation_when=when,
+        animation_formats=animation_formats,
+        animation=animate,
+        motion_formats=motion_formats,
+        motion=write_motion,
+    )
