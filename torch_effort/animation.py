@@ -72,6 +72,11 @@ def _check(solution: Solution, element: int, fps, duration, time_range, size, fm
     B = solution.batch_size
     if isinstance(element, bool) or not isinstance(element, int) or not 0 <= element < B:
         raise ValueError(f"element: expected an index in 0..{B - 1}, got {element!r}")
+    if int(solution.status[element]) == Status.NONFINITE_INPUT:
+        raise ValueError(
+            f"element: element {element} was not solved (NONFINITE_INPUT: {Status.NONFINITE_INPUT.message}); "
+            "nothing to animate"
+        )
     fps = _positive("fps", fps)
     if fmt == "gif" and fps > MAX_GIF_FPS:
         raise ValueError(

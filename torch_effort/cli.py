@@ -405,14 +405,15 @@ class GatherSweep(Callback):
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         output = config.get("output")
-        if output is None or not (output.plot.enabled and output.plot.sweep and output.results):
-            return
         sweep_dir = Path(config.hydra.sweep.dir)
-        if not any(sweep_dir.glob("**/results.json")):
+        if output is None or not sweep_dir.is_dir():
+            return
+        plan = build_output(OmegaConf.to_container(output, resolve=True, enum_to_str=True), sweep_dir)
+        if not (plan.sweep_formats and plan.results and any(sweep_dir.glob("**/results.json"))):
             return
         from torch_effort.plot import gather_sweep
 
-        written = gather_sweep(sweep_dir, list(output.plot.formats))
+        written = gather_sweep(sweep_dir, plan.sweep_formats)
         log.info("effort against duration over the multirun: %s", ", ".join(str(p) for p in written))
 
 

@@ -260,8 +260,9 @@ class AnimationWhen(enum.Enum):
 
 @dataclass
 class PlotOutputConfig:
-    """Figures of the solution (:func:`torch_effort.plot.plot_solution`), and of a multirun's efforts
-    against duration (``sweep``, written into the sweep folder when the multirun ends)."""
+    """Figures of each run's solution (``enabled``: :func:`torch_effort.plot.plot_solution`) and of a
+    multirun's efforts against duration (``sweep``, into the sweep folder when the multirun ends),
+    in ``formats``."""
 
     enabled: bool = True
     formats: list[str] = field(default_factory=lambda: ["png"])
@@ -1067,8 +1068,9 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     if when not in AnimationWhen.__members__:
         raise ValueError(f"output.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
 
-    plot_formats = _formats("output.plot.formats", plot.get("formats"), FIGURE_FORMATS) if plot.get("enabled") else ()
-    sweep_formats = plot_formats if plot.get("sweep", True) else ()
+    formats = _formats("output.plot.formats", plot.get("formats"), FIGURE_FORMATS)
+    plot_formats = formats if plot.get("enabled", True) else ()
+    sweep_formats = formats if plot.get("sweep", True) else ()
     elements = plot.get("elements")
     if elements is not None:
         elements = tuple(

@@ -76,13 +76,20 @@ def require_plotting(*modules: str) -> None:
             raise ImportError(f"plots and animations need {name} ({e}): {_EXTRA}") from e
 
 
-def _figure(width: float, height: float, dpi: float = 100.0):
-    """A figure on its own Agg canvas (no pyplot, no global backend)."""
+def _figure(width: float, height: float, dpi: float = 100.0, margins: tuple[float, float, float, float] | None = None):
+    """A figure on its own Agg canvas (no pyplot, no global backend).
+
+    ``margins``: ``(left, right, bottom, top)`` in inches for a grid of axes (fixed margins draw in
+    half the time of matplotlib's constrained layout); ``None``: constrained layout.
+    """
     require_plotting()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
+    fig = Figure(figsize=(width, height), dpi=dpi, layout=None if margins else "constrained")
+    if margins:
+        left, right, bottom, top = margins
+        fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height)
     FigureCanvasAgg(fig)
     return fig
 
@@ -104,9 +111,14 @@ def save_figure(fig, path: str | os.PathLike, *, dpi: float | None = None) -> Pa
     path = Path(path)
     fmt = _suffix_format(path, FIGURE_FORMATS)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # svg metadata without a date keeps the files reproducible
-    metadata = {"Date": None} if fmt == "svg" else None
-    fig.savefig(path, format=fmt, dpi=dpi or fig.dpi, metadata=metadata)
+    if fmt == "svg":
+        from matplotlib import rc_context
+
+        # text stays text (searchable, editable); no date, so the same figure gives the same file
+        with rc_context({"svg.fonttype": "none", "svg.hashsalt": "torch-effort"}):
+            fig.savefig(path, format=fmt, dpi=dpi or fig.dpi, metadata={"Date": None})
+    else:
+        fig.savefig(path, format=fmt, dpi=dpi or fig.dpi)
     return path
 
 
@@ -214,9 +226,14 @@ def plot_solution(
         motion = {k: v.detach().cpu().double() for k, v in sub.evaluate(times).items()}
     times = times.detach().cpu().double()
     pb = sub.problems
+    # an element with non-finite input was not solved: its coefficients describe no motion
+    unsolved = sub.status == Status.NONFINITE_INPUT
+    for key, value in motion.items():
+        value[unsolved.cpu()] = math.nan
 
-    fig = _figure(3.6 * len(chosen) + 0.8, 2.2 * len(quantities) + 0.6)
-    axes = fig.subplots(len(quantities), len(chosen), sharex="col", squeeze=False)
+    fig = _figure(3.6 * len(chosen) + 0.8, 2.2 * len(quantities) + 0.6, margins=(0.75, 0.15, 0.5, 0.65))
+    axes = fig.subplots(len(quantities), len(chosen), sharex="col", squeeze=False,
+                        gridspec_kw={"wspace": 0.3, "hspace": 0.22})  # fmt: skip
     colors = [f"C{i % 10}" for i in range(len(names))]
     time_label = _with_unit("t", unit.get("time"))
     for col, index in enumerate(chosen):
@@ -227,6 +244,8 @@ def plot_solution(
         for row, quantity in enumerate(quantities):
             ax = axes[row, col]
             _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit, pb)
+            if col:  # a row is one quantity: its label once, on the left
+                ax.set_ylabel("")
             ax.grid(alpha=0.3)
             if row == len(quantities) - 1:
                 ax.set_xlabel(time_label)
