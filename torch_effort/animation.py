@@ -164,6 +164,7 @@ def _render(solution, element, fps, start, end, duration, size, trail):
     half = max(float((high - low).max()) / 2, 1e-9) * 1.12 + 0.05 * max(1.0, float(np.abs(finite).max()))
 
     dpi = 100
+    scale = size / 480  # text, lines and markers keep their proportions at any size
     fig = _figure(size / dpi, size / dpi, dpi)
     fig.set_layout_engine("none")
     ax = fig.add_axes((0.04, 0.03, 0.92, 0.82))
@@ -178,21 +179,25 @@ def _render(solution, element, fps, start, end, duration, size, trail):
         track = points[:, r]
         if np.ptp(track, axis=0).max() <= 1e-9 * max(1.0, half):  # a fixed pivot: the bar
             ax.plot([track[0, 0] - 0.35 * half, track[0, 0] + 0.35 * half], [track[0, 1]] * 2, color="#555555",
-                    lw=5, solid_capstyle="round", zorder=1)  # fmt: skip
-    links = [ax.plot([], [], "-", color="#1f4e79", lw=4, solid_capstyle="round", zorder=2)[0] for _ in parents]
-    joints = ax.plot([], [], "o", color="#e67e22", mec="black", ms=7, zorder=3)[0]
-    moving_roots = ax.plot([], [], "s", color="#555555", ms=10, zorder=3)[0]
-    trails = [ax.plot([], [], "-", color="#2e86c1", lw=1, alpha=0.4, zorder=0)[0] for _ in leaves] if trail else []
+                    lw=5 * scale, solid_capstyle="round", zorder=1)  # fmt: skip
+    links = [ax.plot([], [], "-", color="#1f4e79", lw=4 * scale, solid_capstyle="round", zorder=2)[0] for _ in parents]
+    joints = ax.plot([], [], "o", color="#e67e22", mec="black", ms=7 * scale, mew=scale, zorder=3)[0]
+    moving_roots = ax.plot([], [], "s", color="#555555", ms=10 * scale, zorder=3)[0]
+    trails = (
+        [ax.plot([], [], "-", color="#2e86c1", lw=max(0.5, scale), alpha=0.4, zorder=0)[0] for _ in leaves]
+        if trail
+        else []
+    )
 
     status = Status(int(one.status[0]))
     effort = float(one.effort_converged[0])
     effort_text = f"F = {effort:.6g}" if math.isfinite(effort) else f"F = {effort}"
     unit = known_units(model).get("time")
     head = f"{type(model).__name__}, element {element}: {effort_text}"
-    fig.text(0.5, 0.955, head, ha="center", va="center", fontsize=11)
-    fig.text(0.5, 0.905, status.name, ha="center", va="center", fontsize=10,
+    fig.text(0.5, 0.955, head, ha="center", va="center", fontsize=11 * scale)
+    fig.text(0.5, 0.905, status.name, ha="center", va="center", fontsize=10 * scale,
              color="black" if status == Status.CONVERGED else _FAILED_COLOR)  # fmt: skip
-    clock = fig.text(0.05, 0.06, "", fontsize=10, family="monospace")
+    clock = fig.text(0.05, 0.06, "", fontsize=10 * scale, family="monospace")
     T_end = float(one.problems.t1[0])
 
     fixed = [r for r in roots if np.ptp(points[:, r], axis=0).max() <= 1e-9 * max(1.0, half)]

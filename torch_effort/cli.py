@@ -399,14 +399,17 @@ def write_outputs(plan: OutputPlan, solution: te.Solution, output_dir: str | os.
 
 class GatherSweep(Callback):
     """Hydra callback (``hydra.callbacks.gather_sweep`` in ``configs/config.yaml``): when a multirun
-    ends, draw the effort against duration over its jobs' ``results.json``
-    (:func:`torch_effort.plot.gather_sweep`) into the sweep folder, as ``output.plot`` asks
-    (``output.plot.sweep=false``: not drawn)."""
+    over durations ends (one whose command line sets ``problem.t1`` or ``problem.t0``), draw the
+    effort against duration over its jobs' ``results.json`` (:func:`torch_effort.plot.gather_sweep`)
+    into the sweep folder, in ``output.plot.formats`` (``output.plot.sweep=false``: not drawn).
+    Other multiruns can be gathered by hand: ``python -m torch_effort.plot gather <sweep dir>``."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         output = config.get("output")
         sweep_dir = Path(config.hydra.sweep.dir)
-        if output is None or not sweep_dir.is_dir():
+        # a duration sweep: the command line sets problem.t1 (or t0), e.g. -m problem.t1=55,60,65
+        keys = {str(o).split("=", 1)[0].lstrip("+~") for o in config.hydra.overrides.task}
+        if output is None or not sweep_dir.is_dir() or not keys & {"problem.t1", "problem.t0"}:
             return
         plan = build_output(OmegaConf.to_container(output, resolve=True, enum_to_str=True), sweep_dir)
         if not (plan.sweep_formats and plan.results and any(sweep_dir.glob("**/results.json"))):
