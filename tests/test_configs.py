@@ -381,3 +381,32 @@ def test_solver_time_limit_option():
     assert build_run(compose_config(["solver=float32", "solver.time_limit=3", *SMALL])).solver.time_limit == 3.0
     with pytest.raises(InstantiationException, match=r"Solver.time_limit: expected None or a number > 0 \(seconds\)"):
         build_run(compose_config(["solver.time_limit=0", *SMALL]))
+
+
+# ---- the output group (issue 12) --------------------------------------------------------------------
+def test_output_group_choices_and_types():
+    assert group_choices("output") == ["all", "default", "minimal"]
+    cfg = compose_config()
+    assert cfg.output.name == "default" and list(cfg.output.plot.formats) == ["png"]
+    assert (cfg.output.animation.when.name, list(cfg.output.animation.formats), cfg.output.animation.fps) == (
+        "auto",
+        ["gif"],
+        20.0,
+    )
+    full = compose_config(["output=all"]).output
+    assert (list(full.plot.formats), list(full.animation.formats), list(full.motion.formats)) == (
+        ["png", "svg"],
+        ["gif", "mp4"],
+        ["csv", "gltf", "bvh"],
+    )
+    minimal = compose_config(["output=minimal"]).output
+    assert (minimal.coefficients, minimal.plot.enabled, minimal.animation.when.name) == (False, False, "never")
+    # typed: a misspelt key, a wrong type or an unknown `when` is a composition error
+    with pytest.raises(ConfigCompositionException):
+        compose_config(["output.plot.fromats=[png]"])
+    with pytest.raises(ConfigCompositionException):
+        compose_config(["output.animation.fps=fast"])
+    with pytest.raises(ConfigCompositionException):
+        compose_config(["output.animation.when=sometimes"])
+    with pytest.raises(ValueError, match=r"output.animation: unknown keys \['colour'\]"):
+        build_run(compose_config([*SMALL, "+output.animation.colour=red"]))
