@@ -304,6 +304,10 @@ def test_cli_default_output_without_geometry_and_minimal(tmp_path):
         (["output.animation.size=100"], "output.animation.size: expected a multiple of 16 >= 64"),
         (["output.animation.time_range=[2,1]"], r"output.animation.time_range: expected start < end, got \[2, 1\]"),
         (["output.plot.elements=[3]"], r"output.plot.elements: expected indices in 0..0 \(the batch\), got \[3\]"),
+        (
+            [*MONKEY, "output.animation.time_range=[1,4]"],
+            r"output.animation.time_range: expected \[start, end\] within element 0's \[t0, t1\] = \[0, 3\]",
+        ),
         (["output.folder=../elsewhere"], "output.folder: expected a folder inside the run directory"),
         (["output.folder=blocked"], "output.folder: cannot write to"),
         (["output.results=false", "resume=true"], "resume=true needs results.json"),

@@ -265,7 +265,7 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
             return saved, None
         log.info("resume: %s; solving", why)
     built = build_run(cfg)
-    plan = plan.for_model(built.model, built.problems.batch_size)  # e.g. an animation of a model without geometry
+    plan = plan.for_model(built.model, built.problems)  # e.g. an animation of a model without geometry
     # the solver's thread count (solver.threads) holds for the whole job, verification included
     with intra_op_threads(built.solver.threads if built.device.type == "cpu" else None):
         return _run(cfg, built, output_dir, start, interrupt, plan)

@@ -958,15 +958,17 @@ class OutputPlan:
     motion_formats: tuple[str, ...]
     motion: dict[str, Any]
 
-    def for_model(self, model: te.LagrangianModel, batch_size: int) -> OutputPlan:
-        """The plan for a run of ``batch_size`` problems of ``model``: animation dropped under
-        ``when=auto`` for a model without geometry, everything else checked against the model.
+    def for_model(self, model: te.LagrangianModel, problems: te.ProblemBatch) -> OutputPlan:
+        """The plan for a run of ``problems`` of ``model``: animation dropped under ``when=auto``
+        for a model without geometry, everything else checked against the model and the batch.
 
         Raises:
             ValueError: ``when=always`` (or glTF/BVH motion files) for a model without geometry; an
                 element index (``output.plot.elements``, ``output.animation.element``,
-                ``output.motion.element``) outside the batch; motion files without ``torch_effort.motion``.
+                ``output.motion.element``) outside the batch; a ``time_range`` outside that element's
+                ``[t0, t1]``.
         """
+        batch_size = problems.batch_size
         name = type(model).__name__
         formats = self.animation_formats
         if formats and not model.has_geometry:
@@ -990,6 +992,16 @@ class OutputPlan:
             bad = [i for i in indices if i >= batch_size]
             if used and bad:
                 raise ValueError(f"{label}: expected indices in 0..{batch_size - 1} (the batch), got {bad}")
+        for label, options, used in (
+            ("output.animation.time_range", self.animation, bool(formats)),
+            ("output.motion.time_range", self.motion, bool(self.motion_formats)),
+        ):
+            span, i = options["time_range"], options["element"]
+            t0, t1 = float(problems.t0[i]), float(problems.t1[i])
+            if used and span is not None and not t0 <= span[0] < span[1] <= t1:
+                raise ValueError(
+                    f"{label}: expected [start, end] within element {i}'s [t0, t1] = [{t0:g}, {t1:g}], got {list(span)}"
+                )
         return replace(self, animation_formats=formats)
 
 

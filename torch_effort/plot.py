@@ -231,7 +231,7 @@ def plot_solution(
     for key, value in motion.items():
         value[unsolved.cpu()] = math.nan
 
-    fig = _figure(3.6 * len(chosen) + 0.8, 2.2 * len(quantities) + 0.6, margins=(0.75, 0.15, 0.5, 0.65))
+    fig = _figure(3.6 * len(chosen) + 0.8, 2.2 * len(quantities) + 0.6, margins=(0.95, 0.15, 0.5, 0.65))
     axes = fig.subplots(len(quantities), len(chosen), sharex="col", squeeze=False,
                         gridspec_kw={"wspace": 0.3, "hspace": 0.22})  # fmt: skip
     colors = [f"C{i % 10}" for i in range(len(names))]
