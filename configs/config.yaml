@@ -6,7 +6,7 @@ defaults:
   - problem: toy2_paper
   - transcription: default
   - solver: default
-  - output: default
+  - outputs: default
   - _self_
 
 verify: false           # also run torch_effort.verification.verify and save its report
@@ -14,11 +14,11 @@ throw: false            # log which elements did not converge and why, as an err
 allow_failures: false   # exit 0 even when some elements did not converge (otherwise exit code 3)
 resume: false           # skip a job whose output dir holds a complete results.json for the same config
 print_limit: 100        # rows of the summary table to print (null: all)
-save_coefficients: true # write coefficients.pt next to results.json (so does output.coefficients: both must be true)
+save_coefficients: true # write coefficients.pt next to results.json (so does outputs.coefficients: both must be true)
 
 hydra:
   job:
     name: torch_effort
   callbacks:
-    gather_sweep:  # a multirun: effort against duration over its jobs (output.plot.sweep)
+    gather_sweep:  # a multirun: effort against duration over its jobs (outputs.plot.sweep)
       _target_: torch_effort.cli.GatherSweep

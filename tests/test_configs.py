@@ -383,30 +383,37 @@ def test_solver_time_limit_option():
         build_run(compose_config(["solver.time_limit=0", *SMALL]))
 
 
-# ---- the output group (issue 12) --------------------------------------------------------------------
+# ---- the outputs group (issue 12) --------------------------------------------------------------------
 def test_output_group_choices_and_types():
-    assert group_choices("output") == ["all", "default", "minimal"]
+    assert group_choices("outputs") == ["all", "default", "minimal"]
     cfg = compose_config()
-    assert cfg.output.name == "default" and list(cfg.output.plot.formats) == ["png"]
-    assert (cfg.output.animation.when.name, list(cfg.output.animation.formats), cfg.output.animation.fps) == (
+    assert cfg.outputs.name == "default" and list(cfg.outputs.plot.formats) == ["png"]
+    assert (cfg.outputs.animation.when.name, list(cfg.outputs.animation.formats), cfg.outputs.animation.fps) == (
         "auto",
         ["gif"],
         20.0,
     )
-    full = compose_config(["output=all"]).output
+    full = compose_config(["outputs=all"]).outputs
     assert (list(full.plot.formats), list(full.animation.formats), list(full.motion.formats)) == (
         ["png", "svg"],
         ["gif", "mp4"],
         ["csv", "gltf", "bvh"],
     )
-    minimal = compose_config(["output=minimal"]).output
+    minimal = compose_config(["outputs=minimal"]).outputs
     assert (minimal.coefficients, minimal.plot.enabled, minimal.animation.when.name) == (False, False, "never")
     # typed: a misspelt key, a wrong type or an unknown `when` is a composition error
     with pytest.raises(ConfigCompositionException):
-        compose_config(["output.plot.fromats=[png]"])
+        compose_config(["outputs.plot.fromats=[png]"])
     with pytest.raises(ConfigCompositionException):
-        compose_config(["output.animation.fps=fast"])
+        compose_config(["outputs.animation.fps=fast"])
     with pytest.raises(ConfigCompositionException):
-        compose_config(["output.animation.when=sometimes"])
-    with pytest.raises(ValueError, match=r"output.animation: unknown keys \['colour'\]"):
-        build_run(compose_config([*SMALL, "+output.animation.colour=red"]))
+        compose_config(["outputs.animation.when=sometimes"])
+    with pytest.raises(ValueError, match=r"outputs.animation: unknown keys \['colour'\]"):
+        build_run(compose_config([*SMALL, "+outputs.animation.colour=red"]))
+
+
+def test_generate_keeps_its_output_folder_option():
+    """``python -m torch_effort.generate output=<folder>`` shares configs/ with the outputs group."""
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_configs"):
+        cfg = compose(config_name="generate", overrides=["+dataset=toy2", "output=elsewhere/toy2"])
+    assert cfg.output == "elsewhere/toy2" and "outputs" not in cfg

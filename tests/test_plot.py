@@ -1,4 +1,4 @@
-"""Figures, animations and the ``output`` config group (issue 12): the files written are opened and
+"""Figures, animations and the ``outputs`` config group (issue 12): the files written are opened and
 checked (PNG size and pixels, SVG text, GIF frames and delays, MP4 frames), the drawn data is
 compared with ``Solution.evaluate`` and ``model.points``, and every bad input is an error that names it."""
 
@@ -268,8 +268,8 @@ def compose_config(overrides=()):
 
 
 def test_cli_writes_every_output_it_is_asked_for(tmp_path):
-    small = ["output.animation.duration=0.5", "output.animation.size=64", "output.plot.n_times=20"]
-    results = run(compose_config([*MONKEY, "output=all", "output.motion.formats=[]", *small]), tmp_path)
+    small = ["outputs.animation.duration=0.5", "outputs.animation.size=64", "outputs.plot.n_times=20"]
+    results = run(compose_config([*MONKEY, "outputs=all", "outputs.motion.formats=[]", *small]), tmp_path)
     outputs = ["solution.png", "solution.svg", "animation.gif", "animation.mp4"]
     assert results["run"]["outputs"] == outputs and results["run"]["complete"] is True
     assert results["problems"][0]["status"] == "CONVERGED"
@@ -280,37 +280,38 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
-def test_cli_default_output_without_geometry_and_minimal(tmp_path):
-    results = run(compose_config(["transcription.n_active_modes=2", "output.plot.n_times=20"]), tmp_path / "a")
+def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative run directory, as Hydra may give
+    results = run(compose_config(["transcription.n_active_modes=2", "outputs.plot.n_times=20"]), "a")
     assert results["run"]["outputs"] == ["solution.png"]  # toy 2 has no geometry: no animation (when=auto)
-    results = run(compose_config(["transcription.n_active_modes=2", "output=minimal"]), tmp_path / "b")
+    results = run(compose_config(["transcription.n_active_modes=2", "outputs=minimal"]), tmp_path / "b")
     assert "outputs" not in results["run"] and results["run"]["complete"] is True
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["results.json"]
-    run(compose_config([*MONKEY, "output.plot.formats=[svg]", "output.folder=figures", "output.animation.when=never"]),
-        tmp_path / "c")  # fmt: skip
+    figures = ["outputs.plot.formats=[svg]", "outputs.folder=figures", "outputs.animation.when=never"]
+    run(compose_config([*MONKEY, *figures]), tmp_path / "c")
     assert (tmp_path / "c" / "figures" / "solution.svg").exists()
 
 
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["output.animation.when=always"], "output.animation.when=always: model SpringMasses has no geometry"),
-        (["output.animation.fps=0"], "output.animation.fps: expected a number > 0, got 0"),
-        (["output.motion.fps=-30"], "output.motion.fps: expected a number > 0, got -30"),
-        (["output.animation.fps=60"], "output.animation.fps: a GIF shows at most 50 frames per second"),
-        (["output.animation.formats=[avi]"], r"output.animation.formats: unknown formats \['avi'\]"),
-        (["output.plot.formats=[jpg]"], r"output.plot.formats: unknown formats \['jpg'\]"),
-        (["output.motion.formats=[fbx]"], r"output.motion.formats: unknown formats \['fbx'\]"),
-        (["output.animation.size=100"], "output.animation.size: expected a multiple of 16 >= 64"),
-        (["output.animation.time_range=[2,1]"], r"output.animation.time_range: expected start < end, got \[2, 1\]"),
-        (["output.plot.elements=[3]"], r"output.plot.elements: expected indices in 0..0 \(the batch\), got \[3\]"),
+        (["outputs.animation.when=always"], "outputs.animation.when=always: model SpringMasses has no geometry"),
+        (["outputs.animation.fps=0"], "outputs.animation.fps: expected a number > 0, got 0"),
+        (["outputs.motion.fps=-30"], "outputs.motion.fps: expected a number > 0, got -30"),
+        (["outputs.animation.fps=60"], "outputs.animation.fps: a GIF shows at most 50 frames per second"),
+        (["outputs.animation.formats=[avi]"], r"outputs.animation.formats: unknown formats \['avi'\]"),
+        (["outputs.plot.formats=[jpg]"], r"outputs.plot.formats: unknown formats \['jpg'\]"),
+        (["outputs.motion.formats=[fbx]"], r"outputs.motion.formats: unknown formats \['fbx'\]"),
+        (["outputs.animation.size=100"], "outputs.animation.size: expected a multiple of 16 >= 64"),
+        (["outputs.animation.time_range=[2,1]"], r"outputs.animation.time_range: expected start < end, got \[2, 1\]"),
+        (["outputs.plot.elements=[3]"], r"outputs.plot.elements: expected indices in 0..0 \(the batch\), got \[3\]"),
         (
-            [*MONKEY, "output.animation.time_range=[1,4]"],
-            r"output.animation.time_range: expected \[start, end\] within element 0's \[t0, t1\] = \[0, 3\]",
+            [*MONKEY, "outputs.animation.time_range=[1,4]"],
+            r"outputs.animation.time_range: expected \[start, end\] within element 0's \[t0, t1\] = \[0, 3\]",
         ),
-        (["output.folder=../elsewhere"], "output.folder: expected a folder inside the run directory"),
-        (["output.folder=blocked"], "output.folder: cannot write to"),
-        (["output.results=false", "resume=true"], "resume=true needs results.json"),
+        (["outputs.folder=../elsewhere"], "outputs.folder: expected a folder inside the run directory"),
+        (["outputs.folder=blocked"], "outputs.folder: cannot write to"),
+        (["outputs.results=false", "resume=true"], "resume=true needs results.json"),
     ],
 )
 def test_cli_bad_output_is_an_error_before_the_solve(tmp_path, overrides, message):
@@ -324,8 +325,8 @@ def test_cli_unwritable_run_directory_and_unknown_output_name(tmp_path):
     (tmp_path / "run").write_text("a file where the run directory should be")
     with pytest.raises(ValueError, match=r"hydra.run.dir \(the run directory\): cannot write to"):
         run(compose_config(["transcription.n_active_modes=2"]), tmp_path / "run")
-    with pytest.raises(ConfigCompositionException, match="Could not find 'output/fancy'"):
-        compose_config(["output=fancy"])
+    with pytest.raises(ConfigCompositionException, match="Could not find 'outputs/fancy'"):
+        compose_config(["outputs=fancy"])
 
 
 def test_cli_motion_files_need_the_motion_module(tmp_path, monkeypatch):
@@ -335,8 +336,8 @@ def test_cli_motion_files_need_the_motion_module(tmp_path, monkeypatch):
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *a: None if name == "torch_effort.motion" else real(name, *a)
     )
-    with pytest.raises(ValueError, match=r"output.motion.formats: \['csv'\] need torch_effort.motion"):
-        run(compose_config(["transcription.n_active_modes=2", "output.motion.formats=[csv]"]), tmp_path)
+    with pytest.raises(ValueError, match=r"outputs.motion.formats: \['csv'\] need torch_effort.motion"):
+        run(compose_config(["transcription.n_active_modes=2", "outputs.motion.formats=[csv]"]), tmp_path)
     assert not (tmp_path / "results.json").exists()
 
 
@@ -344,7 +345,7 @@ def test_a_duration_sweep_gathers_its_jobs(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-W", f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning", "-m", "torch_effort", "-m",
-           "problem.t1=1.5,2.5", "transcription.n_active_modes=2", "output.plot.enabled=false",
+           "problem.t1=1.5,2.5", "transcription.n_active_modes=2", "outputs.plot.enabled=false",
            f"hydra.sweep.dir={sweep}"]  # fmt: skip
     proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -354,4 +355,4 @@ def test_a_duration_sweep_gathers_its_jobs(tmp_path):
                                                                        (2.5, jobs[1]["effort_converged"])]  # fmt: skip
     assert all(math.isfinite(r["effort_converged"]) and r["status"] == "CONVERGED" for r in rows)
     assert pixels(sweep / "effort_vs_duration.png").shape == (420, 640, 3)
-    assert not (sweep / "0" / "solution.png").exists()  # output.plot.enabled=false: no per-job figure
+    assert not (sweep / "0" / "solution.png").exists()  # outputs.plot.enabled=false: no per-job figure

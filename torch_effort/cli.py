@@ -196,7 +196,7 @@ def _saved_results(cfg: DictConfig, output_dir: Path) -> tuple[dict[str, Any] | 
         return None, f"{path} is incomplete (an interrupted job)"
     if not _same_job(meta.get("config"), _config_record(cfg)):
         return None, f"{path} was written for another config"
-    if cfg.save_coefficients and cfg.output.coefficients and not (output_dir / "coefficients.pt").exists():
+    if cfg.save_coefficients and cfg.outputs.coefficients and not (output_dir / "coefficients.pt").exists():
         return None, f"{output_dir / 'coefficients.pt'} is missing"
     return saved, f"{path} is complete for this config"
 
@@ -253,9 +253,9 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
         )
     output_dir = Path(output_dir)
     # what the run writes, checked (formats, frame rates, writable folders) before anything is solved
-    plan = build_output(OmegaConf.to_container(cfg.output, resolve=True, enum_to_str=True), output_dir)
+    plan = build_output(OmegaConf.to_container(cfg.outputs, resolve=True, enum_to_str=True), output_dir)
     if cfg.resume and not plan.results:
-        raise ValueError("resume=true needs results.json: expected output.results=true, got false")
+        raise ValueError("resume=true needs results.json: expected outputs.results=true, got false")
     if cfg.resume:
         saved, why = _saved_results(cfg, output_dir)
         if saved is not None:
@@ -340,7 +340,7 @@ def _run(
             _write_json(output_dir / "results.json", results)
     if pending and not (interrupt is not None and interrupt.is_set()):
         written = write_outputs(plan, solution, output_dir)
-        results["run"]["outputs"] = [str(p.relative_to(output_dir)) for p in written]
+        results["run"]["outputs"] = [str(p.relative_to(output_dir.resolve())) for p in written]
         results["run"]["complete"] = not (interrupt is not None and interrupt.is_set())
         if plan.results:
             _write_json(output_dir / "results.json", results)
@@ -376,7 +376,7 @@ def write_outputs(plan: OutputPlan, solution: te.Solution, output_dir: str | os.
         shown = plan.plot_elements or list(range(min(solution.batch_size, 4)))
         if len(shown) < solution.batch_size:
             log.info(
-                "plot: elements %s of %d drawn (output.plot.elements for others)", list(shown), solution.batch_size
+                "plot: elements %s of %d drawn (outputs.plot.elements for others)", list(shown), solution.batch_size
             )
     if plan.animation_formats:
         from torch_effort.animation import animate
@@ -401,11 +401,11 @@ class GatherSweep(Callback):
     """Hydra callback (``hydra.callbacks.gather_sweep`` in ``configs/config.yaml``): when a multirun
     over durations ends (one whose command line sets ``problem.t1`` or ``problem.t0``), draw the
     effort against duration over its jobs' ``results.json`` (:func:`torch_effort.plot.gather_sweep`)
-    into the sweep folder, in ``output.plot.formats`` (``output.plot.sweep=false``: not drawn).
+    into the sweep folder, in ``outputs.plot.formats`` (``outputs.plot.sweep=false``: not drawn).
     Other multiruns can be gathered by hand: ``python -m torch_effort.plot gather <sweep dir>``."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        output = config.get("output")
+        output = config.get("outputs")
         sweep_dir = Path(config.hydra.sweep.dir)
         # a duration sweep: the command line sets problem.t1 (or t0), e.g. -m problem.t1=55,60,65
         keys = {str(o).split("=", 1)[0].lstrip("+~") for o in config.hydra.overrides.task}

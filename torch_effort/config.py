@@ -248,7 +248,7 @@ class SolverConfig:
     options: Any = None
 
 
-# ---- output group ---------------------------------------------------------------------------------
+# ---- outputs group (what a run writes) -----------------------------------------------------------
 class AnimationWhen(enum.Enum):
     """When a run writes its animation: ``auto`` (if the model has a geometry), ``always`` (a model
     without one is an error before the solve) or ``never``."""
@@ -296,7 +296,7 @@ class MotionOutputConfig:
 
 @dataclass
 class OutputConfig:
-    """The ``output`` group: what a run writes, all of it under Hydra's run directory (``folder``
+    """The ``outputs`` group: what a run writes, all of it under Hydra's run directory (``folder``
     is a sub-folder of it for the figures, animations and motion files; ``.``: the run directory)."""
 
     name: str = MISSING
@@ -324,8 +324,8 @@ class Config:
             for the same config (an interrupted job's is incomplete, so it is redone).
         print_limit: rows of the summary table to print (null: all).
         save_coefficients: write ``coefficients.pt`` next to ``results.json`` (the older switch;
-            ``output.coefficients`` is the other: both must be true).
-        output: what the run writes (the ``output`` group, :class:`OutputConfig`).
+            ``outputs.coefficients`` is the other: both must be true).
+        outputs: what the run writes (the ``outputs`` group, :class:`OutputConfig`).
     """
 
     model: Any = MISSING
@@ -338,7 +338,7 @@ class Config:
     resume: bool = False
     print_limit: int | None = 100
     save_coefficients: bool = True
-    output: Any = MISSING
+    outputs: Any = MISSING
 
 
 @dataclass
@@ -392,7 +392,7 @@ _SCHEMAS = {
     ("problem", "random_problems_schema"): RandomProblemsConfig,
     ("transcription", "transcription_schema"): TranscriptionConfig,
     ("solver", "solver_schema"): SolverConfig,
-    ("output", "output_schema"): OutputConfig,
+    ("outputs", "outputs_schema"): OutputConfig,
 }
 
 
@@ -919,12 +919,12 @@ def build_generation(cfg: DictConfig) -> Generation:
 FIGURE_FORMATS = ("png", "svg")
 ANIMATION_FORMATS = ("gif", "mp4")
 MOTION_FORMATS = {"csv": ".csv", "gltf": ".glb", "bvh": ".bvh"}
-"""Motion-file formats of ``output.motion.formats`` and the suffix each is written with."""
+"""Motion-file formats of ``outputs.motion.formats`` and the suffix each is written with."""
 
 
 @dataclass(frozen=True)
 class OutputPlan:
-    """The checked ``output`` group of a run (:func:`build_output`).
+    """The checked ``outputs`` group of a run (:func:`build_output`).
 
     Attributes:
         name: the group's choice (``default``, ``minimal``, ``all``, ...).
@@ -964,8 +964,8 @@ class OutputPlan:
 
         Raises:
             ValueError: ``when=always`` (or glTF/BVH motion files) for a model without geometry; an
-                element index (``output.plot.elements``, ``output.animation.element``,
-                ``output.motion.element``) outside the batch; a ``time_range`` outside that element's
+                element index (``outputs.plot.elements``, ``outputs.animation.element``,
+                ``outputs.motion.element``) outside the batch; a ``time_range`` outside that element's
                 ``[t0, t1]``.
         """
         batch_size = problems.batch_size
@@ -974,27 +974,27 @@ class OutputPlan:
         if formats and not model.has_geometry:
             if self.animation_when == "always":
                 raise ValueError(
-                    f"output.animation.when=always: model {name} has no geometry (points(), point_names), so it "
-                    "cannot be animated; set output.animation.when=auto (animate when there is a geometry) or never"
+                    f"outputs.animation.when=always: model {name} has no geometry (points(), point_names), so it "
+                    "cannot be animated; set outputs.animation.when=auto (animate when there is a geometry) or never"
                 )
             formats = ()
         drawn = [f for f in self.motion_formats if f != "csv"]
         if drawn and not model.has_geometry:
             raise ValueError(
-                f"output.motion.formats: {drawn} need a model with geometry (a skeleton); model {name} has none "
+                f"outputs.motion.formats: {drawn} need a model with geometry (a skeleton); model {name} has none "
                 "(csv needs none)"
             )
         for label, indices, used in (
-            ("output.plot.elements", self.plot_elements or (), bool(self.plot_formats)),
-            ("output.animation.element", (self.animation["element"],), bool(formats)),
-            ("output.motion.element", (self.motion["element"],), bool(self.motion_formats)),
+            ("outputs.plot.elements", self.plot_elements or (), bool(self.plot_formats)),
+            ("outputs.animation.element", (self.animation["element"],), bool(formats)),
+            ("outputs.motion.element", (self.motion["element"],), bool(self.motion_formats)),
         ):
             bad = [i for i in indices if i >= batch_size]
             if used and bad:
                 raise ValueError(f"{label}: expected indices in 0..{batch_size - 1} (the batch), got {bad}")
         for label, options, used in (
-            ("output.animation.time_range", self.animation, bool(formats)),
-            ("output.motion.time_range", self.motion, bool(self.motion_formats)),
+            ("outputs.animation.time_range", self.animation, bool(formats)),
+            ("outputs.motion.time_range", self.motion, bool(self.motion_formats)),
         ):
             span, i = options["time_range"], options["element"]
             t0, t1 = float(problems.t0[i]), float(problems.t1[i])
@@ -1053,22 +1053,22 @@ def _writable_folder(label: str, folder: Any) -> None:
 
 
 def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
-    """Check the ``output`` group (a plain mapping of :class:`OutputConfig`) against the run's folder.
+    """Check the ``outputs`` group (a plain mapping of :class:`OutputConfig`) against the run's folder.
 
     Checks what can be checked before the model is built: format names, frame rates, durations,
     time ranges, sizes, element indices >= 0, the plotting packages a chosen output needs, and that
-    the run directory and ``output.folder`` (a folder inside it) can be written.
+    the run directory and ``outputs.folder`` (a folder inside it) can be written.
     :meth:`OutputPlan.for_model` checks the rest once the model and the batch are built.
 
     Args:
-        output: ``OmegaConf.to_container(cfg.output)``.
+        output: ``OmegaConf.to_container(cfg.outputs)``.
         output_dir: the run directory (Hydra's ``runtime.output_dir``).
 
     Returns:
         :class:`OutputPlan`.
 
     Raises:
-        ValueError: naming the option (``output.animation.fps``, ``output.folder``, ...), the
+        ValueError: naming the option (``outputs.animation.fps``, ``outputs.folder``, ...), the
             expected and the given value; a folder that cannot be written; a missing plotting
             package (``pip install torch-effort[plot]``).
     """
@@ -1078,68 +1078,68 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     plot, animation, motion = dict(o.get("plot") or {}), dict(o.get("animation") or {}), dict(o.get("motion") or {})
     when = choice_name(animation.get("when", "auto"))
     if when not in AnimationWhen.__members__:
-        raise ValueError(f"output.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
+        raise ValueError(f"outputs.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
 
-    formats = _formats("output.plot.formats", plot.get("formats"), FIGURE_FORMATS)
+    formats = _formats("outputs.plot.formats", plot.get("formats"), FIGURE_FORMATS)
     plot_formats = formats if plot.get("enabled", True) else ()
     sweep_formats = formats if plot.get("sweep", True) else ()
     elements = plot.get("elements")
     if elements is not None:
         elements = tuple(
-            _index("output.plot.elements", e) for e in ([elements] if _is_number(elements) else list(elements))
+            _index("outputs.plot.elements", e) for e in ([elements] if _is_number(elements) else list(elements))
         )
         if not elements:
-            raise ValueError("output.plot.elements: expected an index, a list of indices or null, got []")
+            raise ValueError("outputs.plot.elements: expected an index, a list of indices or null, got []")
     n_times = plot.get("n_times", 400)
     if not (_is_number(n_times) and float(n_times).is_integer() and n_times >= 2):
-        raise ValueError(f"output.plot.n_times: expected an integer >= 2, got {n_times!r}")
+        raise ValueError(f"outputs.plot.n_times: expected an integer >= 2, got {n_times!r}")
 
     animation_formats = () if when == "never" else _formats(
-        "output.animation.formats", animation.get("formats"), ANIMATION_FORMATS
+        "outputs.animation.formats", animation.get("formats"), ANIMATION_FORMATS
     )  # fmt: skip
     if when == "always" and not animation_formats:
-        raise ValueError("output.animation.formats: expected at least one of ['gif', 'mp4'] with when=always, got []")
-    fps = _positive_number("output.animation.fps", animation.get("fps", 20.0))
+        raise ValueError("outputs.animation.formats: expected at least one of ['gif', 'mp4'] with when=always, got []")
+    fps = _positive_number("outputs.animation.fps", animation.get("fps", 20.0))
     if "gif" in animation_formats and fps > 50:
-        raise ValueError(f"output.animation.fps: a GIF shows at most 50 frames per second, got {fps!r} (or write mp4)")
+        raise ValueError(f"outputs.animation.fps: a GIF shows at most 50 frames per second, got {fps!r} (or write mp4)")
     size = animation.get("size", 480)
     if not (_is_number(size) and float(size).is_integer() and size >= 64 and size % 16 == 0):
-        raise ValueError(f"output.animation.size: expected a multiple of 16 >= 64 (pixels), got {size!r}")
+        raise ValueError(f"outputs.animation.size: expected a multiple of 16 >= 64 (pixels), got {size!r}")
     animate = {
-        "element": _index("output.animation.element", animation.get("element", 0)),
+        "element": _index("outputs.animation.element", animation.get("element", 0)),
         "fps": fps,
-        "duration": _positive_number("output.animation.duration", animation.get("duration"), optional=True),
-        "time_range": _time_range("output.animation.time_range", animation.get("time_range")),
+        "duration": _positive_number("outputs.animation.duration", animation.get("duration"), optional=True),
+        "time_range": _time_range("outputs.animation.time_range", animation.get("time_range")),
         "size": int(size),
     }
-    motion_formats = _formats("output.motion.formats", motion.get("formats"), tuple(MOTION_FORMATS))
+    motion_formats = _formats("outputs.motion.formats", motion.get("formats"), tuple(MOTION_FORMATS))
     write_motion = {
-        "fps": _positive_number("output.motion.fps", motion.get("fps", 30.0)),
-        "time_range": _time_range("output.motion.time_range", motion.get("time_range")),
-        "element": _index("output.motion.element", motion.get("element", 0)),
+        "fps": _positive_number("outputs.motion.fps", motion.get("fps", 30.0)),
+        "time_range": _time_range("outputs.motion.time_range", motion.get("time_range")),
+        "element": _index("outputs.motion.element", motion.get("element", 0)),
     }
 
     from torch_effort.plot import require_plotting
 
     needs = []
     if plot_formats or animation_formats:
-        needs.append(("output.plot" if plot_formats else "output.animation", "matplotlib"))
+        needs.append(("outputs.plot" if plot_formats else "outputs.animation", "matplotlib"))
     if "gif" in animation_formats:
-        needs.append(("output.animation.formats", "PIL"))
+        needs.append(("outputs.animation.formats", "PIL"))
     if "mp4" in animation_formats:
-        needs += [("output.animation.formats", "imageio"), ("output.animation.formats", "imageio_ffmpeg")]
+        needs += [("outputs.animation.formats", "imageio"), ("outputs.animation.formats", "imageio_ffmpeg")]
     for label, module in needs:
         try:
             require_plotting(module)
         except ImportError as e:
-            raise ValueError(f"{label}: {e} (or choose output=minimal)") from None
+            raise ValueError(f"{label}: {e} (or choose outputs=minimal)") from None
     if motion_formats:
         import importlib.util
 
         if importlib.util.find_spec("torch_effort.motion") is None:
             raise ValueError(
-                f"output.motion.formats: {list(motion_formats)} need torch_effort.motion, which this installation "
-                "lacks; set output.motion.formats=[]"
+                f"outputs.motion.formats: {list(motion_formats)} need torch_effort.motion, which this installation "
+                "lacks; set outputs.motion.formats=[]"
             )
 
     run_dir = Path(output_dir)
@@ -1148,10 +1148,10 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     folder = (run_dir / folder_name).resolve()
     if Path(folder_name).is_absolute() or not folder.is_relative_to(run_dir.resolve()):
         raise ValueError(
-            f"output.folder: expected a folder inside the run directory (relative, no '..'), got {folder_name!r}"
+            f"outputs.folder: expected a folder inside the run directory (relative, no '..'), got {folder_name!r}"
         )
     if plot_formats or animation_formats or motion_formats:
-        _writable_folder("output.folder", folder)
+        _writable_folder("outputs.folder", folder)
     return OutputPlan(
         name=str(o.get("name", "?")),
         folder=folder,

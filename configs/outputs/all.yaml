@@ -1,7 +1,7 @@
 # Everything: the default outputs, the figure as PNG and SVG, the animation as GIF and MP4, and
 # motion files (CSV, glTF .glb, BVH) of element 0. glTF and BVH need a model with a geometry.
 defaults:
-  - output_schema
+  - outputs_schema
   - _self_
 
 name: all

@@ -3,7 +3,7 @@
 # (solution.png) and, for a model with a geometry, an animation (animation.gif). A multirun also
 # draws effort_vs_duration.png in its sweep folder.
 defaults:
-  - output_schema
+  - outputs_schema
   - _self_
 
 name: default

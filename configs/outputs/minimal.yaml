@@ -1,6 +1,6 @@
 # The summary table and results.json only: no coefficients, figures, animation or motion files.
 defaults:
-  - output_schema
+  - outputs_schema
   - _self_
 
 name: minimal
