@@ -2,7 +2,10 @@
 
 Composes ``configs/config.yaml`` with the ``model``, ``problem``, ``transcription`` and ``solver``
 groups (typed by the schemas in :mod:`torch_effort.config`), solves the batch, logs a summary table
-and writes ``results.json`` and ``coefficients.pt`` into Hydra's output directory. See ``docs/cli.md``.
+and writes ``results.json``, ``coefficients.pt`` and what the ``outputs`` group asks for (a figure,
+an animation, motion files: :func:`write_outputs`) into Hydra's output directory; a multirun over
+``problem.t1`` ends with a figure of effort against duration (:class:`GatherSweep`). See
+``docs/cli.md`` and ``docs/outputs.md``.
 
 Exit codes: 0 every element converged (or ``allow_failures=true``); 1 an error (a config that does
 not compose or build, a Python exception: Hydra reports it); 2 a malformed command line (Hydra's
@@ -222,7 +225,8 @@ def run(cfg: DictConfig, output_dir: str | os.PathLike, *, interrupt: threading.
 
     Args:
         cfg: a config composed from ``configs/config.yaml``.
-        output_dir: where ``results.json`` and ``coefficients.pt`` go (created if absent).
+        output_dir: where ``results.json``, ``coefficients.pt`` and the ``outputs`` group's files go
+            (created if absent).
         interrupt: set (e.g. by a signal handler), it stops the solve at its next iteration; the
             results are saved with the elements still running ``INTERRUPTED`` and
             ``results.json["run"]["complete"]`` false, and verification is skipped.
@@ -232,7 +236,9 @@ def run(cfg: DictConfig, output_dir: str | os.PathLike, *, interrupt: threading.
         for this config, the saved contents: nothing is solved).
 
     Raises:
-        ValueError: ``throw=true`` with ``allow_failures=true``; a key the schemas do not know.
+        ValueError: ``throw=true`` with ``allow_failures=true``; a key the schemas do not know; an
+            ``outputs`` option that does not hold (checked before the solve:
+            :func:`~torch_effort.config.build_output`).
         hydra.errors.InstantiationException: a group that does not build (wrapping a ``ValueError``).
         RuntimeError: ``verify=true`` and :mod:`torch_effort.verification` cannot be imported.
         torch_effort.SolveError: ``throw=true`` and some element of this solve did not converge
