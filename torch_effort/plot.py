@@ -265,7 +265,7 @@ def _values(quantity: str, motion: dict[str, torch.Tensor], col: int, n_passive:
         return motion["force"][col, :, :n_passive]
     if quantity == "active_force":
         return motion["force"][col, :, n_passive:]
-    return motion[{"position": "position", "velocity": "velocity", "acceleration": "acceleration"}[quantity]][col]
+    return motion[quantity][col]  # position, velocity, acceleration: (N, D)
 
 
 _ROW_LABELS = {
