@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import types
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -330,15 +331,32 @@ def test_cli_unwritable_run_directory_and_unknown_output_name(tmp_path):
 
 
 def test_cli_motion_files_need_the_motion_module(tmp_path, monkeypatch):
-    import importlib.util
-
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util, "find_spec", lambda name, *a: None if name == "torch_effort.motion" else real(name, *a)
-    )
+    monkeypatch.setitem(sys.modules, "torch_effort.motion", None)  # import fails
     with pytest.raises(ValueError, match=r"outputs.motion.formats: \['csv'\] need torch_effort.motion"):
         run(compose_config(["transcription.n_active_modes=2", "outputs.motion.formats=[csv]"]), tmp_path)
     assert not (tmp_path / "results.json").exists()
+
+
+def test_cli_motion_files_call_write_motion(tmp_path, monkeypatch):
+    # the wiring, with a stand-in torch_effort.motion (the real module is another branch's)
+    calls = []
+
+    def write_motion(solution, path, format, *, fps=30.0, time_range=None, element=0):
+        calls.append((solution.batch_size, Path(path).name, format, fps, time_range, element))
+        Path(path).write_text(format)
+
+    monkeypatch.setitem(sys.modules, "torch_effort.motion", types.SimpleNamespace(write_motion=write_motion))
+    overrides = [*MONKEY, "outputs=all", "outputs.plot.enabled=false", "outputs.animation.when=never",
+                 "outputs.motion.fps=24", "outputs.motion.time_range=[0.5,2.5]"]  # fmt: skip
+    results = run(compose_config(overrides), tmp_path)
+    assert calls == [
+        (1, "motion.csv", "csv", 24.0, (0.5, 2.5), 0),
+        (1, "motion.glb", "gltf", 24.0, (0.5, 2.5), 0),
+        (1, "motion.bvh", "bvh", 24.0, (0.5, 2.5), 0),
+    ]
+    assert results["run"]["outputs"] == ["motion.csv", "motion.glb", "motion.bvh"]
+    with pytest.raises(ValueError, match=r"outputs.motion.formats: \['gltf', 'bvh'\] need a model with geometry"):
+        run(compose_config(["transcription.n_active_modes=2", "outputs=all"]), tmp_path / "toy2")
 
 
 def test_a_duration_sweep_gathers_its_jobs(tmp_path):

@@ -1134,13 +1134,15 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
         except ImportError as e:
             raise ValueError(f"{label}: {e} (or choose outputs=minimal)") from None
     if motion_formats:
-        import importlib.util
+        import importlib
 
-        if importlib.util.find_spec("torch_effort.motion") is None:
+        try:
+            importlib.import_module("torch_effort.motion")
+        except ImportError as e:
             raise ValueError(
-                f"outputs.motion.formats: {list(motion_formats)} need torch_effort.motion, which this installation "
-                "lacks; set outputs.motion.formats=[]"
-            )
+                f"outputs.motion.formats: {list(motion_formats)} need torch_effort.motion, which cannot be imported "
+                f"({e}; pip install torch-effort[motion]); set outputs.motion.formats=[]"
+            ) from None
 
     run_dir = Path(output_dir)
     _writable_folder("hydra.run.dir (the run directory)", run_dir)
