@@ -417,7 +417,8 @@ class GatherSweep(Callback):
         keys = {str(o).split("=", 1)[0].lstrip("+~") for o in config.hydra.overrides.task}
         if output is None or not sweep_dir.is_dir() or not keys & {"problem.t1", "problem.t0"}:
             return
-        plan = build_output(OmegaConf.to_container(output, resolve=True, enum_to_str=True), sweep_dir)
+        options = OmegaConf.to_container(output, resolve=True, enum_to_str=True)
+        plan = build_output({**options, "folder": "."}, sweep_dir)  # the jobs' folders are theirs
         if not (plan.sweep_formats and plan.results and any(sweep_dir.glob("**/results.json"))):
             return
         from torch_effort.plot import gather_sweep
