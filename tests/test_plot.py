@@ -85,6 +85,10 @@ def test_solution_png_draws_the_solution_and_the_failed_element(swing, tmp_path)
     (x0, x1), (y0, y1) = stroke.get_xdata(), stroke.get_ydata()
     assert (y1 - y0) / (x1 - x0) == pytest.approx(0.2, rel=1e-12)
     assert "max |·|" in axes[1, 0].lines[0].get_label()
+    # A_p at the N_p + 2 = 32 collocation nodes: the constraints the solve satisfied
+    (at_nodes,) = [ln for ln in axes[1, 0].lines if ln.get_label().startswith("at the 32 collocation nodes")]
+    np.testing.assert_allclose(at_nodes.get_xdata(), np.linspace(0.0, 3.0, 32), rtol=0, atol=1e-14)
+    assert np.abs(at_nodes.get_ydata()).max() <= 1e-10  # the solver's constraint tolerance
 
 
 def test_svg_parses_and_keeps_its_text(swing, tmp_path):

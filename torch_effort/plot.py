@@ -226,10 +226,21 @@ def plot_solution(
         motion = {k: v.detach().cpu().double() for k, v in sub.evaluate(times).items()}
     times = times.detach().cpu().double()
     pb = sub.problems
+    # A_p at the collocation nodes, where the constraints hold (between them it is small, not zero)
+    tr = solution.transcription
+    nodes = None
+    if "passive_force" in quantities and tr.constraint_kind == "collocation" and n_passive:
+        s_c = tr.constraint_nodes.to(pb.t0)
+        node_times = pb.t0[:, None] + s_c[None, :] * pb.duration[:, None]
+        with torch.no_grad():
+            node_force = sub.evaluate(node_times)["force"][..., :n_passive].detach().cpu().double()
+        nodes = (node_times.detach().cpu().double(), node_force)
     # an element with non-finite input was not solved: its coefficients describe no motion
-    unsolved = sub.status == Status.NONFINITE_INPUT
+    unsolved = (sub.status == Status.NONFINITE_INPUT).cpu()
     for key, value in motion.items():
-        value[unsolved.cpu()] = math.nan
+        value[unsolved] = math.nan
+    if nodes is not None:
+        nodes[1][unsolved] = math.nan
 
     fig = _figure(3.6 * len(chosen) + 0.8, 2.2 * len(quantities) + 0.6, margins=(0.95, 0.15, 0.5, 0.65))
     axes = fig.subplots(len(quantities), len(chosen), sharex="col", squeeze=False,
@@ -244,6 +255,12 @@ def plot_solution(
         for row, quantity in enumerate(quantities):
             ax = axes[row, col]
             _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit, pb)
+            if quantity == "passive_force" and nodes is not None:
+                force = nodes[1][col]
+                size = force.abs().nan_to_num(nan=math.inf).max().item()
+                ax.plot(nodes[0][col].numpy(), force[:, 0].numpy(), ".", color="black", ms=2,
+                        label=f"at the {force.shape[0]} collocation nodes (max |·| {size:.1e})")  # fmt: skip
+                ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
             if col:  # a row is one quantity: its label once, on the left
                 ax.set_ylabel("")
             ax.grid(alpha=0.3)
