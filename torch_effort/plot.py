@@ -257,10 +257,12 @@ def plot_solution(
             _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit, pb)
             if quantity == "passive_force" and nodes is not None:
                 force = nodes[1][col]
-                size = force.abs().nan_to_num(nan=math.inf).max().item()
+                size = force.abs().max().item()  # NaN stays NaN
                 ax.plot(nodes[0][col].numpy(), force[:, 0].numpy(), ".", color="black", ms=2,
                         label=f"at the {force.shape[0]} collocation nodes (max |·| {size:.1e})")  # fmt: skip
-                ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
+            low, high = ax.get_ylim()
+            ax.set_ylim(low, high + 0.35 * (high - low))  # room above the curves for the legend
+            ax.legend(fontsize=7, loc="best", framealpha=0.85)
             if col:  # a row is one quantity: its label once, on the left
                 ax.set_ylabel("")
             ax.grid(alpha=0.3)
@@ -301,7 +303,6 @@ def _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit,
         ax.plot(t, values.numpy(), color="C7", label="P")
         ax.axhline(0.0, color="black", lw=0.5)
         ax.set_ylabel("P")
-        ax.legend(fontsize=7, loc="best")
         return
     if quantity in ("passive_force", "active_force"):
         indices = range(n_passive) if quantity == "passive_force" else range(n_passive, len(names))
@@ -311,7 +312,7 @@ def _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit,
         v = values[:, k].numpy()
         label = f"A_{names[j]}" if "force" in quantity else names[j]
         if quantity == "passive_force":
-            size = values[:, k].abs().nan_to_num(nan=math.inf).max().item()
+            size = values[:, k].abs().max().item()  # NaN stays NaN
             label += f" (max |·| {size:.1e})"
         elif quantity == "position" and unit.get(names[j]):
             label += f" [{unit[names[j]]}]"
@@ -325,7 +326,6 @@ def _draw_quantity(ax, quantity, t, motion, col, names, n_passive, colors, unit,
     if quantity == "position" and len(same) == 1:
         ylabel = _with_unit(ylabel, same.pop())
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=7, loc="best")
 
 
 def _mark_boundary_conditions(ax, t, pb, col, names, colors) -> None:
