@@ -285,6 +285,19 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
+def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
+    overrides = ["transcription.n_active_modes=2", "problem.t1=[1.5,2.0,2.5]", "outputs.plot.n_times=20"]
+    results = run(compose_config(overrides), tmp_path)
+    assert results["run"]["outputs"] == ["solution.png", "effort_vs_duration.png"]
+    assert pixels(tmp_path / "effort_vs_duration.png").shape == (420, 640, 3)
+    from torch_effort.plot import is_duration_sweep
+
+    random = te.solve(te.Transcription(te.models.SpringMasses(), 2), te.sampling.ProblemDistribution(
+        te.models.SpringMasses(), start={"q": [0, 1], "alpha": 0.0}, end={"q": 0.3, "alpha": 2.2}, t1=[1.5, 2.5]
+    ).sample(3, 0))  # fmt: skip
+    assert not is_duration_sweep(random)  # other boundary values differ too: not one problem's sweep
+
+
 def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a relative run directory, as Hydra may give
     results = run(compose_config(["transcription.n_active_modes=2", "outputs.plot.n_times=20"]), "a")

@@ -360,7 +360,8 @@ def _run(
 
 def write_outputs(plan: OutputPlan, solution: te.Solution, output_dir: str | os.PathLike) -> list[Path]:
     """Write the figure, animation and motion files a checked :class:`~torch_effort.config.OutputPlan`
-    asks for (into ``plan.folder``): ``solution.<png|svg>``, ``animation.<gif|mp4>`` and
+    asks for (into ``plan.folder``): ``solution.<png|svg>`` (and ``effort_vs_duration.<png|svg>``
+    when the batch is one problem at several durations), ``animation.<gif|mp4>`` and
     ``motion.<csv|glb|bvh>``.
 
     Args:
@@ -374,11 +375,15 @@ def write_outputs(plan: OutputPlan, solution: te.Solution, output_dir: str | os.
     written: list[Path] = []
     folder = Path(plan.folder)
     if plan.plot_formats:
-        from torch_effort.plot import plot_solution, save_figure
+        from torch_effort.plot import is_duration_sweep, known_units, plot_solution, plot_sweep, save_figure
 
         fig = plot_solution(solution, elements=plan.plot_elements, n_times=plan.plot_n_times)
         for fmt in plan.plot_formats:
             written.append(save_figure(fig, folder / f"solution.{fmt}"))
+        if is_duration_sweep(solution):  # one problem at several durations, in one batch
+            fig = plot_sweep(solution, units=known_units(solution.transcription.model))
+            for fmt in plan.plot_formats:
+                written.append(save_figure(fig, folder / f"effort_vs_duration.{fmt}"))
         shown = plan.plot_elements or list(range(min(solution.batch_size, 4)))
         if len(shown) < solution.batch_size:
             log.info(

@@ -44,6 +44,7 @@ __all__ = [
     "plot_sweep",
     "plot_minima",
     "sweep_points",
+    "is_duration_sweep",
     "gather_sweep",
     "save_figure",
     "main",
@@ -352,6 +353,16 @@ def _status_of(value: Any, label: str) -> Status:
     if isinstance(value, int) and not isinstance(value, bool) and value in {int(s) for s in Status}:
         return Status(value)
     raise ValueError(f"{label}: expected a te.Status, its name or its code, got {value!r}")
+
+
+def is_duration_sweep(solution: Solution) -> bool:
+    """Whether a batch is one problem at several durations: at least two distinct ``T = t1 - t0``
+    and the same boundary values and parameters in every element."""
+    pb = solution.problems
+    if pb.batch_size < 2 or torch.unique(pb.duration).numel() < 2:
+        return False
+    same = [pb.start_position, pb.end_position, pb.start_velocity, pb.end_velocity, *pb.parameters.values()]
+    return all(bool((v == v[:1]).all()) for v in same)
 
 
 def sweep_points(sweep: Any, label: str = "sweep") -> list[tuple[float, float, Status]]:
