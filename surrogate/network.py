@@ -1,0 +1,450 @@
+"""The surrogate network: raw problem inputs -> basis coefficients (and optionally multipliers).
+
+A :class:`SurrogateNetwork` is a small MLP with its normalisation inside the module, so that the
+exported graph takes the raw inputs of :func:`problem_inputs` and returns coefficients in the
+transcription's layout (passive coordinates first, each its ``N_p`` coefficients, then the active
+ones, each its ``N_a``)::
+
+    inputs (B, F) --Sub/Div--> Gemm -> Tanh -> ... -> Gemm --Mul/Add--> coefficients (B, n)
+
+Only ``Sub``, ``Div``, ``Gemm``/``MatMul``, ``Add``, ``Mul`` and ``Tanh`` appear (no ``Einsum``), which
+every backend of Unity's Inference Engine runs. The :attr:`SurrogateNetwork.spec` dict (JSON-able)
+says what the network is for: the model, its coordinates and parameters, the input layout, the
+transcription record (as :mod:`torch_effort.datasets` writes it in a manifest), the training ranges
+and the validation figures. :meth:`SurrogateNetwork.save` writes ``<stem>.json`` (the spec) and
+``<stem>.pt`` (the tensors only, read back with ``torch.load(weights_only=True)``; no code is
+pickled).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+import torch_effort as te
+from torch_effort.datasets import _transcription_record
+from torch_effort.io import jsonable, write_json
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "INPUT_GROUPS",
+    "SurrogateNetwork",
+    "input_names_for",
+    "problem_inputs",
+    "check_spec",
+    "inputs_in_range",
+    "make_spec",
+]
+
+FORMAT = "torch-effort-surrogate"
+FORMAT_VERSION = 1
+_VERSION = "0.1.0"  # the surrogate package's version (surrogate.__version__)
+INPUT_GROUPS = ("start", "end", "start_velocity", "end_velocity")
+"""The per-coordinate input groups, in layout order; each has one column per coordinate (Q order)."""
+
+_REQUIRED = (
+    "format",
+    "format_version",
+    "model",
+    "coordinates",
+    "varying_parameters",
+    "input_names",
+    "n_variables",
+    "n_constraints",
+    "N_a",
+    "N_p",
+    "transcription",
+    "hidden",
+    "activation",
+    "predicts_multipliers",
+)
+
+
+def input_names_for(coordinates: Sequence[str], varying_parameters: Sequence[str] = ()) -> list[str]:
+    """The ordered input layout of a surrogate.
+
+    ``start.<q>`` for every coordinate ``q`` (Q order: passive then active), then ``end.<q>``,
+    ``start_velocity.<q>``, ``end_velocity.<q>``, then ``duration`` (``t1 - t0``; the models are
+    autonomous, so ``t0`` itself does not change the coefficients), then ``parameters.<p>`` for each
+    varying model parameter in the model's order.
+
+    Args:
+        coordinates: the model's coordinate names in Q order.
+        varying_parameters: the model parameters that vary over the training distribution.
+
+    Returns:
+        ``4 D + 1 + P`` names.
+    """
+    names = [f"{g}.{q}" for g in INPUT_GROUPS for q in coordinates]
+    return names + ["duration"] + [f"parameters.{p}" for p in varying_parameters]
+
+
+def problem_inputs(problems: te.ProblemBatch, input_names: Sequence[str], dtype: torch.dtype = torch.float32):
+    """A :class:`~torch_effort.ProblemBatch` as the ``(B, F)`` raw input tensor of a surrogate.
+
+    Args:
+        problems: ``B`` problems.
+        input_names: the surrogate's ``spec["input_names"]`` (see :func:`input_names_for`); ``t0`` and
+            ``t1`` are accepted too.
+        dtype: of the result.
+
+    Returns:
+        ``(B, F)`` tensor, column ``j`` the value named ``input_names[j]``.
+
+    Raises:
+        ValueError: a name that is not an input of ``problems`` (unknown group, coordinate or parameter).
+    """
+    model = problems.model
+    index = {q: j for j, q in enumerate(model.coordinates)}
+    groups = {
+        "start": problems.start_position,
+        "end": problems.end_position,
+        "start_velocity": problems.start_velocity,
+        "end_velocity": problems.end_velocity,
+    }
+    scalars = {"duration": problems.duration, "t0": problems.t0, "t1": problems.t1}
+    columns = []
+    for name in input_names:
+        group, _, rest = name.partition(".")
+        if name in scalars:
+            columns.append(scalars[name])
+        elif group in groups and rest in index:
+            columns.append(groups[group][:, index[rest]])
+        elif group == "parameters" and rest in problems.parameters:
+            columns.append(problems.parameters[rest])
+        else:
+            raise ValueError(
+                f"input_names: {name!r} is not an input of a {type(model).__name__} problem "
+                f"(coordinates {list(model.coordinates)}, parameters {list(problems.parameters)})"
+            )
+    B = problems.batch_size
+    if not columns:
+        return torch.zeros(B, 0, dtype=dtype)
+    return torch.stack([c.reshape(B) for c in columns], dim=1).to(dtype)
+
+
+def check_spec(spec: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` naming the first missing or malformed field of a surrogate spec."""
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"spec: expected a dict, got {type(spec).__name__}")
+    if spec.get("format") != FORMAT:
+        raise ValueError(f"spec.format: expected {FORMAT!r}, got {spec.get('format')!r}")
+    missing = [k for k in _REQUIRED if k not in spec]
+    if missing:
+        raise ValueError(f"spec: missing fields {missing}")
+    if spec["format_version"] != FORMAT_VERSION:
+        raise ValueError(f"spec.format_version: expected {FORMAT_VERSION}, got {spec['format_version']!r}")
+    if spec["activation"] not in _ACTIVATIONS:
+        raise ValueError(f"spec.activation: expected one of {sorted(_ACTIVATIONS)}, got {spec['activation']!r}")
+    for key in ("n_variables", "n_constraints", "N_a", "N_p"):
+        v = spec[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"spec.{key}: expected an integer >= 0, got {v!r}")
+    hidden = spec["hidden"]
+    if not isinstance(hidden, (list, tuple)) or not all(isinstance(h, int) and h >= 1 for h in hidden):
+        raise ValueError(f"spec.hidden: expected a list of positive layer widths, got {hidden!r}")
+
+
+_ACTIVATIONS = {"tanh": torch.nn.Tanh, "sigmoid": torch.nn.Sigmoid}
+
+
+class SurrogateNetwork(torch.nn.Module):
+    """An MLP from raw problem inputs to basis coefficients, normalisation inside.
+
+    Args:
+        spec: what the network is for (see the module docstring and :meth:`describe`): at least
+            ``format``, ``format_version``, ``model`` (``{"class", "parameters"}``), ``coordinates``
+            (``{"passive", "active"}``), ``varying_parameters``, ``input_names``, ``n_variables``,
+            ``n_constraints``, ``N_a``, ``N_p``, ``transcription``, ``hidden`` (layer widths),
+            ``activation`` (``"tanh"`` or ``"sigmoid"``), ``predicts_multipliers``; usually also
+            ``training_ranges`` (``{"min": [...], "max": [...]}`` per input), ``validation`` and
+            ``version``. Kept (a copy) as :attr:`spec`.
+        dtype: of the parameters and buffers (float32 for export).
+
+    Buffers ``input_shift``/``input_scale`` ``(F,)`` and ``output_shift``/``output_scale`` ``(n,)`` (and
+    ``multiplier_shift``/``multiplier_scale`` ``(m,)`` with ``predicts_multipliers``) start at 0 and 1;
+    :meth:`set_normalisation` sets them from training data.
+
+    Raises:
+        ValueError: a malformed spec (:func:`check_spec`).
+    """
+
+    def __init__(self, spec: Mapping[str, Any], *, dtype: torch.dtype = torch.float32) -> None:
+        super().__init__()
+        check_spec(spec)
+        self.spec: dict[str, Any] = json.loads(json.dumps(spec))  # a JSON-able copy
+        n_in = len(self.spec["input_names"])
+        n_out = self.spec["n_variables"]
+        widths = [n_in, *self.spec["hidden"]]
+        layers: list[torch.nn.Module] = []
+        for a, b in zip(widths[:-1], widths[1:]):
+            layers += [torch.nn.Linear(a, b, dtype=dtype), _ACTIVATIONS[self.spec["activation"]]()]
+        self.body = torch.nn.Sequential(*layers)
+        self.head = torch.nn.Linear(widths[-1], n_out, dtype=dtype)
+        self.register_buffer("input_shift", torch.zeros(n_in, dtype=dtype))
+        self.register_buffer("input_scale", torch.ones(n_in, dtype=dtype))
+        self.register_buffer("output_shift", torch.zeros(n_out, dtype=dtype))
+        self.register_buffer("output_scale", torch.ones(n_out, dtype=dtype))
+        self.multiplier_head: torch.nn.Linear | None = None
+        if self.spec["predicts_multipliers"]:
+            m = self.spec["n_constraints"]
+            self.multiplier_head = torch.nn.Linear(widths[-1], m, dtype=dtype)
+            self.register_buffer("multiplier_shift", torch.zeros(m, dtype=dtype))
+            self.register_buffer("multiplier_scale", torch.ones(m, dtype=dtype))
+
+    # ---- shapes -------------------------------------------------------------------------------
+    @property
+    def n_inputs(self) -> int:
+        return len(self.spec["input_names"])
+
+    @property
+    def n_variables(self) -> int:
+        return int(self.spec["n_variables"])
+
+    @property
+    def input_names(self) -> list[str]:
+        return list(self.spec["input_names"])
+
+    # ---- the graph ----------------------------------------------------------------------------
+    def features(self, inputs: torch.Tensor) -> torch.Tensor:
+        """``(B, F)`` raw inputs -> ``(B, H)`` last hidden layer."""
+        return self.body((inputs - self.input_shift) / self.input_scale)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Coefficients from raw inputs.
+
+        Args:
+            inputs: ``(B, F)`` raw (un-normalised) inputs in the layout ``spec["input_names"]``.
+
+        Returns:
+            ``(B, n_variables)`` coefficients in the transcription's layout.
+        """
+        return self.head(self.features(inputs)) * self.output_scale + self.output_shift
+
+    def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Coefficients and (with ``predicts_multipliers``) multipliers from raw inputs.
+
+        Args:
+            inputs: ``(B, F)`` raw inputs.
+
+        Returns:
+            ``(B, n)`` coefficients and ``(B, m)`` multipliers or ``None``.
+        """
+        h = self.features(inputs)
+        coefficients = self.head(h) * self.output_scale + self.output_shift
+        if self.multiplier_head is None:
+            return coefficients, None
+        return coefficients, self.multiplier_head(h) * self.multiplier_scale + self.multiplier_shift
+
+    # ---- normalisation ------------------------------------------------------------------------
+    @torch.no_grad()
+    def set_normalisation(
+        self, inputs: torch.Tensor, coefficients: torch.Tensor, multipliers: torch.Tensor | None = None
+    ) -> None:
+        """Set the shift/scale buffers to the mean and standard deviation of training data (a column
+        that does not vary gets scale 1) and record the inputs' min/max as ``spec["training_ranges"]``.
+
+        Args:
+            inputs: ``(N, F)`` raw inputs.
+            coefficients: ``(N, n)`` target coefficients.
+            multipliers: ``(N, m)`` target multipliers (used with ``predicts_multipliers``).
+
+        Raises:
+            ValueError: shapes that do not match the network.
+        """
+        if inputs.ndim != 2 or inputs.shape[1] != self.n_inputs:
+            raise ValueError(f"inputs: expected shape (N, {self.n_inputs}), got {tuple(inputs.shape)}")
+        if coefficients.shape != (inputs.shape[0], self.n_variables):
+            raise ValueError(
+                f"coefficients: expected shape ({inputs.shape[0]}, {self.n_variables}), got {tuple(coefficients.shape)}"
+            )
+        pairs = [(inputs, self.input_shift, self.input_scale), (coefficients, self.output_shift, self.output_scale)]
+        if self.multiplier_head is not None:
+            if multipliers is None or multipliers.shape != (inputs.shape[0], self.spec["n_constraints"]):
+                got = None if multipliers is None else tuple(multipliers.shape)
+                raise ValueError(
+                    f"multipliers: expected shape ({inputs.shape[0]}, {self.spec['n_constraints']}), got {got}"
+                )
+            pairs.append((multipliers, self.multiplier_shift, self.multiplier_scale))
+        for data, shift, scale in pairs:
+            data = data.to(torch.float64)
+            mean = data.mean(dim=0)
+            std = data.std(dim=0, unbiased=False) if data.shape[0] > 1 else torch.zeros_like(mean)
+            level = max(float(std.abs().max()) if std.numel() else 0.0, 1e-300)
+            std = torch.where(std > 1e-9 * level, std, torch.ones_like(std))
+            shift.copy_(mean.to(shift.dtype))
+            scale.copy_(std.to(scale.dtype))
+        x = inputs.to(torch.float64)
+        self.spec["training_ranges"] = {"min": x.amin(dim=0).tolist(), "max": x.amax(dim=0).tolist()}
+
+    # ---- ranges -------------------------------------------------------------------------------
+    def in_range(self, inputs: torch.Tensor, margin: float = 0.0) -> tuple[torch.Tensor, list[str]]:
+        """Which rows of ``inputs`` lie inside the training ranges (widened by ``margin`` times each
+        range's width; a fixed input must match to rounding).
+
+        Args:
+            inputs: ``(B, F)`` raw inputs.
+            margin: relative widening of each ``[min, max]``.
+
+        Returns:
+            ``(B,)`` bool mask and, per row, ``""`` or the first input outside its range with its value.
+        """
+        return inputs_in_range(self.spec, inputs, margin)
+
+    # ---- files --------------------------------------------------------------------------------
+    def save(self, stem: str | os.PathLike) -> tuple[Path, Path]:
+        """Write ``<stem>.json`` (the spec) and ``<stem>.pt`` (the state dict: tensors only).
+
+        Returns:
+            The two paths.
+        """
+        stem = Path(stem)
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        json_path, weights_path = stem.with_suffix(".json"), stem.with_suffix(".pt")
+        write_json(json_path, self.spec)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        tmp = weights_path.with_name(f".{weights_path.name}.tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, weights_path)
+        return json_path, weights_path
+
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None) -> SurrogateNetwork:
+        """A network built from ``spec``, with the tensors of ``state`` if given (their dtype is kept).
+
+        Raises:
+            ValueError: a malformed spec, or a state dict that does not fit it (naming the tensor).
+        """
+        dtype = torch.float32
+        if state:
+            dtype = next(iter(state.values())).dtype
+        net = cls(spec, dtype=dtype)
+        if state is not None:
+            own = net.state_dict()
+            for key, value in own.items():
+                if key not in state:
+                    raise ValueError(f"state: missing tensor {key!r} for this spec")
+                if tuple(state[key].shape) != tuple(value.shape):
+                    raise ValueError(
+                        f"state[{key!r}]: expected shape {tuple(value.shape)}, got {tuple(state[key].shape)}"
+                    )
+            extra = sorted(set(state) - set(own))
+            if extra:
+                raise ValueError(f"state: tensors {extra} are not part of this spec's network")
+            net.load_state_dict(dict(state))
+        return net
+
+    @classmethod
+    def load(cls, stem: str | os.PathLike) -> SurrogateNetwork:
+        """Read a network written by :meth:`save` (``<stem>.json`` and ``<stem>.pt``; ``stem`` may name
+        either file).
+
+        Raises:
+            FileNotFoundError: a file is missing.
+            ValueError: not a surrogate spec, or weights that do not fit it.
+        """
+        stem = Path(stem)
+        if stem.suffix in (".json", ".pt"):
+            stem = stem.with_suffix("")
+        json_path, weights_path = stem.with_suffix(".json"), stem.with_suffix(".pt")
+        try:
+            spec = json.loads(json_path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{json_path}: not a JSON surrogate spec ({e})") from None
+        try:
+            state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        except FileNotFoundError:
+            raise
+        except Exception as e:  # truncated or not a torch file
+            raise ValueError(f"{weights_path}: not a readable weights file ({type(e).__name__}: {e})") from None
+        if not isinstance(state, Mapping):
+            raise ValueError(f"{weights_path}: expected a dict of tensors, got {type(state).__name__}")
+        net = cls.from_spec(spec, state)
+        net.eval()
+        return net
+
+
+def inputs_in_range(spec: Mapping[str, Any], inputs: torch.Tensor, margin: float = 0.0):
+    """Rows of ``inputs`` inside ``spec["training_ranges"]`` (see :meth:`SurrogateNetwork.in_range`).
+
+    Returns:
+        ``(B,)`` bool mask, and per row ``""`` or why it is outside (the first input out of range).
+
+    Raises:
+        ValueError: ``inputs`` of the wrong width, or a spec without ``training_ranges``.
+    """
+    names = list(spec["input_names"])
+    if inputs.ndim != 2 or inputs.shape[1] != len(names):
+        raise ValueError(f"inputs: expected shape (B, {len(names)}), got {tuple(inputs.shape)}")
+    ranges = spec.get("training_ranges")
+    if not ranges:
+        raise ValueError("spec.training_ranges: absent (set by SurrogateNetwork.set_normalisation)")
+    x = inputs.to(torch.float64)
+    lo = torch.tensor(ranges["min"], dtype=torch.float64)
+    hi = torch.tensor(ranges["max"], dtype=torch.float64)
+    width = hi - lo
+    slack = margin * width + 1e-9 * torch.clamp(torch.maximum(lo.abs(), hi.abs()), min=1.0)
+    outside = (x < lo - slack) | (x > hi + slack) | ~torch.isfinite(x)
+    ok = ~outside.any(dim=1)
+    reasons = [""] * x.shape[0]
+    for i in (~ok).nonzero().squeeze(1).tolist():  # only the flagged rows, for the message
+        j = int(outside[i].nonzero()[0])
+        bounds = f"[{float(lo[j]):.6g}, {float(hi[j]):.6g}]"
+        reasons[i] = f"{names[j]}={float(x[i, j]):.6g} outside the training range {bounds}"
+    return ok, reasons
+
+
+def make_spec(
+    transcription: te.Transcription,
+    varying_parameters: Sequence[str] = (),
+    *,
+    hidden: Sequence[int] = (64, 64),
+    activation: str = "tanh",
+    predicts_multipliers: bool = False,
+) -> dict[str, Any]:
+    """The spec of a surrogate for ``transcription`` (its model, coordinates, layout and record).
+
+    Args:
+        transcription: the transcription whose coefficients the network predicts.
+        varying_parameters: model parameters that are inputs (those the training distribution varies).
+        hidden: hidden layer widths.
+        activation: ``"tanh"`` or ``"sigmoid"``.
+        predicts_multipliers: add a head for the ``(B, m)`` multipliers.
+
+    Returns:
+        A JSON-able spec (without ``training_ranges`` and ``validation``, which training adds).
+
+    Raises:
+        ValueError: an unknown parameter name.
+    """
+    model = transcription.model
+    unknown = [p for p in varying_parameters if p not in model.parameters]
+    if unknown:
+        raise ValueError(
+            f"varying_parameters: unknown names {unknown} for {type(model).__name__}; expected some of "
+            f"{list(model.parameters)}"
+        )
+    varying = [p for p in model.parameters if p in varying_parameters]  # the model's order
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "model": {"class": type(model).__name__, "parameters": jsonable(dict(model.parameters))},
+        "coordinates": {"passive": list(model.passive), "active": list(model.active)},
+        "varying_parameters": varying,
+        "input_names": input_names_for(model.coordinates, varying),
+        "n_variables": transcription.n_variables,
+        "n_constraints": transcription.n_constraints,
+        "N_a": transcription.n_active_modes,
+        "N_p": transcription.n_passive_modes,
+        "transcription": _transcription_record(transcription),
+        "hidden": [int(h) for h in hidden],
+        "activation": activation,
+        "predicts_multipliers": bool(predicts_multipliers),
+        "version": {"surrogate": _VERSION, "torch_effort": te.__version__, "torch": torch.__version__},
+    }
