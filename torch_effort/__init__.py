@@ -6,7 +6,7 @@ and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts
 evaluate the motion at any time.
 """
 
-from torch_effort import datasets, models, sampling
+from torch_effort import datasets, models, sampling, warm_start
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -39,6 +39,7 @@ from torch_effort.solvers import (
 )
 from torch_effort.transcription import Transcription
 from torch_effort.verification import Tolerances, VerificationReport, verify
+from torch_effort.warm_start import SolutionWarmStart, WarmStart, WarmStarter
 
 __version__ = "0.1.0"
 
@@ -82,4 +83,8 @@ __all__ = [
     "SolveError",
     "SolveInterrupted",
     "Status",
+    "warm_start",
+    "WarmStart",
+    "WarmStarter",
+    "SolutionWarmStart",
 ]

@@ -120,6 +120,12 @@ class Solution:
         feasibility_tolerance: ``(B,)`` the violation each element was held to: the solver's
             ``constraint_tolerance``, or the rounding level of its constraints where that is larger
             and the violation stopped falling there (:meth:`Solver.constraint_tolerance_for`).
+        warm_started: ``(B,)`` bool, the elements that started from a warm start's proposal
+            (``te.solve(..., warm_start=...)``); false for those that started cold (``None`` for a
+            solution built by hand).
+        warm_start_notes: ``B`` strings from the warm start: ``""`` where it was used, else why the
+            element started cold (e.g. an input outside a surrogate's training range); ``None`` when
+            the solve had no warm start.
     """
 
     transcription: Any
@@ -138,6 +144,8 @@ class Solution:
     data: Any = field(default=None, repr=False)
     reasons: dict[int, str] = field(default_factory=dict, repr=False)
     feasibility_tolerance: torch.Tensor | None = None
+    warm_started: torch.Tensor | None = None
+    warm_start_notes: list[str] | None = field(default=None, repr=False)
 
     # ---- status ------------------------------------------------------------------------------
     @property
@@ -297,4 +305,6 @@ class Solution:
             self.data.take(idx) if self.data is not None else None,
             self.reasons,
             self.feasibility_tolerance[idx] if self.feasibility_tolerance is not None else None,
+            self.warm_started[idx] if self.warm_started is not None else None,
+            [self.warm_start_notes[i] for i in idx.tolist()] if self.warm_start_notes is not None else None,
         )

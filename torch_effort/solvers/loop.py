@@ -26,6 +26,7 @@ from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
 from torch_effort.transcription import Transcription
+from torch_effort.warm_start import WarmStarter, resolve_warm_start
 
 __all__ = ["Solver", "IterationState", "Interrupt", "solve"]
 
@@ -280,6 +281,7 @@ class Solver:
         throw: bool = True,
         interrupt: Interrupt | None = None,
         callback: Callable[[int, torch.Tensor], object] | None = None,
+        warm_start: WarmStarter | None = None,
     ) -> Solution:
         """Solve a batch of problems.
 
@@ -311,13 +313,19 @@ class Solver:
                 as ``callback(passes, status)``: the number of passes so far (1, 2, ...) and the
                 ``(B,)`` status codes (read-only; ``Status.RUNNING`` for elements still running). It
                 may set ``interrupt``; what it returns is ignored.
+            warm_start: a :class:`~torch_effort.warm_start.WarmStarter`, called as
+                ``warm_start(transcription, problems)`` (e.g. a surrogate): the elements it marks
+                ``used`` start from its coefficients (and multipliers, else least-squares ones), the
+                others exactly as a cold solve; ``Solution.warm_started`` says which. Not together
+                with ``initial``/``multipliers``.
 
         Returns:
             :class:`~torch_effort.Solution`.
 
         Raises:
             ValueError: bad shapes of ``initial``/``multipliers``; non-finite input with ``throw=True``;
-                ``interrupt`` without ``is_set()``, ``callback`` not callable.
+                ``interrupt`` without ``is_set()``, ``callback`` not callable; ``warm_start`` together
+                with ``initial``/``multipliers``, or a warm start that does not fit the batch.
             SolveError: with ``throw=True`` when any element does not converge.
             SolveInterrupted: a ``KeyboardInterrupt`` during the iterations, carrying the solution.
         """
@@ -326,7 +334,7 @@ class Solver:
         if callback is not None and not callable(callback):
             raise ValueError(f"callback: expected a callable callback(passes, status), got {callback!r}")
         with intra_op_threads(self.threads if transcription.device.type == "cpu" else None):
-            return self._solve(transcription, problems, initial, multipliers, throw, interrupt, callback)
+            return self._solve(transcription, problems, initial, multipliers, throw, interrupt, callback, warm_start)
 
     def _stop_requested(self, interrupt, start: float) -> Status | None:
         if interrupt is not None and interrupt.is_set():
@@ -350,7 +358,9 @@ class Solver:
             it.put(rows, sub_it)
             state.put(rows, sub_state)
 
-    def _solve(self, transcription, problems, initial, multipliers, throw, interrupt=None, callback=None) -> Solution:
+    def _solve(
+        self, transcription, problems, initial, multipliers, throw, interrupt=None, callback=None, warm_start=None
+    ) -> Solution:
         tr = transcription
         start = time.perf_counter()
         B = problems.batch_size
@@ -362,12 +372,17 @@ class Solver:
                 "(pass throw=False to give them the NONFINITE_INPUT status and solve the rest)"
             )
         opts = {"dtype": tr.dtype, "device": tr.device}
+        warm, notes = None, None  # (B,) bool: the elements the warm start starts, and why not the others
+        if warm_start is not None:
+            if initial is not None or multipliers is not None:
+                raise ValueError("warm_start: expected either warm_start or initial/multipliers, got both")
+            initial, multipliers, warm, notes = resolve_warm_start(warm_start, tr, problems)
         x0 = self._check_start("initial", initial, (B, tr.n_variables), opts)
         lam0 = self._check_start("multipliers", multipliers, (B, tr.n_constraints), opts)
         data = tr.prepare(problems)
         problem = Problem(tr, data)
         if initial is not None and multipliers is None and tr.n_constraints:
-            lam0 = self._estimate_multipliers(problem, finite, x0, lam0)
+            lam0 = self._estimate_multipliers(problem, finite if warm is None else finite & warm, x0, lam0)
         it = self._start(finite, x0, lam0)
         state = self.method.start(x0, lam0)
         chunk = self.chunk_size if self.chunk_size is not None else (256 if tr.device.type == "cpu" else B)
@@ -386,13 +401,13 @@ class Solver:
             it, state = saved
             # evaluate the running elements at the iterate they reached (no step), then finish
             self._iterate_pass(problem, it, state, chunk, lambda: Status.INTERRUPTED)
-            solution = self._finish(problem, problems, it, state, start, False)
+            solution = self._finish(problem, problems, it, state, start, False, (warm, notes))
             raise SolveInterrupted(
                 f"interrupted: {int((solution.status == Status.INTERRUPTED).sum())} of {B} elements were still "
                 "running (Status.INTERRUPTED); the partial solution is this exception's .solution",
                 solution,
             ) from interrupted
-        return self._finish(problem, problems, it, state, start, throw)
+        return self._finish(problem, problems, it, state, start, throw, (warm, notes))
 
     @staticmethod
     def _estimate_multipliers(problem: Problem, finite, x0, lam0) -> torch.Tensor:
@@ -429,7 +444,10 @@ class Solver:
             "the iterate reached is kept",
         }
 
-    def _finish(self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool) -> Solution:
+    def _finish(
+        self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool, warm=(None, None)
+    ) -> Solution:
+        warm, notes = warm
         tr = problem.transcription
         B = it.x.shape[0]
         eig = it.x.new_full((B,), float("nan"))
@@ -473,6 +491,8 @@ class Solver:
             data=problem.data,
             reasons={**self.reasons(), **self.method.reasons(), **mass_reason},
             feasibility_tolerance=it.tolerance,
+            warm_started=warm if warm is not None else torch.zeros(B, dtype=torch.bool, device=it.x.device),
+            warm_start_notes=notes,
         )
         if throw:
             sol.error_if_failed()
@@ -490,14 +510,23 @@ def solve(
     threads: int | None = None,
     interrupt: Interrupt | None = None,
     callback: Callable[[int, torch.Tensor], object] | None = None,
+    warm_start: WarmStarter | None = None,
 ) -> Solution:
     """Solve ``problems`` with ``solver`` (default: :meth:`Solver.for_dtype` of the transcription's
     dtype). ``threads``: the CPU threads of this solve; ``None`` takes the solver's
     :attr:`Solver.threads` (default 1; ``Solver(threads=None)`` keeps torch's own setting). See
-    :meth:`Solver.solve` for the other arguments (``interrupt`` and ``callback``, and what Ctrl-C does)."""
+    :meth:`Solver.solve` for the other arguments (``interrupt``, ``callback``, ``warm_start``, and what Ctrl-C
+    does)."""
     solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
     if threads is not None:
         solver = replace(solver, threads=threads)
     return solver.solve(
-        transcription, problems, initial, multipliers, throw=throw, interrupt=interrupt, callback=callback
+        transcription,
+        problems,
+        initial,
+        multipliers,
+        throw=throw,
+        interrupt=interrupt,
+        callback=callback,
+        warm_start=warm_start,
     )
