@@ -1,0 +1,239 @@
+"""A solution dataset folder (``python -m torch_effort.generate``) as surrogate inputs and targets.
+
+:func:`load_dataset` reads the folder with :class:`torch_effort.datasets.SolutionDataset` and returns
+a :class:`SurrogateData`: the ``(N, F)`` inputs in the surrogate layout
+(:func:`surrogate.network.input_names_for`)::
+
+    start.<q>..., end.<q>..., start_velocity.<q>..., end_velocity.<q>..., duration, parameters.<p>...
+
+(coordinates in Q order, passive first; ``parameters.<p>`` for the parameters the dataset's
+distribution varies), the ``(N, n)`` coefficients and ``(N, m)`` multipliers, and the transcription
+the dataset was solved with, rebuilt from the manifest's record (and checked against it), so that the
+training can measure a prediction's effort and constraint violation.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+import torch_effort as te
+from surrogate.network import input_names_for
+from torch_effort.datasets import SolutionDataset, _first_difference, _transcription_record
+from torch_effort.io import jsonable
+
+__all__ = ["SurrogateData", "load_dataset", "model_from_record", "transcription_from_record"]
+
+
+def model_from_record(record: Mapping[str, Any]) -> te.LagrangianModel:
+    """A built-in model from a manifest's ``config.model`` block (``class``, ``parameters``).
+
+    Raises:
+        ValueError: a class that is not a built-in model, or parameters it does not take.
+    """
+    classes = {cls.__name__: cls for cls in te.models.MODELS.values()}
+    name = record.get("class")
+    if name not in classes:
+        raise ValueError(f"model.class: expected one of the built-in models {sorted(classes)}, got {name!r}")
+    try:
+        return classes[name](**dict(record.get("parameters") or {}))
+    except TypeError as e:
+        raise ValueError(f"model.parameters: {name} does not take {record.get('parameters')!r} ({e})") from None
+
+
+_POWERS = {"FullPower": "full", "ActivePower": "active", "PaperPower": "paper"}
+
+
+def transcription_from_record(model: te.LagrangianModel, record: Mapping[str, Any]) -> te.Transcription:
+    """The :class:`~torch_effort.Transcription` a manifest's ``config.transcription`` record describes.
+
+    Args:
+        model: the dataset's model (:func:`model_from_record`).
+        record: ``N_a``, ``N_p``, ``quadrature``, ``constraints``, ``power``, ``effort_rate``,
+            ``joint_limits``, ``dtype``.
+
+    Returns:
+        The transcription; its own record equals ``record``.
+
+    Raises:
+        ValueError: a quadrature, power or effort rate that cannot be rebuilt from its record (pass the
+            transcription yourself), or a rebuilt transcription whose record differs (naming the field).
+    """
+    quad = dict(record["quadrature"])
+    kind = quad.pop("kind")
+    if kind not in ("GaussLegendre", "Simpson"):
+        raise ValueError(f"transcription.quadrature.kind: expected GaussLegendre or Simpson, got {kind!r}")
+    quadrature = getattr(te, kind)(**quad)
+    power_kind = record["power"]["kind"]
+    if power_kind not in _POWERS:
+        raise ValueError(f"transcription.power.kind: expected one of {sorted(_POWERS)}, got {power_kind!r}")
+    rate = dict(record["effort_rate"])
+    rate_kind = rate.pop("kind")
+    if rate_kind == "PowerSquared":
+        effort_rate = te.PowerSquared()
+    elif rate_kind == "PowerPolynomial":
+        coefficients = rate.get("coefficients", {})
+        effort_rate = te.PowerPolynomial({int(k): float(v) for k, v in dict(coefficients).items()})
+    else:
+        raise ValueError(f"transcription.effort_rate.kind: expected PowerSquared or PowerPolynomial, got {rate_kind!r}")
+    tr = te.Transcription(
+        model,
+        record["N_a"],
+        record["N_p"],
+        quadrature=quadrature,
+        constraints=record["constraints"],
+        power=_POWERS[power_kind],
+        effort_rate=effort_rate,
+        joint_limits={k: tuple(v) for k, v in dict(record.get("joint_limits") or {}).items()} or None,
+        dtype=getattr(torch, record.get("dtype", "float64")),
+    )
+    diff = _first_difference(jsonable(dict(record)), jsonable(_transcription_record(tr)))
+    if diff is not None:
+        raise ValueError(f"transcription: the rebuilt transcription differs from the record at {diff}")
+    return tr
+
+
+@dataclass
+class SurrogateData:
+    """Inputs and targets of a surrogate, from one dataset folder (all tensors float64, ``N`` rows).
+
+    Attributes:
+        inputs: ``(N, F)`` raw inputs in the layout :attr:`input_names`.
+        coefficients: ``(N, n)`` exact solutions' coefficients (the targets).
+        multipliers: ``(N, m)`` their multipliers (optional targets).
+        effort: ``(N,)`` their efforts.
+        iterations: ``(N,)`` iterations of the dataset's solve (its start strategy).
+        sample: ``(N,)`` sample indices in the dataset.
+        input_names: ``F`` names (:func:`surrogate.network.input_names_for`).
+        varying_parameters: the model parameters the distribution varies (inputs ``parameters.<p>``).
+        transcription: the transcription the dataset was solved with.
+        manifest: the folder's manifest.
+        table_inputs: ``(N, G)`` the dataset's own input columns (``t0`` and ``t1`` included), named by
+            ``manifest["columns"]``: :meth:`problems` rebuilds the exact problems from them.
+    """
+
+    inputs: torch.Tensor
+    coefficients: torch.Tensor
+    multipliers: torch.Tensor
+    effort: torch.Tensor
+    iterations: torch.Tensor
+    sample: torch.Tensor
+    input_names: list[str]
+    varying_parameters: list[str]
+    transcription: te.Transcription
+    manifest: dict[str, Any]
+    table_inputs: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.inputs.shape[0])
+
+    def problems(self, index: torch.Tensor | None = None) -> te.ProblemBatch:
+        """The problems of rows ``index`` (all rows by default), exactly as the dataset stored them.
+
+        Args:
+            index: 1-D index tensor or ``None``.
+
+        Returns:
+            A :class:`~torch_effort.ProblemBatch` for :attr:`transcription`'s model.
+        """
+        x = self.table_inputs if index is None else self.table_inputs[index]
+        col = {name: x[:, j] for j, name in enumerate(self.manifest["columns"])}
+        model = self.transcription.model
+        coords = model.coordinates
+
+        def group(g: str) -> torch.Tensor:
+            return torch.stack([col[f"{g}.{q}"] for q in coords], dim=1)
+
+        return te.ProblemBatch(
+            model,
+            group("start"),
+            group("end"),
+            group("start_velocity"),
+            group("end_velocity"),
+            col["t0"],
+            col["t1"],
+            {p: col[f"parameters.{p}"] for p in self.varying_parameters},
+            dtype=self.transcription.dtype,
+        )
+
+    def split(self, validation_fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """A seeded random split into training and validation rows.
+
+        Args:
+            validation_fraction: share of rows for validation, in ``(0, 1)``.
+            seed: of the permutation.
+
+        Returns:
+            ``(train_index, validation_index)``, 1-D int64 tensors (at least one row each).
+
+        Raises:
+            ValueError: a fraction outside ``(0, 1)`` or fewer than 2 rows.
+        """
+        if not 0 < validation_fraction < 1:
+            raise ValueError(f"validation_fraction: expected a number in (0, 1), got {validation_fraction!r}")
+        N = len(self)
+        if N < 2:
+            raise ValueError(f"dataset: expected at least 2 rows to split, got {N}")
+        g = torch.Generator().manual_seed(seed)
+        perm = torch.randperm(N, generator=g)
+        n_val = min(N - 1, max(1, round(validation_fraction * N)))
+        return perm[n_val:], perm[:n_val]
+
+
+def load_dataset(
+    folder: str | os.PathLike, *, transcription: te.Transcription | None = None, converged_only: bool = True
+) -> SurrogateData:
+    """A dataset folder as surrogate inputs and targets.
+
+    Args:
+        folder: a folder written by :func:`torch_effort.datasets.generate`.
+        transcription: the dataset's transcription; default rebuilt from the manifest
+            (:func:`transcription_from_record`). One given is checked against the manifest.
+        converged_only: keep only the rows whose solve converged (the targets).
+
+    Returns:
+        :class:`SurrogateData`.
+
+    Raises:
+        ValueError: a folder that is not a dataset, a transcription that is not the dataset's (naming the
+            first differing field), or no rows left.
+    """
+    ds = SolutionDataset(folder, converged_only=converged_only)
+    config = ds.manifest["config"]
+    if transcription is None:
+        transcription = transcription_from_record(model_from_record(config["model"]), config["transcription"])
+    else:
+        diff = _first_difference(jsonable(config["transcription"]), jsonable(_transcription_record(transcription)))
+        if diff is not None:
+            raise ValueError(f"transcription: not the dataset's transcription, it differs at {diff}")
+        model, want = transcription.model, config["model"]
+        if type(model).__name__ != want["class"] or list(model.coordinates) != want["coordinates"]:
+            raise ValueError(
+                f"transcription.model: expected the dataset's {config['model']['class']} "
+                f"{config['model']['coordinates']}, got {type(model).__name__} {list(model.coordinates)}"
+            )
+    if len(ds) == 0:
+        raise ValueError(f"{folder}: no {'converged ' if converged_only else ''}rows to train on")
+    model = transcription.model
+    columns = list(ds.input_names)
+    varying = [p for p in model.parameters if f"parameters.{p}" in columns]
+    names = input_names_for(model.coordinates, varying)
+    where = {name: j for j, name in enumerate(columns)}
+    inputs = ds.inputs[:, [where[name] for name in names]]
+    return SurrogateData(
+        inputs=inputs,
+        coefficients=ds.coefficients,
+        multipliers=ds.multipliers,
+        effort=ds.effort,
+        iterations=ds.iterations,
+        sample=ds.sample,
+        input_names=names,
+        varying_parameters=varying,
+        transcription=transcription,
+        manifest=ds.manifest,
+        table_inputs=ds.inputs,
+    )

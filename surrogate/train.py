@@ -1,0 +1,319 @@
+"""Training a :class:`~surrogate.network.SurrogateNetwork` on a solution dataset, and its figures.
+
+:func:`train` fits the network to the exact coefficients of a dataset folder (:mod:`surrogate.data`):
+a seeded validation split, Adam on minibatches of the mean squared error in the normalised output
+space, the learning rate halved when the validation loss stops falling, early stopping on it (the best
+state is kept), a tqdm progress bar (silent when stderr is not a terminal). Two optional loss terms
+use the transcription itself (both differentiable): ``residual_weight`` times the mean square of the
+constraints ``C(x)`` at the prediction (``max |C|`` is the violation ``max |A_p|`` at the nodes), and
+``effort_weight`` times the mean squared relative effort gap ``(F(x) - F*) / F*``.
+
+:func:`evaluate` gives the figures of a run on held-out rows (:class:`Figures`): the coefficient
+error, and for the raw prediction its effort gap to the exact solution and its constraint violation.
+
+The command line (Hydra, ``configs/surrogate_train.yaml`` and the ``configs/surrogate/`` group)::
+
+    python -m surrogate.train surrogate=toy2 dataset=datasets/toy2 output=surrogate/artifacts/toy2
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import torch
+
+from surrogate.data import SurrogateData
+from surrogate.network import SurrogateNetwork, make_spec
+
+__all__ = ["TrainOptions", "Figures", "train", "evaluate", "options_from_mapping"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainOptions:
+    """What :func:`train` does.
+
+    Attributes:
+        hidden: hidden layer widths.
+        activation: ``"tanh"`` or ``"sigmoid"``.
+        predicts_multipliers: also train a multiplier head.
+        epochs: at most this many passes over the training rows.
+        batch_size: minibatch rows.
+        learning_rate: Adam's initial rate.
+        weight_decay: Adam's weight decay.
+        patience: stop after this many epochs without a lower validation loss.
+        lr_patience: halve the learning rate after this many epochs without one.
+        min_learning_rate: stop once the rate falls below this.
+        validation_fraction: share of rows held out for validation.
+        seed: of the split, the initial weights and the minibatch order.
+        residual_weight: weight of the mean squared constraint residual at the prediction.
+        effort_weight: weight of the mean squared relative effort gap at the prediction.
+        multiplier_weight: weight of the multipliers' normalised squared error (``predicts_multipliers``).
+        progress: ``"auto"`` (a bar on a terminal only), ``"always"`` or ``"never"``.
+    """
+
+    hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    predicts_multipliers: bool = False
+    epochs: int = 2000
+    batch_size: int = 128
+    learning_rate: float = 3e-3
+    weight_decay: float = 0.0
+    patience: int = 200
+    lr_patience: int = 50
+    min_learning_rate: float = 1e-5
+    validation_fraction: float = 0.15
+    seed: int = 0
+    residual_weight: float = 0.0
+    effort_weight: float = 0.0
+    multiplier_weight: float = 1.0
+    progress: str = "auto"
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        for name in ("epochs", "batch_size", "patience", "lr_patience"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+        for name in ("learning_rate", "min_learning_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a number > 0, got {getattr(self, name)!r}")
+        for name in ("weight_decay", "residual_weight", "effort_weight", "multiplier_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
+        if self.progress not in ("auto", "always", "never"):
+            raise ValueError(f"progress: expected 'auto', 'always' or 'never', got {self.progress!r}")
+
+
+def options_from_mapping(values: Mapping[str, Any]) -> TrainOptions:
+    """:class:`TrainOptions` from a plain mapping (a config block).
+
+    Raises:
+        ValueError: an unknown key (naming it and the known ones) or a bad value.
+    """
+    known = {f.name for f in fields(TrainOptions)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"training: unknown options {unknown}; expected some of {sorted(known)}")
+    return TrainOptions(**dict(values))
+
+
+@dataclass
+class Figures:
+    """Figures of a surrogate's raw predictions on held-out rows (no solve).
+
+    Attributes:
+        rows: how many rows.
+        coefficient_error_median, coefficient_error_max: ``||x - x*||_2 / ||x*||_2`` per row.
+        effort_gap_median, effort_gap_max: ``|F(x) - F*| / F*`` per row (the transcription's effort).
+        violation_median, violation_max: ``max |C(x)|`` per row (at the collocation nodes: ``max |A_p|``).
+        exact_violation_max: ``max |C(x*)|`` of the exact solutions, for scale.
+    """
+
+    rows: int
+    coefficient_error_median: float
+    coefficient_error_max: float
+    effort_gap_median: float
+    effort_gap_max: float
+    violation_median: float
+    violation_max: float
+    exact_violation_max: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out.update(out.pop("extra"))
+        return out
+
+    def format(self) -> str:
+        return (
+            f"{self.rows} rows: coefficient error median {self.coefficient_error_median:.2e} max "
+            f"{self.coefficient_error_max:.2e}; effort gap median {self.effort_gap_median:.2e} max "
+            f"{self.effort_gap_max:.2e}; violation max|A_p| median {self.violation_median:.2e} max "
+            f"{self.violation_max:.2e} (exact {self.exact_violation_max:.1e})"
+        )
+
+
+@torch.no_grad()
+def evaluate(network: SurrogateNetwork, data: SurrogateData, index: torch.Tensor | None = None) -> Figures:
+    """The figures of ``network``'s raw predictions on rows ``index`` of ``data``.
+
+    Args:
+        network: the surrogate.
+        data: the dataset (its transcription measures effort and violation).
+        index: 1-D row indices; default all.
+
+    Returns:
+        :class:`Figures`.
+    """
+    index = torch.arange(len(data)) if index is None else index
+    tr = data.transcription
+    pdata = tr.prepare(data.problems(index))
+    exact = data.coefficients[index].to(tr.dtype)
+    dtype = next(network.parameters()).dtype
+    pred = network(data.inputs[index].to(dtype)).to(tr.dtype)
+    err = (pred - exact).norm(dim=1) / exact.norm(dim=1).clamp(min=1e-300)
+    F_exact = tr.effort(pdata, exact)
+    gap = (tr.effort(pdata, pred) - F_exact).abs() / F_exact.abs().clamp(min=1e-300)
+    viol = tr.constraints(pdata, pred).abs().amax(dim=1) if tr.n_constraints else pred.new_zeros(len(index))
+    exact_viol = tr.constraints(pdata, exact).abs().amax(dim=1) if tr.n_constraints else viol.new_zeros(1)
+    return Figures(
+        rows=int(index.numel()),
+        coefficient_error_median=float(err.median()),
+        coefficient_error_max=float(err.max()),
+        effort_gap_median=float(gap.median()),
+        effort_gap_max=float(gap.max()),
+        violation_median=float(viol.median()),
+        violation_max=float(viol.max()),
+        exact_violation_max=float(exact_viol.max()),
+    )
+
+
+def _progress(options: TrainOptions, total: int):
+    from tqdm.auto import tqdm
+
+    disable = {"auto": None, "always": False, "never": True}[options.progress]
+    return tqdm(total=total, desc="training", unit="epoch", disable=disable, leave=False)
+
+
+def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[SurrogateNetwork, dict[str, Any]]:
+    """Fit a surrogate to ``data``.
+
+    Args:
+        data: inputs and exact coefficients (:func:`surrogate.data.load_dataset`).
+        options: :class:`TrainOptions` (defaults if ``None``).
+
+    Returns:
+        The network (float32, eval mode, the best validation state; ``spec["validation"]`` holds the
+        :class:`Figures` of the validation rows and ``spec["training"]`` the options, the dataset and
+        the run's history), and a report dict (``validation``, ``training`` figures, ``epochs``,
+        ``best_epoch``, ``wall_time_s``, ``history``).
+
+    Raises:
+        ValueError: bad options or a dataset too small to split.
+    """
+    options = options or TrainOptions()
+    start = time.perf_counter()
+    torch.manual_seed(options.seed)
+    train_idx, val_idx = data.split(options.validation_fraction, options.seed)
+    tr = data.transcription
+    spec = make_spec(
+        tr,
+        data.varying_parameters,
+        hidden=options.hidden,
+        activation=options.activation,
+        predicts_multipliers=options.predicts_multipliers,
+    )
+    net = SurrogateNetwork(spec)
+    net.set_normalisation(
+        data.inputs[train_idx].float(),
+        data.coefficients[train_idx].float(),
+        data.multipliers[train_idx].float() if options.predicts_multipliers else None,
+    )
+    net.spec["training_ranges"] = {  # the ranges of every row the dataset covers, not the split's
+        "min": data.inputs.amin(dim=0).tolist(),
+        "max": data.inputs.amax(dim=0).tolist(),
+    }
+    X = data.inputs.float()
+    Y = (data.coefficients.float() - net.output_shift) / net.output_scale
+    M = None
+    if options.predicts_multipliers:
+        M = (data.multipliers.float() - net.multiplier_shift) / net.multiplier_scale
+    physics = options.residual_weight > 0 or options.effort_weight > 0
+    pdata = tr.prepare(data.problems()) if physics else None
+    F_exact = tr.effort(pdata, data.coefficients.to(tr.dtype)) if physics else None
+
+    def loss_of(rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = net.features(X[rows])
+        z = net.head(h)
+        fit = (z - Y[rows]).square().mean()
+        total = fit
+        if M is not None:
+            total = total + options.multiplier_weight * (net.multiplier_head(h) - M[rows]).square().mean()
+        if physics:
+            x = (z * net.output_scale + net.output_shift).to(tr.dtype)
+            d = pdata.take(rows)
+            if options.residual_weight > 0 and tr.n_constraints:
+                total = total + options.residual_weight * tr.constraints(d, x).square().mean().to(fit.dtype)
+            if options.effort_weight > 0:
+                gap = (tr.effort(d, x) - F_exact[rows]) / F_exact[rows].abs().clamp(min=1e-300)
+                total = total + options.effort_weight * gap.square().mean().to(fit.dtype)
+        return total, fit
+
+    opt = torch.optim.Adam(net.parameters(), lr=options.learning_rate, weight_decay=options.weight_decay)
+    g = torch.Generator().manual_seed(options.seed + 1)
+    best, best_epoch, best_state = math.inf, 0, copy.deepcopy(net.state_dict())
+    since_lr, history = 0, []
+    bar = _progress(options, options.epochs)
+    epoch = 0
+    try:
+        for epoch in range(1, options.epochs + 1):
+            net.train()
+            perm = train_idx[torch.randperm(train_idx.numel(), generator=g)]
+            running = 0.0
+            for rows in perm.split(options.batch_size):
+                opt.zero_grad(set_to_none=True)
+                total, _ = loss_of(rows)
+                total.backward()
+                opt.step()
+                running += float(total.detach()) * rows.numel()
+            net.eval()
+            with torch.no_grad():
+                val, val_fit = loss_of(val_idx)
+            val = float(val)
+            history.append({"epoch": epoch, "train_loss": running / train_idx.numel(), "validation_loss": val})
+            bar.update(1)
+            bar.set_postfix(train=f"{running / train_idx.numel():.2e}", val=f"{val:.2e}", refresh=False)
+            if val < best * (1 - 1e-4):
+                best, best_epoch, since_lr = val, epoch, 0
+                best_state = copy.deepcopy(net.state_dict())
+            else:
+                since_lr += 1
+            if epoch - best_epoch >= options.patience:
+                break
+            if since_lr >= options.lr_patience:
+                since_lr = 0
+                for group in opt.param_groups:
+                    group["lr"] *= 0.5
+                if opt.param_groups[0]["lr"] < options.min_learning_rate:
+                    break
+    finally:
+        bar.close()
+    net.load_state_dict(best_state)
+    net.eval()
+    validation = evaluate(net, data, val_idx)
+    training = evaluate(net, data, train_idx)
+    wall = time.perf_counter() - start
+    log.info("validation: %s", validation.format())
+    report = {
+        "validation": validation.to_dict(),
+        "training": training.to_dict(),
+        "epochs": epoch,
+        "best_epoch": best_epoch,
+        "best_validation_loss": best,
+        "wall_time_s": wall,
+        "rows": {"training": int(train_idx.numel()), "validation": int(val_idx.numel())},
+    }
+    net.spec["validation"] = validation.to_dict()
+    net.spec["training"] = {
+        "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(options).items()},
+        "dataset": {
+            "rows": len(data),
+            "seed": data.manifest["config"]["seed"],
+            "distribution": data.manifest["config"]["distribution"],
+            "start_strategy": data.manifest["config"].get("start_strategy"),
+        },
+        "training_figures": training.to_dict(),
+        "epochs": epoch,
+        "best_epoch": best_epoch,
+        "wall_time_s": wall,
+    }
+    report["history"] = history
+    return net, report

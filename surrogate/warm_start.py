@@ -1,0 +1,284 @@
+"""Surrogate warm starts for ``te.solve(..., warm_start=...)``: an ONNX file or a torch module.
+
+Both follow the :class:`torch_effort.warm_start.WarmStarter` protocol, ``(transcription, problems)
+-> WarmStart``. Per element the raw inputs (:func:`surrogate.network.problem_inputs`) are checked
+against the surrogate's training ranges (widened by ``margin`` times each range's width); an element
+outside them, or whose fixed model parameters differ from those the surrogate was trained with,
+starts cold, and ``WarmStart.reasons`` (``Solution.warm_start_notes``) says why. A surrogate for
+another model, other coordinate names, another ``N_a``/``N_p`` or another transcription is refused
+with a ``ValueError`` naming the field, before any prediction.
+
+Example::
+
+    warm = surrogate.OnnxWarmStart("surrogate/artifacts/toy2.onnx")
+    solution = te.solve(transcription, problems, warm_start=warm)
+    solution.warm_started        # (B,) bool
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+import torch_effort as te
+from surrogate.network import SurrogateNetwork, check_spec, inputs_in_range, problem_inputs
+from torch_effort.datasets import _first_difference, _transcription_record
+from torch_effort.io import jsonable
+from torch_effort.warm_start import WarmStart
+
+__all__ = ["SurrogateWarmStart", "TorchWarmStart", "OnnxWarmStart", "check_compatible", "SPEC_METADATA_KEY"]
+
+SPEC_METADATA_KEY = "torch_effort.spec"
+"""The ONNX ``metadata_props`` key whose value is the surrogate's spec as JSON."""
+
+# transcription fields that do not change the coefficients a surrogate predicts
+_NOT_LAYOUT = ("dtype",)
+
+
+def check_compatible(spec: Mapping[str, Any], transcription: te.Transcription) -> None:
+    """Refuse a surrogate that was not trained for ``transcription``.
+
+    Compares, in this order: the model class, its fixed parameters (those not among the surrogate's
+    inputs), the passive and active coordinate names, ``N_a``, ``N_p``, ``n_variables``,
+    ``n_constraints`` and the transcription record (quadrature, constraints, power, effort rate,
+    joint limits; not the dtype).
+
+    Raises:
+        ValueError: naming the first mismatching field with both values.
+    """
+    model = transcription.model
+
+    def refuse(name: str, trained: Any, here: Any) -> None:
+        raise ValueError(
+            f"surrogate: {name} differs: the surrogate was trained with {trained!r}, the transcription has {here!r}"
+        )
+
+    if spec["model"]["class"] != type(model).__name__:
+        refuse("model", spec["model"]["class"], type(model).__name__)
+    varying = set(spec.get("varying_parameters", []))
+    trained_params = {k: v for k, v in dict(spec["model"].get("parameters", {})).items() if k not in varying}
+    here_params = {k: v for k, v in jsonable(dict(model.parameters)).items() if k not in varying}
+    if trained_params != here_params:
+        refuse("model.parameters", trained_params, here_params)
+    coords = spec["coordinates"]
+    if list(coords["passive"]) != list(model.passive):
+        refuse("coordinates.passive", list(coords["passive"]), list(model.passive))
+    if list(coords["active"]) != list(model.active):
+        refuse("coordinates.active", list(coords["active"]), list(model.active))
+    for key, here in (
+        ("N_a", transcription.n_active_modes),
+        ("N_p", transcription.n_passive_modes),
+        ("n_variables", transcription.n_variables),
+        ("n_constraints", transcription.n_constraints),
+    ):
+        if spec[key] != here:
+            refuse(key, spec[key], here)
+    trained = {k: v for k, v in dict(spec["transcription"]).items() if k not in _NOT_LAYOUT}
+    current = {k: v for k, v in jsonable(_transcription_record(transcription)).items() if k not in _NOT_LAYOUT}
+    diff = _first_difference(trained, current)
+    if diff is not None:
+        raise ValueError(f"surrogate: transcription differs at {diff} (there: the surrogate's, here: this one's)")
+
+
+class SurrogateWarmStart:
+    """The shared part of the surrogate warm starts: checks, inputs, training ranges.
+
+    Subclasses implement :meth:`predict` (``(B, F)`` float32 inputs -> coefficients, multipliers or
+    ``None``).
+
+    Args:
+        spec: the surrogate's spec (:class:`surrogate.network.SurrogateNetwork`).
+        margin: widen each training range by this share of its width before flagging an input.
+
+    Raises:
+        ValueError: a malformed spec, a spec without training ranges, a negative margin.
+    """
+
+    def __init__(self, spec: Mapping[str, Any], *, margin: float = 0.0) -> None:
+        check_spec(spec)
+        if not spec.get("training_ranges"):
+            raise ValueError(
+                "spec.training_ranges: absent; a surrogate needs them to flag inputs it was not trained on"
+            )
+        if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin: expected a finite number >= 0, got {margin!r}")
+        self.spec = dict(spec)
+        self.margin = float(margin)
+        self._checked: set[int] = set()
+
+    def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:  # pragma: no cover
+        raise NotImplementedError
+
+    def inputs(self, problems: te.ProblemBatch) -> torch.Tensor:
+        """``(B, F)`` float32 raw inputs of ``problems`` in the surrogate's layout."""
+        return problem_inputs(problems, self.spec["input_names"], torch.float32)
+
+    def __call__(self, transcription: te.Transcription, problems: te.ProblemBatch) -> WarmStart:
+        """Predicted starts for ``problems``; elements outside the training ranges start cold.
+
+        Raises:
+            ValueError: a transcription the surrogate was not trained for (:func:`check_compatible`).
+        """
+        if id(transcription) not in self._checked:
+            check_compatible(self.spec, transcription)
+            self._checked.add(id(transcription))
+        raw = problem_inputs(problems, self.spec["input_names"], torch.float64)
+        used, reasons = inputs_in_range(self.spec, raw, self.margin)
+        varying = set(self.spec["varying_parameters"])
+        for name, trained in dict(self.spec["model"].get("parameters", {})).items():
+            if name in varying or name not in problems.parameters:
+                continue
+            differs = (problems.parameters[name].to(torch.float64).cpu() - float(trained)).abs() > 1e-12 * max(
+                1.0, abs(float(trained))
+            )
+            for i in (differs & used).nonzero().squeeze(1).tolist():
+                reasons[i] = (
+                    f"parameters.{name}={float(problems.parameters[name][i]):.6g} differs from the trained {trained}"
+                )
+            used &= ~differs
+        coefficients, multipliers = self.predict(raw.to(torch.float32))
+        coefficients = coefficients.to(transcription.dtype)
+        finite = torch.isfinite(coefficients).all(dim=1)
+        if multipliers is not None:
+            multipliers = multipliers.to(transcription.dtype)
+            finite &= torch.isfinite(multipliers).all(dim=1)
+        for i in (used & ~finite).nonzero().squeeze(1).tolist():
+            reasons[i] = "the surrogate's prediction is not finite"
+        used = used & finite
+        device = transcription.device
+        return WarmStart(
+            coefficients.to(device),
+            multipliers.to(device) if multipliers is not None else None,
+            used.to(device),
+            reasons,
+        )
+
+
+class TorchWarmStart(SurrogateWarmStart):
+    """A warm start from a :class:`~surrogate.network.SurrogateNetwork` in this process.
+
+    Args:
+        network: the trained network (its ``spec`` must have training ranges).
+        margin: see :class:`SurrogateWarmStart`.
+    """
+
+    def __init__(self, network: SurrogateNetwork, *, margin: float = 0.0) -> None:
+        if not isinstance(network, SurrogateNetwork):
+            raise ValueError(f"network: expected a SurrogateNetwork, got {type(network).__name__}")
+        super().__init__(network.spec, margin=margin)
+        self.network = network.eval()
+
+    @classmethod
+    def load(cls, stem: str | os.PathLike, *, margin: float = 0.0) -> TorchWarmStart:
+        """From the files of :meth:`SurrogateNetwork.save` (``<stem>.json``, ``<stem>.pt``)."""
+        return cls(SurrogateNetwork.load(stem), margin=margin)
+
+    @torch.no_grad()
+    def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, F)`` raw inputs -> ``(B, n)`` coefficients and ``(B, m)`` multipliers or ``None``."""
+        dtype = next(self.network.parameters()).dtype
+        return self.network.predict(inputs.to(dtype))
+
+
+class OnnxWarmStart(SurrogateWarmStart):
+    """A warm start from an exported ONNX surrogate, run with onnxruntime on the CPU.
+
+    The spec is read from the file's ``metadata_props`` (:data:`SPEC_METADATA_KEY`), or else from the
+    JSON sidecar ``<path>.json`` (its ``spec`` field).
+
+    Args:
+        path: the ``.onnx`` file (:func:`surrogate.export.export_onnx`).
+        intra_op_num_threads: onnxruntime's threads within an operator (default 1).
+        margin: see :class:`SurrogateWarmStart`.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: a file that is not a loadable ONNX model (truncated, another format), one without a
+            surrogate spec, or with inputs/outputs that do not fit the spec.
+        ImportError: onnxruntime is not installed (the ``surrogate`` extra).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, intra_op_num_threads: int = 1, margin: float = 0.0) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as e:  # pragma: no cover - in the surrogate extra
+            raise ImportError("OnnxWarmStart needs onnxruntime: pip install 'torch-effort[surrogate]'") from e
+        if (
+            isinstance(intra_op_num_threads, bool)
+            or not isinstance(intra_op_num_threads, int)
+            or intra_op_num_threads < 0
+        ):
+            raise ValueError(
+                "intra_op_num_threads: expected an integer >= 0 (0: onnxruntime's default), "
+                f"got {intra_op_num_threads!r}"
+            )
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such ONNX surrogate file")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = intra_op_num_threads
+        options.inter_op_num_threads = 1
+        options.log_severity_level = 3
+        try:
+            session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types for a bad file
+            raise ValueError(
+                f"{path}: not a loadable ONNX model (truncated, or another format?): {type(e).__name__}: {e}"
+            ) from None
+        spec = self._read_spec(path, session)
+        super().__init__(spec, margin=margin)
+        self.path = path
+        self.session = session
+        inputs = session.get_inputs()
+        if len(inputs) != 1:
+            raise ValueError(f"{path}: expected one input (batch, n_inputs), got {[i.name for i in inputs]}")
+        self._input = inputs[0].name
+        width = inputs[0].shape[1] if len(inputs[0].shape) == 2 else None
+        if width != len(self.spec["input_names"]):
+            raise ValueError(
+                f"{path}: input {self._input!r} has shape {inputs[0].shape}, "
+                f"expected (batch, {len(self.spec['input_names'])})"
+            )
+        names = [o.name for o in session.get_outputs()]
+        self._outputs = ["coefficients"] if "coefficients" in names else names[:1]
+        if self.spec["predicts_multipliers"] and "multipliers" in names:
+            self._outputs.append("multipliers")
+
+    @staticmethod
+    def _read_spec(path: Path, session) -> dict[str, Any]:
+        meta = session.get_modelmeta().custom_metadata_map
+        text = meta.get(SPEC_METADATA_KEY)
+        where = f"{path} metadata_props[{SPEC_METADATA_KEY!r}]"
+        if text is None:
+            sidecar = path.with_name(path.name + ".json")
+            if not sidecar.is_file():
+                raise ValueError(
+                    f"{path}: no surrogate spec (neither metadata_props[{SPEC_METADATA_KEY!r}] "
+                    f"nor a sidecar {sidecar.name})"
+                )
+            where = str(sidecar)
+            text = sidecar.read_text()
+        try:
+            record = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{where}: not JSON ({e})") from None
+        spec = record.get("spec", record) if isinstance(record, dict) and "format" not in record else record
+        try:
+            check_spec(spec)
+        except ValueError as e:
+            raise ValueError(f"{where}: not a surrogate spec ({e})") from None
+        return spec
+
+    def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, F)`` raw inputs -> ``(B, n)`` coefficients and ``(B, m)`` multipliers or ``None``."""
+        x = inputs.detach().to(torch.float32).cpu().numpy()
+        out = self.session.run(self._outputs, {self._input: x})
+        coefficients = torch.from_numpy(out[0])
+        multipliers = torch.from_numpy(out[1]) if len(out) > 1 else None
+        return coefficients, multipliers
