@@ -1,0 +1,434 @@
+"""ONNX export of a surrogate for game engines: the coefficient graph and the pose graph.
+
+:func:`export_onnx` writes a surrogate network (raw problem inputs -> coefficients,
+:mod:`surrogate.network`) as one ONNX file that Unity's Inference Engine (formerly Sentis), Unreal's
+NNE, onnxruntime (native, Node.js, web) and tract load; :func:`export_pose_onnx` writes the pose graph
+(:class:`surrogate.pose.PoseGraph`: problem inputs and frame times -> positions and velocities).
+
+What every file is (checked before it is written; docs/surrogate-engines.md for the engines):
+
+- float32 throughout; dimension 0 of every input and output is dynamic and named ``batch`` (the
+  pose graph's frame dimension is named ``frames``); inputs and outputs carry the names of
+  :data:`COEFFICIENT_INPUTS`/:data:`COEFFICIENT_OUTPUTS` and :data:`POSE_INPUTS`/:data:`POSE_OUTPUTS`;
+- one file: the weights are inside it (no external ``.data`` file);
+- opset 15 by default (Unity's Inference Engine reads opsets 7-15 and recommends 15), any of
+  :data:`SUPPORTED_OPSETS` on request; IR version the lowest that the opset allows (8 for opsets
+  15-17), since the exporter writes IR 10, which older runtimes refuse;
+- only operators of :data:`ALLOWED_OPERATORS`, each of which Unity's Inference Engine runs on all
+  of its backends (CPU, GPUCompute, GPUPixel); in particular no ``Einsum`` (not on GPUPixel);
+- ``onnx.checker.check_model(full_check=True)`` passes (with shape inference);
+- ``metadata_props`` with the surrogate's spec (:func:`metadata`), and a JSON sidecar
+  ``<file>.json`` (``surrogate.onnx`` -> ``surrogate.onnx.json``) with the same record plus the
+  input/output layout, the operators and the file's sha256.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import logging
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from surrogate.pose import PoseGraph
+
+__all__ = [
+    "ALLOWED_OPERATORS",
+    "COEFFICIENT_INPUTS",
+    "COEFFICIENT_OUTPUTS",
+    "POSE_INPUTS",
+    "POSE_OUTPUTS",
+    "SIDECAR_FORMAT",
+    "SUPPORTED_OPSETS",
+    "ExportedGraph",
+    "export_onnx",
+    "export_pose_onnx",
+    "metadata",
+    "sidecar_path",
+]
+
+SUPPORTED_OPSETS = (15, 16, 17)
+"""Opsets the exporter writes (Unity's Inference Engine: 7-15, 15 recommended; 17 tested too)."""
+
+ALLOWED_OPERATORS = frozenset(
+    {
+        # the network: normalisation, layers, activations
+        "Gemm",
+        "MatMul",
+        "Add",
+        "Sub",
+        "Mul",
+        "Div",
+        "Tanh",
+        "Sigmoid",
+        # the pose graph: the basis, joint limits
+        "Sin",
+        "Cos",
+        "Sqrt",
+        "Acos",
+        "Clip",
+        # shapes
+        "Unsqueeze",
+        "Squeeze",
+        "Reshape",
+        "Transpose",
+        "Concat",
+        "Identity",
+        "Constant",
+    }
+)
+"""ONNX operators an exported graph may contain: every one is in the Unity Inference Engine's
+supported-operator table for all three backends (CPU, GPUCompute, GPUPixel) with float data."""
+
+COEFFICIENT_INPUTS = ("inputs",)
+"""Input of the coefficient graph: ``inputs`` ``(batch, n_inputs)`` raw problem inputs."""
+COEFFICIENT_OUTPUTS = ("coefficients",)
+"""Output of the coefficient graph: ``coefficients`` ``(batch, n_variables)`` (plus ``multipliers``
+``(batch, n_constraints)`` for a network with ``spec["predicts_multipliers"]``)."""
+POSE_INPUTS = ("inputs", "times")
+"""Inputs of the pose graph: ``inputs`` ``(batch, n_inputs)``, ``times`` ``(batch, frames)``."""
+POSE_OUTPUTS = ("position", "velocity")
+"""Outputs of the pose graph: ``position``, ``velocity`` ``(batch, frames, n_coordinates)``."""
+
+SIDECAR_FORMAT = "torch-effort-surrogate-onnx"
+_PRODUCER = "torch-effort surrogate.export"
+
+
+@dataclass(frozen=True)
+class ExportedGraph:
+    """What :func:`export_onnx` / :func:`export_pose_onnx` wrote.
+
+    Attributes:
+        path: the ONNX file.
+        sidecar: its JSON sidecar (:func:`sidecar_path`).
+        opset: the default-domain opset.
+        ir_version: the file's IR version.
+        operators: the operator types in the graph, sorted.
+        size_bytes: the file's size.
+        sha256: the file's sha256 (hex).
+    """
+
+    path: Path
+    sidecar: Path
+    opset: int
+    ir_version: int
+    operators: tuple[str, ...]
+    size_bytes: int
+    sha256: str
+
+
+def sidecar_path(path: str | os.PathLike) -> Path:
+    """The JSON sidecar of an ONNX file: ``<path>.json`` (``a/toy2.onnx`` -> ``a/toy2.onnx.json``)."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+def metadata(spec: Mapping[str, Any], graph: str) -> dict[str, str]:
+    """The ``metadata_props`` of an exported graph: string keys and values (JSON for structures).
+
+    Args:
+        spec: the surrogate's spec (:func:`surrogate.network.make_spec`, plus ``training_ranges`` and
+            ``validation`` after training).
+        graph: ``"coefficients"`` or ``"pose"``.
+
+    Returns:
+        ``torch_effort.graph`` (the graph kind), ``torch_effort.model`` (model class),
+        ``torch_effort.coordinates`` (Q order), ``torch_effort.passive``, ``torch_effort.active``,
+        ``torch_effort.parameters`` (the varying parameters, as inputs), ``torch_effort.input_names``,
+        ``torch_effort.N_a``, ``torch_effort.N_p``, ``torch_effort.n_variables``,
+        ``torch_effort.transcription`` (the record of :mod:`torch_effort.datasets`: rule, constraints,
+        power, effort rate, joint limits), ``torch_effort.training_ranges`` (``{"min": [...],
+        "max": [...]}`` per input), ``torch_effort.validation``, ``torch_effort.version``,
+        ``torch_effort.time_unit`` and ``torch_effort.spec`` (the whole spec).
+
+    Raises:
+        ValueError: ``graph`` not one of the two kinds, or a spec without ``coordinates`` or ``input_names``.
+    """
+    if graph not in ("coefficients", "pose"):
+        raise ValueError(f"graph: expected 'coefficients' or 'pose', got {graph!r}")
+    for key in ("coordinates", "input_names"):
+        if key not in spec:
+            raise ValueError(f"spec: missing field {key!r}")
+    coordinates = spec["coordinates"]
+    passive, active = list(coordinates.get("passive", [])), list(coordinates.get("active", []))
+    model = spec.get("model")
+    model_name = model.get("class") if isinstance(model, Mapping) else model
+    fields: dict[str, Any] = {
+        "graph": graph,
+        "model": model_name,
+        "coordinates": passive + active,
+        "passive": passive,
+        "active": active,
+        "parameters": list(spec.get("varying_parameters", [])),
+        "input_names": list(spec["input_names"]),
+        "N_a": spec.get("N_a"),
+        "N_p": spec.get("N_p"),
+        "n_variables": spec.get("n_variables"),
+        "transcription": spec.get("transcription"),
+        "training_ranges": spec.get("training_ranges"),
+        "validation": spec.get("validation"),
+        "version": spec.get("version"),
+        "time_unit": "the model's time unit; times are measured from the start of the motion (t - t0)",
+        "spec": dict(spec),
+    }
+    return {
+        f"torch_effort.{key}": value if isinstance(value, str) else json.dumps(value, allow_nan=False)
+        for key, value in fields.items()
+    }
+
+
+class _Coefficients(torch.nn.Module):
+    """The network's coefficients (and multipliers) as named outputs of a float32 graph."""
+
+    def __init__(self, network: torch.nn.Module, multipliers: bool) -> None:
+        super().__init__()
+        self.network = network
+        self.multipliers = multipliers
+
+    def forward(self, inputs: torch.Tensor):
+        if self.multipliers:
+            return self.network.predict(inputs)
+        return self.network(inputs)
+
+
+def _spec_of(network: torch.nn.Module) -> dict[str, Any]:
+    spec = getattr(network, "spec", None)
+    if not isinstance(spec, Mapping):
+        raise ValueError(
+            f"network.spec: expected a dict describing the surrogate (surrogate.network.make_spec), "
+            f"got {type(spec).__name__}"
+        )
+    if "input_names" not in spec:
+        raise ValueError("network.spec: missing field 'input_names'")
+    return json.loads(json.dumps(spec))  # a JSON-able copy (raises on anything else)
+
+
+def _check_opset(opset: int) -> int:
+    if isinstance(opset, bool) or not isinstance(opset, int) or opset not in SUPPORTED_OPSETS:
+        raise ValueError(f"opset: expected one of {SUPPORTED_OPSETS}, got {opset!r}")
+    return opset
+
+
+def _example_inputs(spec: Mapping[str, Any], batch: int) -> torch.Tensor:
+    """``(batch, n_inputs)`` float32 inputs inside the training ranges (their midpoints), for tracing."""
+    n = len(spec["input_names"])
+    ranges = spec.get("training_ranges") or {}
+    if ranges.get("min") is not None and ranges.get("max") is not None:
+        mid = (torch.tensor(ranges["min"], dtype=torch.float64) + torch.tensor(ranges["max"], dtype=torch.float64)) / 2
+    else:
+        mid = torch.ones(n, dtype=torch.float64)
+    return mid.to(torch.float32).expand(batch, n).clone()
+
+
+def _torch_export(module, args, input_names, output_names, dynamic_shapes, opset):
+    """``torch.onnx.export`` (the dynamo exporter) to an in-memory ``ModelProto``, quietly.
+
+    The exporter logs that it builds opset 18 and converts down, and torch's pytree warns about a
+    deprecated spec class inside the exporter itself; neither is about this graph, so both are
+    silenced here (the conversion is checked below: the opset actually written is verified), as is
+    its note that an axis shared by two inputs is named once (the names are checked too).
+    """
+    loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "onnxscript")]
+    levels = [lg.level for lg in loggers]
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=FutureWarning)
+            warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=DeprecationWarning)
+            # two inputs sharing the batch Dim: the exporter notes that it names the axis once
+            warnings.filterwarnings("ignore", message=r"# The axis name: .* will not be used", category=UserWarning)
+            program = torch.onnx.export(
+                module,
+                args,
+                input_names=list(input_names),
+                output_names=list(output_names),
+                dynamic_shapes=dynamic_shapes,
+                opset_version=opset,
+                dynamo=True,
+                external_data=False,
+                optimize=True,
+                verbose=False,
+            )
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+    return program.model_proto
+
+
+def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
+    """Lower the IR version, drop unused functions, set names and metadata, check the graph."""
+    import onnx
+
+    opsets = {entry.domain or "": entry.version for entry in model.opset_import}
+    if opsets.get("", None) != opset:
+        raise RuntimeError(f"the exporter wrote opset {opsets.get('')}, not the requested {opset} (opsets {opsets})")
+    used_domains = {node.domain or "" for node in model.graph.node}
+    if used_domains - {""}:
+        raise RuntimeError(f"the exported graph uses operators outside the ONNX domain: {sorted(used_domains - {''})}")
+    del model.functions[:]  # library functions the optimiser inlined (none is called)
+    keep = [entry for entry in model.opset_import if (entry.domain or "") == ""]
+    del model.opset_import[:]
+    model.opset_import.extend(keep)
+    model.ir_version = onnx.helper.find_min_ir_version_for(list(model.opset_import))
+    model.producer_name = _PRODUCER
+    model.producer_version = str(props.get("torch_effort.version", ""))
+    model.doc_string = doc
+    del model.metadata_props[:]
+    for key, value in props.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    operators = sorted({node.op_type for node in model.graph.node})
+    outside = [op for op in operators if op not in ALLOWED_OPERATORS]
+    if outside:
+        raise RuntimeError(
+            f"the exported graph uses operators {outside} outside ALLOWED_OPERATORS (Unity's Inference Engine "
+            f"runs these on every backend: {sorted(ALLOWED_OPERATORS)})"
+        )
+    for value in list(model.graph.input) + list(model.graph.output):
+        kind = value.type.tensor_type.elem_type
+        if kind != onnx.TensorProto.FLOAT:
+            name = onnx.TensorProto.DataType.Name(kind)
+            raise RuntimeError(f"graph value {value.name!r}: expected float32, got {name}")
+        dims = value.type.tensor_type.shape.dim
+        if not dims or dims[0].dim_param != "batch":
+            raise RuntimeError(f"graph value {value.name!r}: expected a dynamic first axis named 'batch', got {dims}")
+    onnx.checker.check_model(model, full_check=True)
+    return model, operators
+
+
+def _layout(values, names_by_axis: Mapping[str, Sequence[str]] | None = None) -> list[dict[str, Any]]:
+    out = []
+    for value in values:
+        dims = [d.dim_param if d.dim_param else int(d.dim_value) for d in value.type.tensor_type.shape.dim]
+        entry = {"name": value.name, "shape": dims, "dtype": "float32"}
+        if names_by_axis and value.name in names_by_axis:
+            entry["last_axis"] = list(names_by_axis[value.name])
+        out.append(entry)
+    return out
+
+
+def _write(model, path: Path, record: dict[str, Any], operators: Sequence[str], opset: int) -> ExportedGraph:
+    from torch_effort.io import write_atomic, write_json
+
+    data = model.SerializeToString()
+    write_atomic(path, data)
+    digest = hashlib.sha256(data).hexdigest()
+    side = sidecar_path(path)
+    record = {
+        "format": SIDECAR_FORMAT,
+        "file": path.name,
+        "sha256": digest,
+        "size_bytes": len(data),
+        "opset": opset,
+        "ir_version": int(model.ir_version),
+        "operators": list(operators),
+        **record,
+    }
+    write_json(side, record)
+    return ExportedGraph(path, side, opset, int(model.ir_version), tuple(operators), len(data), digest)
+
+
+def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int = 15) -> ExportedGraph:
+    """Write a surrogate network as one engine-ready ONNX file, with its JSON sidecar.
+
+    Args:
+        network: raw inputs ``(B, n_inputs)`` -> coefficients ``(B, n_variables)``, with a ``spec``
+            dict (:class:`surrogate.network.SurrogateNetwork`); with ``spec["predicts_multipliers"]``
+            its ``predict`` gives the multipliers as a second output. A float32 copy is exported; the
+            network itself is not changed.
+        path: the ``.onnx`` file to write (atomically); the sidecar goes to :func:`sidecar_path`.
+        opset: one of :data:`SUPPORTED_OPSETS` (default 15).
+
+    Returns:
+        :class:`ExportedGraph`.
+
+    Raises:
+        ValueError: a network without a spec, an opset outside :data:`SUPPORTED_OPSETS`.
+        RuntimeError: the exported graph breaks one of the rules in the module docstring (an operator
+            outside :data:`ALLOWED_OPERATORS`, another opset, a non-float32 value).
+        onnx.checker.ValidationError: the graph fails ``check_model(full_check=True)``.
+    """
+    opset = _check_opset(opset)
+    spec = _spec_of(network)
+    module = copy.deepcopy(network).to(torch.float32).eval()
+    multipliers = bool(spec.get("predicts_multipliers")) and hasattr(module, "predict")
+    outputs = list(COEFFICIENT_OUTPUTS) + (["multipliers"] if multipliers else [])
+    batch = torch.export.Dim("batch", min=1)
+    model = _torch_export(
+        _Coefficients(module, multipliers).eval(),
+        (_example_inputs(spec, 3),),
+        COEFFICIENT_INPUTS,
+        outputs,
+        {"inputs": {0: batch}},
+        opset,
+    )
+    doc = "torch-effort surrogate: raw problem inputs (batch, n_inputs) -> basis coefficients (batch, n_variables)"
+    model, operators = _finish(model, opset=opset, props=metadata(spec, "coefficients"), doc=doc)
+    record = {
+        "graph": "coefficients",
+        "inputs": _layout(model.graph.input, {"inputs": spec["input_names"]}),
+        "outputs": _layout(model.graph.output),
+        "metadata": metadata(spec, "coefficients"),
+        "spec": spec,
+    }
+    return _write(model, Path(path), record, operators, opset)
+
+
+def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int = 15) -> ExportedGraph:
+    """Write the pose graph of a surrogate (:class:`surrogate.pose.PoseGraph`) as one ONNX file.
+
+    Inputs ``inputs`` ``(batch, n_inputs)`` (the coefficient graph's) and ``times`` ``(batch, frames)``
+    (from the start of each motion); outputs ``position`` and ``velocity`` ``(batch, frames,
+    n_coordinates)`` in Q order. Same rules, metadata and sidecar as :func:`export_onnx`.
+
+    Args:
+        network: as for :func:`export_onnx`.
+        path: the ``.onnx`` file to write.
+        opset: one of :data:`SUPPORTED_OPSETS` (default 15).
+
+    Returns:
+        :class:`ExportedGraph`.
+
+    Raises:
+        ValueError: as :func:`export_onnx`, and a spec without what the pose needs
+            (:func:`surrogate.pose.pose_layout`).
+        RuntimeError, onnx.checker.ValidationError: as :func:`export_onnx`.
+    """
+    opset = _check_opset(opset)
+    spec = _spec_of(network)
+    module = PoseGraph(copy.deepcopy(network).to(torch.float32).eval(), spec).eval()
+    inputs = _example_inputs(spec, 3)
+    duration = inputs[:, module.layout["columns"]["duration"]]
+    times = duration[:, None] * torch.linspace(0, 1, 5)[None, :]
+    batch, frames = torch.export.Dim("batch", min=1), torch.export.Dim("frames", min=1)
+    model = _torch_export(
+        module,
+        (inputs, times),
+        POSE_INPUTS,
+        POSE_OUTPUTS,
+        {"inputs": {0: batch}, "times": {0: batch, 1: frames}},
+        opset,
+    )
+    doc = (
+        "torch-effort surrogate pose: raw problem inputs (batch, n_inputs) and frame times (batch, frames) -> "
+        "position and velocity (batch, frames, n_coordinates)"
+    )
+    props = metadata(spec, "pose")
+    model, operators = _finish(model, opset=opset, props=props, doc=doc)
+    names = module.coordinates
+    record = {
+        "graph": "pose",
+        "inputs": _layout(model.graph.input, {"inputs": spec["input_names"]}),
+        "outputs": _layout(model.graph.output, {"position": names, "velocity": names}),
+        "metadata": props,
+        "spec": spec,
+    }
+    return _write(model, Path(path), record, operators, opset)

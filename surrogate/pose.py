@@ -1,0 +1,251 @@
+"""The pose graph: problem inputs and frame times -> ``Q(t)`` and ``Qdot(t)``, the basis inside.
+
+A game engine that animates a body needs the coordinates at its frame times, not basis
+coefficients. :class:`PoseGraph` wraps a surrogate network (raw problem inputs -> coefficients,
+:mod:`surrogate.network`) and evaluates the Appendix A expansion (:mod:`torch_effort.basis`) in
+the same module, so that its exported ONNX file (:func:`surrogate.export.export_pose_onnx`) takes
+the problem and the frame times and returns the pose, with no knowledge of the basis outside it.
+
+Every coordinate is ``x(s) = sum_c a_c f_c(s) + sum_k b_k sin(pi s) sin(k pi s)`` in normalised
+time ``s = t / T`` (``t`` measured from the start of the motion, ``T`` the duration), with the
+boundary coefficients ``a_c`` linear in the boundary values and in the velocities times ``T``
+(:func:`torch_effort.basis.boundary_coefficients`). The graph lays out one column per boundary
+term ``(c, d)`` and one per coefficient ``b`` (the transcription's layout), so that with constant
+vectors of frequencies and masks::
+
+    angle = s * omega                                   (B, F, L)
+    h     = m_cos cos(angle) + m_sin sin(angle)         the boundary functions and sin(k pi s)
+    g     = m_boundary + m_mode sin(pi s)               1, or the modes' common factor
+    Q     = ((g h) * coefficients) @ E                  (B, F, D), E: column -> coordinate (0/1)
+
+and the ``s``-derivative by the product rule, divided by ``T``. Only ``MatMul``, ``Mul``, ``Add``,
+``Sub``, ``Div``, ``Sin``, ``Cos``, ``Unsqueeze`` and ``Concat`` appear (no ``Einsum``, no
+``Gather``): every backend of Unity's Inference Engine runs them. Joint limits of the transcription
+(``alpha = lower + (upper - lower) cos^2 x``, section XIII) add ``Clip``, ``Sqrt`` and ``Acos`` for
+the boundary values and ``cos^2``/``sin 2x`` for the outputs, as
+:meth:`torch_effort.Transcription.to_physical` does.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+__all__ = ["PoseGraph", "pose_layout"]
+
+_GROUPS = ("start", "end", "start_velocity", "end_velocity")
+# the four boundary functions of Eq. A1 in s: 1, cos(pi s), sin(pi s / 2), cos(pi s / 2)
+_BOUNDARY_FREQUENCY = (0.0, math.pi, math.pi / 2, math.pi / 2)
+_BOUNDARY_IS_SINE = (False, False, True, False)
+
+
+def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """What a pose graph reads from a surrogate spec, checked.
+
+    Args:
+        spec: a surrogate network's ``spec`` (``coordinates`` ``{"passive", "active"}``, ``N_p``,
+            ``N_a``, ``n_variables``, ``input_names``, ``transcription`` with ``joint_limits``).
+
+    Returns:
+        dict with ``coordinates`` (Q order), ``n_passive``, ``modes`` (per coordinate),
+        ``columns``: for each of ``start``, ``end``, ``start_velocity``, ``end_velocity`` the input
+        column of every coordinate, ``duration`` (its input column) and ``joint_limits``
+        ``{coordinate index: (lower, upper)}``.
+
+    Raises:
+        ValueError: a missing field, an input the pose needs that is not among ``input_names``
+            (naming it), ``n_variables`` that does not match the mode counts, bad joint limits.
+    """
+    for key in ("coordinates", "N_p", "N_a", "n_variables", "input_names"):
+        if key not in spec:
+            raise ValueError(f"spec: missing field {key!r} (a surrogate spec, surrogate.network.make_spec)")
+    coordinates = spec["coordinates"]
+    if not isinstance(coordinates, Mapping) or not {"passive", "active"} <= set(coordinates):
+        raise ValueError(f"spec.coordinates: expected {{'passive': [...], 'active': [...]}}, got {coordinates!r}")
+    passive, active = list(coordinates["passive"]), list(coordinates["active"])
+    names = passive + active
+    n_passive_modes, n_active_modes = int(spec["N_p"]), int(spec["N_a"])
+    modes = [n_passive_modes] * len(passive) + [n_active_modes] * len(active)
+    if sum(modes) != int(spec["n_variables"]):
+        raise ValueError(
+            f"spec.n_variables: expected D_p N_p + D_a N_a = {len(passive)}*{n_passive_modes} + "
+            f"{len(active)}*{n_active_modes} = {sum(modes)}, got {spec['n_variables']!r}"
+        )
+    inputs = list(spec["input_names"])
+    where = {name: j for j, name in enumerate(inputs)}
+
+    def column(name: str) -> int:
+        if name not in where:
+            raise ValueError(f"spec.input_names: the pose needs input {name!r}; the inputs are {inputs}")
+        return where[name]
+
+    columns = {group: [column(f"{group}.{q}") for q in names] for group in _GROUPS}
+    columns["duration"] = column("duration")
+    limits = {}
+    record = spec.get("transcription") or {}
+    for name, bounds in (record.get("joint_limits") or {}).items():
+        if name not in active:
+            raise ValueError(f"spec.transcription.joint_limits: {name!r} is not an active coordinate of {active}")
+        lower, upper = (float(b) for b in bounds)
+        if not lower < upper:
+            raise ValueError(f"spec.transcription.joint_limits[{name!r}]: expected lower < upper, got {bounds!r}")
+        limits[names.index(name)] = (lower, upper)
+    return {
+        "coordinates": names,
+        "n_passive": len(passive),
+        "modes": modes,
+        "columns": columns,
+        "joint_limits": limits,
+        "n_inputs": len(inputs),
+    }
+
+
+class PoseGraph(torch.nn.Module):
+    """Problem inputs and frame times -> positions and velocities of every coordinate.
+
+    Args:
+        network: a module mapping ``(B, n_inputs)`` raw problem inputs to ``(B, n_variables)``
+            coefficients in the transcription's layout, with a ``spec`` dict
+            (:class:`surrogate.network.SurrogateNetwork`). It is held, not copied.
+        spec: the spec to read the layout from; default ``network.spec``.
+
+    The constant tables are float32 buffers, computed in float64 and rounded once; ``.double()``
+    makes a float64 graph for reference computations.
+
+    Raises:
+        ValueError: a spec without what the pose needs (:func:`pose_layout`).
+    """
+
+    def __init__(self, network: torch.nn.Module, spec: Mapping[str, Any] | None = None) -> None:
+        super().__init__()
+        spec = getattr(network, "spec", None) if spec is None else spec
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"network.spec: expected a dict describing the surrogate, got {type(spec).__name__}")
+        self.network = network
+        layout = pose_layout(spec)
+        self.layout = layout
+        self.coordinates: list[str] = layout["coordinates"]
+        D = len(self.coordinates)
+        n_in = layout["n_inputs"]
+        modes: Sequence[int] = layout["modes"]
+        n = sum(modes)
+        f64 = torch.float64
+
+        def select(groups: Sequence[str]) -> torch.Tensor:
+            # (n_in, len(groups) D): inputs @ S picks the groups' columns (one 1 per column: exact)
+            S = torch.zeros(n_in, len(groups) * D, dtype=f64)
+            for g, group in enumerate(groups):
+                for d, j in enumerate(layout["columns"][group]):
+                    S[j, g * D + d] = 1.0
+            return S
+
+        duration = torch.zeros(n_in, 1, dtype=f64)
+        duration[layout["columns"]["duration"], 0] = 1.0
+        # boundary_coefficients as two linear maps: a (B, 4D), column c D + d, from the positions
+        # [x0, x1] and from the s-velocities [u0, u1] = T [v0, v1]
+        eye = torch.eye(D, dtype=f64)
+        half, pi = 0.5 * eye, math.pi
+        zero = torch.zeros(D, D, dtype=f64)
+        from_position = torch.cat(
+            [torch.cat([half, half, zero, zero], dim=1), torch.cat([half, -half, zero, zero], dim=1)], dim=0
+        )
+        from_velocity = torch.cat(
+            [
+                torch.cat([-eye / pi, eye / pi, 2 * eye / pi, zero], dim=1),
+                torch.cat([eye / pi, eye / pi, zero, -2 * eye / pi], dim=1),
+            ],
+            dim=0,
+        )
+        # the L = 4D + n columns: boundary term (c, d), then every coefficient in layout order
+        frequency, is_sine, is_mode, coordinate = [], [], [], []
+        for c in range(4):
+            for d in range(D):
+                frequency.append(_BOUNDARY_FREQUENCY[c])
+                is_sine.append(_BOUNDARY_IS_SINE[c])
+                is_mode.append(False)
+                coordinate.append(d)
+        for d, K in enumerate(modes):
+            for k in range(1, K + 1):
+                frequency.append(k * math.pi)
+                is_sine.append(True)
+                is_mode.append(True)
+                coordinate.append(d)
+        sine = torch.tensor(is_sine, dtype=f64)
+        mode = torch.tensor(is_mode, dtype=f64)
+        to_coordinate = torch.zeros(4 * D + n, D, dtype=f64)
+        to_coordinate[torch.arange(4 * D + n), torch.tensor(coordinate)] = 1.0
+        tables = {
+            "select_position": select(("start", "end")),
+            "select_velocity": select(("start_velocity", "end_velocity")),
+            "select_duration": duration,
+            "from_position": from_position,
+            "from_velocity": from_velocity,
+            "frequency": torch.tensor(frequency, dtype=f64),
+            "cos_mask": 1 - sine,
+            "sin_mask": sine,
+            "boundary_mask": 1 - mode,
+            "mode_mask": mode,
+            "to_coordinate": to_coordinate,
+        }
+        limits = layout["joint_limits"]
+        self.has_joint_limits = bool(limits)
+        if limits:
+            # per boundary column of [x0, x1] (2D): limited or not, lower, span (1 where not limited)
+            limited = torch.zeros(D, dtype=f64)
+            lower = torch.zeros(D, dtype=f64)
+            span = torch.ones(D, dtype=f64)
+            for i, (lo, hi) in limits.items():
+                limited[i], lower[i], span[i] = 1.0, lo, hi - lo
+            tables.update(limited=limited, lower=lower, span=span)
+        for name, value in tables.items():
+            self.register_buffer(name, value.to(torch.float32))
+
+    def forward(self, inputs: torch.Tensor, times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Positions and velocities at frame times.
+
+        Args:
+            inputs: ``(B, n_inputs)`` raw problem inputs in the layout ``spec["input_names"]``.
+            times: ``(B, F)`` frame times measured from the start of each motion (``t - t0``), in
+                the model's time unit; the expansion holds on ``[0, duration]`` (outside it the
+                basis is extrapolated and means nothing).
+
+        Returns:
+            ``position`` and ``velocity``, each ``(B, F, D)`` in model coordinates, Q order
+            (passive then active).
+        """
+        coefficients = self.network(inputs)
+        duration = inputs @ self.select_duration  # (B, 1)
+        limits = self.has_joint_limits
+        position = inputs @ self.select_position  # (B, 2D): [x0, x1], model coordinates
+        velocity = inputs @ self.select_velocity  # (B, 2D): [v0, v1]
+        if limits:  # to solver coordinates, as Transcription._boundary_to_solver
+            limited = torch.cat([self.limited, self.limited])
+            lower = torch.cat([self.lower, self.lower])
+            span = torch.cat([self.span, self.span])
+            fraction = torch.clamp((position - lower) / span, 0.0, 1.0)
+            solver = torch.acos(torch.sqrt(fraction))
+            position = limited * solver + (1 - limited) * position
+            velocity = velocity / (limited * (-span * torch.sin(2 * solver)) + (1 - limited))
+        boundary = position @ self.from_position + (velocity * duration) @ self.from_velocity  # (B, 4D)
+        weights = torch.cat([boundary, coefficients], dim=1).unsqueeze(1)  # (B, 1, L)
+        s = (times / duration).unsqueeze(-1)  # (B, F, 1)
+        angle = s * self.frequency  # (B, F, L)
+        sin, cos = torch.sin(angle), torch.cos(angle)
+        h = self.cos_mask * cos + self.sin_mask * sin
+        dh = self.frequency * (self.sin_mask * cos - self.cos_mask * sin)
+        base = math.pi * s
+        g = self.boundary_mask + self.mode_mask * torch.sin(base)
+        dg = self.mode_mask * (math.pi * torch.cos(base))
+        X = (g * h * weights) @ self.to_coordinate  # (B, F, D), solver coordinates
+        Xdot = ((dg * h + g * dh) * weights) @ self.to_coordinate / duration.unsqueeze(-1)
+        if limits:  # to model coordinates, as Transcription.to_physical
+            lower, span, limited = self.lower, self.span, self.limited
+            cos_x = torch.cos(X)
+            Q = lower + span * cos_x * cos_x
+            Qdot = -span * torch.sin(2 * X) * Xdot
+            X = limited * Q + (1 - limited) * X
+            Xdot = limited * Qdot + (1 - limited) * Xdot
+        return X, Xdot
