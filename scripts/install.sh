@@ -12,4 +12,12 @@ PY=${PYTHON:-python3}
 . .venv/bin/activate
 python -c "import torch" 2>/dev/null || python -m pip install -q torch==2.13.0
 python -m pip install -q -e ".[dev,baselines,surrogate,surrogate-check,plot,motion,cluster]"
+# the Node.js consumer of exported surrogates (surrogate/node, run by tests/test_surrogate_export.py):
+# onnxruntime-node ships its CPU binding; ONNXRUNTIME_NODE_INSTALL=skip stops its postinstall from
+# downloading GPU binaries from outside. Without npm the Node.js test skips.
+if command -v npm >/dev/null 2>&1; then
+    ONNXRUNTIME_NODE_INSTALL=skip npm install --prefix surrogate/node --no-audit --no-fund --loglevel=error >/dev/null
+else
+    echo "npm not found: surrogate/node not installed (tests/test_surrogate_export.py needs it where node is installed)"
+fi
 python -c "import torch, torch_effort; print('torch', torch.__version__, '| torch_effort', torch_effort.__version__)"

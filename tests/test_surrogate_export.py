@@ -1,0 +1,390 @@
+"""ONNX export of surrogates: the coefficient graph and the pose graph, checked as engines see them.
+
+The files obey the rules of :mod:`surrogate.export` (float32, a ``batch`` axis, one file, opset 15/17,
+IR <= 9, an operator allow-list, metadata and sidecar, ``check_model(full_check=True)``); onnxruntime,
+tract (an independent engine) and onnxruntime-node (the Node.js program in surrogate/node) give the
+torch module's numbers to 1e-5; and the pose graph's positions and velocities equal the library's
+own evaluator (:meth:`torch_effort.Transcription.evaluate`, which :meth:`torch_effort.Solution.evaluate`
+calls) in float64, fed the same coefficients, to 1e-5.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import onnx
+import problems as P
+import pytest
+import torch
+
+import torch_effort as te
+from surrogate.export import (
+    ALLOWED_OPERATORS,
+    SIDECAR_FORMAT,
+    export_onnx,
+    export_pose_onnx,
+    metadata,
+    sidecar_path,
+)
+from surrogate.network import SurrogateNetwork, make_spec, problem_inputs
+from surrogate.pose import PoseGraph, pose_layout
+
+ort = pytest.importorskip("onnxruntime")
+
+REPO = Path(__file__).resolve().parents[1]
+NODE_PROGRAM = REPO / "surrogate" / "node" / "animate.mjs"
+TOLERANCE = 1e-5
+FRAMES = 9
+
+
+# ---- networks ---------------------------------------------------------------------------------------
+def _network(tr, varying, inputs, coefficients, seed: int = 0, multipliers=None):
+    """An untrained surrogate whose output normalisation comes from real or realistic coefficients,
+    so that its outputs have a solution's magnitudes (training is the surrogate tests' business)."""
+    torch.manual_seed(seed)
+    net = SurrogateNetwork(make_spec(tr, varying, predicts_multipliers=multipliers is not None))
+    net.set_normalisation(inputs, coefficients, multipliers)
+    net.spec["validation"] = {"note": "untrained test network"}
+    return net.eval()
+
+
+@pytest.fixture(scope="module")
+def toy2():
+    """Toy model 2 at N_a = 10, normalised on 16 exact solutions; held-out problems to evaluate."""
+    tr = te.Transcription(te.models.SpringMasses(), 10)
+    train = P.toy2_family(16, seed=3)
+    solution = te.solve(tr, train)
+    spec = make_spec(tr, ["m", "k"])
+    net = _network(tr, ["m", "k"], problem_inputs(train, spec["input_names"]), solution.coefficients)
+    return tr, net, P.toy2_family(5, seed=11)
+
+
+@pytest.fixture(scope="module")
+def toy2_limits():
+    """Toy model 2 with joint limits on alpha (the cos^2 map of section XIII inside the pose graph),
+    predicting multipliers too (a second output of the coefficient graph)."""
+    tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits={"alpha": (-1.0, 3.0)})
+    train = P.toy2_family(16, seed=4)
+    g = torch.Generator().manual_seed(5)
+    coefficients = 0.3 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / _mode_numbers(tr) ** 2
+    multipliers = torch.randn(16, tr.n_constraints, generator=g, dtype=torch.float64)
+    spec = make_spec(tr, ["m", "k"])
+    inputs = problem_inputs(train, spec["input_names"])
+    net = _network(tr, ["m", "k"], inputs, coefficients, seed=1, multipliers=multipliers)
+    return tr, net, P.toy2_family(5, seed=12)
+
+
+@pytest.fixture(scope="module")
+def monkey():
+    """The lazy monkey's hand-stand at N_a = 12, N_p = 120 (modes up to 120 pi s: the float32
+    conditioning of the basis is at its worst), coefficients decaying only as 1/k."""
+    tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
+    g = torch.Generator().manual_seed(6)
+    train = P.monkey_handstand(55 + 10 * torch.rand(16, generator=g, dtype=torch.float64))
+    coefficients = 0.5 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / _mode_numbers(tr)
+    spec = make_spec(tr, [])
+    net = _network(tr, [], problem_inputs(train, spec["input_names"]), coefficients, seed=2)
+    return tr, net, P.monkey_handstand(torch.tensor([55.5, 60.0, 64.5], dtype=torch.float64))
+
+
+def _mode_numbers(tr: te.Transcription) -> torch.Tensor:
+    """``(n,)`` the mode number k of every coefficient in the transcription's layout."""
+    counts = [tr.n_passive_modes] * tr.n_passive + [tr.n_active_modes] * tr.n_active
+    return torch.cat([torch.arange(1, K + 1, dtype=torch.float64) for K in counts])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """``(name, network, opset) -> (coefficient graph, pose graph)``, each pair exported once, in a
+    folder of its own (``<name>.onnx``, ``<name>.pose.onnx`` and their sidecars)."""
+    done = {}
+
+    def export(name: str, net, opset: int = 15):
+        if (name, opset) not in done:
+            folder = tmp_path_factory.mktemp(f"{name}-{opset}")
+            done[name, opset] = (
+                export_onnx(net, folder / f"{name}.onnx", opset=opset),
+                export_pose_onnx(net, folder / f"{name}.pose.onnx", opset=opset),
+            )
+        return done[name, opset]
+
+    return export
+
+
+@pytest.fixture(scope="module", params=["toy2", "toy2_limits", "monkey"])
+def case(request, exported):
+    """A surrogate, its two graphs exported at opset 15, and held-out inputs and frame times."""
+    tr, net, held_out = request.getfixturevalue(request.param)
+    graphs = exported(request.param, net)
+    inputs = problem_inputs(held_out, net.spec["input_names"])
+    duration = inputs[:, net.spec["input_names"].index("duration")]
+    # every element its own frames: both ends, and points in between
+    g = torch.Generator().manual_seed(7)
+    fraction = torch.sort(torch.rand(inputs.shape[0], FRAMES, generator=g), dim=1).values
+    fraction[:, 0], fraction[:, -1] = 0.0, 1.0
+    times = (fraction * duration[:, None]).to(torch.float32)
+    return {"transcription": tr, "network": net, "graphs": graphs, "inputs": inputs, "times": times}
+
+
+def _session(path: Path):
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def _torch_outputs(case):
+    with torch.no_grad():
+        coefficients = case["network"](case["inputs"])
+        position, velocity = PoseGraph(case["network"])(case["inputs"], case["times"])
+    return coefficients.numpy(), position.numpy(), velocity.numpy()
+
+
+def _onnxruntime_outputs(case, inputs=None, times=None):
+    inputs = case["inputs"].numpy() if inputs is None else inputs
+    times = case["times"].numpy() if times is None else times
+    coefficients = _session(case["graphs"][0].path).run(["coefficients"], {"inputs": inputs})[0]
+    position, velocity = _session(case["graphs"][1].path).run(None, {"inputs": inputs, "times": times})
+    return coefficients, position, velocity
+
+
+def _reference_pose(case, coefficients: np.ndarray):
+    """Positions and velocities from torch_effort in float64 for the graph's float32 inputs, times
+    and the given coefficients: Transcription.evaluate at s = t / T (what Solution.evaluate does)."""
+    tr, names = case["transcription"], case["network"].spec["input_names"]
+    x = case["inputs"].to(torch.float64)
+    model = tr.model
+    D = model.n_coordinates
+
+    def group(name):
+        return torch.stack([x[:, names.index(f"{name}.{q}")] for q in model.coordinates], dim=1)
+
+    duration = x[:, names.index("duration")]
+    parameters = {p[len("parameters.") :]: x[:, j] for j, p in enumerate(names) if p.startswith("parameters.")}
+    problems = te.ProblemBatch(
+        model,
+        group("start"),
+        group("end"),
+        group("start_velocity"),
+        group("end_velocity"),
+        t0=0.0,
+        t1=duration,
+        parameters=parameters,
+    )
+    assert problems.start_position.shape[1] == D
+    s = case["times"].to(torch.float64) / duration[:, None]
+    out = tr.evaluate(tr.prepare(problems), torch.as_tensor(coefficients, dtype=torch.float64), s)
+    return out["position"].numpy(), out["velocity"].numpy()
+
+
+def _max_error(a, b) -> float:
+    return float(np.abs(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)).max())
+
+
+# ---- the files --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("opset", [15, 17])
+def test_files_follow_the_engine_rules(toy2, exported, opset):
+    """float32, batch axis, one file, the opset asked for, IR <= 9, allowed operators only, metadata
+    and sidecar equal to the spec, the full checker passes."""
+    _, net, _ = toy2
+    graphs = exported("toy2", net, opset)
+    # one file each, plus its sidecar: no external .data file
+    assert sorted(p.name for p in graphs[0].path.parent.iterdir()) == [
+        "toy2.onnx",
+        "toy2.onnx.json",
+        "toy2.pose.onnx",
+        "toy2.pose.onnx.json",
+    ]
+    n_inputs, n = len(net.spec["input_names"]), net.spec["n_variables"]
+    shapes = {
+        "coefficients": ({"inputs": ["batch", n_inputs]}, {"coefficients": ["batch", n]}),
+        "pose": (
+            {"inputs": ["batch", n_inputs], "times": ["batch", "frames"]},
+            {"position": ["batch", "frames", 2], "velocity": ["batch", "frames", 2]},
+        ),
+    }
+    for graph, kind in zip(graphs, ("coefficients", "pose")):
+        model = onnx.load(str(graph.path), load_external_data=False)
+        onnx.checker.check_model(model, full_check=True)
+        assert [(o.domain, o.version) for o in model.opset_import] == [("", opset)]
+        assert model.ir_version == graph.ir_version == 8  # the lowest the opset allows; the exporter wrote 10
+        assert all(t.data_location != onnx.TensorProto.EXTERNAL for t in model.graph.initializer)
+        operators = {node.op_type for node in model.graph.node}
+        assert operators <= ALLOWED_OPERATORS, operators - ALLOWED_OPERATORS
+        assert "Einsum" not in operators and tuple(sorted(operators)) == graph.operators
+        expected_inputs, expected_outputs = shapes[kind]
+
+        def layout(values):
+            return {v.name: [d.dim_param or d.dim_value for d in v.type.tensor_type.shape.dim] for v in values}, {
+                v.type.tensor_type.elem_type for v in values
+            }
+
+        got_inputs, input_types = layout(model.graph.input)
+        got_outputs, output_types = layout(model.graph.output)
+        assert (got_inputs, got_outputs) == (expected_inputs, expected_outputs)
+        assert input_types == output_types == {onnx.TensorProto.FLOAT}
+        initializer_types = {t.data_type for t in model.graph.initializer}
+        assert initializer_types <= {onnx.TensorProto.FLOAT, onnx.TensorProto.INT64}, initializer_types
+        props = {p.key: p.value for p in model.metadata_props}
+        assert props == metadata(net.spec, kind)
+        assert json.loads(props["torch_effort.spec"]) == net.spec
+        assert json.loads(props["torch_effort.coordinates"]) == ["q", "alpha"]
+        assert json.loads(props["torch_effort.input_names"]) == net.spec["input_names"]
+        assert json.loads(props["torch_effort.N_a"]) == 10 and json.loads(props["torch_effort.N_p"]) == 100
+        ranges = json.loads(props["torch_effort.training_ranges"])
+        assert len(ranges["min"]) == len(ranges["max"]) == n_inputs
+        assert json.loads(props["torch_effort.transcription"])["n_variables"] == n
+        side = json.loads(sidecar_path(graph.path).read_text())
+        data = graph.path.read_bytes()
+        assert side["format"] == SIDECAR_FORMAT and side["graph"] == kind
+        assert side["sha256"] == graph.sha256 == __import__("hashlib").sha256(data).hexdigest()
+        assert side["size_bytes"] == len(data) and side["opset"] == opset and side["ir_version"] == 8
+        assert side["metadata"] == props and side["spec"] == net.spec
+        assert {i["name"]: i["shape"] for i in side["inputs"]} == expected_inputs
+        assert side["inputs"][0]["last_axis"] == net.spec["input_names"]
+        assert len(data) < 1 << 20
+
+
+def test_predicted_multipliers_are_a_second_output(toy2_limits, exported):
+    _, net, held_out = toy2_limits
+    graph, _ = exported("toy2_limits", net)
+    x = problem_inputs(held_out, net.spec["input_names"])
+    session = _session(graph.path)
+    assert [o.name for o in session.get_outputs()] == ["coefficients", "multipliers"]
+    coefficients, multipliers = session.run(None, {"inputs": x.numpy()})
+    with torch.no_grad():
+        want_c, want_m = net.predict(x)
+    assert multipliers.shape == (held_out.batch_size, net.spec["n_constraints"])
+    assert _max_error(coefficients, want_c) <= TOLERANCE and _max_error(multipliers, want_m) <= TOLERANCE
+
+
+# ---- the numbers ------------------------------------------------------------------------------------
+def test_onnxruntime_equals_torch(case):
+    """Both graphs under onnxruntime equal the float32 torch modules, for the held-out batch and for
+    batch 1 with one frame (dynamic axes)."""
+    want = _torch_outputs(case)
+    got = _onnxruntime_outputs(case)
+    for w, g in zip(want, got):
+        assert g.shape == w.shape and g.dtype == np.float32
+        assert _max_error(g, w) <= TOLERANCE
+    one = _onnxruntime_outputs(case, case["inputs"][:1].numpy(), case["times"][:1, -1:].numpy())
+    assert one[1].shape == (1, 1, case["transcription"].n_coordinates)
+    assert _max_error(one[1], want[1][:1, -1:]) <= TOLERANCE and _max_error(one[0], want[0][:1]) <= TOLERANCE
+
+
+def test_pose_graph_equals_the_library_evaluator(case):
+    """Q(t) and Qdot(t) of the exported pose graph equal torch_effort's float64 evaluation of the same
+    coefficients (the coefficient graph's) at the same times; the ends match the boundary conditions."""
+    coefficients, position, velocity = _onnxruntime_outputs(case)
+    want_position, want_velocity = _reference_pose(case, coefficients)
+    assert _max_error(position, want_position) <= TOLERANCE
+    assert _max_error(velocity, want_velocity) <= TOLERANCE
+    names, x = case["network"].spec["input_names"], case["inputs"].numpy()
+    coordinates = case["transcription"].model.coordinates
+    for end, frame in (("start", 0), ("end", -1)):
+        columns = [names.index(f"{end}.{q}") for q in coordinates]
+        velocity_columns = [names.index(f"{end}_velocity.{q}") for q in coordinates]
+        assert _max_error(position[:, frame], x[:, columns]) <= TOLERANCE
+        assert _max_error(velocity[:, frame], x[:, velocity_columns]) <= TOLERANCE
+
+
+def test_tract_equals_torch(case):
+    """tract, an ONNX engine independent of onnxruntime, runs both files and gives the same numbers."""
+    tract = pytest.importorskip("tract")
+    want = _torch_outputs(case)
+    inputs, times = case["inputs"].numpy(), case["times"].numpy()
+    coefficient_graph = tract.onnx().load(str(case["graphs"][0].path)).into_model().into_runnable()
+    pose_graph = tract.onnx().load(str(case["graphs"][1].path)).into_model().into_runnable()
+    coefficients = coefficient_graph.run([inputs])[0].to_numpy()
+    position, velocity = [t.to_numpy() for t in pose_graph.run([inputs, times])]
+    for w, g in zip(want, (coefficients, position, velocity)):
+        assert g.shape == w.shape
+        assert _max_error(g, w) <= TOLERANCE
+
+
+def test_node_program_equals_python(case, tmp_path):
+    """The Node.js program (onnxruntime-node, surrogate/node/animate.mjs) reads the layout from the
+    sidecars, builds the inputs from named values and gives Python's numbers."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
+    if not (REPO / "surrogate" / "node" / "node_modules" / "onnxruntime-node").is_dir():
+        pytest.fail("onnxruntime-node is not installed: run scripts/install.sh (it runs npm install in surrogate/node)")
+    names = case["network"].spec["input_names"]
+    x = case["inputs"].to(torch.float64)
+    request = {
+        "problems": [{name: float(x[b, j]) for j, name in enumerate(names)} for b in range(x.shape[0])],
+        "times": case["times"].to(torch.float64).tolist(),
+    }
+    (tmp_path / "request.json").write_text(json.dumps(request))
+    paths = [str(g.path) for g in case["graphs"]]
+    out = subprocess.run(
+        [node, str(NODE_PROGRAM), *paths, str(tmp_path / "request.json")], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout)
+    assert result["input_names"] == names
+    assert result["coordinates"] == list(case["transcription"].model.coordinates)
+    python = _onnxruntime_outputs(case)
+    for key, want in zip(("coefficients", "position", "velocity"), python):
+        got = np.asarray(result[key]["data"]).reshape(result[key]["dims"])
+        assert got.shape == want.shape
+        assert _max_error(got, want) <= TOLERANCE
+    reference = _reference_pose(case, python[0])
+    node_position = np.asarray(result["position"]["data"]).reshape(result["position"]["dims"])
+    assert _max_error(node_position, reference[0]) <= TOLERANCE
+
+
+# ---- refusals ---------------------------------------------------------------------------------------
+def test_refusals(toy2, tmp_path):
+    _, net, _ = toy2
+    with pytest.raises(ValueError, match=r"network.spec: expected a dict"):
+        export_onnx(torch.nn.Linear(3, 2), tmp_path / "a.onnx")
+    for opset in (14, 18, "15", True):
+        with pytest.raises(ValueError, match=rf"opset: expected one of \(15, 16, 17\), got {opset!r}"):
+            export_onnx(net, tmp_path / "a.onnx", opset=opset)
+    spec = dict(net.spec, input_names=[n for n in net.spec["input_names"] if n != "duration"])
+    with pytest.raises(ValueError, match=r"spec.input_names: the pose needs input 'duration'"):
+        pose_layout(spec)
+    with pytest.raises(ValueError, match=r"spec.n_variables: expected D_p N_p \+ D_a N_a = 1\*100 \+ 1\*10 = 110"):
+        pose_layout(dict(net.spec, n_variables=111))
+    limits = dict(net.spec["transcription"], joint_limits={"q": [0.0, 1.0]})
+    with pytest.raises(ValueError, match=r"joint_limits: 'q' is not an active coordinate"):
+        pose_layout(dict(net.spec, transcription=limits))
+    with pytest.raises(ValueError, match=r"graph: expected 'coefficients' or 'pose'"):
+        metadata(net.spec, "poses")
+    assert not list(tmp_path.iterdir())  # nothing written by a refused export
+
+
+def test_an_operator_outside_the_allow_list_is_refused(toy2, tmp_path):
+    """A network whose graph needs an operator Unity's GPUPixel backend lacks (here Einsum, from a
+    batched diagonal product written as einsum) is not written."""
+
+    class Einsum(torch.nn.Module):
+        def __init__(self, network):
+            super().__init__()
+            self.network, self.spec = network, network.spec
+            self.weight = torch.nn.Parameter(torch.ones(3, network.spec["n_variables"]))
+
+        def forward(self, inputs):
+            c = self.network(inputs)
+            return torch.einsum("bn,kn,bn->bn", c, self.weight, c)
+
+    _, net, _ = toy2
+    with pytest.raises(RuntimeError, match=r"operators \['Einsum'\] outside ALLOWED_OPERATORS"):
+        export_onnx(Einsum(net), tmp_path / "e.onnx")
+    assert not (tmp_path / "e.onnx").exists()
+
+
+def test_pose_layout_reads_the_spec(toy2_limits):
+    """The layout the pose graph reads from a spec: coordinates, modes, input columns, limits."""
+    _, net, _ = toy2_limits
+    layout = pose_layout(net.spec)
+    assert layout["coordinates"] == ["q", "alpha"] and layout["modes"] == [60, 6]
+    assert layout["columns"]["start"] == [0, 1] and layout["columns"]["end_velocity"] == [6, 7]
+    assert layout["columns"]["duration"] == 8 and layout["joint_limits"] == {1: (-1.0, 3.0)}
+    assert math.isclose(float(PoseGraph(net).frequency[-1]), 6 * math.pi, rel_tol=1e-7)
