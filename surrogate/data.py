@@ -14,9 +14,12 @@ training can measure a prediction's effort and constraint violation.
 
 from __future__ import annotations
 
+import hashlib
+import math
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import torch
@@ -26,7 +29,14 @@ from surrogate.network import input_names_for
 from torch_effort.datasets import SolutionDataset, _first_difference, _transcription_record
 from torch_effort.io import jsonable
 
-__all__ = ["SurrogateData", "load_dataset", "model_from_record", "transcription_from_record"]
+__all__ = [
+    "SurrogateData",
+    "load_dataset",
+    "model_from_record",
+    "transcription_from_record",
+    "continuation_anchor",
+    "generate_anchored",
+]
 
 
 def model_from_record(record: Mapping[str, Any]) -> te.LagrangianModel:
@@ -237,3 +247,193 @@ def load_dataset(
         manifest=ds.manifest,
         table_inputs=ds.inputs,
     )
+
+
+# ---- one branch: a dataset whose every problem starts from one anchor solution -------------------
+def continuation_anchor(
+    transcription: te.Transcription, problem: te.ProblemBatch, durations: Sequence[float], solver=None
+) -> te.Solution:
+    """A duration continuation of one problem: solve it at ``durations[0]`` from zero, then at each
+    next duration from the previous solution's coefficients (the coefficients live on ``s = (t -
+    t0) / T`` in ``[0, 1]``, so they carry over between durations).
+
+    Args:
+        transcription: the transcription.
+        problem: one problem (batch size 1); its ``t1`` is replaced by ``t0 + duration`` at each step.
+        durations: the durations to step through; the last is the anchor's.
+        solver: default :meth:`~torch_effort.Solver.for_dtype`.
+
+    Returns:
+        The solution at the last duration.
+
+    Raises:
+        ValueError: ``problem`` not of batch size 1, no durations, or a step that does not converge.
+    """
+    if problem.batch_size != 1:
+        raise ValueError(f"problem: expected batch size 1, got {problem.batch_size}")
+    if not durations:
+        raise ValueError("durations: expected at least one duration, got none")
+    x, solution = None, None
+    for T in durations:
+        step = replace(problem, t1=problem.t0 + float(T))
+        solution = te.solve(transcription, step, initial=x, solver=solver, throw=False)
+        if not bool(solution.converged.all()):
+            raise ValueError(
+                f"durations: the continuation step at T={T} did not converge ({solution.statuses()[0].name})"
+            )
+        x = solution.coefficients
+    return solution
+
+
+def generate_anchored(
+    folder: str | os.PathLike,
+    transcription: te.Transcription,
+    distribution: te.ProblemDistribution,
+    shard_size: int,
+    n_shards: int,
+    seed: int,
+    anchor: torch.Tensor,
+    solver=None,
+    *,
+    anchor_description: str = "",
+) -> dict[str, Any]:
+    """A solution dataset (the format of :func:`torch_effort.datasets.generate`) whose every problem
+    starts from the coefficients ``anchor`` (and least-squares multipliers), so that the solves stay on
+    the branch of minima the anchor lies on instead of landing where a zero start falls.
+
+    Shard ``i`` is ``distribution.shard(i, shard_size, seed)`` as in ``generate``; the manifest's
+    ``config.start_strategy`` is ``"anchor"`` and ``config.anchor`` records the anchor (its
+    coefficients and ``anchor_description``). Written atomically shard by shard; a re-run rewrites
+    the folder (no resume).
+
+    Returns:
+        The manifest.
+
+    Raises:
+        ValueError: an anchor of the wrong shape, bad sizes (as ``generate``).
+    """
+    from collections import Counter
+    from pathlib import Path
+
+    from torch_effort import datasets as tds
+    from torch_effort.io import write_atomic, write_json
+
+    anchor = torch.as_tensor(anchor, dtype=transcription.dtype).reshape(-1)
+    if anchor.numel() != transcription.n_variables:
+        raise ValueError(f"anchor: expected {transcription.n_variables} coefficients, got {anchor.numel()}")
+    solver = solver if solver is not None else te.Solver.for_dtype(transcription.dtype)
+    config = tds.dataset_config(transcription, distribution, shard_size, seed, solver, "zero")
+    config["start_strategy"] = "anchor"
+    config["anchor"] = {"description": anchor_description, "coefficients": anchor.tolist()}
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    done: dict[int, dict[str, Any]] = {}
+    columns = tds._input_columns(distribution)
+    for i in range(n_shards):
+        t = time.perf_counter()
+        problems = distribution.shard(i, shard_size, seed, dtype=transcription.dtype, device=transcription.device)
+        initial = anchor.to(transcription.device).expand(problems.batch_size, -1)
+        solution = te.solve(transcription, problems, initial=initial, solver=solver, throw=False)
+        data = tds._parquet_bytes(tds.shard_table(solution, distribution, i, "anchor"))
+        write_atomic(folder / tds.shard_name(i), data)
+        counts = Counter(te.Status(int(c)).name for c in solution.status.tolist())
+        done[i] = {
+            "index": i,
+            "file": tds.shard_name(i),
+            "rows": solution.batch_size,
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "bytes": len(data),
+            "status_counts": {st.name: counts[st.name] for st in te.Status if counts[st.name]},
+            "solve_wall_time_s": solution.wall_time,
+            "wall_time_s": time.perf_counter() - t,
+        }
+        manifest = tds._manifest(config, n_shards, done, columns, time.perf_counter() - start, i == n_shards - 1)
+        write_json(folder / tds.MANIFEST, manifest)
+    return manifest
+
+
+def distribution_centre(distribution: te.ProblemDistribution, dtype: torch.dtype = torch.float64) -> te.ProblemBatch:
+    """The one problem at the centre of ``distribution``: every range's midpoint (a normal's mean)."""
+
+    def centre(spec) -> float:
+        lo, hi = spec.bounds
+        if math.isfinite(lo) and math.isfinite(hi):
+            return 0.5 * (lo + hi)
+        return float(spec.mean)
+
+    model = distribution.model
+    groups = {g: {q: centre(s) for q, s in getattr(distribution, g).items()} for g in _GROUPS}
+    t0 = centre(distribution.t0)
+    t1 = centre(distribution.t1) if distribution.t1 is not None else t0 + centre(distribution.duration)
+    params = {p: centre(s) for p, s in distribution.parameters.items()}
+    return te.ProblemBatch.from_named(
+        model,
+        groups["start"],
+        groups["end"],
+        groups["start_velocity"],
+        groups["end_velocity"],
+        t0=t0,
+        t1=t1,
+        parameters=params,
+        dtype=dtype,
+    )
+
+
+_GROUPS = ("start", "end", "start_velocity", "end_velocity")
+
+
+def main() -> None:
+    """``python -m surrogate.data +dataset=<name> output=<folder> [n_shards=...] [shard_size=...]
+    [seed=...] anchor_durations=[20,30,40,50]``: the config tree of ``python -m torch_effort.generate``;
+    the anchor is the distribution's centre problem solved by a duration continuation through
+    ``anchor_durations`` and then its own duration (:func:`continuation_anchor`); every problem of
+    the dataset starts from it (:func:`generate_anchored`)."""
+    import logging
+    import sys
+
+    import hydra
+    from omegaconf import DictConfig
+
+    from torch_effort.cli import CONFIG_PATH
+    from torch_effort.config import build_generation, register_configs
+
+    log = logging.getLogger("surrogate.data")
+    durations: list[float] = []
+    for arg in list(sys.argv[1:]):
+        if arg.startswith("anchor_durations="):
+            text = arg.split("=", 1)[1].strip("[]")
+            durations = [float(v) for v in text.split(",") if v.strip()]
+            sys.argv.remove(arg)
+    register_configs()
+
+    @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="generate")
+    def task(cfg: DictConfig) -> None:
+        built = build_generation(cfg)
+        tr = built.transcription
+        problem = distribution_centre(built.distribution, tr.dtype)
+        steps = [*durations, float(problem.duration[0])]
+        anchor = continuation_anchor(tr, problem, steps, built.solver)
+        description = (
+            f"the centre of the distribution, duration continuation {steps} from zero; effort "
+            f"{float(anchor.effort[0]):.9g}"
+        )
+        log.info("anchor: %s", description)
+        manifest = generate_anchored(
+            cfg.output,
+            tr,
+            built.distribution,
+            cfg.shard_size,
+            cfg.n_shards,
+            cfg.seed,
+            anchor.coefficients[0],
+            built.solver,
+            anchor_description=description,
+        )
+        log.info("%s: %d rows, %s, %.1f s", cfg.output, manifest["rows"], manifest["totals"], manifest["wall_time_s"])
+
+    task()
+
+
+if __name__ == "__main__":
+    main()

@@ -13,7 +13,7 @@ error, and for the raw prediction its effort gap to the exact solution and its c
 
 The command line (Hydra, ``configs/surrogate_train.yaml`` and the ``configs/surrogate/`` group)::
 
-    python -m surrogate.train surrogate=toy2 dataset=datasets/toy2 output=surrogate/artifacts/toy2
+    python -m surrogate.train surrogate=toy2 data=datasets/toy2 output=surrogate/artifacts/toy2
 """
 
 from __future__ import annotations
@@ -309,6 +309,7 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
             "seed": data.manifest["config"]["seed"],
             "distribution": data.manifest["config"]["distribution"],
             "start_strategy": data.manifest["config"].get("start_strategy"),
+            "anchor": data.manifest["config"].get("anchor"),
         },
         "training_figures": training.to_dict(),
         "epochs": epoch,
@@ -317,3 +318,76 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
     }
     report["history"] = history
     return net, report
+
+
+# ---- the command line ------------------------------------------------------------------------------
+def run(
+    dataset: str,
+    output: str,
+    options: TrainOptions,
+    *,
+    onnx: bool = True,
+    opset: int = 15,
+    config: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Load ``dataset``, train, and write ``<output>.json``/``.pt`` (the network), ``<output>.onnx``
+    (with its sidecar, when ``onnx``) and ``<output>.train.json`` (the report, the config).
+
+    Returns:
+        The report of :func:`train` (with ``files``).
+    """
+    from pathlib import Path
+
+    from surrogate.data import load_dataset
+    from torch_effort.io import write_json
+
+    data = load_dataset(dataset)
+    log.info("dataset %s: %d converged rows, inputs %s", dataset, len(data), data.input_names)
+    net, report = train(data, options)
+    stem = Path(output)
+    files = [str(p) for p in net.save(stem)]
+    if onnx:
+        from surrogate.export import export_onnx
+
+        files.append(str(export_onnx(net, stem.with_suffix(".onnx"), opset=opset).path))
+    report["files"] = files
+    record = {k: v for k, v in report.items() if k != "history"}
+    record["history"] = report["history"][:: max(1, len(report["history"]) // 100)]  # about 100 points
+    record["config"] = dict(config or {})
+    write_json(stem.with_name(stem.name + ".train.json"), record)
+    return report
+
+
+def main() -> None:
+    """``python -m surrogate.train surrogate=<name> [data=<folder>] [output=<stem>] [training.<key>=...]``."""
+    import hydra
+    from omegaconf import DictConfig, OmegaConf
+
+    from torch_effort.cli import CONFIG_PATH
+
+    @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="surrogate_train")
+    def task(cfg: DictConfig) -> None:
+        values = OmegaConf.to_container(cfg, resolve=True)
+        known = {"name", "data", "output", "onnx", "opset", "training"}
+        unknown = sorted(set(values) - known - {"hydra"})
+        if unknown:
+            raise ValueError(f"config: unknown keys {unknown}; expected {sorted(known)}")
+        options = options_from_mapping(values.get("training") or {})
+        report = run(
+            values["data"], values["output"], options, onnx=values["onnx"], opset=values["opset"], config=values
+        )
+        log.info(
+            "%s: %d epochs (best %d), %.1f s; validation %s; files %s",
+            values["name"],
+            report["epochs"],
+            report["best_epoch"],
+            report["wall_time_s"],
+            Figures(**{k: report["validation"][k] for k in Figures.__dataclass_fields__ if k != "extra"}).format(),
+            ", ".join(report["files"]),
+        )
+
+    task()
+
+
+if __name__ == "__main__":
+    main()
