@@ -358,35 +358,41 @@ def run(
     return report
 
 
+def run_config(cfg) -> dict[str, Any]:
+    """The job of ``python -m surrogate.train``: a composed ``configs/surrogate_train.yaml`` (a
+    ``DictConfig``) -> :func:`run`.
+
+    Raises:
+        ValueError: an unknown top-level key or training option.
+    """
+    from omegaconf import OmegaConf
+
+    values = OmegaConf.to_container(cfg, resolve=True)
+    known = {"name", "data", "output", "onnx", "opset", "training"}
+    unknown = sorted(set(values) - known - {"hydra"})
+    if unknown:
+        raise ValueError(f"config: unknown keys {unknown}; expected {sorted(known)}")
+    options = options_from_mapping(values.get("training") or {})
+    report = run(values["data"], values["output"], options, onnx=values["onnx"], opset=values["opset"], config=values)
+    log.info(
+        "%s: %d epochs (best %d), %.1f s; validation %s; files %s",
+        values["name"],
+        report["epochs"],
+        report["best_epoch"],
+        report["wall_time_s"],
+        Figures(**{k: report["validation"][k] for k in Figures.__dataclass_fields__ if k != "extra"}).format(),
+        ", ".join(report["files"]),
+    )
+    return report
+
+
 def main() -> None:
     """``python -m surrogate.train surrogate=<name> [data=<folder>] [output=<stem>] [training.<key>=...]``."""
     import hydra
-    from omegaconf import DictConfig, OmegaConf
 
     from torch_effort.cli import CONFIG_PATH
 
-    @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="surrogate_train")
-    def task(cfg: DictConfig) -> None:
-        values = OmegaConf.to_container(cfg, resolve=True)
-        known = {"name", "data", "output", "onnx", "opset", "training"}
-        unknown = sorted(set(values) - known - {"hydra"})
-        if unknown:
-            raise ValueError(f"config: unknown keys {unknown}; expected {sorted(known)}")
-        options = options_from_mapping(values.get("training") or {})
-        report = run(
-            values["data"], values["output"], options, onnx=values["onnx"], opset=values["opset"], config=values
-        )
-        log.info(
-            "%s: %d epochs (best %d), %.1f s; validation %s; files %s",
-            values["name"],
-            report["epochs"],
-            report["best_epoch"],
-            report["wall_time_s"],
-            Figures(**{k: report["validation"][k] for k in Figures.__dataclass_fields__ if k != "extra"}).format(),
-            ", ".join(report["files"]),
-        )
-
-    task()
+    hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="surrogate_train")(run_config)()
 
 
 if __name__ == "__main__":

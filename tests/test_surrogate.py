@@ -1,0 +1,336 @@
+"""The surrogate: data layout, training, the warm-start seam, ONNX/torch warm starts, refusals.
+
+The warm-start tests use the checked-in artefacts (surrogate/artifacts/): the toy-2 surrogate on
+held-out draws of its training distribution, and the lazy-monkey hand-stand surrogate on the
+checked-in held-out set (surrogate/artifacts/monkey_handstand_heldout/, solved by the dataset
+generator from its anchor). Training runs on a tiny dataset generated in tmp_path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from test_sampling import toy2_distribution
+
+import torch_effort as te
+from surrogate.data import load_dataset, model_from_record, transcription_from_record
+from surrogate.network import SurrogateNetwork, input_names_for, make_spec, problem_inputs
+from surrogate.train import TrainOptions, evaluate, options_from_mapping, train
+from surrogate.warm_start import OnnxWarmStart, TorchWarmStart, check_compatible
+
+REPO = Path(__file__).resolve().parents[1]
+ARTIFACTS = REPO / "surrogate" / "artifacts"
+TOY2 = ARTIFACTS / "toy2"
+MONKEY = ARTIFACTS / "monkey_handstand"
+MONKEY_HELDOUT = ARTIFACTS / "monkey_handstand_heldout"
+
+
+def transcription_of(spec) -> te.Transcription:
+    return transcription_from_record(model_from_record(spec["model"]), spec["transcription"])
+
+
+@pytest.fixture(scope="module")
+def toy2_net():
+    return SurrogateNetwork.load(TOY2)
+
+
+@pytest.fixture(scope="module")
+def toy2_heldout(toy2_net):
+    """Held-out toy-2 problems (a seed the training shards did not use), solved cold."""
+    spec = toy2_net.spec
+    tr = transcription_of(spec)
+    distribution = te.ProblemDistribution.from_dict(tr.model, spec["training"]["dataset"]["distribution"])
+    problems = distribution.sample(32, 9001)
+    return tr, problems, te.solve(tr, problems)
+
+
+# ---- layout and data --------------------------------------------------------------------------------
+def test_input_layout_names_and_problem_inputs():
+    names = input_names_for(["q", "alpha"], ["m"])
+    assert names == [
+        "start.q", "start.alpha", "end.q", "end.alpha", "start_velocity.q", "start_velocity.alpha",
+        "end_velocity.q", "end_velocity.alpha", "duration", "parameters.m",
+    ]  # fmt: skip
+    model = te.models.SpringMasses()
+    pb = te.ProblemBatch(
+        model, [[1.0, 2.0]], [[3.0, 4.0]], [[5.0, 6.0]], [[7.0, 8.0]], t0=0.5, t1=2.5, parameters={"m": 1.5}
+    )
+    x = problem_inputs(pb, names, torch.float64)
+    assert x.tolist() == [[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 2.0, 1.5]]
+    with pytest.raises(ValueError, match="'parameters.g' is not an input"):
+        problem_inputs(pb, ["parameters.g"])
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    """Toy 2 at N_a = 4 (N_p = 40): 2 shards of 24 problems."""
+    folder = tmp_path_factory.mktemp("toy2") / "ds"
+    distribution = toy2_distribution()
+    tr = te.Transcription(distribution.model, 4)
+    te.datasets.generate(folder, tr, distribution, 24, 2, seed=0)
+    return folder
+
+
+def test_load_dataset_layout_matches_problem_inputs(tiny_dataset):
+    data = load_dataset(tiny_dataset)
+    assert len(data) == 48 and data.varying_parameters == ["m", "k"]
+    assert data.input_names == input_names_for(["q", "alpha"], ["m", "k"])
+    # the inputs are the problems' inputs; the problems rebuilt from the table solve to the stored coefficients
+    problems = data.problems(torch.arange(6))
+    assert torch.equal(problem_inputs(problems, data.input_names, torch.float64), data.inputs[:6])
+    sol = te.solve(data.transcription, problems)
+    assert (sol.coefficients - data.coefficients[:6]).abs().max() <= 1e-10
+    # another transcription than the dataset's is refused, naming the field
+    with pytest.raises(ValueError, match="N_a"):
+        load_dataset(tiny_dataset, transcription=te.Transcription(te.models.SpringMasses(), 5))
+
+
+# ---- training -----------------------------------------------------------------------------------
+def test_train_seeded_early_stopping_figures_and_files(tiny_dataset, tmp_path):
+    data = load_dataset(tiny_dataset)
+    options = TrainOptions(hidden=(16,), epochs=400, patience=5, lr_patience=3, batch_size=32, progress="never")
+    net, report = train(data, options)
+    assert report["epochs"] < 400 and report["epochs"] - report["best_epoch"] <= 5  # stopped early
+    again, report2 = train(data, options)
+    for k, v in net.state_dict().items():  # same seed, same network
+        assert torch.equal(v, again.state_dict()[k]), k
+    assert report2["validation"] == report["validation"]
+    # normalisation: the training rows' mean and std; the ranges: every row's min and max
+    train_idx, val_idx = data.split(options.validation_fraction, options.seed)
+    assert torch.allclose(net.input_shift.double(), data.inputs[train_idx].mean(0), rtol=1e-6, atol=1e-7)
+    assert net.spec["training_ranges"]["max"] == data.inputs.amax(0).tolist()
+    # the reported figures are those of the validation rows, recomputed here by hand for one of them
+    fig = evaluate(net, data, val_idx)
+    assert fig.to_dict() == report["validation"]
+    i = val_idx[:1]
+    with torch.no_grad():
+        pred = net(data.inputs[i].float()).double()
+    err = float((pred - data.coefficients[i]).norm() / data.coefficients[i].norm())
+    pdata = data.transcription.prepare(data.problems(i))
+    viol = float(data.transcription.constraints(pdata, pred).abs().max())
+    one = evaluate(net, data, i)
+    assert one.coefficient_error_max == pytest.approx(err, rel=1e-12)
+    assert one.violation_max == pytest.approx(viol, rel=1e-12)
+    assert 0 < report["validation"]["coefficient_error_median"] < 1
+    # save/load: same outputs, no pickled code
+    json_path, pt_path = net.save(tmp_path / "tiny")
+    loaded = SurrogateNetwork.load(tmp_path / "tiny")
+    with torch.no_grad():
+        assert torch.equal(loaded(data.inputs[:5].float()), net(data.inputs[:5].float()))
+    state = torch.load(pt_path, weights_only=True)
+    assert set(state) == set(net.state_dict())
+    assert json.loads(json_path.read_text())["input_names"] == data.input_names
+
+
+def test_residual_loss_term_lowers_the_violation_of_raw_predictions(tiny_dataset):
+    data = load_dataset(tiny_dataset)
+    base = dict(hidden=(16,), epochs=60, patience=60, batch_size=32, progress="never")
+    _, plain = train(data, TrainOptions(**base))
+    _, physics = train(data, TrainOptions(**base, residual_weight=1e3))
+    assert physics["validation"]["violation_median"] < plain["validation"]["violation_median"]
+
+
+def test_train_options_bad_input():
+    with pytest.raises(ValueError, match=r"training: unknown options \['epoch'\]"):
+        options_from_mapping({"epoch": 3})
+    with pytest.raises(ValueError, match="patience: expected an integer >= 1, got 0"):
+        TrainOptions(patience=0)
+    with pytest.raises(ValueError, match="progress"):
+        TrainOptions(progress="sometimes")
+
+
+def test_train_config_composes_and_runs(tiny_dataset, tmp_path):
+    """The Hydra job of ``python -m surrogate.train``, composed in-process (a subprocess costs its imports)."""
+    from hydra import compose, initialize_config_dir
+
+    from surrogate.train import run_config
+    from torch_effort.cli import CONFIG_PATH
+
+    out = tmp_path / "cli" / "toy"
+    overrides = ["surrogate=toy2", f"data={tiny_dataset}", f"output={out}", "training.epochs=3"]
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+        cfg = compose("surrogate_train", overrides=[*overrides, "training.hidden=[8]", "onnx=false"])
+        monkey = compose("surrogate_train", overrides=["surrogate=monkey_handstand"])
+        typo = compose("surrogate_train", overrides=[*overrides, "+training.epoch=3"])
+    assert monkey.output == "surrogate/artifacts/monkey_handstand" and monkey.training.hidden == [64, 64]
+    report = run_config(cfg)
+    assert report["epochs"] == 3
+    record = json.loads((out.parent / "toy.train.json").read_text())
+    assert record["epochs"] == 3 and record["config"]["training"]["hidden"] == [8]
+    net = SurrogateNetwork.load(out)
+    assert net.spec["hidden"] == [8] and net.spec["validation"] == report["validation"]
+    with pytest.raises(ValueError, match=r"training: unknown options \['epoch'\]"):
+        run_config(typo)
+
+
+# ---- the warm-start seam ------------------------------------------------------------------------
+def test_seam_used_elements_start_warm_the_others_exactly_cold(toy2_heldout):
+    tr, problems, cold = toy2_heldout
+    used = torch.arange(problems.batch_size) % 3 == 0
+
+    def half(transcription, batch):
+        return te.WarmStart(cold.coefficients, None, used, ["" if u else "not this one" for u in used.tolist()])
+
+    sol = te.solve(tr, problems, warm_start=half)
+    assert torch.equal(sol.warm_started, used)
+    assert sol.warm_start_notes[1] == "not this one" and sol.warm_start_notes[0] == ""
+    # cold elements are solved as in a cold solve (to rounding: a batch's composition changes the
+    # order of some sums); warm ones start at the solution
+    assert float((sol.coefficients[~used] - cold.coefficients[~used]).abs().max()) <= 1e-12
+    assert torch.equal(sol.iterations[~used], cold.iterations[~used])
+    assert bool((sol.iterations[used] == 0).all())
+    # indexing keeps the fields
+    part = sol[torch.tensor([0, 1])]
+    assert part.warm_started.tolist() == [True, False] and part.warm_start_notes == ["", "not this one"]
+    assert cold.warm_started is not None and not bool(cold.warm_started.any()) and cold.warm_start_notes is None
+
+
+def test_seam_bad_input(toy2_heldout):
+    tr, problems, cold = toy2_heldout
+    B = problems.batch_size
+    ok = te.SolutionWarmStart(cold)
+    with pytest.raises(ValueError, match="warm_start: expected either warm_start or initial/multipliers"):
+        te.solve(tr, problems, initial=cold.coefficients, warm_start=ok)
+    with pytest.raises(ValueError, match="warm_start: expected a callable"):
+        te.solve(tr, problems, warm_start=3)
+    with pytest.raises(ValueError, match="warm_start: expected it to return a WarmStart"):
+        te.solve(tr, problems, warm_start=lambda t, p: cold.coefficients)
+    short = te.WarmStart(cold.coefficients[:, :5], None, torch.ones(B, dtype=torch.bool), [""] * B)
+    with pytest.raises(ValueError, match=rf"warm_start.initial: expected shape \({B}, {tr.n_variables}\)"):
+        te.solve(tr, problems, warm_start=lambda t, p: short)
+    nan = cold.coefficients.clone()
+    nan[2, 0] = float("nan")
+    bad = te.WarmStart(nan, None, torch.ones(B, dtype=torch.bool), [""] * B)
+    with pytest.raises(ValueError, match=r"warm_start.initial: expected finite values on used rows; rows \[2\]"):
+        te.solve(tr, problems, warm_start=lambda t, p: bad)
+    # a non-finite proposal on an unused row is ignored
+    unused = te.WarmStart(nan, None, torch.arange(B) != 2, [""] * B)
+    assert not bool(te.solve(tr, problems, warm_start=lambda t, p: unused).warm_started[2])
+
+
+# ---- surrogate warm starts: toy 2 ---------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["onnx", "torch"])
+def test_toy2_warm_start_equals_cold_in_fewer_iterations(kind, toy2_net, toy2_heldout):
+    tr, problems, cold = toy2_heldout
+    warm_start = OnnxWarmStart(TOY2.with_suffix(".onnx")) if kind == "onnx" else TorchWarmStart(toy2_net)
+    warm = te.solve(tr, problems, warm_start=warm_start)
+    assert bool(warm.warm_started.all())
+    assert torch.equal(warm.status, cold.status)
+    assert float(((warm.effort - cold.effort).abs() / cold.effort.abs()).max()) <= 1e-9
+    assert float((warm.coefficients - cold.coefficients).abs().max()) <= 1e-7
+    assert float(warm.iterations.double().median()) < float(cold.iterations.double().median())
+
+
+def test_onnx_and_torch_predictions_agree(toy2_net, toy2_heldout):
+    _, problems, _ = toy2_heldout
+    onnx, torch_ws = OnnxWarmStart(TOY2.with_suffix(".onnx")), TorchWarmStart(toy2_net)
+    x = onnx.inputs(problems)
+    assert float((onnx.predict(x)[0] - torch_ws.predict(x)[0]).abs().max()) <= 1e-5
+
+
+def test_out_of_range_elements_start_cold(toy2_net, toy2_heldout):
+    tr, problems, cold = toy2_heldout
+    far = problems.take(torch.arange(4))
+    t1 = far.t1.clone()
+    t1[1] = 5.0  # outside the trained durations [1.8, 2.2]
+    k = far.parameters["k"].clone()
+    k[3] = 3.0
+    far = dataclasses.replace(far, t1=t1, parameters={**far.parameters, "k": k})
+    sol = te.solve(tr, far, warm_start=TorchWarmStart(toy2_net), throw=False)
+    assert sol.warm_started.tolist() == [True, False, True, False]
+    assert sol.warm_start_notes[1].startswith("duration=5 outside the training range [1.8")
+    assert sol.warm_start_notes[3].startswith("parameters.k=3 outside the training range")
+    assert sol.warm_start_notes[0] == ""
+    cold_far = te.solve(tr, far.take(torch.tensor([1, 3])), throw=False)
+    assert float((sol.coefficients[[1, 3]] - cold_far.coefficients).abs().max()) <= 1e-12
+    assert torch.equal(sol.iterations[[1, 3]], cold_far.iterations)
+
+
+# ---- refusals -----------------------------------------------------------------------------------
+def test_surrogate_for_another_transcription_is_refused(toy2_net):
+    spec = toy2_net.spec
+    model = te.models.SpringMasses()
+    monkey = te.Transcription(te.models.LazyMonkey(), 10)
+    cases = [
+        (monkey, "surrogate: model differs: .*'SpringMasses'.*'LazyMonkey'"),
+        (te.Transcription(model, 8, 100), "surrogate: N_a differs: .* 10.* 8"),
+        (te.Transcription(model, 10, 80), "surrogate: N_p differs: .* 100.* 80"),
+        (te.Transcription(model, 10, power="active"), r"surrogate: transcription differs at power.kind"),
+        (te.Transcription(model, 10, quadrature=te.GaussLegendre(100)), "transcription differs at quadrature.nodes"),
+        (te.Transcription(te.models.SpringMasses(m=2.0), 10), None),  # m is an input: accepted
+    ]
+    for tr, message in cases:
+        if message is None:
+            check_compatible(spec, tr)
+            continue
+        with pytest.raises(ValueError, match=message):
+            te.solve(tr, te.ProblemBatch(tr.model, [0.0, 0.0], [1.0, 1.0]), warm_start=TorchWarmStart(toy2_net))
+    renamed = json.loads(json.dumps(spec))
+    renamed["coordinates"]["active"] = ["beta"]
+    with pytest.raises(ValueError, match=r"surrogate: coordinates.active differs: .*\['beta'\].*\['alpha'\]"):
+        check_compatible(renamed, te.Transcription(model, 10))
+    fixed = json.loads(json.dumps(spec))
+    fixed["varying_parameters"] = ["m"]
+    with pytest.raises(ValueError, match="surrogate: model.parameters differs"):
+        check_compatible(fixed, te.Transcription(te.models.SpringMasses(k=2.0), 10))
+
+
+def test_bad_onnx_files_give_clear_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such ONNX surrogate file"):
+        OnnxWarmStart(tmp_path / "absent.onnx")
+    data = TOY2.with_suffix(".onnx").read_bytes()
+    truncated = tmp_path / "truncated.onnx"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="truncated.onnx: not a loadable ONNX model"):
+        OnnxWarmStart(truncated)
+    other = tmp_path / "weights.onnx"
+    other.write_bytes(TOY2.with_suffix(".pt").read_bytes())
+    with pytest.raises(ValueError, match="weights.onnx: not a loadable ONNX model"):
+        OnnxWarmStart(other)
+    import onnx
+
+    bare = onnx.load(TOY2.with_suffix(".onnx"))
+    del bare.metadata_props[:]
+    onnx.save(bare, tmp_path / "bare.onnx")
+    with pytest.raises(ValueError, match="bare.onnx: no surrogate spec"):
+        OnnxWarmStart(tmp_path / "bare.onnx")
+    with pytest.raises(ValueError, match="intra_op_num_threads: expected an integer >= 0"):
+        OnnxWarmStart(TOY2.with_suffix(".onnx"), intra_op_num_threads=-1)
+
+
+def test_network_spec_and_weights_bad_input(toy2_net, tmp_path):
+    spec = dict(toy2_net.spec)
+    with pytest.raises(ValueError, match="spec.format: expected 'torch-effort-surrogate'"):
+        SurrogateNetwork({**spec, "format": "x"})
+    with pytest.raises(ValueError, match=r"spec.activation: expected one of \['sigmoid', 'tanh'\], got 'relu'"):
+        SurrogateNetwork({**spec, "activation": "relu"})
+    state = toy2_net.state_dict()
+    with pytest.raises(ValueError, match=r"state\['body.0.weight'\]: expected shape \(7, 11\), got \(64, 11\)"):
+        SurrogateNetwork.from_spec({**spec, "hidden": [7, 7]}, state)
+    bad = tmp_path / "bad"
+    (tmp_path / "bad.json").write_text(json.dumps(spec))
+    (tmp_path / "bad.pt").write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="bad.pt: not a readable weights file"):
+        SurrogateNetwork.load(bad)
+    with pytest.raises(ValueError, match="varying_parameters: unknown names"):
+        make_spec(te.Transcription(te.models.SpringMasses(), 4), ["g"])
+
+
+# ---- surrogate warm starts: the lazy monkey's hand-stand family ---------------------------------
+def test_monkey_warm_start_reaches_the_generators_minimum():
+    data = load_dataset(MONKEY_HELDOUT, converged_only=False)
+    tr = data.transcription
+    status = torch.as_tensor(te.datasets.SolutionDataset(MONKEY_HELDOUT).status)
+    problems = data.problems()
+    warm = te.solve(tr, problems, warm_start=OnnxWarmStart(MONKEY.with_suffix(".onnx")), throw=False)
+    assert bool(warm.warm_started.all())
+    reference_ok = status == te.Status.CONVERGED
+    assert not bool((reference_ok & ~warm.converged).any())  # never fails where the generator converged
+    rel = (warm.effort - data.effort).abs() / data.effort.abs()
+    same = reference_ok & warm.converged & (rel <= 1e-8)
+    assert float(same.double().mean()) >= 0.95, (rel.tolist(), warm.statuses())
+    assert float(warm.iterations.double().median()) < float(data.iterations.double().median())
