@@ -306,14 +306,16 @@ def test_tract_equals_torch(case):
         assert _max_error(g, w) <= TOLERANCE
 
 
-def test_node_program_equals_python(case, tmp_path):
-    """The Node.js program (onnxruntime-node, surrogate/node/animate.mjs) reads the layout from the
-    sidecars, builds the inputs from named values and gives Python's numbers."""
+@pytest.mark.parametrize("runtime", ["node", "web"])
+def test_node_program_equals_python(case, tmp_path, runtime):
+    """The JavaScript consumer (surrogate/node: surrogate.mjs, run by animate.mjs) reads the layout from
+    the sidecar, builds the inputs from named values and gives Python's numbers, under onnxruntime-node
+    and under onnxruntime-web's WebAssembly backend (the one browsers run)."""
     node = shutil.which("node")
     if node is None:
         pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
-    if not (REPO / "surrogate" / "node" / "node_modules" / "onnxruntime-node").is_dir():
-        pytest.fail("onnxruntime-node is not installed: run scripts/install.sh (it runs npm install in surrogate/node)")
+    if not (REPO / "surrogate" / "node" / "node_modules" / f"onnxruntime-{runtime}").is_dir():
+        pytest.fail(f"onnxruntime-{runtime} is not installed: run scripts/install.sh (npm install in surrogate/node)")
     names = case["network"].spec["input_names"]
     x = case["inputs"].to(torch.float64)
     request = {
@@ -323,11 +325,14 @@ def test_node_program_equals_python(case, tmp_path):
     (tmp_path / "request.json").write_text(json.dumps(request))
     paths = [str(g.path) for g in case["graphs"]]
     out = subprocess.run(
-        [node, str(NODE_PROGRAM), *paths, str(tmp_path / "request.json")], capture_output=True, text=True, timeout=60
+        [node, str(NODE_PROGRAM), "--runtime", runtime, *paths, str(tmp_path / "request.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
-    assert result["input_names"] == names
+    assert result["runtime"] == runtime and result["input_names"] == names
     assert result["coordinates"] == list(case["transcription"].model.coordinates)
     python = _onnxruntime_outputs(case)
     for key, want in zip(("coefficients", "position", "velocity"), python):
