@@ -24,11 +24,13 @@ What every file is (checked before it is written; docs/surrogate-engines.md for 
 
 from __future__ import annotations
 
+import argparse
 import copy
 import hashlib
 import json
 import logging
 import os
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -50,8 +52,10 @@ __all__ = [
     "ExportedGraph",
     "export_onnx",
     "export_pose_onnx",
+    "main",
     "metadata",
     "sidecar_path",
+    "verify_export",
 ]
 
 SUPPORTED_OPSETS = (15, 16, 17)
@@ -432,3 +436,161 @@ def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset
         "spec": spec,
     }
     return _write(model, Path(path), record, operators, opset)
+
+
+# ---- verification ---------------------------------------------------------------------------------
+def _problems_from_inputs(model, input_names: Sequence[str], inputs: torch.Tensor):
+    """The float64 :class:`~torch_effort.ProblemBatch` whose surrogate inputs are ``inputs`` (t0 = 0)."""
+    import torch_effort as te
+
+    x = inputs.to(torch.float64)
+    where = {name: j for j, name in enumerate(input_names)}
+
+    def group(name: str) -> torch.Tensor:
+        return torch.stack([x[:, where[f"{name}.{q}"]] for q in model.coordinates], dim=1)
+
+    parameters = {name[len("parameters.") :]: x[:, j] for name, j in where.items() if name.startswith("parameters.")}
+    return te.ProblemBatch(
+        model,
+        group("start"),
+        group("end"),
+        group("start_velocity"),
+        group("end_velocity"),
+        t0=0.0,
+        t1=x[:, where["duration"]],
+        parameters=parameters,
+    )
+
+
+def verify_export(
+    network: torch.nn.Module,
+    coefficient_path: str | os.PathLike,
+    pose_path: str | os.PathLike,
+    *,
+    transcription: Any = None,
+    batch: int = 16,
+    frames: int = 9,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Run both exported files and measure them against torch and torch_effort.
+
+    Inputs are drawn uniformly within the spec's training ranges (seeded), frame times over each
+    duration with both ends; the coefficient graph's output feeds torch_effort's own evaluator
+    (:meth:`torch_effort.Transcription.evaluate`, what :meth:`torch_effort.Solution.evaluate` calls) in
+    float64.
+
+    Args:
+        network: the exported network (its float32 copy is the torch reference).
+        coefficient_path, pose_path: the files of :func:`export_onnx` and :func:`export_pose_onnx`.
+        transcription: the surrogate's transcription; default rebuilt from the spec
+            (``surrogate.data.transcription_from_record``, built-in models only).
+        batch, frames: problems and frames per problem.
+        seed: of the draws.
+
+    Returns:
+        Largest absolute differences: ``onnxruntime.<output>`` and (when the ``tract`` package is
+        installed) ``tract.<output>`` against the torch modules, for ``coefficients``, ``position``,
+        ``velocity``; ``reference.position``, ``reference.velocity``: the pose graph under onnxruntime
+        against torch_effort in float64.
+
+    Raises:
+        ValueError: a spec without training ranges.
+    """
+    import numpy as np
+    import onnxruntime as ort
+
+    from surrogate.data import model_from_record, transcription_from_record
+
+    spec = _spec_of(network)
+    ranges = spec.get("training_ranges")
+    if not ranges:
+        raise ValueError("network.spec.training_ranges: absent (set by training); inputs are drawn within them")
+    if transcription is None:
+        model = model_from_record(spec["model"])
+        transcription = transcription_from_record(model, spec["transcription"])
+    module = copy.deepcopy(network).to(torch.float32).eval()
+    g = torch.Generator().manual_seed(seed)
+    low = torch.tensor(ranges["min"], dtype=torch.float64)
+    high = torch.tensor(ranges["max"], dtype=torch.float64)
+    inputs = (low + (high - low) * torch.rand(batch, low.numel(), generator=g, dtype=torch.float64)).float()
+    duration = inputs[:, spec["input_names"].index("duration")]
+    fraction = torch.sort(torch.rand(batch, frames, generator=g), dim=1).values
+    fraction[:, 0], fraction[:, -1] = 0.0, 1.0
+    times = (fraction * duration[:, None]).to(torch.float32)
+    with torch.no_grad():
+        want = [module(inputs), *PoseGraph(module, spec)(inputs, times)]
+    want = [w.numpy() for w in want]
+    names = ("coefficients", "position", "velocity")
+
+    def error(a, b) -> float:
+        return float(np.abs(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)).max())
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    paths = (coefficient_path, pose_path)
+    sessions = [ort.InferenceSession(str(p), options, providers=["CPUExecutionProvider"]) for p in paths]
+    got = [sessions[0].run(["coefficients"], {"inputs": inputs.numpy()})[0]]
+    got += sessions[1].run(["position", "velocity"], {"inputs": inputs.numpy(), "times": times.numpy()})
+    out = {f"onnxruntime.{n}": error(a, b) for n, a, b in zip(names, got, want)}
+    try:
+        import tract
+    except ImportError:
+        tract = None
+    if tract is not None:
+        runnable = [tract.onnx().load(str(p)).into_model().into_runnable() for p in paths]
+        tracted = [runnable[0].run([inputs.numpy()])[0].to_numpy()]
+        tracted += [t.to_numpy() for t in runnable[1].run([inputs.numpy(), times.numpy()])]
+        out.update({f"tract.{n}": error(a, b) for n, a, b in zip(names, tracted, want)})
+    problems = _problems_from_inputs(transcription.model, spec["input_names"], inputs)
+    s = times.to(torch.float64) / problems.duration[:, None]
+    reference = transcription.evaluate(transcription.prepare(problems), torch.as_tensor(got[0], dtype=torch.float64), s)
+    out["reference.position"] = error(got[1], reference["position"].numpy())
+    out["reference.velocity"] = error(got[2], reference["velocity"].numpy())
+    return out
+
+
+# ---- command line ---------------------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m surrogate.export STEM``: write ``STEM.onnx`` and ``STEM.pose.onnx`` (and sidecars)
+    from a saved surrogate (``STEM.json`` + ``STEM.pt``, :meth:`SurrogateNetwork.save`).
+
+    Returns:
+        0, or 1 when ``--verify`` measures a difference above ``--tolerance``.
+    """
+    from surrogate.network import SurrogateNetwork
+
+    parser = argparse.ArgumentParser(prog="python -m surrogate.export", description=main.__doc__.split("\n\n")[0])
+    parser.add_argument("stem", help="the saved surrogate: STEM.json and STEM.pt (either file may be named)")
+    parser.add_argument("--output", help="folder for the files (default: the stem's folder)")
+    parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
+    parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
+    parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
+    args = parser.parse_args(argv)
+    stem = Path(args.stem)
+    if stem.suffix in (".json", ".pt"):
+        stem = stem.with_suffix("")
+    network = SurrogateNetwork.load(stem)
+    folder = Path(args.output) if args.output else stem.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    graphs = [
+        export_onnx(network, folder / f"{stem.name}.onnx", opset=args.opset),
+        export_pose_onnx(network, folder / f"{stem.name}.pose.onnx", opset=args.opset),
+    ]
+    for graph in graphs:
+        print(
+            f"{graph.path}: {graph.size_bytes} bytes, opset {graph.opset}, IR {graph.ir_version}, "
+            f"operators {', '.join(graph.operators)}"
+        )
+    if not args.verify:
+        return 0
+    errors = verify_export(network, graphs[0].path, graphs[1].path)
+    worst = max(errors.values())
+    for key, value in errors.items():
+        print(f"  {key:<28} {value:.2e}")
+    verdict = "within" if worst <= args.tolerance else "ABOVE"
+    print(f"largest difference {worst:.2e}: {verdict} the tolerance {args.tolerance:g}")
+    return 0 if worst <= args.tolerance else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -28,8 +28,10 @@ from surrogate.export import (
     SIDECAR_FORMAT,
     export_onnx,
     export_pose_onnx,
+    main,
     metadata,
     sidecar_path,
+    verify_export,
 )
 from surrogate.network import SurrogateNetwork, make_spec, problem_inputs
 from surrogate.pose import PoseGraph, pose_layout
@@ -53,8 +55,7 @@ def _network(tr, varying, inputs, coefficients, seed: int = 0, multipliers=None)
     return net.eval()
 
 
-@pytest.fixture(scope="module")
-def toy2():
+def _toy2():
     """Toy model 2 at N_a = 10, normalised on 16 exact solutions; held-out problems to evaluate."""
     tr = te.Transcription(te.models.SpringMasses(), 10)
     train = P.toy2_family(16, seed=3)
@@ -64,8 +65,7 @@ def toy2():
     return tr, net, P.toy2_family(5, seed=11)
 
 
-@pytest.fixture(scope="module")
-def toy2_limits():
+def _toy2_limits():
     """Toy model 2 with joint limits on alpha (the cos^2 map of section XIII inside the pose graph),
     predicting multipliers too (a second output of the coefficient graph)."""
     tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits={"alpha": (-1.0, 3.0)})
@@ -79,8 +79,7 @@ def toy2_limits():
     return tr, net, P.toy2_family(5, seed=12)
 
 
-@pytest.fixture(scope="module")
-def monkey():
+def _monkey():
     """The lazy monkey's hand-stand at N_a = 12, N_p = 120 (modes up to 120 pi s: the float32
     conditioning of the basis is at its worst), coefficients decaying only as 1/k."""
     tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
@@ -90,6 +89,24 @@ def monkey():
     spec = make_spec(tr, [])
     net = _network(tr, [], problem_inputs(train, spec["input_names"]), coefficients, seed=2)
     return tr, net, P.monkey_handstand(torch.tensor([55.5, 60.0, 64.5], dtype=torch.float64))
+
+
+BUILDERS = {"toy2": _toy2, "toy2_limits": _toy2_limits, "monkey": _monkey}
+
+
+@pytest.fixture(scope="module")
+def toy2():
+    return _toy2()
+
+
+@pytest.fixture(scope="module")
+def toy2_limits():
+    return _toy2_limits()
+
+
+@pytest.fixture(scope="module")
+def monkey():
+    return _monkey()
 
 
 def _mode_numbers(tr: te.Transcription) -> torch.Tensor:
@@ -393,3 +410,46 @@ def test_pose_layout_reads_the_spec(toy2_limits):
     assert layout["columns"]["start"] == [0, 1] and layout["columns"]["end_velocity"] == [6, 7]
     assert layout["columns"]["duration"] == 8 and layout["joint_limits"] == {1: (-1.0, 3.0)}
     assert math.isclose(float(PoseGraph(net).frequency[-1]), 6 * math.pi, rel_tol=1e-7)
+
+
+# ---- the command line and its verification ---------------------------------------------------------
+def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
+    """``python -m surrogate.export STEM --verify`` from a saved surrogate, at opset 16: both files, and
+    every engine within 1e-5 of torch and torch_effort."""
+    tr, net, _ = toy2
+    net.save(tmp_path / "toy2")
+    assert main([str(tmp_path / "toy2.json"), "--output", str(tmp_path / "out"), "--opset", "16", "--verify"]) == 0
+    printed = capsys.readouterr().out
+    assert "opset 16, IR 8" in printed and "within the tolerance 1e-05" in printed
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["toy2.onnx", "toy2.onnx.json", "toy2.pose.onnx", "toy2.pose.onnx.json"]
+    errors = verify_export(net, tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", transcription=tr)
+    assert set(errors) >= {"onnxruntime.position", "tract.velocity", "reference.position", "reference.velocity"}
+    assert max(errors.values()) <= TOLERANCE
+
+
+def test_verification_catches_a_changed_file(case, tmp_path):
+    """A pose file whose weights were changed by 1e-3 (relative) fails verify_export's comparison."""
+    model = onnx.load(str(case["graphs"][1].path))
+    weight = max(model.graph.initializer, key=lambda t: int(np.prod(t.dims)))  # the largest: a layer's weights
+    values = onnx.numpy_helper.to_array(weight) * np.float32(1.001)
+    weight.CopyFrom(onnx.numpy_helper.from_array(values, weight.name))
+    onnx.save(model, str(tmp_path / "changed.onnx"))
+    errors = verify_export(
+        case["network"], case["graphs"][0].path, tmp_path / "changed.onnx", transcription=case["transcription"]
+    )
+    assert errors["onnxruntime.coefficients"] <= TOLERANCE
+    assert errors["onnxruntime.position"] > TOLERANCE and errors["reference.position"] > TOLERANCE
+
+
+if __name__ == "__main__":
+    # The figures of docs/surrogate-engines.md: the test's three surrogates, exported and measured.
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp())
+    for name, build in BUILDERS.items():
+        tr, net, _ = build()
+        files = export_onnx(net, folder / f"{name}.onnx"), export_pose_onnx(net, folder / f"{name}.pose.onnx")
+        errors = verify_export(net, files[0].path, files[1].path, transcription=tr)
+        sizes = f"{files[0].size_bytes} / {files[1].size_bytes} bytes"
+        print(f"{name}: {sizes}; " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
