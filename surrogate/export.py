@@ -54,6 +54,7 @@ __all__ = [
     "export_pose_onnx",
     "main",
     "metadata",
+    "parse_args",
     "sidecar_path",
     "verify_export",
 ]
@@ -550,6 +551,20 @@ def verify_export(
 
 
 # ---- command line ---------------------------------------------------------------------------------
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The options of ``python -m surrogate.export`` (see :func:`main`)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m surrogate.export",
+        description="Write STEM.onnx and STEM.pose.onnx (and their sidecars) from a saved surrogate.",
+    )
+    parser.add_argument("stem", help="the saved surrogate: STEM.json and STEM.pt (either file may be named)")
+    parser.add_argument("--output", help="folder for the files (default: the stem's folder)")
+    parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
+    parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
+    parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
+    return parser.parse_args(argv)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m surrogate.export STEM``: write ``STEM.onnx`` and ``STEM.pose.onnx`` (and sidecars)
     from a saved surrogate (``STEM.json`` + ``STEM.pt``, :meth:`SurrogateNetwork.save`).
@@ -559,13 +574,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from surrogate.network import SurrogateNetwork
 
-    parser = argparse.ArgumentParser(prog="python -m surrogate.export", description=main.__doc__.split("\n\n")[0])
-    parser.add_argument("stem", help="the saved surrogate: STEM.json and STEM.pt (either file may be named)")
-    parser.add_argument("--output", help="folder for the files (default: the stem's folder)")
-    parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
-    parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
-    parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
-    args = parser.parse_args(argv)
+    args = parse_args(argv)
     stem = Path(args.stem)
     if stem.suffix in (".json", ".pt"):
         stem = stem.with_suffix("")

@@ -4,11 +4,14 @@ Blocks are found by their fences; each must be handled by a rule below, so a new
 rule fails here instead of rotting. Python blocks run as scripts in a fresh process (they must print
 something); ``python -m torch_effort ...`` lines run as commands into a temporary Hydra directory;
 benchmark command lines are parsed by the script's own argument parser (the full runs take minutes
-to hours; ``--quick`` runs in test_baselines); directory trees name files that exist.
+to hours; ``--quick`` runs in test_baselines); directory trees name files that exist. JavaScript
+blocks are made of the lines of the tested Node.js/web consumer (surrogate/node); C# and C++ engine
+snippets use only the exported files' value names (and listed engine identifiers) as strings.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -98,6 +101,60 @@ def _benchmark(script: str, words: list[str]) -> None:
     assert args.cases
 
 
+def _surrogate_export(words: list[str]) -> None:
+    """``python -m surrogate.export ...``: its own parser checks the options (a run needs a trained
+    surrogate; tests/test_surrogate_export.py runs the command line on one)."""
+    from surrogate.export import parse_args
+
+    try:
+        args = parse_args(words)
+    except SystemExit as e:
+        pytest.fail(f"python -m surrogate.export {shlex.join(words)}: its parser refused the documented options ({e})")
+    assert args.stem
+
+
+# JavaScript blocks show the tested consumer (surrogate/node, run by tests/test_surrogate_export.py under
+# onnxruntime-node and onnxruntime-web): every statement of a block is a line of one of its modules,
+# and every import names one of its npm dependencies or one of its modules.
+NODE = REPO / "surrogate" / "node"
+# string literals of the C#/C++ engine snippets that are engine identifiers, not names of the files' values
+ENGINE_IDENTIFIERS = {"NNERuntimeORTCpu"}
+
+
+def _javascript(body: str) -> None:
+    program = {line.strip() for path in NODE.glob("*.mjs") for line in path.read_text().splitlines()}
+    dependencies = set(json.loads((NODE / "package.json").read_text())["dependencies"])
+    checked = 0
+    for raw in body.splitlines():
+        line = raw.strip()
+        if not line or line.startswith("//"):
+            continue
+        imported = re.search(r"""(?:from|import\()\s*["']([^"']+)["']""", line)
+        if line.startswith("import ") or imported:
+            assert imported, f"an import without a module name: {line!r}"
+            name = imported.group(1)
+            assert name in dependencies or (NODE / name).is_file(), f"{name!r} is not a dependency or module of {NODE}"
+            if not line.startswith("import "):
+                assert line in program, f"{line!r} is not a line of surrogate/node/*.mjs"
+        else:
+            assert line in program, f"{line!r} is not a line of surrogate/node/*.mjs"
+        checked += 1
+    assert checked >= 2
+
+
+def _engine_snippet(body: str) -> None:
+    """A C# (Unity) or C++ (Unreal) block: every string literal outside an ``#include`` names a value of
+    the exported files (inputs, outputs) or is a listed engine identifier, and it uses at least one name."""
+    from surrogate.export import COEFFICIENT_INPUTS, COEFFICIENT_OUTPUTS, POSE_INPUTS, POSE_OUTPUTS
+
+    names = {*COEFFICIENT_INPUTS, *COEFFICIENT_OUTPUTS, "multipliers", *POSE_INPUTS, *POSE_OUTPUTS}
+    code = "\n".join(line for line in body.splitlines() if not line.lstrip().startswith("#include"))
+    literals = re.findall(r'"([^"\\]*)"', code)
+    unknown = [lit for lit in literals if lit not in names | ENGINE_IDENTIFIERS]
+    assert not unknown, f"string literals {unknown}: neither value names {sorted(names)} nor engine identifiers"
+    assert any(re.search(rf"\b{n}\b", code) for n in names), "the snippet names none of the files' values"
+
+
 def _bash_line(line: str, tmp: Path) -> None:
     words = shlex.split(line)
     while words and "=" in words[0] and not words[0].startswith("-"):  # VAR=value prefixes
@@ -112,6 +169,8 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _torch_effort(words[3:], tmp)
     if words and words[0].endswith("python") and words[1:3] == ["-m", "torch_effort.generate"]:
         return _generate(words[3:], tmp)
+    if words and words[0].endswith("python") and words[1:3] == ["-m", "surrogate.export"]:
+        return _surrogate_export(words[3:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:
         files = [w for w in words[3:] if w.endswith(".py")]
         assert all((REPO / f).is_file() for f in files), files
@@ -167,6 +226,10 @@ def test_documented_code_runs(path, lang, body, tmp_path):
         )
     elif lang == "":
         _tree(body)
+    elif lang in ("js", "javascript"):
+        _javascript(body)
+    elif lang in ("csharp", "cpp"):
+        _engine_snippet(body)
     else:
         pytest.fail(f"{path.name}: no rule for a {lang!r} block")
 

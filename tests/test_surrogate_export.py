@@ -137,7 +137,10 @@ def exported(tmp_path_factory):
 def case(request, exported):
     """A surrogate, its two graphs exported at opset 15, and held-out inputs and frame times."""
     tr, net, held_out = request.getfixturevalue(request.param)
-    graphs = exported(request.param, net)
+    return _make_case(tr, net, held_out, exported(request.param, net))
+
+
+def _make_case(tr, net, held_out, graphs) -> dict:
     inputs = problem_inputs(held_out, net.spec["input_names"])
     duration = inputs[:, net.spec["input_names"].index("duration")]
     # every element its own frames: both ends, and points in between
@@ -166,6 +169,15 @@ def _onnxruntime_outputs(case, inputs=None, times=None):
     times = case["times"].numpy() if times is None else times
     coefficients = _session(case["graphs"][0].path).run(["coefficients"], {"inputs": inputs})[0]
     position, velocity = _session(case["graphs"][1].path).run(None, {"inputs": inputs, "times": times})
+    return coefficients, position, velocity
+
+
+def _tract_outputs(tract, case):
+    inputs, times = case["inputs"].numpy(), case["times"].numpy()
+    coefficient_graph = tract.onnx().load(str(case["graphs"][0].path)).into_model().into_runnable()
+    pose_graph = tract.onnx().load(str(case["graphs"][1].path)).into_model().into_runnable()
+    coefficients = coefficient_graph.run([inputs])[0].to_numpy()
+    position, velocity = [t.to_numpy() for t in pose_graph.run([inputs, times])]
     return coefficients, position, velocity
 
 
@@ -313,12 +325,7 @@ def test_tract_equals_torch(case):
     """tract, an ONNX engine independent of onnxruntime, runs both files and gives the same numbers."""
     tract = pytest.importorskip("tract")
     want = _torch_outputs(case)
-    inputs, times = case["inputs"].numpy(), case["times"].numpy()
-    coefficient_graph = tract.onnx().load(str(case["graphs"][0].path)).into_model().into_runnable()
-    pose_graph = tract.onnx().load(str(case["graphs"][1].path)).into_model().into_runnable()
-    coefficients = coefficient_graph.run([inputs])[0].to_numpy()
-    position, velocity = [t.to_numpy() for t in pose_graph.run([inputs, times])]
-    for w, g in zip(want, (coefficients, position, velocity)):
+    for w, g in zip(want, _tract_outputs(tract, case)):
         assert g.shape == w.shape
         assert _max_error(g, w) <= TOLERANCE
 
@@ -333,32 +340,40 @@ def test_node_program_equals_python(case, tmp_path, runtime):
         pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
     if not (REPO / "surrogate" / "node" / "node_modules" / f"onnxruntime-{runtime}").is_dir():
         pytest.fail(f"onnxruntime-{runtime} is not installed: run scripts/install.sh (npm install in surrogate/node)")
+    result, got = _run_javascript(node, runtime, case, tmp_path)
+    names = case["network"].spec["input_names"]
+    assert result["runtime"] == runtime and result["input_names"] == names
+    assert result["coordinates"] == list(case["transcription"].model.coordinates)
+    python = _onnxruntime_outputs(case)
+    for g, want in zip(got, python):
+        assert g.shape == want.shape
+        assert _max_error(g, want) <= TOLERANCE
+    reference = _reference_pose(case, python[0])
+    assert _max_error(got[1], reference[0]) <= TOLERANCE
+
+
+def _run_javascript(node: str, runtime: str, case, folder: Path):
+    """animate.mjs on the case's problems (as named values) and times: its JSON, and its coefficients,
+    position and velocity as arrays."""
     names = case["network"].spec["input_names"]
     x = case["inputs"].to(torch.float64)
     request = {
         "problems": [{name: float(x[b, j]) for j, name in enumerate(names)} for b in range(x.shape[0])],
         "times": case["times"].to(torch.float64).tolist(),
     }
-    (tmp_path / "request.json").write_text(json.dumps(request))
+    (folder / "request.json").write_text(json.dumps(request))
     paths = [str(g.path) for g in case["graphs"]]
     out = subprocess.run(
-        [node, str(NODE_PROGRAM), "--runtime", runtime, *paths, str(tmp_path / "request.json")],
+        [node, str(NODE_PROGRAM), "--runtime", runtime, *paths, str(folder / "request.json")],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
-    assert result["runtime"] == runtime and result["input_names"] == names
-    assert result["coordinates"] == list(case["transcription"].model.coordinates)
-    python = _onnxruntime_outputs(case)
-    for key, want in zip(("coefficients", "position", "velocity"), python):
-        got = np.asarray(result[key]["data"]).reshape(result[key]["dims"])
-        assert got.shape == want.shape
-        assert _max_error(got, want) <= TOLERANCE
-    reference = _reference_pose(case, python[0])
-    node_position = np.asarray(result["position"]["data"]).reshape(result["position"]["dims"])
-    assert _max_error(node_position, reference[0]) <= TOLERANCE
+    keys = ("coefficients", "position", "velocity")
+    arrays = [np.asarray(result[k]["data"]).reshape(result[k]["dims"]) for k in keys]
+    return result, arrays
 
 
 # ---- refusals ---------------------------------------------------------------------------------------
@@ -443,13 +458,26 @@ def test_verification_catches_a_changed_file(case, tmp_path):
 
 
 if __name__ == "__main__":
-    # The figures of docs/surrogate-engines.md: the test's three surrogates, exported and measured.
+    # The figures of docs/surrogate-engines.md: the largest differences the tests above assert on, for
+    # the three surrogates at opset 15 (PYTHONPATH=. python tests/test_surrogate_export.py).
     import tempfile
 
+    import tract
+
     folder = Path(tempfile.mkdtemp())
+    node = shutil.which("node")
     for name, build in BUILDERS.items():
-        tr, net, _ = build()
-        files = export_onnx(net, folder / f"{name}.onnx"), export_pose_onnx(net, folder / f"{name}.pose.onnx")
-        errors = verify_export(net, files[0].path, files[1].path, transcription=tr)
-        sizes = f"{files[0].size_bytes} / {files[1].size_bytes} bytes"
-        print(f"{name}: {sizes}; " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
+        tr, net, held_out = build()
+        graphs = export_onnx(net, folder / f"{name}.onnx"), export_pose_onnx(net, folder / f"{name}.pose.onnx")
+        case = _make_case(tr, net, held_out, graphs)
+        want, python = _torch_outputs(case), _onnxruntime_outputs(case)
+        rows = {"onnxruntime vs torch": python, "tract vs torch": _tract_outputs(tract, case)}
+        figures = {label: max(_max_error(g, w) for g, w in zip(got, want)) for label, got in rows.items()}
+        for runtime in ("node", "web") if node else ():
+            _, got = _run_javascript(node, runtime, case, folder)
+            figures[f"{runtime} vs Python"] = max(_max_error(g, w) for g, w in zip(got, python))
+        position, velocity = _reference_pose(case, python[0])
+        figures["pose vs torch_effort: position"] = _max_error(python[1], position)
+        figures["pose vs torch_effort: velocity"] = _max_error(python[2], velocity)
+        sizes = f"{graphs[0].size_bytes} / {graphs[1].size_bytes} bytes"
+        print(f"{name} ({sizes}): " + "; ".join(f"{k} {v:.1e}" for k, v in figures.items()))

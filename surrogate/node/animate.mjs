@@ -15,11 +15,13 @@ async function runtime(name) {
   if (name === "web") {
     const ort = await import("onnxruntime-web");
     ort.env.wasm.numThreads = 1;
-    return { ort, options: { executionProviders: ["wasm"] } };
+    const options = { executionProviders: ["wasm"] };
+    return { ort, options };
   }
   if (name === "node") {
     const ort = await import("onnxruntime-node");
-    return { ort, options: { executionProviders: ["cpu"], intraOpNumThreads: 1 } };
+    const options = { executionProviders: ["cpu"], intraOpNumThreads: 1 };
+    return { ort, options };
   }
   throw new Error(`--runtime: expected node or web, got ${JSON.stringify(name)}`);
 }
