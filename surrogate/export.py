@@ -89,8 +89,9 @@ ALLOWED_OPERATORS = frozenset(
         "Constant",
     }
 )
-"""ONNX operators an exported graph may contain: every one is in the Unity Inference Engine's
-supported-operator table for all three backends (CPU, GPUCompute, GPUPixel) with float data."""
+"""ONNX operators an exported graph may contain, chosen from the Unity Inference Engine's
+supported-operator tables (float data on its CPU, GPUCompute and GPUPixel backends); not ``Einsum``,
+which GPUPixel lacks."""
 
 COEFFICIENT_INPUTS = ("inputs",)
 """Input of the coefficient graph: ``inputs`` ``(batch, n_inputs)`` raw problem inputs."""
