@@ -28,8 +28,10 @@ from surrogate.export import (
     SIDECAR_FORMAT,
     export_onnx,
     export_pose_onnx,
+    main,
     metadata,
     sidecar_path,
+    verify_export,
 )
 from surrogate.network import SurrogateNetwork, make_spec, problem_inputs
 from surrogate.pose import PoseGraph, pose_layout
@@ -53,8 +55,7 @@ def _network(tr, varying, inputs, coefficients, seed: int = 0, multipliers=None)
     return net.eval()
 
 
-@pytest.fixture(scope="module")
-def toy2():
+def _toy2():
     """Toy model 2 at N_a = 10, normalised on 16 exact solutions; held-out problems to evaluate."""
     tr = te.Transcription(te.models.SpringMasses(), 10)
     train = P.toy2_family(16, seed=3)
@@ -64,8 +65,7 @@ def toy2():
     return tr, net, P.toy2_family(5, seed=11)
 
 
-@pytest.fixture(scope="module")
-def toy2_limits():
+def _toy2_limits():
     """Toy model 2 with joint limits on alpha (the cos^2 map of section XIII inside the pose graph),
     predicting multipliers too (a second output of the coefficient graph)."""
     tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits={"alpha": (-1.0, 3.0)})
@@ -79,8 +79,7 @@ def toy2_limits():
     return tr, net, P.toy2_family(5, seed=12)
 
 
-@pytest.fixture(scope="module")
-def monkey():
+def _monkey():
     """The lazy monkey's hand-stand at N_a = 12, N_p = 120 (modes up to 120 pi s: the float32
     conditioning of the basis is at its worst), coefficients decaying only as 1/k."""
     tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
@@ -90,6 +89,24 @@ def monkey():
     spec = make_spec(tr, [])
     net = _network(tr, [], problem_inputs(train, spec["input_names"]), coefficients, seed=2)
     return tr, net, P.monkey_handstand(torch.tensor([55.5, 60.0, 64.5], dtype=torch.float64))
+
+
+BUILDERS = {"toy2": _toy2, "toy2_limits": _toy2_limits, "monkey": _monkey}
+
+
+@pytest.fixture(scope="module")
+def toy2():
+    return _toy2()
+
+
+@pytest.fixture(scope="module")
+def toy2_limits():
+    return _toy2_limits()
+
+
+@pytest.fixture(scope="module")
+def monkey():
+    return _monkey()
 
 
 def _mode_numbers(tr: te.Transcription) -> torch.Tensor:
@@ -120,7 +137,10 @@ def exported(tmp_path_factory):
 def case(request, exported):
     """A surrogate, its two graphs exported at opset 15, and held-out inputs and frame times."""
     tr, net, held_out = request.getfixturevalue(request.param)
-    graphs = exported(request.param, net)
+    return _make_case(tr, net, held_out, exported(request.param, net))
+
+
+def _make_case(tr, net, held_out, graphs) -> dict:
     inputs = problem_inputs(held_out, net.spec["input_names"])
     duration = inputs[:, net.spec["input_names"].index("duration")]
     # every element its own frames: both ends, and points in between
@@ -149,6 +169,15 @@ def _onnxruntime_outputs(case, inputs=None, times=None):
     times = case["times"].numpy() if times is None else times
     coefficients = _session(case["graphs"][0].path).run(["coefficients"], {"inputs": inputs})[0]
     position, velocity = _session(case["graphs"][1].path).run(None, {"inputs": inputs, "times": times})
+    return coefficients, position, velocity
+
+
+def _tract_outputs(tract, case):
+    inputs, times = case["inputs"].numpy(), case["times"].numpy()
+    coefficient_graph = tract.onnx().load(str(case["graphs"][0].path)).into_model().into_runnable()
+    pose_graph = tract.onnx().load(str(case["graphs"][1].path)).into_model().into_runnable()
+    coefficients = coefficient_graph.run([inputs])[0].to_numpy()
+    position, velocity = [t.to_numpy() for t in pose_graph.run([inputs, times])]
     return coefficients, position, velocity
 
 
@@ -296,47 +325,55 @@ def test_tract_equals_torch(case):
     """tract, an ONNX engine independent of onnxruntime, runs both files and gives the same numbers."""
     tract = pytest.importorskip("tract")
     want = _torch_outputs(case)
-    inputs, times = case["inputs"].numpy(), case["times"].numpy()
-    coefficient_graph = tract.onnx().load(str(case["graphs"][0].path)).into_model().into_runnable()
-    pose_graph = tract.onnx().load(str(case["graphs"][1].path)).into_model().into_runnable()
-    coefficients = coefficient_graph.run([inputs])[0].to_numpy()
-    position, velocity = [t.to_numpy() for t in pose_graph.run([inputs, times])]
-    for w, g in zip(want, (coefficients, position, velocity)):
+    for w, g in zip(want, _tract_outputs(tract, case)):
         assert g.shape == w.shape
         assert _max_error(g, w) <= TOLERANCE
 
 
-def test_node_program_equals_python(case, tmp_path):
-    """The Node.js program (onnxruntime-node, surrogate/node/animate.mjs) reads the layout from the
-    sidecars, builds the inputs from named values and gives Python's numbers."""
+@pytest.mark.parametrize("runtime", ["node", "web"])
+def test_node_program_equals_python(case, tmp_path, runtime):
+    """The JavaScript consumer (surrogate/node: surrogate.mjs, run by animate.mjs) reads the layout from
+    the sidecar, builds the inputs from named values and gives Python's numbers, under onnxruntime-node
+    and under onnxruntime-web's WebAssembly backend (the one browsers run)."""
     node = shutil.which("node")
     if node is None:
         pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
-    if not (REPO / "surrogate" / "node" / "node_modules" / "onnxruntime-node").is_dir():
-        pytest.fail("onnxruntime-node is not installed: run scripts/install.sh (it runs npm install in surrogate/node)")
+    if not (REPO / "surrogate" / "node" / "node_modules" / f"onnxruntime-{runtime}").is_dir():
+        pytest.fail(f"onnxruntime-{runtime} is not installed: run scripts/install.sh (npm install in surrogate/node)")
+    result, got = _run_javascript(node, runtime, case, tmp_path)
+    names = case["network"].spec["input_names"]
+    assert result["runtime"] == runtime and result["input_names"] == names
+    assert result["coordinates"] == list(case["transcription"].model.coordinates)
+    python = _onnxruntime_outputs(case)
+    for g, want in zip(got, python):
+        assert g.shape == want.shape
+        assert _max_error(g, want) <= TOLERANCE
+    reference = _reference_pose(case, python[0])
+    assert _max_error(got[1], reference[0]) <= TOLERANCE
+
+
+def _run_javascript(node: str, runtime: str, case, folder: Path):
+    """animate.mjs on the case's problems (as named values) and times: its JSON, and its coefficients,
+    position and velocity as arrays."""
     names = case["network"].spec["input_names"]
     x = case["inputs"].to(torch.float64)
     request = {
         "problems": [{name: float(x[b, j]) for j, name in enumerate(names)} for b in range(x.shape[0])],
         "times": case["times"].to(torch.float64).tolist(),
     }
-    (tmp_path / "request.json").write_text(json.dumps(request))
+    (folder / "request.json").write_text(json.dumps(request))
     paths = [str(g.path) for g in case["graphs"]]
     out = subprocess.run(
-        [node, str(NODE_PROGRAM), *paths, str(tmp_path / "request.json")], capture_output=True, text=True, timeout=60
+        [node, str(NODE_PROGRAM), "--runtime", runtime, *paths, str(folder / "request.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
-    assert result["input_names"] == names
-    assert result["coordinates"] == list(case["transcription"].model.coordinates)
-    python = _onnxruntime_outputs(case)
-    for key, want in zip(("coefficients", "position", "velocity"), python):
-        got = np.asarray(result[key]["data"]).reshape(result[key]["dims"])
-        assert got.shape == want.shape
-        assert _max_error(got, want) <= TOLERANCE
-    reference = _reference_pose(case, python[0])
-    node_position = np.asarray(result["position"]["data"]).reshape(result["position"]["dims"])
-    assert _max_error(node_position, reference[0]) <= TOLERANCE
+    keys = ("coefficients", "position", "velocity")
+    arrays = [np.asarray(result[k]["data"]).reshape(result[k]["dims"]) for k in keys]
+    return result, arrays
 
 
 # ---- refusals ---------------------------------------------------------------------------------------
@@ -388,3 +425,59 @@ def test_pose_layout_reads_the_spec(toy2_limits):
     assert layout["columns"]["start"] == [0, 1] and layout["columns"]["end_velocity"] == [6, 7]
     assert layout["columns"]["duration"] == 8 and layout["joint_limits"] == {1: (-1.0, 3.0)}
     assert math.isclose(float(PoseGraph(net).frequency[-1]), 6 * math.pi, rel_tol=1e-7)
+
+
+# ---- the command line and its verification ---------------------------------------------------------
+def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
+    """``python -m surrogate.export STEM --verify`` from a saved surrogate, at opset 16: both files, and
+    every engine within 1e-5 of torch and torch_effort."""
+    tr, net, _ = toy2
+    net.save(tmp_path / "toy2")
+    assert main([str(tmp_path / "toy2.json"), "--output", str(tmp_path / "out"), "--opset", "16", "--verify"]) == 0
+    printed = capsys.readouterr().out
+    assert "opset 16, IR 8" in printed and "within the tolerance 1e-05" in printed
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["toy2.onnx", "toy2.onnx.json", "toy2.pose.onnx", "toy2.pose.onnx.json"]
+    errors = verify_export(net, tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", transcription=tr)
+    assert set(errors) >= {"onnxruntime.position", "tract.velocity", "reference.position", "reference.velocity"}
+    assert max(errors.values()) <= TOLERANCE
+
+
+def test_verification_catches_a_changed_file(case, tmp_path):
+    """A pose file whose weights were changed by 1e-3 (relative) fails verify_export's comparison."""
+    model = onnx.load(str(case["graphs"][1].path))
+    weight = max(model.graph.initializer, key=lambda t: int(np.prod(t.dims)))  # the largest: a layer's weights
+    values = onnx.numpy_helper.to_array(weight) * np.float32(1.001)
+    weight.CopyFrom(onnx.numpy_helper.from_array(values, weight.name))
+    onnx.save(model, str(tmp_path / "changed.onnx"))
+    errors = verify_export(
+        case["network"], case["graphs"][0].path, tmp_path / "changed.onnx", transcription=case["transcription"]
+    )
+    assert errors["onnxruntime.coefficients"] <= TOLERANCE
+    assert errors["onnxruntime.position"] > TOLERANCE and errors["reference.position"] > TOLERANCE
+
+
+if __name__ == "__main__":
+    # The figures of docs/surrogate-engines.md: the largest differences the tests above assert on, for
+    # the three surrogates at opset 15 (PYTHONPATH=. python tests/test_surrogate_export.py).
+    import tempfile
+
+    import tract
+
+    folder = Path(tempfile.mkdtemp())
+    node = shutil.which("node")
+    for name, build in BUILDERS.items():
+        tr, net, held_out = build()
+        graphs = export_onnx(net, folder / f"{name}.onnx"), export_pose_onnx(net, folder / f"{name}.pose.onnx")
+        case = _make_case(tr, net, held_out, graphs)
+        want, python = _torch_outputs(case), _onnxruntime_outputs(case)
+        rows = {"onnxruntime vs torch": python, "tract vs torch": _tract_outputs(tract, case)}
+        figures = {label: max(_max_error(g, w) for g, w in zip(got, want)) for label, got in rows.items()}
+        for runtime in ("node", "web") if node else ():
+            _, got = _run_javascript(node, runtime, case, folder)
+            figures[f"{runtime} vs Python"] = max(_max_error(g, w) for g, w in zip(got, python))
+        position, velocity = _reference_pose(case, python[0])
+        figures["pose vs torch_effort: position"] = _max_error(python[1], position)
+        figures["pose vs torch_effort: velocity"] = _max_error(python[2], velocity)
+        sizes = f"{graphs[0].size_bytes} / {graphs[1].size_bytes} bytes"
+        print(f"{name} ({sizes}): " + "; ".join(f"{k} {v:.1e}" for k, v in figures.items()))
