@@ -92,14 +92,19 @@ def batch1_onnx_us(warm: OnnxWarmStart, repeats: int = 20000) -> dict:
     }
 
 
-def main() -> None:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (``argv``: default ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("stem", help="the surrogate's files: <stem>.json/.pt/.onnx")
     parser.add_argument("--problems", type=int, default=1024)
     parser.add_argument("--seed", type=int, default=424242, help="held-out draw (not a training seed)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--skip-cold", action="store_true")
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def main() -> None:
+    args = parse_args()
     torch.set_num_threads(1)
 
     stem = Path(args.stem)

@@ -155,6 +155,23 @@ def _engine_snippet(body: str) -> None:
     assert any(re.search(rf"\b{n}\b", code) for n in names), "the snippet names none of the files' values"
 
 
+def _surrogate_job(module: str, words: list[str], tmp: Path) -> None:
+    """``python -m surrogate.train|surrogate.data ...``: the documented config composes (``--cfg job``);
+    the runs take minutes (docs/surrogate.md has their figures; tests/test_surrogate.py runs the jobs small)."""
+    out = _run([sys.executable, "-m", module, *words, "--cfg", "job"], tmp)
+    assert "output:" in out.stdout
+
+
+def _surrogate_benchmark(words: list[str]) -> None:
+    """``scripts/surrogate_benchmark.py ...``: its parser accepts the options, the surrogate exists."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        args = __import__("surrogate_benchmark").parse_args(words)
+    finally:
+        sys.path.pop(0)
+    assert (REPO / f"{args.stem}.json").is_file(), args.stem
+
+
 def _bash_line(line: str, tmp: Path) -> None:
     words = shlex.split(line)
     while words and "=" in words[0] and not words[0].startswith("-"):  # VAR=value prefixes
@@ -171,6 +188,10 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _generate(words[3:], tmp)
     if words and words[0].endswith("python") and words[1:3] == ["-m", "surrogate.export"]:
         return _surrogate_export(words[3:])
+    if words and words[0].endswith("python") and words[1:3] in (["-m", "surrogate.train"], ["-m", "surrogate.data"]):
+        return _surrogate_job(words[2], words[3:], tmp)
+    if words and words[0].endswith("python") and words[1:2] == ["scripts/surrogate_benchmark.py"]:
+        return _surrogate_benchmark(words[2:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:
         files = [w for w in words[3:] if w.endswith(".py")]
         assert all((REPO / f).is_file() for f in files), files
