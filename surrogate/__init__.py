@@ -9,6 +9,8 @@
   ``te.solve(..., warm_start=...)``.
 """
 
+from pathlib import Path
+
 from surrogate.network import (
     _VERSION,
     INPUT_GROUPS,
@@ -19,11 +21,16 @@ from surrogate.network import (
     make_spec,
     problem_inputs,
 )
+from surrogate.warm_start import OnnxWarmStart, SurrogateWarmStart, TorchWarmStart
 
 __version__ = _VERSION
 
+ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+"""The checked-in surrogates: ``toy2`` and ``monkey_handstand`` (``.json``, ``.pt``, ``.onnx``)."""
+
 
 __all__ = [
+    "ARTIFACTS",
     "INPUT_GROUPS",
     "SurrogateNetwork",
     "check_spec",
@@ -31,4 +38,7 @@ __all__ = [
     "inputs_in_range",
     "make_spec",
     "problem_inputs",
+    "OnnxWarmStart",
+    "TorchWarmStart",
+    "SurrogateWarmStart",
 ]
