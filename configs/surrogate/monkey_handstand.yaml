@@ -16,3 +16,10 @@ training:
   lr_patience: 40
   validation_fraction: 0.15
   seed: 0
+  weight_decay: 0.0
+  min_learning_rate: 1.0e-5
+  residual_weight: 0.0          # weight of the mean squared constraint residual at the prediction
+  effort_weight: 0.0            # weight of the squared relative effort gap at the prediction
+  predicts_multipliers: false   # also a multiplier head (then multiplier_weight weighs its loss)
+  multiplier_weight: 1.0
+  progress: auto                # auto: a tqdm bar on a terminal only; always; never
