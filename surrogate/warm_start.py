@@ -110,7 +110,6 @@ class SurrogateWarmStart:
             raise ValueError(f"margin: expected a finite number >= 0, got {margin!r}")
         self.spec = dict(spec)
         self.margin = float(margin)
-        self._checked: set[int] = set()
 
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:  # pragma: no cover
         raise NotImplementedError
@@ -125,9 +124,7 @@ class SurrogateWarmStart:
         Raises:
             ValueError: a transcription the surrogate was not trained for (:func:`check_compatible`).
         """
-        if id(transcription) not in self._checked:
-            check_compatible(self.spec, transcription)
-            self._checked.add(id(transcription))
+        check_compatible(self.spec, transcription)
         raw = problem_inputs(problems, self.spec["input_names"], torch.float64)
         used, reasons = inputs_in_range(self.spec, raw, self.margin)
         varying = set(self.spec["varying_parameters"])
