@@ -134,6 +134,25 @@ def test_residual_loss_term_lowers_the_violation_of_raw_predictions(tiny_dataset
     assert physics["validation"]["violation_median"] < plain["validation"]["violation_median"]
 
 
+def test_multiplier_head_round_trip_and_warm_start(tiny_dataset, tmp_path):
+    data = load_dataset(tiny_dataset)
+    tr = data.transcription
+    options = TrainOptions(hidden=(16,), epochs=20, batch_size=32, predicts_multipliers=True, progress="never")
+    net, _ = train(data, options)
+    coefficients, multipliers = net.predict(data.inputs[:3].float())
+    assert coefficients.shape == (3, tr.n_variables) and multipliers.shape == (3, tr.n_constraints)
+    net.save(tmp_path / "m")
+    loaded = SurrogateNetwork.load(tmp_path / "m")
+    with torch.no_grad():
+        assert torch.equal(loaded.predict(data.inputs[:3].float())[1], multipliers.detach())
+    problems = data.problems(torch.arange(8))
+    warm_start = TorchWarmStart(loaded)
+    proposal = warm_start(tr, problems)
+    assert proposal.multipliers is not None and bool(proposal.used.all())
+    warm, cold = te.solve(tr, problems, warm_start=warm_start), te.solve(tr, problems)
+    assert float(((warm.effort - cold.effort).abs() / cold.effort).max()) <= 1e-9
+
+
 def test_train_options_bad_input():
     with pytest.raises(ValueError, match=r"training: unknown options \['epoch'\]"):
         options_from_mapping({"epoch": 3})
