@@ -156,10 +156,20 @@ def _engine_snippet(body: str) -> None:
 
 
 def _surrogate_job(module: str, words: list[str], tmp: Path) -> None:
-    """``python -m surrogate.train|surrogate.data ...``: the documented config composes (``--cfg job``);
-    the runs take minutes (docs/surrogate.md has their figures; tests/test_surrogate.py runs the jobs small)."""
-    out = _run([sys.executable, "-m", module, *words, "--cfg", "job"], tmp)
-    assert "output:" in out.stdout
+    """``python -m surrogate.train|surrogate.data ...``: the documented config composes (in-process, as
+    the entry point composes it); the runs take minutes (docs/surrogate.md has their figures;
+    tests/test_surrogate.py runs the training job small)."""
+    from hydra import compose, initialize_config_dir
+
+    from torch_effort.cli import CONFIG_PATH
+    from torch_effort.config import register_configs
+
+    register_configs()
+    name = {"surrogate.train": "surrogate_train", "surrogate.data": "generate"}[module]
+    overrides = [w for w in words if not w.startswith("anchor_durations=")]  # surrogate.data's own option
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+        cfg = compose(name, overrides=overrides)
+    assert cfg.output
 
 
 def _surrogate_benchmark(words: list[str]) -> None:
