@@ -14,8 +14,8 @@ What every file is (checked before it is written; docs/surrogate-engines.md for 
 - opset 15 by default (Unity's Inference Engine reads opsets 7-15 and recommends 15), any of
   :data:`SUPPORTED_OPSETS` on request; IR version the lowest that the opset allows (8 for opsets
   15-17), since the exporter writes IR 10, which older runtimes refuse;
-- only operators of :data:`ALLOWED_OPERATORS`, each of which Unity's Inference Engine runs on all
-  of its backends (CPU, GPUCompute, GPUPixel); in particular no ``Einsum`` (not on GPUPixel);
+- only operators of :data:`ALLOWED_OPERATORS`, chosen from those Unity's Inference Engine lists for
+  all of its backends (CPU, GPUCompute, GPUPixel); in particular no ``Einsum`` (not on GPUPixel);
 - ``onnx.checker.check_model(full_check=True)`` passes (with shape inference);
 - ``metadata_props`` with the surrogate's spec (:func:`metadata`), and a JSON sidecar
   ``<file>.json`` (``surrogate.onnx`` -> ``surrogate.onnx.json``) with the same record plus the
@@ -216,6 +216,12 @@ def _spec_of(network: torch.nn.Module) -> dict[str, Any]:
     return json.loads(json.dumps(spec))  # a JSON-able copy (raises on anything else)
 
 
+def _version(spec: Mapping[str, Any]) -> str:
+    """The surrogate package's version in a spec (``spec["version"]["surrogate"]``), else ``""``."""
+    version = spec.get("version")
+    return str(version.get("surrogate", "")) if isinstance(version, Mapping) else str(version or "")
+
+
 def _check_opset(opset: int) -> int:
     if isinstance(opset, bool) or not isinstance(opset, int) or opset not in SUPPORTED_OPSETS:
         raise ValueError(f"opset: expected one of {SUPPORTED_OPSETS}, got {opset!r}")
@@ -269,7 +275,7 @@ def _torch_export(module, args, input_names, output_names, dynamic_shapes, opset
     return program.model_proto
 
 
-def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
+def _finish(model, *, opset: int, props: Mapping[str, str], doc: str, version: str):
     """Lower the IR version, drop unused functions, set names and metadata, check the graph."""
     import onnx
 
@@ -285,7 +291,7 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
     model.opset_import.extend(keep)
     model.ir_version = onnx.helper.find_min_ir_version_for(list(model.opset_import))
     model.producer_name = _PRODUCER
-    model.producer_version = str(props.get("torch_effort.version", ""))
+    model.producer_version = version
     model.doc_string = doc
     del model.metadata_props[:]
     for key, value in props.items():
@@ -295,8 +301,8 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
     outside = [op for op in operators if op not in ALLOWED_OPERATORS]
     if outside:
         raise RuntimeError(
-            f"the exported graph uses operators {outside} outside ALLOWED_OPERATORS (Unity's Inference Engine "
-            f"runs these on every backend: {sorted(ALLOWED_OPERATORS)})"
+            f"the exported graph uses operators {outside} outside ALLOWED_OPERATORS (those every backend of "
+            f"Unity's Inference Engine runs: {sorted(ALLOWED_OPERATORS)})"
         )
     for value in list(model.graph.input) + list(model.graph.output):
         kind = value.type.tensor_type.elem_type
@@ -377,12 +383,13 @@ def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int
         opset,
     )
     doc = "torch-effort surrogate: raw problem inputs (batch, n_inputs) -> basis coefficients (batch, n_variables)"
-    model, operators = _finish(model, opset=opset, props=metadata(spec, "coefficients"), doc=doc)
+    props = metadata(spec, "coefficients")
+    model, operators = _finish(model, opset=opset, props=props, doc=doc, version=_version(spec))
     record = {
         "graph": "coefficients",
         "inputs": _layout(model.graph.input, {"inputs": spec["input_names"]}),
         "outputs": _layout(model.graph.output),
-        "metadata": metadata(spec, "coefficients"),
+        "metadata": props,
         "spec": spec,
     }
     return _write(model, Path(path), record, operators, opset)
@@ -428,7 +435,7 @@ def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset
         "position and velocity (batch, frames, n_coordinates)"
     )
     props = metadata(spec, "pose")
-    model, operators = _finish(model, opset=opset, props=props, doc=doc)
+    model, operators = _finish(model, opset=opset, props=props, doc=doc, version=_version(spec))
     names = module.coordinates
     record = {
         "graph": "pose",

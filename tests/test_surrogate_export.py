@@ -241,6 +241,7 @@ def test_files_follow_the_engine_rules(toy2, exported, opset):
         onnx.checker.check_model(model, full_check=True)
         assert [(o.domain, o.version) for o in model.opset_import] == [("", opset)]
         assert model.ir_version == graph.ir_version == 8  # the lowest the opset allows; the exporter wrote 10
+        assert (model.producer_name, model.producer_version) == ("torch-effort surrogate.export", "0.1.0")
         assert all(t.data_location != onnx.TensorProto.EXTERNAL for t in model.graph.initializer)
         operators = {node.op_type for node in model.graph.node}
         assert operators <= ALLOWED_OPERATORS, operators - ALLOWED_OPERATORS
