@@ -428,6 +428,28 @@ def test_pose_layout_reads_the_spec(toy2_limits):
     assert math.isclose(float(PoseGraph(net).frequency[-1]), 6 * math.pi, rel_tol=1e-7)
 
 
+# ---- the checked-in surrogates ---------------------------------------------------------------------
+ARTIFACTS = REPO / "surrogate" / "artifacts"
+
+
+@pytest.mark.parametrize("name", ["toy2", "monkey_handstand"])
+def test_checked_in_surrogates(name, tmp_path):
+    """The trained surrogates shipped in surrogate/artifacts: their ONNX file follows the engine rules
+    and gives the torch network's coefficients; their pose graph (exported here) verifies within 1e-5
+    against torch and against torch_effort in float64."""
+    net = SurrogateNetwork.load(ARTIFACTS / name)
+    shipped = ARTIFACTS / f"{name}.onnx"
+    model = onnx.load(str(shipped), load_external_data=False)
+    onnx.checker.check_model(model, full_check=True)
+    assert [(o.domain, o.version) for o in model.opset_import] == [("", 15)] and model.ir_version <= 9
+    assert {node.op_type for node in model.graph.node} <= ALLOWED_OPERATORS
+    assert json.loads({p.key: p.value for p in model.metadata_props}["torch_effort.spec"]) == net.spec
+    pose = export_pose_onnx(net, tmp_path / f"{name}.pose.onnx")
+    errors = verify_export(net, shipped, pose.path)
+    assert set(errors) >= {"onnxruntime.coefficients", "tract.position", "reference.position", "reference.velocity"}
+    assert max(errors.values()) <= TOLERANCE, errors
+
+
 # ---- the command line and its verification ---------------------------------------------------------
 def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
     """``python -m surrogate.export STEM --verify`` from a saved surrogate, at opset 16: both files, and
