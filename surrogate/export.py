@@ -56,6 +56,7 @@ __all__ = [
     "metadata",
     "parse_args",
     "sidecar_path",
+    "time_graphs",
     "verify_export",
 ]
 
@@ -570,7 +571,55 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
     parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
+    parser.add_argument(
+        "--timing", action="store_true", help="time batch-1 onnxruntime runs on one thread (pose: 1 and 60 frames)"
+    )
     return parser.parse_args(argv)
+
+
+def time_graphs(
+    coefficient_path, pose_path, spec: Mapping[str, Any], *, frames: Sequence[int] = (1, 60), repeats: int = 2000
+):
+    """Seconds per onnxruntime ``run`` of each graph for one problem (one thread, sequential execution):
+    the best of 5 rounds of ``repeats`` runs (as ``timeit`` reports), after 200 warm-up runs.
+
+    Args:
+        coefficient_path, pose_path: the two files.
+        spec: the surrogate's spec (the inputs are the midpoints of its training ranges).
+        frames: frame counts of the pose graph's runs.
+        repeats: runs per round.
+
+    Returns:
+        ``{"coefficients": seconds, "pose@<frames>": seconds, ...}``.
+    """
+    import time
+
+    import numpy as np
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    inputs = _example_inputs(spec, 1).numpy()
+    duration = inputs[:, spec["input_names"].index("duration")]
+    runs = [("coefficients", coefficient_path, {"inputs": inputs})]
+    for count in frames:
+        times = (duration[:, None] * np.linspace(0, 1, count)).astype(np.float32)
+        runs.append((f"pose@{count}", pose_path, {"inputs": inputs, "times": times}))
+    out = {}
+    for name, path, feeds in runs:
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        for _ in range(200):
+            session.run(None, feeds)
+        rounds = []
+        for _ in range(5):
+            start = time.perf_counter()
+            for _ in range(repeats):
+                session.run(None, feeds)
+            rounds.append((time.perf_counter() - start) / repeats)
+        out[name] = min(rounds)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -598,6 +647,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{graph.path}: {graph.size_bytes} bytes, opset {graph.opset}, IR {graph.ir_version}, "
             f"operators {', '.join(graph.operators)}"
         )
+    if args.timing:
+        seconds = time_graphs(graphs[0].path, graphs[1].path, network.spec)
+        timings = ", ".join(f"{name} {value * 1e6:.1f} us" for name, value in seconds.items())
+        print(f"onnxruntime, one thread, batch 1 (pose@F: F frames): {timings}")
     if not args.verify:
         return 0
     errors = verify_export(network, graphs[0].path, graphs[1].path)

@@ -11,16 +11,18 @@ time ``s = t / T`` (``t`` measured from the start of the motion, ``T`` the durat
 boundary coefficients ``a_c`` linear in the boundary values and in the velocities times ``T``
 (:func:`torch_effort.basis.boundary_coefficients`). The graph lays out one column per boundary
 term ``(c, d)`` and one per coefficient ``b`` (the transcription's layout), so that with constant
-vectors of frequencies and masks::
+vectors of frequencies ``omega`` and phases ``phi`` (a quarter turn for the cosines) and 0/1 matrices
+``E_boundary``, ``E_mode`` that sum each coordinate's columns::
 
-    angle = s * omega                                   (B, F, L)
-    h     = m_cos cos(angle) + m_sin sin(angle)         the boundary functions and sin(k pi s)
-    g     = m_boundary + m_mode sin(pi s)               1, or the modes' common factor
-    Q     = ((g h) * coefficients) @ E                  (B, F, D), E: column -> coordinate (0/1)
+    w     = [a, b]                                     (B, 1, L) weights of the L = 4D + n columns
+    angle = s * omega + phi                            (B, F, L)
+    value = sin(angle) * w                             the boundary functions, and sin(k pi s) b_k
+    Q     = value @ E_boundary + sin(pi s) * (value @ E_mode)                   (B, F, D)
 
-and the ``s``-derivative by the product rule, divided by ``T``. Only ``MatMul``, ``Mul``, ``Add``,
-``Sub``, ``Div``, ``Sin``, ``Cos``, ``Unsqueeze`` and ``Concat`` appear (no ``Einsum``, no
-``Gather``): every backend of Unity's Inference Engine runs them. Joint limits of the transcription
+and ``dQ/ds`` by the product rule (``cos(angle) * omega * w`` for the columns, ``pi cos(pi s)`` for the
+modes' common factor), divided by ``T``. Only ``MatMul``, ``Mul``, ``Add``, ``Div``, ``Sin``, ``Cos``,
+``Unsqueeze`` and ``Concat`` appear besides the network's own (no ``Einsum``, no ``Gather``): every
+backend of Unity's Inference Engine runs them. Joint limits of the transcription
 (``alpha = lower + (upper - lower) cos^2 x``, section XIII) add ``Clip``, ``Sqrt`` and ``Acos`` for
 the boundary values and ``cos^2``/``sin 2x`` for the outputs, as
 :meth:`torch_effort.Transcription.to_physical` does.
@@ -173,7 +175,8 @@ class PoseGraph(torch.nn.Module):
                 is_sine.append(True)
                 is_mode.append(True)
                 coordinate.append(d)
-        sine = torch.tensor(is_sine, dtype=f64)
+        # a cosine column is the sine a quarter turn on: sin(w s + pi/2) = cos(w s), exactly at w = 0
+        phase = (1 - torch.tensor(is_sine, dtype=f64)) * (math.pi / 2)
         mode = torch.tensor(is_mode, dtype=f64)
         to_coordinate = torch.zeros(4 * D + n, D, dtype=f64)
         to_coordinate[torch.arange(4 * D + n), torch.tensor(coordinate)] = 1.0
@@ -184,11 +187,9 @@ class PoseGraph(torch.nn.Module):
             "from_position": from_position,
             "from_velocity": from_velocity,
             "frequency": torch.tensor(frequency, dtype=f64),
-            "cos_mask": 1 - sine,
-            "sin_mask": sine,
-            "boundary_mask": 1 - mode,
-            "mode_mask": mode,
-            "to_coordinate": to_coordinate,
+            "phase": phase,
+            "boundary_to_coordinate": to_coordinate * (1 - mode)[:, None],
+            "mode_to_coordinate": to_coordinate * mode[:, None],
         }
         limits = layout["joint_limits"]
         self.has_joint_limits = bool(limits)
@@ -232,15 +233,15 @@ class PoseGraph(torch.nn.Module):
         boundary = position @ self.from_position + (velocity * duration) @ self.from_velocity  # (B, 4D)
         weights = torch.cat([boundary, coefficients], dim=1).unsqueeze(1)  # (B, 1, L)
         s = (times / duration).unsqueeze(-1)  # (B, F, 1)
-        angle = s * self.frequency  # (B, F, L)
-        sin, cos = torch.sin(angle), torch.cos(angle)
-        h = self.cos_mask * cos + self.sin_mask * sin
-        dh = self.frequency * (self.sin_mask * cos - self.cos_mask * sin)
-        base = math.pi * s
-        g = self.boundary_mask + self.mode_mask * torch.sin(base)
-        dg = self.mode_mask * (math.pi * torch.cos(base))
-        X = (g * h * weights) @ self.to_coordinate  # (B, F, D), solver coordinates
-        Xdot = ((dg * h + g * dh) * weights) @ self.to_coordinate / duration.unsqueeze(-1)
+        angle = s * self.frequency + self.phase  # (B, F, L)
+        value = torch.sin(angle) * weights  # h_j(s) w_j: boundary functions, and sin(k pi s) b_k
+        slope = torch.cos(angle) * (self.frequency * weights)  # h_j'(s) w_j
+        # the modes' common factor sin(pi s) (B, F, 1) multiplies after the sums over columns
+        envelope, envelope_slope = torch.sin(math.pi * s), math.pi * torch.cos(math.pi * s)
+        modes = value @ self.mode_to_coordinate  # (B, F, D)
+        X = value @ self.boundary_to_coordinate + envelope * modes  # solver coordinates
+        Xdot = slope @ self.boundary_to_coordinate + envelope * (slope @ self.mode_to_coordinate)
+        Xdot = (Xdot + envelope_slope * modes) / duration.unsqueeze(-1)
         if limits:  # to model coordinates, as Transcription.to_physical
             lower, span, limited = self.lower, self.span, self.limited
             cos_x = torch.cos(X)

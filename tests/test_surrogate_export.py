@@ -31,6 +31,7 @@ from surrogate.export import (
     main,
     metadata,
     sidecar_path,
+    time_graphs,
     verify_export,
 )
 from surrogate.network import SurrogateNetwork, make_spec, problem_inputs
@@ -464,6 +465,9 @@ def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
     errors = verify_export(net, tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", transcription=tr)
     assert set(errors) >= {"onnxruntime.position", "tract.velocity", "reference.position", "reference.velocity"}
     assert max(errors.values()) <= TOLERANCE
+    seconds = time_graphs(tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", net.spec, repeats=3)
+    assert list(seconds) == ["coefficients", "pose@1", "pose@60"]
+    assert all(0 < v < 1 for v in seconds.values())
 
 
 def test_verification_catches_a_changed_file(case, tmp_path):
