@@ -354,6 +354,23 @@ def test_node_program_equals_python(case, tmp_path, runtime):
     assert _max_error(got[1], reference[0]) <= TOLERANCE
 
 
+def test_node_program_names_a_missing_input(toy2, exported, tmp_path):
+    """A problem without one of the inputs is refused, naming it and the layout (no silent zero)."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
+    _, net, _ = toy2
+    graphs = exported("toy2", net)
+    problem = {name: 1.0 for name in net.spec["input_names"] if name != "parameters.k"}
+    (tmp_path / "request.json").write_text(json.dumps({"problems": [problem], "times": [[0.0, 1.0]]}))
+    paths = [str(g.path) for g in graphs]
+    out = subprocess.run(
+        [node, str(NODE_PROGRAM), *paths, str(tmp_path / "request.json")], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 1 and out.stdout == ""
+    assert 'problems[0]: missing input "parameters.k"; the inputs are start.q, start.alpha' in out.stderr
+
+
 def _run_javascript(node: str, runtime: str, case, folder: Path):
     """animate.mjs on the case's problems (as named values) and times: its JSON, and its coefficients,
     position and velocity as arrays."""
