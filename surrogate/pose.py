@@ -194,7 +194,7 @@ class PoseGraph(torch.nn.Module):
         limits = layout["joint_limits"]
         self.has_joint_limits = bool(limits)
         if limits:
-            # per boundary column of [x0, x1] (2D): limited or not, lower, span (1 where not limited)
+            # per coordinate (D,): limited or not, lower, span (1 where not limited)
             limited = torch.zeros(D, dtype=f64)
             lower = torch.zeros(D, dtype=f64)
             span = torch.ones(D, dtype=f64)
