@@ -280,6 +280,16 @@ def test_files_follow_the_engine_rules(toy2, exported, opset):
         assert len(data) < 1 << 20
 
 
+@pytest.mark.parametrize("opset", [15, 17])
+def test_both_opsets_run(toy2, exported, opset):
+    """The files of either opset give the torch modules' numbers under onnxruntime and under tract."""
+    case = _make_case(*toy2, exported("toy2", toy2[1], opset))
+    want = _torch_outputs(case)
+    assert max(_max_error(g, w) for g, w in zip(_onnxruntime_outputs(case), want)) <= TOLERANCE
+    tract = pytest.importorskip("tract")
+    assert max(_max_error(g, w) for g, w in zip(_tract_outputs(tract, case), want)) <= TOLERANCE
+
+
 def test_predicted_multipliers_are_a_second_output(toy2_limits, exported):
     _, net, held_out = toy2_limits
     graph, _ = exported("toy2_limits", net)
