@@ -113,15 +113,16 @@ class PoseGraph(torch.nn.Module):
             coefficients in the transcription's layout, with a ``spec`` dict
             (:class:`surrogate.network.SurrogateNetwork`). It is held, not copied.
         spec: the spec to read the layout from; default ``network.spec``.
-
-    The constant tables are float32 buffers, computed in float64 and rounded once; ``.double()``
-    makes a float64 graph for reference computations.
+        dtype: of the constant tables (buffers), computed in float64 and rounded once: float32 for
+            export (the default), float64 for reference computations (with a float64 network).
 
     Raises:
         ValueError: a spec without what the pose needs (:func:`pose_layout`).
     """
 
-    def __init__(self, network: torch.nn.Module, spec: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self, network: torch.nn.Module, spec: Mapping[str, Any] | None = None, *, dtype: torch.dtype = torch.float32
+    ) -> None:
         super().__init__()
         spec = getattr(network, "spec", None) if spec is None else spec
         if not isinstance(spec, Mapping):
@@ -202,7 +203,7 @@ class PoseGraph(torch.nn.Module):
                 limited[i], lower[i], span[i] = 1.0, lo, hi - lo
             tables.update(limited=limited, lower=lower, span=span)
         for name, value in tables.items():
-            self.register_buffer(name, value.to(torch.float32))
+            self.register_buffer(name, value.to(dtype))
 
     def forward(self, inputs: torch.Tensor, times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Positions and velocities at frame times.

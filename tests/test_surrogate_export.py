@@ -333,6 +333,46 @@ def test_pose_graph_equals_the_library_evaluator(case):
         assert _max_error(velocity[:, frame], x[:, velocity_columns]) <= TOLERANCE
 
 
+class _Fixed(torch.nn.Module):
+    """A stand-in network that returns given coefficients (one row per problem of a fixed batch)."""
+
+    def __init__(self, coefficients: torch.Tensor, spec: dict) -> None:
+        super().__init__()
+        self.register_buffer("coefficients", coefficients)
+        self.spec = spec
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        return self.coefficients.to(inputs.dtype)
+
+
+@pytest.mark.parametrize("limits", [None, {"alpha": (-1.0, 3.0)}], ids=["toy2", "toy2_limits"])
+def test_pose_module_in_float64_equals_solution_evaluate(limits):
+    """The pose module's algebra, in float64 with an exact solution's coefficients, equals
+    Solution.evaluate at the same physical times to 1e-12, for motions that start at t0 = 0.7
+    (the pose's times are measured from each start)."""
+    tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits=limits)
+    base = P.toy2_family(3, seed=21)
+    problems = te.ProblemBatch(
+        base.model,
+        base.start_position,
+        base.end_position,
+        base.start_velocity,
+        base.end_velocity,
+        t0=0.7,
+        t1=0.7 + base.duration,
+        parameters=base.parameters,
+    )
+    solution = te.solve(tr, problems)
+    spec = make_spec(tr, ["m", "k"])
+    pose = PoseGraph(_Fixed(solution.coefficients, spec), dtype=torch.float64)
+    fraction = torch.linspace(0, 1, 11, dtype=torch.float64)
+    since_start = problems.duration[:, None] * fraction
+    position, velocity = pose(problem_inputs(problems, spec["input_names"], torch.float64), since_start)
+    want = solution.evaluate(problems.t0[:, None] + since_start)
+    torch.testing.assert_close(position, want["position"], rtol=0, atol=1e-12)
+    torch.testing.assert_close(velocity, want["velocity"], rtol=0, atol=1e-12)
+
+
 def test_tract_equals_torch(case):
     """tract, an ONNX engine independent of onnxruntime, runs both files and gives the same numbers."""
     tract = pytest.importorskip("tract")
