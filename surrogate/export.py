@@ -627,7 +627,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from a saved surrogate (``STEM.json`` + ``STEM.pt``, :meth:`SurrogateNetwork.save`).
 
     Returns:
-        0, or 1 when ``--verify`` measures a difference above ``--tolerance``.
+        0; 1 when the surrogate cannot be read (a missing or malformed file, named on stderr) or when
+        ``--verify`` measures a difference above ``--tolerance``.
     """
     from surrogate.network import SurrogateNetwork
 
@@ -635,7 +636,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     stem = Path(args.stem)
     if stem.suffix in (".json", ".pt"):
         stem = stem.with_suffix("")
-    network = SurrogateNetwork.load(stem)
+    try:
+        network = SurrogateNetwork.load(stem)
+    except FileNotFoundError as e:
+        why = "no such file (a saved surrogate is STEM.json and STEM.pt)"
+        print(f"python -m surrogate.export: {e.filename}: {why}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # a truncated or foreign file, named in the message
+        print(f"python -m surrogate.export: {e}", file=sys.stderr)
+        return 1
     folder = Path(args.output) if args.output else stem.parent
     folder.mkdir(parents=True, exist_ok=True)
     graphs = [

@@ -537,6 +537,16 @@ def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
     assert all(0 < v < 1 for v in seconds.values())
 
 
+def test_command_line_names_a_missing_surrogate(tmp_path, capsys):
+    assert main([str(tmp_path / "nothing.json")]) == 1
+    assert f"python -m surrogate.export: {tmp_path / 'nothing.json'}: no such file" in capsys.readouterr().err
+    (tmp_path / "broken.json").write_text("{not json")
+    (tmp_path / "broken.pt").write_bytes(b"")
+    assert main([str(tmp_path / "broken")]) == 1
+    assert "broken.json: not a JSON surrogate spec" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.onnx"))
+
+
 def test_verification_catches_a_changed_file(case, tmp_path):
     """A pose file whose weights were changed by 1e-3 (relative) fails verify_export's comparison."""
     model = onnx.load(str(case["graphs"][1].path))
