@@ -14,8 +14,8 @@ What every file is (checked before it is written; docs/surrogate-engines.md for 
 - opset 15 by default (Unity's Inference Engine reads opsets 7-15 and recommends 15), any of
   :data:`SUPPORTED_OPSETS` on request; IR version the lowest that the opset allows (8 for opsets
   15-17), since the exporter writes IR 10, which older runtimes refuse;
-- only operators of :data:`ALLOWED_OPERATORS`, each of which Unity's Inference Engine runs on all
-  of its backends (CPU, GPUCompute, GPUPixel); in particular no ``Einsum`` (not on GPUPixel);
+- only operators of :data:`ALLOWED_OPERATORS`, chosen from those Unity's Inference Engine lists for
+  all of its backends (CPU, GPUCompute, GPUPixel); in particular no ``Einsum`` (not on GPUPixel);
 - ``onnx.checker.check_model(full_check=True)`` passes (with shape inference);
 - ``metadata_props`` with the surrogate's spec (:func:`metadata`), and a JSON sidecar
   ``<file>.json`` (``surrogate.onnx`` -> ``surrogate.onnx.json``) with the same record plus the
@@ -56,6 +56,7 @@ __all__ = [
     "metadata",
     "parse_args",
     "sidecar_path",
+    "time_graphs",
     "verify_export",
 ]
 
@@ -216,6 +217,12 @@ def _spec_of(network: torch.nn.Module) -> dict[str, Any]:
     return json.loads(json.dumps(spec))  # a JSON-able copy (raises on anything else)
 
 
+def _version(spec: Mapping[str, Any]) -> str:
+    """The surrogate package's version in a spec (``spec["version"]["surrogate"]``), else ``""``."""
+    version = spec.get("version")
+    return str(version.get("surrogate", "")) if isinstance(version, Mapping) else str(version or "")
+
+
 def _check_opset(opset: int) -> int:
     if isinstance(opset, bool) or not isinstance(opset, int) or opset not in SUPPORTED_OPSETS:
         raise ValueError(f"opset: expected one of {SUPPORTED_OPSETS}, got {opset!r}")
@@ -269,7 +276,7 @@ def _torch_export(module, args, input_names, output_names, dynamic_shapes, opset
     return program.model_proto
 
 
-def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
+def _finish(model, *, opset: int, props: Mapping[str, str], doc: str, version: str):
     """Lower the IR version, drop unused functions, set names and metadata, check the graph."""
     import onnx
 
@@ -285,7 +292,7 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
     model.opset_import.extend(keep)
     model.ir_version = onnx.helper.find_min_ir_version_for(list(model.opset_import))
     model.producer_name = _PRODUCER
-    model.producer_version = str(props.get("torch_effort.version", ""))
+    model.producer_version = version
     model.doc_string = doc
     del model.metadata_props[:]
     for key, value in props.items():
@@ -295,8 +302,8 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str):
     outside = [op for op in operators if op not in ALLOWED_OPERATORS]
     if outside:
         raise RuntimeError(
-            f"the exported graph uses operators {outside} outside ALLOWED_OPERATORS (Unity's Inference Engine "
-            f"runs these on every backend: {sorted(ALLOWED_OPERATORS)})"
+            f"the exported graph uses operators {outside} outside ALLOWED_OPERATORS (those every backend of "
+            f"Unity's Inference Engine runs: {sorted(ALLOWED_OPERATORS)})"
         )
     for value in list(model.graph.input) + list(model.graph.output):
         kind = value.type.tensor_type.elem_type
@@ -377,12 +384,13 @@ def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int
         opset,
     )
     doc = "torch-effort surrogate: raw problem inputs (batch, n_inputs) -> basis coefficients (batch, n_variables)"
-    model, operators = _finish(model, opset=opset, props=metadata(spec, "coefficients"), doc=doc)
+    props = metadata(spec, "coefficients")
+    model, operators = _finish(model, opset=opset, props=props, doc=doc, version=_version(spec))
     record = {
         "graph": "coefficients",
         "inputs": _layout(model.graph.input, {"inputs": spec["input_names"]}),
         "outputs": _layout(model.graph.output),
-        "metadata": metadata(spec, "coefficients"),
+        "metadata": props,
         "spec": spec,
     }
     return _write(model, Path(path), record, operators, opset)
@@ -428,7 +436,7 @@ def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset
         "position and velocity (batch, frames, n_coordinates)"
     )
     props = metadata(spec, "pose")
-    model, operators = _finish(model, opset=opset, props=props, doc=doc)
+    model, operators = _finish(model, opset=opset, props=props, doc=doc, version=_version(spec))
     names = module.coordinates
     record = {
         "graph": "pose",
@@ -563,7 +571,55 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
     parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
+    parser.add_argument(
+        "--timing", action="store_true", help="time batch-1 onnxruntime runs on one thread (pose: 1 and 60 frames)"
+    )
     return parser.parse_args(argv)
+
+
+def time_graphs(
+    coefficient_path, pose_path, spec: Mapping[str, Any], *, frames: Sequence[int] = (1, 60), repeats: int = 2000
+):
+    """Seconds per onnxruntime ``run`` of each graph for one problem (one thread, sequential execution):
+    the best of 5 rounds of ``repeats`` runs (as ``timeit`` reports), after 200 warm-up runs.
+
+    Args:
+        coefficient_path, pose_path: the two files.
+        spec: the surrogate's spec (the inputs are the midpoints of its training ranges).
+        frames: frame counts of the pose graph's runs.
+        repeats: runs per round.
+
+    Returns:
+        ``{"coefficients": seconds, "pose@<frames>": seconds, ...}``.
+    """
+    import time
+
+    import numpy as np
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    inputs = _example_inputs(spec, 1).numpy()
+    duration = inputs[:, spec["input_names"].index("duration")]
+    runs = [("coefficients", coefficient_path, {"inputs": inputs})]
+    for count in frames:
+        times = (duration[:, None] * np.linspace(0, 1, count)).astype(np.float32)
+        runs.append((f"pose@{count}", pose_path, {"inputs": inputs, "times": times}))
+    out = {}
+    for name, path, feeds in runs:
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        for _ in range(200):
+            session.run(None, feeds)
+        rounds = []
+        for _ in range(5):
+            start = time.perf_counter()
+            for _ in range(repeats):
+                session.run(None, feeds)
+            rounds.append((time.perf_counter() - start) / repeats)
+        out[name] = min(rounds)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -571,7 +627,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from a saved surrogate (``STEM.json`` + ``STEM.pt``, :meth:`SurrogateNetwork.save`).
 
     Returns:
-        0, or 1 when ``--verify`` measures a difference above ``--tolerance``.
+        0; 1 when the surrogate cannot be read (a missing or malformed file, named on stderr) or when
+        ``--verify`` measures a difference above ``--tolerance``.
     """
     from surrogate.network import SurrogateNetwork
 
@@ -579,7 +636,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     stem = Path(args.stem)
     if stem.suffix in (".json", ".pt"):
         stem = stem.with_suffix("")
-    network = SurrogateNetwork.load(stem)
+    try:
+        network = SurrogateNetwork.load(stem)
+    except FileNotFoundError as e:
+        why = "no such file (a saved surrogate is STEM.json and STEM.pt)"
+        print(f"python -m surrogate.export: {e.filename}: {why}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # a truncated or foreign file, named in the message
+        print(f"python -m surrogate.export: {e}", file=sys.stderr)
+        return 1
     folder = Path(args.output) if args.output else stem.parent
     folder.mkdir(parents=True, exist_ok=True)
     graphs = [
@@ -591,6 +656,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{graph.path}: {graph.size_bytes} bytes, opset {graph.opset}, IR {graph.ir_version}, "
             f"operators {', '.join(graph.operators)}"
         )
+    if args.timing:
+        seconds = time_graphs(graphs[0].path, graphs[1].path, network.spec)
+        timings = ", ".join(f"{name} {value * 1e6:.1f} us" for name, value in seconds.items())
+        print(f"onnxruntime, one thread, batch 1 (pose@F: F frames): {timings}")
     if not args.verify:
         return 0
     errors = verify_export(network, graphs[0].path, graphs[1].path)

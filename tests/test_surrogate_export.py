@@ -31,6 +31,7 @@ from surrogate.export import (
     main,
     metadata,
     sidecar_path,
+    time_graphs,
     verify_export,
 )
 from surrogate.network import SurrogateNetwork, make_spec, problem_inputs
@@ -241,6 +242,7 @@ def test_files_follow_the_engine_rules(toy2, exported, opset):
         onnx.checker.check_model(model, full_check=True)
         assert [(o.domain, o.version) for o in model.opset_import] == [("", opset)]
         assert model.ir_version == graph.ir_version == 8  # the lowest the opset allows; the exporter wrote 10
+        assert (model.producer_name, model.producer_version) == ("torch-effort surrogate.export", "0.1.0")
         assert all(t.data_location != onnx.TensorProto.EXTERNAL for t in model.graph.initializer)
         operators = {node.op_type for node in model.graph.node}
         assert operators <= ALLOWED_OPERATORS, operators - ALLOWED_OPERATORS
@@ -276,6 +278,16 @@ def test_files_follow_the_engine_rules(toy2, exported, opset):
         assert {i["name"]: i["shape"] for i in side["inputs"]} == expected_inputs
         assert side["inputs"][0]["last_axis"] == net.spec["input_names"]
         assert len(data) < 1 << 20
+
+
+@pytest.mark.parametrize("opset", [15, 17])
+def test_both_opsets_run(toy2, exported, opset):
+    """The files of either opset give the torch modules' numbers under onnxruntime and under tract."""
+    case = _make_case(*toy2, exported("toy2", toy2[1], opset))
+    want = _torch_outputs(case)
+    assert max(_max_error(g, w) for g, w in zip(_onnxruntime_outputs(case), want)) <= TOLERANCE
+    tract = pytest.importorskip("tract")
+    assert max(_max_error(g, w) for g, w in zip(_tract_outputs(tract, case), want)) <= TOLERANCE
 
 
 def test_predicted_multipliers_are_a_second_output(toy2_limits, exported):
@@ -321,6 +333,46 @@ def test_pose_graph_equals_the_library_evaluator(case):
         assert _max_error(velocity[:, frame], x[:, velocity_columns]) <= TOLERANCE
 
 
+class _Fixed(torch.nn.Module):
+    """A stand-in network that returns given coefficients (one row per problem of a fixed batch)."""
+
+    def __init__(self, coefficients: torch.Tensor, spec: dict) -> None:
+        super().__init__()
+        self.register_buffer("coefficients", coefficients)
+        self.spec = spec
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        return self.coefficients.to(inputs.dtype)
+
+
+@pytest.mark.parametrize("limits", [None, {"alpha": (-1.0, 3.0)}], ids=["toy2", "toy2_limits"])
+def test_pose_module_in_float64_equals_solution_evaluate(limits):
+    """The pose module's algebra, in float64 with an exact solution's coefficients, equals
+    Solution.evaluate at the same physical times to 1e-12, for motions that start at t0 = 0.7
+    (the pose's times are measured from each start)."""
+    tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits=limits)
+    base = P.toy2_family(3, seed=21)
+    problems = te.ProblemBatch(
+        base.model,
+        base.start_position,
+        base.end_position,
+        base.start_velocity,
+        base.end_velocity,
+        t0=0.7,
+        t1=0.7 + base.duration,
+        parameters=base.parameters,
+    )
+    solution = te.solve(tr, problems)
+    spec = make_spec(tr, ["m", "k"])
+    pose = PoseGraph(_Fixed(solution.coefficients, spec), dtype=torch.float64)
+    fraction = torch.linspace(0, 1, 11, dtype=torch.float64)
+    since_start = problems.duration[:, None] * fraction
+    position, velocity = pose(problem_inputs(problems, spec["input_names"], torch.float64), since_start)
+    want = solution.evaluate(problems.t0[:, None] + since_start)
+    torch.testing.assert_close(position, want["position"], rtol=0, atol=1e-12)
+    torch.testing.assert_close(velocity, want["velocity"], rtol=0, atol=1e-12)
+
+
 def test_tract_equals_torch(case):
     """tract, an ONNX engine independent of onnxruntime, runs both files and gives the same numbers."""
     tract = pytest.importorskip("tract")
@@ -350,6 +402,23 @@ def test_node_program_equals_python(case, tmp_path, runtime):
         assert _max_error(g, want) <= TOLERANCE
     reference = _reference_pose(case, python[0])
     assert _max_error(got[1], reference[0]) <= TOLERANCE
+
+
+def test_node_program_names_a_missing_input(toy2, exported, tmp_path):
+    """A problem without one of the inputs is refused, naming it and the layout (no silent zero)."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
+    _, net, _ = toy2
+    graphs = exported("toy2", net)
+    problem = {name: 1.0 for name in net.spec["input_names"] if name != "parameters.k"}
+    (tmp_path / "request.json").write_text(json.dumps({"problems": [problem], "times": [[0.0, 1.0]]}))
+    paths = [str(g.path) for g in graphs]
+    out = subprocess.run(
+        [node, str(NODE_PROGRAM), *paths, str(tmp_path / "request.json")], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 1 and out.stdout == ""
+    assert 'problems[0]: missing input "parameters.k"; the inputs are start.q, start.alpha' in out.stderr
 
 
 def _run_javascript(node: str, runtime: str, case, folder: Path):
@@ -427,6 +496,28 @@ def test_pose_layout_reads_the_spec(toy2_limits):
     assert math.isclose(float(PoseGraph(net).frequency[-1]), 6 * math.pi, rel_tol=1e-7)
 
 
+# ---- the checked-in surrogates ---------------------------------------------------------------------
+ARTIFACTS = REPO / "surrogate" / "artifacts"
+
+
+@pytest.mark.parametrize("name", ["toy2", "monkey_handstand"])
+def test_checked_in_surrogates(name, tmp_path):
+    """The trained surrogates shipped in surrogate/artifacts: their ONNX file follows the engine rules
+    and gives the torch network's coefficients; their pose graph (exported here) verifies within 1e-5
+    against torch and against torch_effort in float64."""
+    net = SurrogateNetwork.load(ARTIFACTS / name)
+    shipped = ARTIFACTS / f"{name}.onnx"
+    model = onnx.load(str(shipped), load_external_data=False)
+    onnx.checker.check_model(model, full_check=True)
+    assert [(o.domain, o.version) for o in model.opset_import] == [("", 15)] and model.ir_version <= 9
+    assert {node.op_type for node in model.graph.node} <= ALLOWED_OPERATORS
+    assert json.loads({p.key: p.value for p in model.metadata_props}["torch_effort.spec"]) == net.spec
+    pose = export_pose_onnx(net, tmp_path / f"{name}.pose.onnx")
+    errors = verify_export(net, shipped, pose.path)
+    assert set(errors) >= {"onnxruntime.coefficients", "tract.position", "reference.position", "reference.velocity"}
+    assert max(errors.values()) <= TOLERANCE, errors
+
+
 # ---- the command line and its verification ---------------------------------------------------------
 def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
     """``python -m surrogate.export STEM --verify`` from a saved surrogate, at opset 16: both files, and
@@ -441,6 +532,19 @@ def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
     errors = verify_export(net, tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", transcription=tr)
     assert set(errors) >= {"onnxruntime.position", "tract.velocity", "reference.position", "reference.velocity"}
     assert max(errors.values()) <= TOLERANCE
+    seconds = time_graphs(tmp_path / "out" / "toy2.onnx", tmp_path / "out" / "toy2.pose.onnx", net.spec, repeats=3)
+    assert list(seconds) == ["coefficients", "pose@1", "pose@60"]
+    assert all(0 < v < 1 for v in seconds.values())
+
+
+def test_command_line_names_a_missing_surrogate(tmp_path, capsys):
+    assert main([str(tmp_path / "nothing.json")]) == 1
+    assert f"python -m surrogate.export: {tmp_path / 'nothing.json'}: no such file" in capsys.readouterr().err
+    (tmp_path / "broken.json").write_text("{not json")
+    (tmp_path / "broken.pt").write_bytes(b"")
+    assert main([str(tmp_path / "broken")]) == 1
+    assert "broken.json: not a JSON surrogate spec" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.onnx"))
 
 
 def test_verification_catches_a_changed_file(case, tmp_path):
