@@ -1,10 +1,11 @@
 # @package _global_
 # The lazy monkey's hand-stand family (+dataset=monkey_handstand: T in [55, 65], +-0.02 rad of jitter
 # on every boundary angle, at rest), N_a = 12, N_p = 120, the paper's power. The checked-in
-# surrogate/artifacts/monkey_handstand was trained with this file on
-#   python -m torch_effort.generate +dataset=monkey_handstand n_shards=48 shard_size=32 output=datasets/monkey_handstand
+# surrogate/artifacts/monkey_handstand was trained with this file on one branch of minima: every
+# problem solved from an anchor (the centre problem by duration continuation; docs/surrogate.md),
+#   python -m surrogate.data +dataset=monkey_handstand output=datasets/monkey_anchor n_shards=32 shard_size=32 anchor_durations=[20,30,40,50]
 name: monkey_handstand
-data: datasets/monkey_handstand
+data: datasets/monkey_anchor
 output: surrogate/artifacts/monkey_handstand
 training:
   hidden: [64, 64]
