@@ -6,7 +6,7 @@ and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts
 evaluate the motion at any time.
 """
 
-from torch_effort import datasets, models, sampling
+from torch_effort import datasets, models, sampling, search
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -25,6 +25,15 @@ from torch_effort.problem import ProblemBatch
 from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, SolveInterrupted, Status
 from torch_effort.sampling import ProblemDistribution
+from torch_effort.search import (
+    BasinHopping,
+    Continuation,
+    MultiStart,
+    SearchReport,
+    SearchResult,
+    SingleStart,
+    Then,
+)
 from torch_effort.solvers import (
     METHODS,
     AugmentedLagrangian,
@@ -50,6 +59,14 @@ __all__ = [
     "ProblemDistribution",
     "sampling",
     "datasets",
+    "search",
+    "MultiStart",
+    "Continuation",
+    "BasinHopping",
+    "SingleStart",
+    "Then",
+    "SearchResult",
+    "SearchReport",
     "Transcription",
     "verify",
     "VerificationReport",

@@ -1,0 +1,1018 @@
+"""Search for the lowest effort, not a local one: strategies that compose batched solves.
+
+A least-effort problem of the lazy monkey or a chain has many local minima close together, and a
+single solve ends in whichever one its start leads to. The strategies here compose batched
+:func:`~torch_effort.solve` calls and return the lowest converged effort they found per problem:
+
+* :class:`SingleStart`: one solve from zero coefficients or from given starts (the baseline);
+* :class:`MultiStart`: ``K`` starts per problem in one batch of ``B K`` elements: the zero start,
+  seeded random coefficients at a stated scale (:func:`random_starts`) and starts supplied by the
+  caller (e.g. a surrogate's);
+* :class:`Continuation`: solve at a start value of one input (the duration, a time, a model
+  parameter, a boundary value), then step towards each problem's own value, warm-starting every
+  solve from the last converged coefficients, batched over problems, with step control: a failed
+  step is retried shorter, successes lengthen the step, and a path whose step falls below
+  ``min_step`` gives up;
+* :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far.
+
+Every strategy has one method, ``search(transcription, problems, starts=None, *, solver=None,
+throw=True) -> SearchResult``, and strategies compose through fields rather than flags: a
+:class:`Continuation` and a :class:`BasinHopping` hold the strategy of their first solve
+(``first=MultiStart(...)``), carrying its ``keep`` best distinct minima per problem along
+(``Continuation(start=20, first=MultiStart(k=16), keep=4)``: a multi-start at ``T = 20``, then the
+continuation of the best four minima of each problem to its own ``T``); :class:`Then` runs one
+strategy from the minima another found.
+
+Which minima were found is reported: :class:`SearchReport` lists per problem the distinct minima
+(converged elements clustered by effort and coefficients, see :class:`MinimumTolerance`), their
+efforts, how many starts reached each, and the solves, starts and wall time used; ``to_dict()`` is
+JSON-ready. A problem none of whose elements converged keeps the status of a real element (the one
+with the smallest constraint violation), never a fabricated best; ``throw=True`` then raises
+:class:`~torch_effort.SolveError`. See ``docs/search.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Protocol
+
+import torch
+
+from torch_effort.problem import ProblemBatch
+from torch_effort.result import Solution, Status
+from torch_effort.solvers import Solver, solve
+from torch_effort.transcription import Transcription
+
+__all__ = [
+    "Strategy",
+    "SearchResult",
+    "SearchReport",
+    "ProblemSearch",
+    "Minimum",
+    "MinimumTolerance",
+    "SingleStart",
+    "MultiStart",
+    "Continuation",
+    "BasinHopping",
+    "Then",
+    "random_starts",
+    "field_values",
+    "with_field",
+    "FIELDS",
+]
+
+FIELDS = ("duration", "t0", "t1", "parameters.<name>", "start.<q>", "end.<q>", "start_velocity.<q>", "end_velocity.<q>")
+"""The inputs a :class:`Continuation` can follow (``<name>``: a model parameter, ``<q>``: a coordinate)."""
+
+_BOUNDARY = {
+    "start": "start_position",
+    "end": "end_position",
+    "start_velocity": "start_velocity",
+    "end_velocity": "end_velocity",
+}
+
+
+# ---- the inputs a continuation follows ----------------------------------------------------------
+def _parse_field(model, name: str) -> tuple[str, Any]:
+    """``(kind, detail)`` of a field name, or a ValueError naming ``field``."""
+    if name in ("duration", "t0", "t1"):
+        return name, None
+    group, _, item = str(name).partition(".")
+    if group == "parameters" and item in model.parameters:
+        return "parameters", item
+    if group in _BOUNDARY and item in model.coordinates:
+        return group, model.coordinates.index(item)
+    raise ValueError(
+        f"field: expected one of {list(FIELDS)} with a parameter of {sorted(model.parameters)} or a coordinate of "
+        f"{list(model.coordinates)}, got {name!r}"
+    )
+
+
+def field_values(problems: ProblemBatch, name: str) -> torch.Tensor:
+    """``(B,)`` values of the input ``name`` (see :data:`FIELDS`) of each problem.
+
+    Raises:
+        ValueError: an unknown field name.
+    """
+    kind, detail = _parse_field(problems.model, name)
+    if kind == "duration":
+        return problems.duration
+    if kind in ("t0", "t1"):
+        return getattr(problems, kind)
+    if kind == "parameters":
+        return problems.parameters[detail]
+    return getattr(problems, _BOUNDARY[kind])[:, detail]
+
+
+def with_field(problems: ProblemBatch, name: str, values: torch.Tensor | float) -> ProblemBatch:
+    """The problems with the input ``name`` set to ``values`` (a number or ``(B,)``); everything else
+    unchanged. Elements whose value equals their own keep their field bit for bit (so a continuation's
+    last step solves exactly the given problems, e.g. ``t1`` is not recomputed as ``t0 + duration``).
+
+    Raises:
+        ValueError: an unknown field name, or values the problem rejects (e.g. ``t1 <= t0``).
+    """
+    kind, detail = _parse_field(problems.model, name)
+    current = field_values(problems, name)
+    v = torch.as_tensor(values, dtype=current.dtype, device=current.device).expand_as(current)
+    same = v == current
+    if kind == "duration":
+        return replace(problems, t1=torch.where(same, problems.t1, problems.t0 + v))
+    if kind in ("t0", "t1"):
+        return replace(problems, **{kind: torch.where(same, current, v)})
+    if kind == "parameters":
+        return replace(problems, parameters={**problems.parameters, detail: torch.where(same, current, v)})
+    attr = _BOUNDARY[kind]
+    block = getattr(problems, attr).clone()
+    block[:, detail] = torch.where(same, current, v)
+    return replace(problems, **{attr: block})
+
+
+# ---- random starts ----------------------------------------------------------------------------------
+def _mode_numbers(transcription: Transcription) -> torch.Tensor:
+    """``(n,)`` the mode number ``k`` of every coefficient (``1..N_p`` per passive coordinate, then
+    ``1..N_a`` per active one; the coefficient layout of :mod:`torch_effort.transcription`)."""
+    tr = transcription
+    parts = [torch.arange(1, tr.n_passive_modes + 1)] * tr.model.n_passive
+    parts += [torch.arange(1, tr.n_active_modes + 1)] * tr.model.n_active
+    return torch.cat(parts).to(torch.float64) if parts else torch.zeros(0, dtype=torch.float64)
+
+
+def _check_scale(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def random_starts(
+    transcription: Transcription, batch_size: int, k: int, scale: float = 1.0, decay: float = 1.0, seed: int = 0
+) -> torch.Tensor:
+    """Seeded random coefficients: ``b_j ~ N(0, (scale / k_j^decay)^2)`` for the coefficient of mode
+    ``k_j`` (``sin(pi s) sin(k pi s)`` in coordinate units: radians for an angle), so the random
+    motions are smooth and their amplitude is about ``scale``.
+
+    Drawn in float64 on the CPU from ``torch.Generator().manual_seed(seed)`` as one ``(batch_size, k,
+    n)`` block, then cast to the transcription's dtype and device: the same on every machine.
+
+    Args:
+        transcription: gives ``n`` and the mode numbers.
+        batch_size: ``B >= 0`` problems.
+        k: starts per problem, ``>= 0``.
+        scale: amplitude of the first mode, finite and ``>= 0``.
+        decay: how fast the amplitude falls with the mode number, finite and ``>= 0``.
+        seed: of the generator, ``>= 0``.
+
+    Returns:
+        ``(B, k, n)`` starts.
+
+    Raises:
+        ValueError: an argument out of range, naming it.
+    """
+    batch_size = _check_int("batch_size", batch_size, 0)
+    k = _check_int("k", k, 0)
+    scale = _check_scale("scale", scale)
+    decay = _check_scale("decay", decay)
+    seed = _check_int("seed", seed, 0)
+    n = transcription.n_variables
+    g = torch.Generator().manual_seed(seed)
+    amplitude = scale / _mode_numbers(transcription) ** decay
+    x = torch.randn(batch_size, k, n, generator=g, dtype=torch.float64) * amplitude
+    return x.to(dtype=transcription.dtype, device=transcription.device)
+
+
+def _as_starts(starts: torch.Tensor | None, batch_size: int, n: int, dtype, device) -> torch.Tensor:
+    """Caller-supplied starts as ``(B, K', n)`` (``(B, n)`` is one start each; ``None`` is none)."""
+    if starts is None:
+        return torch.zeros(batch_size, 0, n, dtype=dtype, device=device)
+    t = torch.as_tensor(starts, dtype=dtype, device=device)
+    if t.ndim == 2:
+        t = t[:, None]
+    if t.ndim != 3 or t.shape[0] != batch_size or t.shape[2] != n:
+        raise ValueError(f"starts: expected shape ({batch_size}, {n}) or ({batch_size}, K, {n}), got {tuple(t.shape)}")
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError("starts: expected finite values")
+    return t
+
+
+# ---- the report ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MinimumTolerance:
+    """When two converged elements of one problem are the same minimum: both
+    ``|E_a - E_b| <= effort * max(1, |E_a|)`` and ``max_j |x_a,j - x_b,j| <= coefficients * max(1, max_j |x_a,j|)``
+    (``E`` the solve's effort, ``x`` the coefficients). The defaults separate minima whose efforts or
+    shapes differ in the sixth or third digit; a solve converged to ``stationarity_tolerance = 1e-8``
+    lands much closer than that to its minimum."""
+
+    effort: float = 1e-6
+    coefficients: float = 1e-3
+
+    def __post_init__(self) -> None:
+        _check_scale("tolerance.effort", self.effort)
+        _check_scale("tolerance.coefficients", self.coefficients)
+
+
+@dataclass(frozen=True)
+class Minimum:
+    """One distinct minimum of one problem.
+
+    Attributes:
+        effort: the solve's effort there (the lowest among the starts that reached it).
+        effort_converged: its effort under the converged Gauss-Legendre rule.
+        starts: how many starts (elements) reached it.
+    """
+
+    effort: float
+    effort_converged: float
+    starts: int
+
+
+@dataclass
+class ProblemSearch:
+    """What a search found for one problem.
+
+    Attributes:
+        status: the :class:`~torch_effort.Status` name of the element returned (``CONVERGED`` when
+            any start converged).
+        effort: the returned element's effort (``None`` when none converged).
+        starts: elements solved for this problem.
+        converged: of which converged.
+        minima: the distinct minima found, lowest effort first.
+        path: for a continuation, ``{"reached": bool, "value": the last value solved, "step": the last
+            step}``; else ``None``.
+    """
+
+    status: str
+    effort: float | None
+    starts: int
+    converged: int
+    minima: list[Minimum] = dataclasses.field(default_factory=list)
+    path: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "effort": self.effort,
+            "starts": self.starts,
+            "converged": self.converged,
+            "distinct_minima": len(self.minima),
+            "minima": [m.__dict__.copy() for m in self.minima],
+            "path": self.path,
+        }
+
+
+@dataclass
+class SearchReport:
+    """What a search tried and found (JSON-ready through :meth:`to_dict`).
+
+    Attributes:
+        strategy: the strategy's description (:meth:`describe` of the strategy).
+        problems: per problem, a :class:`ProblemSearch`.
+        solves: batched :func:`~torch_effort.solve` calls made (stages included).
+        starts: elements solved in all (a batch of ``B K`` counts ``B K``; stages included).
+        wall_time: seconds, stages included.
+        tolerance: how minima were told apart.
+        stages: the reports of the strategies this one composed (a continuation's first solve, ...).
+        steps: a continuation's rounds: ``{"round", "paths", "succeeded", "failed", "gave_up"}`` each.
+    """
+
+    strategy: dict[str, Any]
+    problems: list[ProblemSearch]
+    solves: int
+    starts: int
+    wall_time: float
+    tolerance: MinimumTolerance
+    stages: list[SearchReport] = dataclasses.field(default_factory=list)
+    steps: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict of everything in the report."""
+        return {
+            "strategy": self.strategy,
+            "solves": self.solves,
+            "starts": self.starts,
+            "wall_time_s": self.wall_time,
+            "tolerance": {"effort": self.tolerance.effort, "coefficients": self.tolerance.coefficients},
+            "problems": [p.to_dict() for p in self.problems],
+            "steps": self.steps,
+            "stages": [s.to_dict() for s in self.stages],
+        }
+
+    def format_table(self, limit: int | None = 50) -> str:
+        """Per problem: status, best effort, starts, converged, distinct minima and the lowest few."""
+        head = f"{'#':>5} {'status':<15} {'effort':>14} {'starts':>6} {'conv':>5} {'minima':>6}  lowest minima (starts)"
+        lines = [head, "-" * len(head)]
+        for i, p in enumerate(self.problems[:limit] if limit else self.problems):
+            effort = f"{p.effort:>14.8f}" if p.effort is not None else f"{'-':>14}"
+            lows = ", ".join(f"{m.effort:.6g} ({m.starts})" for m in p.minima[:4])
+            lines.append(f"{i:>5} {p.status:<15} {effort} {p.starts:>6} {p.converged:>5} {len(p.minima):>6}  {lows}")
+        if limit and len(self.problems) > limit:
+            lines.append(f"... {len(self.problems) - limit} more problems")
+        lines.append(f"{self.strategy.get('kind')}: {self.solves} solves, {self.starts} starts, {self.wall_time:.2f} s")
+        return "\n".join(lines)
+
+
+@dataclass
+class SearchResult:
+    """A search's outcome.
+
+    Attributes:
+        solution: ``B`` rows, per problem the lowest-effort converged element found (or, when none
+            converged, a real failed element with its status); ``wall_time`` is the search's.
+        report: the :class:`SearchReport`.
+        minima: per problem, the coefficients of its distinct minima, lowest effort first (each
+            ``(M_b, n)``, ``M_b >= 0``): what :meth:`candidates` hands to a next strategy.
+    """
+
+    solution: Solution
+    report: SearchReport
+    minima: list[torch.Tensor]
+
+    def candidates(self, keep: int = 1) -> torch.Tensor:
+        """``(B, keep, n)`` starts for a next strategy: per problem its ``keep`` lowest distinct
+        minima; a problem with fewer repeats its best, and one with none uses its returned element's
+        coefficients (the iterate it reached).
+
+        Raises:
+            ValueError: ``keep < 1``.
+        """
+        keep = _check_int("keep", keep, 1)
+        x = self.solution.coefficients
+        rows = []
+        for b, found in enumerate(self.minima):
+            found = found if found.shape[0] else x[b : b + 1]
+            pick = torch.arange(keep, device=found.device).clamp(max=found.shape[0] - 1)
+            rows.append(found[pick])
+        return torch.stack(rows) if rows else x.new_zeros(0, keep, x.shape[1])
+
+
+class Strategy(Protocol):
+    """What every strategy is: ``search(...) -> SearchResult`` and ``describe() -> dict``."""
+
+    def search(
+        self,
+        transcription: Transcription,
+        problems: ProblemBatch,
+        starts: torch.Tensor | None = None,
+        *,
+        solver: Solver | None = None,
+        throw: bool = True,
+    ) -> SearchResult: ...
+
+    def describe(self) -> dict[str, Any]: ...
+
+
+# ---- shared machinery -------------------------------------------------------------------------------
+class _Minima:
+    """Per problem, the distinct minima seen so far (representative coefficients, efforts, counts)."""
+
+    def __init__(self, batch_size: int, tolerance: MinimumTolerance) -> None:
+        self.tolerance = tolerance
+        self.found: list[list[list[Any]]] = [[] for _ in range(batch_size)]  # [x, effort, effort_conv, count]
+
+    def _put(self, b: int, x: torch.Tensor, effort: float, effort_converged: float, count: int) -> None:
+        tol = self.tolerance
+        for entry in self.found[b]:
+            rx, re = entry[0], entry[1]
+            close = abs(effort - re) <= tol.effort * max(1.0, abs(re))
+            if close and float((x - rx).abs().max()) <= tol.coefficients * max(1.0, float(rx.abs().max())):
+                entry[3] += count
+                if effort < re:
+                    entry[0], entry[1], entry[2] = x, effort, effort_converged
+                return
+        self.found[b].append([x, effort, effort_converged, count])
+
+    def add(self, solution: Solution, owner: torch.Tensor) -> None:
+        """Cluster the converged rows of ``solution``; row ``r`` belongs to problem ``owner[r]``."""
+        ok = solution.converged.cpu()
+        effort = solution.effort.detach().cpu().tolist()
+        conv = solution.effort_converged.detach().cpu().tolist()
+        x = solution.coefficients.detach()
+        owners = owner.cpu().tolist()
+        for r in ok.nonzero().squeeze(1).tolist():
+            self._put(owners[r], x[r], effort[r], conv[r], 1)
+
+    def add_result(self, result: SearchResult) -> None:
+        """The minima another search found (with their counts)."""
+        for b, (xs, p) in enumerate(zip(result.minima, result.report.problems)):
+            for xm, m in zip(xs, p.minima):
+                self._put(b, xm, m.effort, m.effort_converged, m.starts)
+
+    def minima(self, b: int) -> list[Minimum]:
+        ordered = sorted(self.found[b], key=lambda e: e[1])
+        return [Minimum(float(e[1]), float(e[2]), int(e[3])) for e in ordered]
+
+    def coefficients(self, b: int, n: int, like: torch.Tensor) -> torch.Tensor:
+        ordered = sorted(self.found[b], key=lambda e: e[1])
+        if not ordered:
+            return like.new_zeros(0, n)
+        return torch.stack([e[0] for e in ordered])
+
+
+def _best_rows(solution: Solution, owner: torch.Tensor, batch_size: int) -> torch.Tensor:
+    """``(B,)`` per problem the row of ``solution`` to return: its lowest-effort converged row, or
+    (none converged) its row with the smallest constraint violation (NaN last)."""
+    inf = torch.tensor(float("inf"), dtype=solution.effort.dtype, device=solution.effort.device)
+    effort = torch.where(solution.converged & torch.isfinite(solution.effort), solution.effort, inf)
+    violation = torch.nan_to_num(solution.constraint_violation, nan=float("inf"))
+    # key: converged rows by effort, then failed rows by violation (ranked after every converged one)
+    rank_conv = torch.argsort(effort, stable=True)
+    rank_fail = torch.argsort(violation, stable=True)
+    order = torch.cat([rank_conv[torch.isfinite(effort[rank_conv])], rank_fail[~torch.isfinite(effort[rank_fail])]])
+    position = torch.empty_like(order)
+    position[order] = torch.arange(order.numel(), device=order.device)
+    owner = owner.to(order.device)
+    first = torch.full((batch_size,), order.numel(), dtype=order.dtype, device=order.device)
+    first = first.scatter_reduce(0, owner, position, reduce="amin")
+    return order[first]
+
+
+def _gather(solution: Solution, rows: torch.Tensor, wall_time: float) -> Solution:
+    out = solution[rows]
+    out.wall_time = wall_time
+    return out
+
+
+def _problem_reports(solution: Solution, owner: torch.Tensor, minima: _Minima, batch_size: int, counts):
+    """Per problem a :class:`ProblemSearch` for the returned ``solution`` (one row per problem)."""
+    out = []
+    for b in range(batch_size):
+        st = Status(int(solution.status[b]))
+        out.append(
+            ProblemSearch(
+                status=st.name,
+                effort=float(solution.effort[b]) if st == Status.CONVERGED else None,
+                starts=int(counts[b][0]),
+                converged=int(counts[b][1]),
+                minima=minima.minima(b),
+            )
+        )
+    return out
+
+
+def _finish(
+    strategy,
+    tr,
+    flat: Solution,
+    owner,
+    minima: _Minima,
+    batch_size,
+    counts,
+    solves,
+    starts,
+    clock,
+    throw,
+    stages=(),
+    steps=(),
+) -> SearchResult:
+    """Pick the returned rows, build the report, raise under ``throw`` for problems with no converged element."""
+    wall = time.perf_counter() - clock
+    rows = _best_rows(flat, owner, batch_size)
+    solution = _gather(flat, rows, wall)
+    report = SearchReport(
+        strategy=strategy.describe(),
+        problems=_problem_reports(solution, owner, minima, batch_size, counts),
+        solves=solves,
+        starts=starts,
+        wall_time=wall,
+        tolerance=minima.tolerance,
+        stages=list(stages),
+        steps=list(steps),
+    )
+    found = [minima.coefficients(b, tr.n_variables, flat.coefficients) for b in range(batch_size)]
+    result = SearchResult(solution, report, found)
+    if throw:
+        solution.error_if_failed()
+    return result
+
+
+def _counts(flat: Solution, owner: torch.Tensor, batch_size: int) -> torch.Tensor:
+    """``(B, 2)`` elements and converged elements per problem."""
+    owner = owner.to(flat.status.device)
+    total = torch.zeros(batch_size, dtype=torch.long, device=owner.device).index_add_(0, owner, torch.ones_like(owner))
+    conv = torch.zeros(batch_size, dtype=torch.long, device=owner.device).index_add_(0, owner, flat.converged.long())
+    return torch.stack([total, conv], dim=1).cpu().tolist()
+
+
+def _solve_starts(tr, problems: ProblemBatch, starts: torch.Tensor, solver) -> tuple[Solution, torch.Tensor]:
+    """One batched solve of ``(B, K, n)`` starts: ``B K`` elements, problem ``b``'s at rows ``b K .. b K + K - 1``."""
+    B, K, n = starts.shape
+    flat_problems = problems if K == 1 else problems.repeat_interleave(K)
+    sol = solve(tr, flat_problems, initial=starts.reshape(B * K, n), solver=solver, throw=False)
+    owner = torch.arange(B).repeat_interleave(K)
+    return sol, owner
+
+
+def _check_problems(transcription, problems) -> None:
+    if not isinstance(transcription, Transcription):
+        raise ValueError(f"transcription: expected a Transcription, got {type(transcription).__name__}")
+    if not isinstance(problems, ProblemBatch):
+        raise ValueError(f"problems: expected a ProblemBatch, got {type(problems).__name__}")
+
+
+# ---- strategies ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SingleStart:
+    """One solve per start: from zero coefficients, or from the ``(B, n)`` starts given (with
+    ``(B, K, n)`` starts, all ``K`` in one batch, the lowest kept: a multi-start of exactly those).
+
+    Attributes:
+        tolerance: how minima are told apart in the report.
+    """
+
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "single_start"}
+
+    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+        """See :class:`Strategy`: ``starts`` ``(B, n)`` or ``(B, K, n)``, default zero."""
+        _check_problems(transcription, problems)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        x = _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device)
+        if x.shape[1] == 0:
+            x = torch.zeros(B, 1, tr.n_variables, dtype=tr.dtype, device=tr.device)
+        flat, owner = _solve_starts(tr, problems, x, solver)
+        minima = _Minima(B, self.tolerance)
+        minima.add(flat, owner)
+        counts = _counts(flat, owner, B)
+        return _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, throw)
+
+
+@dataclass(frozen=True)
+class MultiStart:
+    """``K`` starts per problem solved in one batch of ``B K`` elements; the lowest converged effort
+    per problem is returned.
+
+    The starts of problem ``b``, in this order: the zero start (``zero=True``), the caller's starts
+    (``starts[b]``, ``(K', n)``), then ``k`` random ones, ``random_starts(tr, B, k, scale, decay,
+    seed)[b]`` (``b_j ~ N(0, (scale / k_j^decay)^2)`` for mode number ``k_j``): ``K = zero + K' + k``.
+
+    Attributes:
+        k: random starts per problem, ``>= 0``.
+        scale: amplitude of the random starts' first mode (coordinate units), finite ``>= 0``. For the
+            lazy monkey's hand-stand, 1 rad (its minima's active coefficients are of order 1 to 5).
+        decay: the random amplitude falls as ``1 / k_j^decay`` with the mode number.
+        seed: of the random starts.
+        zero: include the zero start.
+        tolerance: how minima are told apart in the report.
+
+    Raises:
+        ValueError: ``k < 0``, no start at all (``K < 1``), a non-finite or negative scale or decay.
+    """
+
+    k: int = 16
+    scale: float = 1.0
+    decay: float = 1.0
+    seed: int = 0
+    zero: bool = True
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def __post_init__(self) -> None:
+        _check_int("k", self.k, 0)
+        _check_scale("scale", self.scale)
+        _check_scale("decay", self.decay)
+        _check_int("seed", self.seed, 0)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "multi_start",
+            "k": self.k,
+            "scale": self.scale,
+            "decay": self.decay,
+            "seed": self.seed,
+            "zero": self.zero,
+        }
+
+    def starts_for(self, transcription: Transcription, problems: ProblemBatch, starts=None) -> torch.Tensor:
+        """``(B, K, n)``: the starts this strategy solves (zero, the caller's, the random ones).
+
+        Raises:
+            ValueError: ``K < 1`` (``k = 0``, ``zero=False`` and no caller's starts), naming ``k``.
+        """
+        tr, B = transcription, problems.batch_size
+        given = _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device)
+        parts = []
+        if self.zero:
+            parts.append(torch.zeros(B, 1, tr.n_variables, dtype=tr.dtype, device=tr.device))
+        parts.append(given)
+        parts.append(random_starts(tr, B, self.k, self.scale, self.decay, self.seed))
+        x = torch.cat(parts, dim=1)
+        if x.shape[1] < 1:
+            raise ValueError(
+                f"k: expected at least one start per problem (K >= 1), got k={self.k}, zero={self.zero} and "
+                f"{given.shape[1]} given starts"
+            )
+        return x
+
+    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` ``(B, n)`` or ``(B, K', n)`` are added to the zero and random ones."""
+        _check_problems(transcription, problems)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        x = self.starts_for(tr, problems, starts)
+        flat, owner = _solve_starts(tr, problems, x, solver)
+        minima = _Minima(B, self.tolerance)
+        minima.add(flat, owner)
+        counts = _counts(flat, owner, B)
+        return _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, throw)
+
+
+@dataclass(frozen=True)
+class Continuation:
+    """Follow one input (``field``) from ``start`` to each problem's own value, warm-starting every
+    solve from the last converged coefficients (``initial=previous.coefficients``), batched: every
+    round solves one step of every path still going in one batch.
+
+    The path of a problem: from ``start`` through the ``schedule`` values that lie strictly between
+    ``start`` and its own value, to its own value. The first solve, at ``start``, is ``first``'s
+    (default :class:`SingleStart`: from zero, or from the given starts), and its ``keep`` lowest
+    distinct minima per problem each start a path (``B keep`` paths). Step control per path: a step
+    is at most ``step`` long (and never passes the next schedule value); after a converged step the
+    step grows by ``grow`` (up to ``max_step``), after a failed one the path retries from its last
+    converged point with the step times ``shrink``; once the step would be below ``min_step`` the
+    path gives up. A path that gave up ends with one direct solve at the problem's own value from its
+    last converged point (its status says whether that converged; the report's ``path`` says it gave
+    up, where). Every path ends with a solve at exactly the given problem (a reached path's is a
+    re-solve from its converged point, which returns it unchanged), so the solution's rows are the
+    given problems.
+
+    Attributes:
+        field: the input followed (:data:`FIELDS`): ``"duration"``, ``"t1"``, ``"parameters.g"``,
+            ``"end.q"``, ...
+        start: where every path starts (a number).
+        step: the first step (and the step after each schedule value is reached... grown or shrunk
+            from there), ``> 0``; ``inf`` (the default when a schedule is given) goes straight to the
+            next schedule value.
+        min_step: a path gives up when its step would fall below this, ``> 0``.
+        max_step: the longest step, ``>= step`` (default: unbounded).
+        grow: step factor after a success, ``>= 1``.
+        shrink: step factor after a failure, in ``(0, 1)``.
+        schedule: values every path passes through on its way (those between its start and its end).
+        first: the strategy of the solve at ``start``.
+        keep: distinct minima of ``first`` per problem to continue, ``>= 1``.
+        max_rounds: rounds of steps at most, ``>= 1``; paths still going then give up.
+        tolerance: how minima are told apart in the report.
+
+    Raises:
+        ValueError: a non-positive or non-finite ``step``/``min_step``, ``min_step > step``, a
+            ``max_step < step``, ``grow < 1``, ``shrink`` outside ``(0, 1)``, a non-finite ``start``
+            or schedule value, ``keep < 1``; at search time an unknown ``field``, a problem whose value
+            is not finite (its path never reaches it).
+    """
+
+    field: str = "duration"
+    start: float = 20.0
+    step: float = 10.0
+    min_step: float = 0.1
+    max_step: float = math.inf
+    grow: float = 1.5
+    shrink: float = 0.5
+    schedule: Sequence[float] = ()
+    first: Any = dataclasses.field(default_factory=SingleStart)
+    keep: int = 1
+    max_rounds: int = 200
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def __post_init__(self) -> None:
+        def number(name, value, finite=True):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+                raise ValueError(f"{name}: expected a number, got {value!r}")
+            if finite and not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+            return float(value)
+
+        number("start", self.start)
+        step = number("step", self.step, finite=False)
+        if not step > 0:
+            raise ValueError(f"step: expected a step > 0, got {self.step!r}")
+        min_step = number("min_step", self.min_step)
+        if not min_step > 0:
+            raise ValueError(f"min_step: expected a step > 0, got {self.min_step!r}")
+        if min_step > step:
+            raise ValueError(f"min_step: expected min_step <= step ({self.step!r}), got {self.min_step!r}")
+        if not number("max_step", self.max_step, finite=False) >= step:
+            raise ValueError(f"max_step: expected max_step >= step ({self.step!r}), got {self.max_step!r}")
+        if not number("grow", self.grow) >= 1:
+            raise ValueError(f"grow: expected a factor >= 1, got {self.grow!r}")
+        if not 0 < number("shrink", self.shrink) < 1:
+            raise ValueError(f"shrink: expected a factor in (0, 1), got {self.shrink!r}")
+        for i, v in enumerate(self.schedule):
+            number(f"schedule[{i}]", v)
+        _check_int("keep", self.keep, 1)
+        _check_int("max_rounds", self.max_rounds, 1)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "continuation",
+            "field": self.field,
+            "start": self.start,
+            "step": self.step,
+            "min_step": self.min_step,
+            "max_step": self.max_step,
+            "grow": self.grow,
+            "shrink": self.shrink,
+            "schedule": [float(v) for v in self.schedule],
+            "keep": self.keep,
+            "max_rounds": self.max_rounds,
+            "first": self.first.describe(),
+        }
+
+    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first`` (the solve at ``start``)."""
+        _check_problems(transcription, problems)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        target = field_values(problems, self.field)
+        if not bool(torch.isfinite(target).all()):
+            bad = (~torch.isfinite(target)).nonzero().squeeze(1).tolist()
+            raise ValueError(f"problems: {self.field} is not finite at elements {bad[:10]}: no path reaches it")
+        at_start = with_field(problems, self.field, torch.full_like(target, float(self.start)))
+        first = self.first.search(tr, at_start, starts, solver=solver, throw=False)
+        K = self.keep
+        P = B * K
+        x = first.candidates(K).reshape(P, tr.n_variables).clone()
+        owner = torch.arange(B).repeat_interleave(K)
+        paths = problems if K == 1 else problems.repeat_interleave(K)
+        goal = field_values(paths, self.field).to(torch.float64).cpu()
+        # a path starts only from a minimum its first solve found
+        started = torch.tensor([first.minima[b].shape[0] > 0 for b in range(B)], dtype=torch.bool)
+        started = started.repeat_interleave(K)
+        value = torch.full((P,), float(self.start), dtype=torch.float64)
+        h = torch.full((P,), float(self.step), dtype=torch.float64)
+        going = started & (value != goal)
+        gave_up = ~started
+        schedule = torch.tensor(sorted(float(v) for v in self.schedule), dtype=torch.float64)
+        pieces: list[tuple[Solution, torch.Tensor]] = []  # (rows solved at their own problem, their paths)
+        steps, solves, n_starts, rounds = [], first.report.solves, first.report.starts, 0
+        while bool(going.any()) and rounds < self.max_rounds:
+            rounds += 1
+            idx = going.nonzero().squeeze(1)
+            c, g = value[idx], goal[idx]
+            direction = torch.sign(g - c)
+            # the next stop: the nearest schedule value strictly between c and g, else g
+            nxt = g.clone()
+            if schedule.numel():
+                ahead = (schedule[None, :] - c[:, None]) * direction[:, None] > 0
+                before = (g[:, None] - schedule[None, :]) * direction[:, None] > 0
+                dist = torch.where(ahead & before, (schedule[None, :] - c[:, None]).abs(), torch.inf)
+                near, j = dist.min(dim=1)
+                nxt = torch.where(torch.isfinite(near), schedule[j], g)
+            proposal = torch.where((nxt - c).abs() <= h[idx], nxt, c + direction * h[idx])
+            sub = with_field(paths.take(idx.to(paths.device)), self.field, proposal.to(target))
+            sol = solve(tr, sub, initial=x[idx.to(x.device)], solver=solver, throw=False)
+            solves, n_starts = solves + 1, n_starts + sol.batch_size
+            ok = sol.converged.cpu()
+            good, bad = idx[ok], idx[~ok]
+            x[good.to(x.device)] = sol.coefficients[ok.to(x.device)]
+            taken = (proposal - c).abs()
+            value[good] = proposal[ok]
+            h[good] = torch.clamp(torch.maximum(h[good], taken[ok]) * self.grow, max=self.max_step)
+            h[bad] = taken[~ok] * self.shrink
+            stop = bad[h[bad] < self.min_step]
+            gave_up[stop] = True
+            going[stop] = False
+            arrived = ok & (proposal == g)
+            going[idx[arrived]] = False
+            if bool(arrived.any()):
+                pieces.append((sol[arrived.nonzero().squeeze(1)], idx[arrived]))
+            steps.append(
+                {
+                    "round": rounds,
+                    "paths": int(idx.numel()),
+                    "succeeded": int(ok.sum()),
+                    "failed": int((~ok).sum()),
+                    "gave_up": int(stop.numel()),
+                }
+            )
+        gave_up |= going  # out of rounds
+        # the paths with no solve at their own problem yet (gave up, never started, or starting there):
+        # one direct solve from their last converged point
+        arrived_paths = torch.cat([p for _, p in pieces]) if pieces else torch.zeros(0, dtype=torch.long)
+        rest = torch.ones(P, dtype=torch.bool)
+        rest[arrived_paths] = False
+        rest_idx = rest.nonzero().squeeze(1)
+        if rest_idx.numel():
+            rows = rest_idx.to(x.device)
+            sol = solve(tr, paths.take(rows), initial=x[rows], solver=solver, throw=False)
+            solves, n_starts = solves + 1, n_starts + sol.batch_size
+            pieces.append((sol, rest_idx))
+        flat = pieces[0][0]
+        for piece, _ in pieces[1:]:
+            flat = _cat_rows(flat, piece)
+        order = torch.argsort(torch.cat([p for _, p in pieces]))
+        flat = flat[order.to(flat.coefficients.device)]
+        minima = _Minima(B, self.tolerance)
+        minima.add(flat, owner)
+        counts = _counts(flat, owner, B)
+        result = _finish(
+            self, tr, flat, owner, minima, B, counts, solves, n_starts, clock, False, stages=[first.report], steps=steps
+        )
+        chosen = _best_rows(flat, owner, B).cpu()
+        for b, p in enumerate(result.report.problems):
+            r = int(chosen[b])
+            p.path = {
+                "reached": not bool(gave_up[r]),
+                "value": float(value[r]) if bool(started[r]) else None,
+                "step": float(h[r]),
+            }
+        if throw:
+            result.solution.error_if_failed()
+        return result
+
+
+@dataclass(frozen=True)
+class BasinHopping:
+    """Rounds of restarts around the best solution so far (the incumbent): each round solves ``k``
+    seeded perturbations ``x* + random_starts(tr, B, k, scale, decay, seed + round)`` per problem in
+    one batch and keeps the lowest converged effort (the incumbent changes only to a lower one).
+
+    Attributes:
+        rounds: rounds of perturbations, ``>= 1``.
+        k: perturbations per problem and round, ``>= 1``.
+        scale, decay: of the perturbations (as :func:`random_starts`), finite ``>= 0``.
+        seed: round ``r`` (0, 1, ...) draws with ``seed + r``.
+        first: the strategy that gives the first incumbent (default :class:`SingleStart`).
+        tolerance: how minima are told apart in the report.
+
+    Raises:
+        ValueError: ``rounds < 1``, ``k < 1``, a non-finite or negative scale or decay.
+    """
+
+    rounds: int = 4
+    k: int = 8
+    scale: float = 0.3
+    decay: float = 1.0
+    seed: int = 0
+    first: Any = dataclasses.field(default_factory=SingleStart)
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def __post_init__(self) -> None:
+        _check_int("rounds", self.rounds, 1)
+        _check_int("k", self.k, 1)
+        _check_scale("scale", self.scale)
+        _check_scale("decay", self.decay)
+        _check_int("seed", self.seed, 0)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "basin_hopping",
+            "rounds": self.rounds,
+            "k": self.k,
+            "scale": self.scale,
+            "decay": self.decay,
+            "seed": self.seed,
+            "first": self.first.describe(),
+        }
+
+    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``."""
+        _check_problems(transcription, problems)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        incumbent = self.first.search(tr, problems, starts, solver=solver, throw=False)
+        best = incumbent.solution
+        minima = _Minima(B, self.tolerance)
+        minima.add_result(incumbent)
+        total = torch.tensor([[p.starts, p.converged] for p in incumbent.report.problems], dtype=torch.long)
+        solves, n_starts = incumbent.report.solves, incumbent.report.starts
+        owner = torch.arange(B).repeat_interleave(self.k)
+        for r in range(self.rounds):
+            noise = random_starts(tr, B, self.k, self.scale, self.decay, self.seed + r)
+            flat, _ = _solve_starts(tr, problems, best.coefficients[:, None] + noise, solver)
+            solves, n_starts = solves + 1, n_starts + flat.batch_size
+            minima.add(flat, owner)
+            total += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
+            # the incumbent and this round's rows: keep the lower (a converged one beats a failed one)
+            both = _cat_rows(best, flat)
+            rows = _best_rows(both, torch.cat([torch.arange(B), owner]), B)
+            best = both[rows]
+        result = _finish(
+            self,
+            tr,
+            best,
+            torch.arange(B),
+            minima,
+            B,
+            total.tolist(),
+            solves,
+            n_starts,
+            clock,
+            False,
+            stages=[incumbent.report],
+        )
+        if throw:
+            result.solution.error_if_failed()
+        return result
+
+
+def _cat_rows(a: Solution, b: Solution) -> Solution:
+    """The rows of ``a`` then those of ``b`` (same transcription) as one :class:`Solution`."""
+    pa, pb = a.problems, b.problems
+    problems = ProblemBatch(
+        pa.model,
+        torch.cat([pa.start_position, pb.start_position]),
+        torch.cat([pa.end_position, pb.end_position]),
+        torch.cat([pa.start_velocity, pb.start_velocity]),
+        torch.cat([pa.end_velocity, pb.end_velocity]),
+        torch.cat([pa.t0, pb.t0]),
+        torch.cat([pa.t1, pb.t1]),
+        {k: torch.cat([v, pb.parameters[k]]) for k, v in pa.parameters.items()},
+        dtype=pa.dtype,
+        device=pa.device,
+    )
+    names = (
+        "coefficients",
+        "multipliers",
+        "effort",
+        "effort_converged",
+        "constraint_violation",
+        "stationarity",
+        "iterations",
+        "status",
+        "penalty",
+        "reduced_hessian_min_eigenvalue",
+    )
+    tensors = {k: torch.cat([getattr(a, k), getattr(b, k)]) for k in names}
+    tol = None
+    if a.feasibility_tolerance is not None and b.feasibility_tolerance is not None:
+        tol = torch.cat([a.feasibility_tolerance, b.feasibility_tolerance])
+    return Solution(
+        a.transcription,
+        problems,
+        **tensors,
+        wall_time=a.wall_time + b.wall_time,
+        data=None,
+        reasons={**a.reasons, **b.reasons},
+        feasibility_tolerance=tol,
+    )
+
+
+@dataclass(frozen=True)
+class Then:
+    """``second`` started from the ``keep`` lowest distinct minima ``first`` found per problem
+    (``second.search(tr, problems, first_result.candidates(keep))``), on the same problems. E.g.
+    ``Then(Continuation(start=20), BasinHopping())``: perturb the minimum a continuation reached.
+
+    Raises:
+        ValueError: ``keep < 1``.
+    """
+
+    first: Any
+    second: Any
+    keep: int = 1
+
+    def __post_init__(self) -> None:
+        _check_int("keep", self.keep, 1)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "then", "first": self.first.describe(), "second": self.second.describe(), "keep": self.keep}
+
+    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``."""
+        clock = time.perf_counter()
+        B = problems.batch_size
+        a = self.first.search(transcription, problems, starts, solver=solver, throw=False)
+        b = self.second.search(transcription, problems, a.candidates(self.keep), solver=solver, throw=False)
+        # the lower of the two per problem (the second usually is, but never report worse than the first)
+        both = _cat_rows(a.solution, b.solution)
+        solution = both[_best_rows(both, torch.cat([torch.arange(B), torch.arange(B)]), B)]
+        wall = time.perf_counter() - clock
+        solution.wall_time = wall
+        minima = _Minima(B, b.report.tolerance)
+        minima.add_result(a)
+        minima.add_result(b)
+        rows = []
+        for i in range(B):
+            st = Status(int(solution.status[i]))
+            pa, pb = a.report.problems[i], b.report.problems[i]
+            effort = float(solution.effort[i]) if st == Status.CONVERGED else None
+            rows.append(
+                ProblemSearch(
+                    st.name, effort, pa.starts + pb.starts, pa.converged + pb.converged, minima.minima(i), pb.path
+                )
+            )
+        report = SearchReport(
+            self.describe(),
+            rows,
+            a.report.solves + b.report.solves,
+            a.report.starts + b.report.starts,
+            wall,
+            minima.tolerance,
+            [a.report, b.report],
+        )
+        found = [minima.coefficients(i, transcription.n_variables, solution.coefficients) for i in range(B)]
+        result = SearchResult(solution, report, found)
+        if throw:
+            solution.error_if_failed()
+        return result
