@@ -282,7 +282,8 @@ class SearchReport:
         wall_time: seconds, stages included.
         tolerance: how minima were told apart.
         stages: the reports of the strategies this one composed (a continuation's first solve, ...).
-        steps: a continuation's rounds: ``{"round", "paths", "succeeded", "failed", "gave_up"}`` each.
+        steps: a continuation's rounds: ``{"round", "paths", "succeeded", "failed", "gave_up", "steps"}``
+            each (``steps``: the lengths tried, of the first eight paths of the round).
     """
 
     strategy: dict[str, Any]
@@ -737,7 +738,18 @@ class Continuation:
         if not bool(torch.isfinite(target).all()):
             bad = (~torch.isfinite(target)).nonzero().squeeze(1).tolist()
             raise ValueError(f"problems: {self.field} is not finite at elements {bad[:10]}: no path reaches it")
-        at_start = with_field(problems, self.field, torch.full_like(target, float(self.start)))
+        longest = float((target.to(torch.float64) - self.start).abs().max()) if B else 0.0
+        if longest > self.max_rounds * self.max_step:
+            raise ValueError(
+                f"max_rounds: {self.max_rounds} steps of at most max_step={self.max_step} cover "
+                f"{self.max_rounds * self.max_step:g}, but a path from start={self.start} to its problem's "
+                f"{self.field} "
+                f"is {longest:g} long: it never reaches the target"
+            )
+        try:
+            at_start = with_field(problems, self.field, torch.full_like(target, float(self.start)))
+        except ValueError as e:
+            raise ValueError(f"start: {self.field} = {self.start} is not a valid problem ({e})") from None
         first = self.first.search(tr, at_start, starts, solver=solver, throw=False)
         K = self.keep
         P = B * K
@@ -793,6 +805,7 @@ class Continuation:
                     "succeeded": int(ok.sum()),
                     "failed": int((~ok).sum()),
                     "gave_up": int(stop.numel()),
+                    "steps": [float(v) for v in taken[:8]],
                 }
             )
         gave_up |= going  # out of rounds

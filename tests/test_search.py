@@ -1,0 +1,241 @@
+"""Search for the lowest effort (torch_effort.search): multi-start, continuation, basin hopping.
+
+The small case with a known global minimum is a torque-driven pendulum swung up from hanging
+(alpha = 0) to upright (alpha = pi) at rest in T = 8 with N_a = 2 (two coefficients, no constraints):
+its effort on a 101 x 101 grid of coefficients over [-8, 8]^2 has two local minima, and the lower,
+refined by one solve from the grid point, is the global one (about 0.6939; the other is about 1.2325).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+import torch_effort as te
+from torch_effort.search import field_values, random_starts, with_field
+
+
+def _pendulum() -> te.FunctionModel:
+    return te.FunctionModel(
+        [],
+        ["alpha"],
+        kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(),
+        potential_energy=lambda Q, p: -p["g"] * torch.cos(Q).sum(),
+        parameters={"g": 1.0},
+    )
+
+
+PENDULUM = _pendulum()
+
+
+def _swing_up(t1=8.0, g=1.0, end=math.pi) -> te.ProblemBatch:
+    t1 = torch.as_tensor(t1, dtype=torch.float64).reshape(-1)
+    return te.ProblemBatch(PENDULUM, [0.0], [end], t0=0.0, t1=t1, parameters={"g": g})
+
+
+@pytest.fixture(scope="module")
+def transcription() -> te.Transcription:
+    return te.Transcription(PENDULUM, n_active_modes=2)
+
+
+@pytest.fixture(scope="module")
+def global_minimum(transcription) -> tuple[float, float]:
+    """(global, other) minimum efforts of the T = 8 swing-up, from an exhaustive grid refined by a solve."""
+    tr = transcription
+    a = torch.linspace(-8.0, 8.0, 101, dtype=torch.float64)
+    X = torch.stack(torch.meshgrid(a, a, indexing="ij"), dim=-1).reshape(-1, 2)
+    F = tr.effort(tr.prepare(_swing_up().repeat_interleave(X.shape[0])), X).reshape(101, 101)
+    inner = F[1:-1, 1:-1]
+    neighbours = [F[:-2, 1:-1], F[2:, 1:-1], F[1:-1, :-2], F[1:-1, 2:], F[:-2, :-2], F[2:, 2:], F[:-2, 2:], F[2:, :-2]]
+    local = (inner < torch.stack(neighbours).amin(dim=0)).nonzero() + 1
+    assert local.shape[0] == 2  # two basins: the case is not trivially convex
+    starts = X.reshape(101, 101, 2)[local[:, 0], local[:, 1]]
+    refined = te.solve(tr, _swing_up().repeat_interleave(2), initial=starts)
+    low, high = sorted(refined.effort.tolist())
+    assert low == pytest.approx(0.69387, abs=1e-4) and high == pytest.approx(1.23251, abs=1e-4)
+    return low, high
+
+
+def test_best_of_k_finds_the_grid_global_minimum(transcription, global_minimum):
+    low, high = global_minimum
+    result = te.MultiStart(k=12, scale=3.0, seed=0, zero=False).search(transcription, _swing_up())
+    assert result.solution.effort.item() == pytest.approx(low, rel=1e-9)
+    found = result.report.problems[0]
+    assert [m.effort for m in found.minima] == pytest.approx([low, high], rel=1e-9)  # both basins were hit
+    assert sum(m.starts for m in found.minima) == found.converged == found.starts == 12
+    assert result.report.solves == 1 and result.report.starts == 12
+    json.dumps(result.report.to_dict())  # JSON-able as it is
+
+
+def test_multi_start_is_never_worse_than_its_starts_solved_alone(transcription):
+    problems = _swing_up([8.0, 12.0])
+    strategy = te.MultiStart(k=5, scale=3.0, seed=3)
+    result = strategy.search(transcription, problems, throw=False)
+    starts = strategy.starts_for(transcription, problems)
+    assert starts.shape == (2, 6, 2) and bool((starts[:, 0] == 0).all())  # the zero start comes first
+    for b in range(2):
+        alone = [
+            te.solve(transcription, problems.take(torch.tensor([b])), initial=starts[b, j : j + 1], throw=False)
+            for j in range(starts.shape[1])
+        ]
+        best_alone = min(s.effort.item() for s in alone if bool(s.converged.all()))
+        assert result.solution.effort[b].item() <= best_alone * (1 + 1e-12)
+        assert result.solution.problems.t1[b] == problems.t1[b]
+
+
+def test_random_starts_are_seeded_and_scaled(transcription):
+    a = random_starts(transcription, 3, 4, scale=2.0, seed=7)
+    assert a.shape == (3, 4, 2)
+    assert torch.equal(a, random_starts(transcription, 3, 4, scale=2.0, seed=7))
+    assert not torch.equal(a, random_starts(transcription, 3, 4, scale=2.0, seed=8))
+    big = random_starts(transcription, 2000, 1, scale=2.0, decay=1.0, seed=0).reshape(-1, 2)
+    # mode k has standard deviation scale / k
+    assert big.std(dim=0).tolist() == pytest.approx([2.0, 1.0], rel=0.05)
+
+
+def test_duration_continuation_reproduces_its_single_step_solves(transcription):
+    result = te.Continuation(field="duration", start=4.0, step=2.0, grow=1.0).search(transcription, _swing_up(8.0))
+    previous = None
+    for t1 in (4.0, 6.0, 8.0):
+        initial = None if previous is None else previous.coefficients
+        previous = te.solve(transcription, _swing_up(t1), initial=initial)
+    assert torch.allclose(result.solution.coefficients, previous.coefficients, rtol=0, atol=1e-12)
+    assert result.solution.effort.item() == pytest.approx(previous.effort.item(), rel=1e-12)
+    assert result.report.solves == 3 and [s["succeeded"] for s in result.report.steps] == [1, 1]
+    assert result.report.problems[0].path == {"reached": True, "value": 8.0, "step": 2.0}
+
+
+@pytest.mark.parametrize(
+    ("name", "start", "target", "problem"),
+    [
+        ("parameters.g", 0.5, 1.0, lambda: _swing_up(8.0, g=1.0)),
+        ("end.alpha", math.pi / 2, math.pi, lambda: _swing_up(8.0)),
+    ],
+)
+def test_parameter_and_boundary_continuation_reproduce_their_solves(transcription, name, start, target, problem):
+    problems = problem()
+    result = te.Continuation(field=name, start=start, step=(target - start) / 2, grow=1.0).search(
+        transcription, problems
+    )
+    previous = None
+    for value in (start, (start + target) / 2, target):
+        initial = None if previous is None else previous.coefficients
+        previous = te.solve(transcription, with_field(problems, name, value), initial=initial)
+    assert torch.allclose(result.solution.coefficients, previous.coefficients, rtol=0, atol=1e-12)
+    assert field_values(result.solution.problems, name).item() == target
+
+
+def test_continuation_is_batched_over_problems_with_their_own_targets(transcription):
+    problems = _swing_up([6.0, 8.0, 9.0])
+    result = te.Continuation(start=4.0, step=2.0, grow=1.0).search(transcription, problems)
+    assert torch.equal(result.solution.problems.t1, problems.t1)
+    assert [s["paths"] for s in result.report.steps] == [3, 2, 1]  # 4->6 (all), 6->8 (two), 8->9 (one)
+    for b, t1 in enumerate((6.0, 8.0, 9.0)):
+        alone = te.Continuation(start=4.0, step=2.0, grow=1.0).search(transcription, _swing_up(t1))
+        assert result.solution.effort[b].item() == pytest.approx(alone.solution.effort.item(), rel=1e-10)
+
+
+def test_step_control_shortens_a_failing_step_and_lengthens_after_success(transcription):
+    # three iterations: a warm start 2 units of T away converges, one 4 away does not
+    solver = te.Solver.for_dtype(torch.float64, max_iterations=3)
+    at_start = te.solve(transcription, _swing_up(4.0))
+    strategy = te.Continuation(start=4.0, step=8.0, min_step=0.05, grow=1.5)
+    result = strategy.search(transcription, _swing_up(12.0), at_start.coefficients, solver=solver)
+    steps = result.report.steps
+    assert [s["failed"] for s in steps[:3]] == [1, 1, 0]  # 4 -> 12 and 4 -> 8 fail, 4 -> 6 converges
+    assert [s["steps"][0] for s in steps[:4]] == [8.0, 4.0, 2.0, 3.0]  # halved twice, then grown
+    assert result.report.problems[0].path["reached"] and bool(result.solution.converged.all())
+    reference = te.Continuation(start=4.0, step=0.5, grow=1.0).search(transcription, _swing_up(12.0))
+    assert result.solution.effort.item() == pytest.approx(reference.solution.effort.item(), rel=1e-8)
+
+
+def test_a_path_that_stalls_gives_up_with_a_status(transcription):
+    solver = te.Solver.for_dtype(torch.float64, max_iterations=1)
+    at_start = te.solve(transcription, _swing_up(4.0))  # converged: the one-iteration solver accepts it at once
+    strategy = te.Continuation(start=4.0, step=4.0, min_step=1.0)
+    result = strategy.search(transcription, _swing_up(12.0), at_start.coefficients, solver=solver, throw=False)
+    path = result.report.problems[0].path
+    assert path["reached"] is False and path["value"] == 4.0 and path["step"] < 1.0
+    assert result.solution.status.item() != te.Status.CONVERGED
+    assert result.report.problems[0].effort is None
+    with pytest.raises(te.SolveError):
+        strategy.search(transcription, _swing_up(12.0), at_start.coefficients, solver=solver)
+
+
+def test_no_converged_element_is_a_status_never_a_fabricated_best(transcription):
+    solver = te.Solver.for_dtype(torch.float64, max_iterations=1)
+    strategy = te.MultiStart(k=3, scale=3.0, zero=False, seed=1)
+    result = strategy.search(transcription, _swing_up(8.0), solver=solver, throw=False)
+    p = result.report.problems[0]
+    assert p.status != "CONVERGED" and p.effort is None and p.converged == 0 and p.minima == []
+    # the element returned is one of the real, failed elements: its coefficients are a solve's iterate
+    alone = te.solve(
+        transcription,
+        _swing_up(8.0).repeat_interleave(3),
+        initial=strategy.starts_for(transcription, _swing_up(8.0))[0],
+        solver=solver,
+        throw=False,
+    )
+    assert any(torch.equal(result.solution.coefficients[0], row) for row in alone.coefficients)
+    with pytest.raises(te.SolveError):
+        strategy.search(transcription, _swing_up(8.0), solver=solver)
+
+
+def test_basin_hopping_leaves_the_higher_minimum(transcription, global_minimum):
+    low, high = global_minimum
+    stuck = te.MultiStart(k=12, scale=3.0, seed=0, zero=False).search(transcription, _swing_up())
+    worse = stuck.minima[0][1:2]  # the higher minimum's coefficients
+    first = te.SingleStart().search(transcription, _swing_up(), worse)
+    assert first.solution.effort.item() == pytest.approx(high, rel=1e-9)
+    result = te.BasinHopping(rounds=2, k=6, scale=3.0, seed=0).search(transcription, _swing_up(), worse)
+    assert result.solution.effort.item() == pytest.approx(low, rel=1e-9)
+    assert result.report.solves == 3 and result.report.starts == 1 + 2 * 6
+
+
+def test_strategies_compose(transcription, global_minimum):
+    low, _ = global_minimum
+    # a multi-start at T = 4, its two lowest minima continued to T = 8, then perturbed
+    strategy = te.Then(
+        te.Continuation(start=4.0, step=2.0, first=te.MultiStart(k=4, scale=3.0), keep=2),
+        te.BasinHopping(rounds=1, k=4, scale=3.0),
+    )
+    result = strategy.search(transcription, _swing_up(8.0))
+    assert result.solution.effort.item() == pytest.approx(low, rel=1e-9)
+    record = json.loads(json.dumps(result.report.to_dict()))
+    assert record["strategy"]["first"]["first"]["kind"] == "multi_start"
+    assert [s["strategy"]["kind"] for s in record["stages"]] == ["continuation", "basin_hopping"]
+    assert result.candidates(3).shape == (1, 3, 2)
+
+
+def test_bad_input_names_the_field(transcription):
+    for kwargs, name in (({"k": -1}, "k"), ({"scale": math.nan}, "scale"), ({"scale": math.inf}, "scale")):
+        with pytest.raises(ValueError, match=f"^{name}:"):
+            te.MultiStart(**kwargs)
+    with pytest.raises(ValueError, match="^k:.*K >= 1"):
+        te.MultiStart(k=0, zero=False).search(transcription, _swing_up())
+    for kwargs, name in (
+        ({"step": 0.0}, "step"),
+        ({"step": -1.0}, "step"),
+        ({"min_step": 0.0}, "min_step"),
+        ({"min_step": 20.0}, "min_step"),
+        ({"start": math.nan}, "start"),
+        ({"shrink": 1.0}, "shrink"),
+        ({"keep": 0}, "keep"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name}:"):
+            te.Continuation(**kwargs)
+    with pytest.raises(ValueError, match="^field:"):
+        te.Continuation(field="mass").search(transcription, _swing_up())
+    with pytest.raises(ValueError, match="^max_rounds:.*never reaches"):
+        te.Continuation(start=4.0, step=1.0, max_step=1.0, max_rounds=2).search(transcription, _swing_up(8.0))
+    with pytest.raises(ValueError, match="^start:"):
+        te.Continuation(start=-1.0).search(transcription, _swing_up(8.0))  # a duration <= 0
+    with pytest.raises(ValueError, match="^rounds:"):
+        te.BasinHopping(rounds=0)
+    with pytest.raises(ValueError, match="^scale:"):
+        te.BasinHopping(scale=math.inf)
+    with pytest.raises(ValueError, match="^starts:"):
+        te.MultiStart(k=1).search(transcription, _swing_up(), torch.zeros(1, 3))
