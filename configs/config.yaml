@@ -6,6 +6,7 @@ defaults:
   - problem: toy2_paper
   - transcription: default
   - solver: default
+  - search: zero
   - _self_
 
 verify: false           # also run torch_effort.verification.verify and save its report

@@ -283,18 +283,28 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
         built.device,
     )
     keyboard = None
-    try:
-        solution = te.solve(
-            tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=_progress(interrupt)
-        )
-    except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
-        solution, keyboard = e.solution, e
+    report = None
+    if built.search is not None and not isinstance(built.search, te.SingleStart):
+        # a search composes several solves; the signal handler's event is not threaded through them
+        found = built.search.search(tr, pb, solver=built.solver, throw=False)
+        solution, report = found.solution, found.report
+        log.info("search\n%s", report.format_table(cfg.print_limit))
+    else:
+        try:
+            solution = te.solve(
+                tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=_progress(interrupt)
+            )
+        except te.SolveInterrupted as e:  # Ctrl-C without our signal handler (run() from Python): save, then re-raise
+            solution, keyboard = e.solution, e
     log.info("summary\n%s", summary_table(solution, cfg.print_limit))
 
     results = {
         "run": _metadata(cfg, built, solution, time.perf_counter() - start, output_dir),
         "problems": _problem_records(built, solution),
     }
+    if report is not None:
+        results["search"] = _jsonable(report.to_dict())
+        _write_search_csv(output_dir / "search.csv", built, solution, report)
     interrupted = keyboard is not None or (interrupt is not None and interrupt.is_set())
     # coefficients.pt first: a results.json marked complete is the last thing a job writes
     if cfg.save_coefficients:
@@ -312,6 +322,59 @@ def _run(cfg: DictConfig, built: Run, output_dir: Path, start: float, interrupt)
     if keyboard is not None:
         raise keyboard
     return results, solution
+
+
+SEARCH_CSV_COLUMNS = (
+    "element",
+    "t0",
+    "t1",
+    "duration",
+    "status",
+    "effort",
+    "effort_converged",
+    "distinct_minima",
+    "starts",
+    "converged_starts",
+    "path_reached",
+    "path_value",
+)
+"""Columns of ``search.csv`` (one row per problem of a run with a ``search`` strategy)."""
+
+
+def _write_search_csv(path: Path, built: Run, solution: te.Solution, report) -> None:
+    """``search.csv``: per problem its times, status, effort, minima and starts (:data:`SEARCH_CSV_COLUMNS`),
+    then one ``start.<q>``, ``end.<q>`` column per coordinate and ``parameters.<p>`` per parameter."""
+    import csv
+    import io
+
+    pb, names = solution.problems, built.model.coordinates
+    extra = [f"start.{n}" for n in names] + [f"end.{n}" for n in names] + [f"parameters.{p}" for p in pb.parameters]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(list(SEARCH_CSV_COLUMNS) + extra)
+    for i, p in enumerate(report.problems):
+        path_info = p.path or {}
+        writer.writerow(
+            [
+                i,
+                repr(float(pb.t0[i])),
+                repr(float(pb.t1[i])),
+                repr(float(pb.duration[i])),
+                p.status,
+                repr(float(solution.effort[i])),
+                repr(float(solution.effort_converged[i])),
+                len(p.minima),
+                p.starts,
+                p.converged,
+                "" if not path_info else str(bool(path_info.get("reached"))).lower(),
+                "" if path_info.get("value") is None else repr(float(path_info["value"])),
+            ]
+            + [repr(float(v)) for v in pb.start_position[i].tolist() + pb.end_position[i].tolist()]
+            + [repr(float(v[i])) for v in pb.parameters.values()]
+        )
+    tmp = path.with_suffix(".csv.tmp")
+    tmp.write_text(buffer.getvalue())
+    tmp.replace(path)
 
 
 def _save_coefficients(path: Path, built: Run, solution: te.Solution) -> None:

@@ -54,6 +54,11 @@ __all__ = [
     "Config",
     "DistributionConfig",
     "GenerateConfig",
+    "SearchConfig",
+    "MultiStartConfig",
+    "ContinuationConfig",
+    "BasinHoppingConfig",
+    "build_search",
     "register_configs",
     "build_model",
     "named_problems",
@@ -240,6 +245,70 @@ class SolverConfig:
     options: Any = None
 
 
+# ---- search group (torch_effort.search) -----------------------------------------------------------
+@dataclass
+class SearchConfig:
+    """Base of the ``search`` group, and its ``zero`` choice: how the lowest effort is searched for
+    (:func:`build_search`). ``zero``: one solve from zero coefficients (no search).
+
+    ``effort_tolerance`` and ``coefficient_tolerance`` tell distinct minima apart in the report
+    (:class:`torch_effort.search.MinimumTolerance`).
+    """
+
+    _target_: str = "torch_effort.config.build_search"
+    kind: str = "zero"
+    effort_tolerance: float = 1e-6
+    coefficient_tolerance: float = 1e-3
+
+
+@dataclass
+class MultiStartConfig(SearchConfig):
+    """:class:`torch_effort.MultiStart`: ``k`` seeded random starts (``b_j ~ N(0, (scale / k_j^decay)^2)``)
+    and the zero start per problem, in one batch."""
+
+    kind: str = "multi_start"
+    k: int = 16
+    scale: float = 1.0
+    decay: float = 1.0
+    seed: int = 0
+    zero: bool = True
+
+
+@dataclass
+class ContinuationConfig(SearchConfig):
+    """:class:`torch_effort.Continuation` along ``field`` from ``start`` to each problem's own value.
+    ``max_step`` null: unbounded; ``schedule``: values every path passes; ``first``: the search at
+    ``start`` as ``{kind: multi_start, k: 8, ...}`` (null: one solve from zero); ``keep``: its minima
+    continued per problem."""
+
+    kind: str = "continuation"
+    field: str = "duration"
+    start: float = 20.0
+    step: float = 10.0
+    min_step: float = 0.1
+    max_step: float | None = None
+    grow: float = 1.5
+    shrink: float = 0.5
+    schedule: Any = None
+    first: Any = None
+    keep: int = 1
+    max_rounds: int = 200
+
+
+@dataclass
+class BasinHoppingConfig(SearchConfig):
+    """:class:`torch_effort.BasinHopping`: ``rounds`` of ``k`` perturbations of the incumbent, whose
+    first value comes from ``first`` (``{kind: continuation, ...}``; null: one solve from zero)."""
+
+    kind: str = "basin_hopping"
+    rounds: int = 4
+    k: int = 8
+    scale: float = 0.3
+    decay: float = 1.0
+    seed: int = 0
+    first: Any = None
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -255,6 +324,9 @@ class Config:
             for the same config (an interrupted job's is incomplete, so it is redone).
         print_limit: rows of the summary table to print (null: all).
         save_coefficients: write ``coefficients.pt`` next to ``results.json``.
+        search: the ``search`` group (:class:`SearchConfig`): ``zero`` solves once from zero; another
+            strategy searches for the lowest effort (results.json gains a ``search`` report, and
+            ``search.csv`` one row per problem).
     """
 
     model: Any = MISSING
@@ -267,6 +339,7 @@ class Config:
     resume: bool = False
     print_limit: int | None = 100
     save_coefficients: bool = True
+    search: Any = None
 
 
 @dataclass
@@ -320,6 +393,10 @@ _SCHEMAS = {
     ("problem", "random_problems_schema"): RandomProblemsConfig,
     ("transcription", "transcription_schema"): TranscriptionConfig,
     ("solver", "solver_schema"): SolverConfig,
+    ("search", "search_schema"): SearchConfig,
+    ("search", "multi_start_schema"): MultiStartConfig,
+    ("search", "continuation_schema"): ContinuationConfig,
+    ("search", "basin_hopping_schema"): BasinHoppingConfig,
 }
 
 
@@ -724,6 +801,51 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping")
+
+
+def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
+    """A :mod:`torch_effort.search` strategy from plain options (the ``search`` group).
+
+    Args:
+        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation`` or
+            ``basin_hopping``.
+        effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
+        options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
+            :class:`BasinHoppingConfig`); ``first`` a nested ``{kind: ..., ...}`` (null: ``zero``),
+            ``max_step`` null for unbounded, ``schedule`` a list or null.
+
+    Raises:
+        ValueError: an unknown kind or option, and everything the strategy rejects.
+    """
+    from torch_effort import search
+
+    kind = choice_name(kind)
+    tolerance = search.MinimumTolerance(effort=effort_tolerance, coefficients=coefficient_tolerance)
+    classes = {
+        "zero": search.SingleStart,
+        "multi_start": search.MultiStart,
+        "continuation": search.Continuation,
+        "basin_hopping": search.BasinHopping,
+    }
+    if kind not in classes:
+        raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
+    cls = classes[kind]
+    options = dict(options)
+    if "first" in options:
+        first = options.pop("first")
+        options["first"] = build_search(**dict(first)) if first else search.SingleStart(tolerance)
+    if options.get("max_step", 0.0) is None:
+        options["max_step"] = math.inf
+    if "schedule" in options:
+        options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    known = {f.name for f in fields(cls)} - {"tolerance"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"search: unknown options {unknown} for kind {kind!r}; expected names from {sorted(known)}")
+    return cls(**options, tolerance=tolerance)
+
+
 # ---- assembly (the one DictConfig consumer here) ---------------------------------------------------
 @dataclass
 class Run:
@@ -735,6 +857,7 @@ class Run:
     solver: te.Solver
     dtype: torch.dtype
     device: torch.device
+    search: Any = None  # a torch_effort.search strategy (the search group), None: one solve from zero
 
 
 def check_keys(cfg: DictConfig, path: str = "") -> None:
@@ -770,7 +893,8 @@ def build_run(cfg: DictConfig) -> Run:
     """
     model, transcription, solver, dtype, device = _build_common(cfg)
     problems = instantiate(cfg.problem, model=model, dtype=dtype, device=device, _convert_="all")
-    return Run(model, problems, transcription, solver, dtype, device)
+    search = instantiate(cfg.search, _convert_="all") if cfg.get("search") is not None else None
+    return Run(model, problems, transcription, solver, dtype, device, search)
 
 
 def _build_common(cfg: DictConfig):

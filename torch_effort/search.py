@@ -244,7 +244,8 @@ class ProblemSearch:
         status: the :class:`~torch_effort.Status` name of the element returned (``CONVERGED`` when
             any start converged).
         effort: the returned element's effort (``None`` when none converged).
-        starts: elements solved for this problem.
+        starts: elements solved for this problem in the last stage (a continuation: its paths; the
+            whole search's count is :attr:`SearchReport.starts`).
         converged: of which converged.
         minima: the distinct minima found, lowest effort first.
         path: for a continuation, ``{"reached": bool, "value": the last value solved, "step": the last
@@ -651,10 +652,10 @@ class Continuation:
     Attributes:
         field: the input followed (:data:`FIELDS`): ``"duration"``, ``"t1"``, ``"parameters.g"``,
             ``"end.q"``, ...
-        start: where every path starts (a number).
-        step: the first step (and the step after each schedule value is reached... grown or shrunk
-            from there), ``> 0``; ``inf`` (the default when a schedule is given) goes straight to the
-            next schedule value.
+        start: where every path starts: a number, or several (``S`` paths per problem, one from each,
+            all in the same batches: an ensemble of paths, the lowest end kept).
+        step: the first step, ``> 0`` (a number, or one per start); ``inf`` goes straight to the next
+            schedule value (or the end).
         min_step: a path gives up when its step would fall below this, ``> 0``.
         max_step: the longest step, ``>= step`` (default: unbounded).
         grow: step factor after a success, ``>= 1``.
@@ -673,8 +674,8 @@ class Continuation:
     """
 
     field: str = "duration"
-    start: float = 20.0
-    step: float = 10.0
+    start: float | Sequence[float] = 20.0
+    step: float | Sequence[float] = 10.0
     min_step: float = 0.1
     max_step: float = math.inf
     grow: float = 1.5
@@ -693,16 +694,22 @@ class Continuation:
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
             return float(value)
 
-        number("start", self.start)
-        step = number("step", self.step, finite=False)
-        if not step > 0:
-            raise ValueError(f"step: expected a step > 0, got {self.step!r}")
+        starts = self._starts()
+        for i, v in enumerate(starts):
+            number("start" if len(starts) == 1 else f"start[{i}]", v)
+        step_values = self._steps()
+        if len(step_values) not in (1, len(starts)):
+            raise ValueError(f"step: expected one step or one per start ({len(starts)}), got {len(step_values)}")
+        for v in step_values:
+            if not number("step", v, finite=False) > 0:
+                raise ValueError(f"step: expected a step > 0, got {self.step!r}")
+        step = min(float(v) for v in step_values)
         min_step = number("min_step", self.min_step)
         if not min_step > 0:
             raise ValueError(f"min_step: expected a step > 0, got {self.min_step!r}")
         if min_step > step:
             raise ValueError(f"min_step: expected min_step <= step ({self.step!r}), got {self.min_step!r}")
-        if not number("max_step", self.max_step, finite=False) >= step:
+        if not number("max_step", self.max_step, finite=False) >= max(float(v) for v in step_values):
             raise ValueError(f"max_step: expected max_step >= step ({self.step!r}), got {self.max_step!r}")
         if not number("grow", self.grow) >= 1:
             raise ValueError(f"grow: expected a factor >= 1, got {self.grow!r}")
@@ -713,12 +720,19 @@ class Continuation:
         _check_int("keep", self.keep, 1)
         _check_int("max_rounds", self.max_rounds, 1)
 
+    def _starts(self) -> tuple[float, ...]:
+        return tuple(self.start) if isinstance(self.start, Sequence) else (self.start,)
+
+    def _steps(self) -> tuple[float, ...]:
+        return tuple(self.step) if isinstance(self.step, Sequence) else (self.step,)
+
     def describe(self) -> dict[str, Any]:
+        start, step = self._starts(), self._steps()
         return {
             "kind": "continuation",
             "field": self.field,
-            "start": self.start,
-            "step": self.step,
+            "start": [float(v) for v in start] if isinstance(self.start, Sequence) else float(self.start),
+            "step": [float(v) for v in step] if isinstance(self.step, Sequence) else float(self.step),
             "min_step": self.min_step,
             "max_step": self.max_step,
             "grow": self.grow,
@@ -738,30 +752,38 @@ class Continuation:
         if not bool(torch.isfinite(target).all()):
             bad = (~torch.isfinite(target)).nonzero().squeeze(1).tolist()
             raise ValueError(f"problems: {self.field} is not finite at elements {bad[:10]}: no path reaches it")
-        longest = float((target.to(torch.float64) - self.start).abs().max()) if B else 0.0
+        start_values = torch.tensor(self._starts(), dtype=torch.float64)
+        S = start_values.numel()
+        step_values = torch.tensor(self._steps(), dtype=torch.float64).expand(S)
+        distance = (target.to(torch.float64).cpu()[:, None] - start_values[None, :]).abs()
+        longest = float(distance.max()) if B else 0.0
         if longest > self.max_rounds * self.max_step:
             raise ValueError(
                 f"max_rounds: {self.max_rounds} steps of at most max_step={self.max_step} cover "
                 f"{self.max_rounds * self.max_step:g}, but a path from start={self.start} to its problem's "
-                f"{self.field} "
-                f"is {longest:g} long: it never reaches the target"
+                f"{self.field} is {longest:g} long: it never reaches the target"
             )
+        # S start values per problem, problem-major: row b S + s starts problem b at start_values[s]
+        replicas = problems if S == 1 else problems.repeat_interleave(S)
+        start_rows = start_values.repeat(B)
         try:
-            at_start = with_field(problems, self.field, torch.full_like(target, float(self.start)))
+            at_start = with_field(replicas, self.field, start_rows.to(target))
         except ValueError as e:
             raise ValueError(f"start: {self.field} = {self.start} is not a valid problem ({e})") from None
+        if starts is not None and S > 1:
+            starts = _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device).repeat_interleave(S, dim=0)
         first = self.first.search(tr, at_start, starts, solver=solver, throw=False)
         K = self.keep
-        P = B * K
+        P = B * S * K
         x = first.candidates(K).reshape(P, tr.n_variables).clone()
-        owner = torch.arange(B).repeat_interleave(K)
-        paths = problems if K == 1 else problems.repeat_interleave(K)
+        owner = torch.arange(B).repeat_interleave(S * K)
+        paths = problems if S * K == 1 else problems.repeat_interleave(S * K)
         goal = field_values(paths, self.field).to(torch.float64).cpu()
         # a path starts only from a minimum its first solve found
-        started = torch.tensor([first.minima[b].shape[0] > 0 for b in range(B)], dtype=torch.bool)
+        started = torch.tensor([first.minima[r].shape[0] > 0 for r in range(B * S)], dtype=torch.bool)
         started = started.repeat_interleave(K)
-        value = torch.full((P,), float(self.start), dtype=torch.float64)
-        h = torch.full((P,), float(self.step), dtype=torch.float64)
+        value = start_rows.repeat_interleave(K)
+        h = step_values.repeat(B).repeat_interleave(K)
         going = started & (value != goal)
         gave_up = ~started
         schedule = torch.tensor(sorted(float(v) for v in self.schedule), dtype=torch.float64)
