@@ -14,7 +14,8 @@ output: datasets/${name}  # the dataset's folder: a re-run resumes it; another c
 shard_size: 16            # problems per shard (one batched solve, one Parquet file)
 n_shards: 4               # shards to have; a re-run with more extends the dataset
 seed: 0                   # shard i depends only on (seed, i)
-start_strategy: zero      # zero: every element from zero coefficients (the only strategy so far)
+start_strategy: zero      # zero | best_of_k | continuation (docs/search.md, torch_effort.datasets.solve_shard)
+start_options: null       # the strategy's options, e.g. {k: 8, scale: 1.0} (null: its defaults)
 
 hydra:
   job:

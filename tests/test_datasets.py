@@ -252,7 +252,12 @@ def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, chan
         ({"shard_size": 0}, "shard_size: expected an integer >= 1, got 0"),
         ({"seed": -1}, "seed: expected an integer >= 0, got -1"),
         ({"shard_size": 2.5}, "shard_size: expected an integer >= 1, got 2.5"),
-        ({"start_strategy": "best_of_k"}, "start_strategy: expected one of \\['zero'\\], got 'best_of_k'"),
+        (
+            {"start_strategy": "best"},
+            "start_strategy: expected one of \\['zero', 'best_of_k', 'continuation'\\], got 'best'",
+        ),
+        ({"start_strategy": "best_of_k", "start_options": {"kk": 2}}, "start_options: unknown options \\['kk'\\]"),
+        ({"start_strategy": "best_of_k", "start_options": {"k": -1}}, "k: expected an integer >= 0, got -1"),
     ],
 )
 def test_bad_input_names_the_field_before_any_solve(toy2, tmp_path, monkeypatch, kwargs, message):
@@ -393,3 +398,43 @@ def test_the_throughput_benchmark_runs(tmp_path):
     (r,) = bench.main(["--cases", "toy2", "--shards", "2", "--shard-size", "4", "--repeats", "1", "--output", str(out)])
     assert r["problems"] == 8 and r["ratio"] > 0 and r["disk_bytes_per_problem"] > 0
     assert r["outside_solve_s"][0] >= 0 and json.loads(out.read_text())[0]["case"] == "toy2"
+
+
+# ---- start strategies (issue 10, item 5) ----------------------------------------------------------
+@pytest.mark.parametrize("strategy", ["best_of_k", "continuation"])
+def test_start_strategies_are_deterministic_per_shard_and_record_their_starts(toy2, tmp_path, strategy):
+    tr, dist = toy2
+    options = {"k": 2, "scale": 0.5}
+    manifest = generate(tmp_path / "a", tr, dist, 5, 2, 4, start_strategy=strategy, start_options=options)
+    assert manifest["config"]["start_strategy"] == strategy
+    assert manifest["config"]["start_options"]["k"] == 2 and manifest["config"]["start_options"]["scale"] == 0.5
+    # shard 0 again, in another folder: the same bytes (a shard depends only on (seed, shard))
+    alone = tmp_path / "b"
+    generate(alone, tr, dist, 5, 1, 4, start_strategy=strategy, start_options=options)
+    assert shard_bytes(alone) == {shard_name(0): shard_bytes(tmp_path / "a")[shard_name(0)]}
+    table = pq.read_table(tmp_path / "a" / shard_name(1))
+    starts, origins = table.column("start").to_pylist(), table.column("start_from").to_pylist()
+    assert set(table.column("start_strategy").to_pylist()) == {strategy}
+    problems = dist.shard(1, 5, seed=4)
+    effort = torch.tensor(table.column("effort").to_pylist(), dtype=torch.float64)
+    if strategy == "best_of_k":
+        assert all(s == "zero" or re.fullmatch(r"random:[12]", s) for s in starts) and origins == [-1] * 5
+        # never above the zero start's effort where that converged
+        zero = te.solve(tr, problems, throw=False)
+        assert bool((effort[zero.converged] <= zero.effort[zero.converged] * (1 + 1e-12)).all())
+    else:
+        assert starts.count("random:1") + starts.count("random:2") + starts.count("zero") == 1  # the root
+        assert sorted(o for o in origins if o >= 0) and all(5 <= o < 10 for o in origins if o >= 0)
+        # each warm-started row is the solve of its problem from its neighbour's stored solution
+        coefficients = torch.tensor(table.column("coefficients").to_pylist(), dtype=torch.float64)
+        row = next(i for i, s in enumerate(starts) if s == "neighbour")
+        initial = coefficients[origins[row] - 5][None]
+        again = te.solve(tr, problems.take(torch.tensor([row])), initial=initial, throw=False)
+        assert again.effort.item() == pytest.approx(effort[row].item(), rel=1e-12)
+
+
+def test_neighbour_tree_is_a_spanning_tree_grown_from_the_centre():
+    x = torch.tensor([[0.0], [1.0], [2.0], [3.0], [10.0]], dtype=torch.float64)
+    parent, depth = datasets.neighbour_tree(x)
+    # standardised, the row nearest the mean (3.2) is 3; the chain runs 3 -> 2 -> 1 -> 0 and 3 -> 4
+    assert parent.tolist() == [1, 2, 3, -1, 3] and depth.tolist() == [3, 2, 1, 0, 1]

@@ -369,7 +369,9 @@ class GenerateConfig:
         name: the dataset's name (set by the ``dataset`` file; the default output folder).
         output: the dataset's folder (re-running into it resumes; another config there is refused).
         distribution: the problems (:class:`DistributionConfig`).
-        shard_size, n_shards, seed, start_strategy: as :func:`torch_effort.datasets.generate`.
+        shard_size, n_shards, seed, start_strategy, start_options: as
+            :func:`torch_effort.datasets.generate` (``start_options``: ``{k: 8, scale: 1.0, ...}``,
+            see :data:`torch_effort.datasets.START_OPTIONS`; null: the strategy's defaults).
     """
 
     model: Any = MISSING
@@ -382,6 +384,7 @@ class GenerateConfig:
     n_shards: int = 4
     seed: int = 0
     start_strategy: str = "zero"
+    start_options: Any = None
 
 
 _SCHEMAS = {

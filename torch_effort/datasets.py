@@ -35,8 +35,10 @@ import numpy as np
 import torch
 
 from torch_effort.io import describe_options, jsonable, write_atomic, write_json
+from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
-from torch_effort.sampling import ProblemDistribution
+from torch_effort.sampling import ProblemDistribution, shard_seed
+from torch_effort.search import MultiStart, cat_solutions
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
 
@@ -45,6 +47,10 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST",
     "START_STRATEGIES",
+    "START_OPTIONS",
+    "start_options_of",
+    "solve_shard",
+    "neighbour_tree",
     "generate",
     "dataset_config",
     "shard_name",
@@ -59,8 +65,21 @@ log = logging.getLogger(__name__)
 FORMAT = "torch-effort-solutions"
 FORMAT_VERSION = 1
 MANIFEST = "_manifest.json"  # a leading "_": pyarrow and pandas skip it when reading the folder
-START_STRATEGIES = ("zero",)
-"""Start strategies of :func:`generate`: ``zero`` starts every element from zero coefficients."""
+START_STRATEGIES = ("zero", "best_of_k", "continuation")
+"""Start strategies of :func:`generate` (see :func:`solve_shard`): ``zero`` starts every element from
+zero coefficients; ``best_of_k`` solves the zero start and ``k`` seeded random ones per problem in one
+batch (:class:`torch_effort.MultiStart`) and keeps the lowest; ``continuation`` orders the shard's
+problems along a nearest-neighbour tree through input space and warm-starts each from its solved
+neighbour (one batch per tree level)."""
+START_OPTIONS = {
+    "zero": {},
+    "best_of_k": {"k": 8, "scale": 1.0, "decay": 1.0},
+    "continuation": {"root": "best_of_k", "k": 8, "scale": 1.0, "decay": 1.0},
+}
+"""Each start strategy's options and their defaults (``start_options`` of :func:`generate`):
+``k``, ``scale``, ``decay``: the random starts of :func:`torch_effort.search.random_starts` (seeded
+per shard by :func:`~torch_effort.sampling.shard_seed`); ``root``: how the continuation's first problem
+is solved (``best_of_k`` or ``zero``)."""
 
 # Solver fields that do not change what a solve computes (a re-run may use another value).
 _NOT_RESULTS_SOLVER = ("threads",)
@@ -143,13 +162,15 @@ def dataset_config(
     seed: int,
     solver: Solver,
     start_strategy: str = "zero",
+    start_options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """What makes the shards what they are: the manifest's ``config`` block, which a re-run in the
     same folder must match (``n_shards`` is not part of it: more shards extend a dataset).
 
     Returns:
         A JSON-ready dict: ``model``, ``layout``, ``transcription``, ``distribution``, ``solver``,
-        ``seed``, ``shard_size``, ``start_strategy``, ``format_version``.
+        ``seed``, ``shard_size``, ``start_strategy``, ``format_version``, and ``start_options`` (the
+        strategy's options with their defaults) for a strategy other than ``zero``.
     """
     model = transcription.model
     solver_record = jsonable(solver)
@@ -169,7 +190,182 @@ def dataset_config(
         "seed": seed,
         "shard_size": shard_size,
         "start_strategy": start_strategy,
+        **({"start_options": start_options_of(start_strategy, start_options)} if start_strategy != "zero" else {}),
     }
+
+
+def start_options_of(strategy: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The options of start strategy ``strategy``: :data:`START_OPTIONS` updated by ``options``.
+
+    Raises:
+        ValueError: an unknown strategy, an unknown option (naming it) or a value out of range.
+    """
+    if strategy not in START_STRATEGIES:
+        raise ValueError(f"start_strategy: expected one of {list(START_STRATEGIES)}, got {strategy!r}")
+    merged = dict(START_OPTIONS[strategy])
+    unknown = sorted(set(options or {}) - set(merged))
+    if unknown:
+        raise ValueError(
+            f"start_options: unknown options {unknown} for start strategy {strategy!r}; expected names from "
+            f"{sorted(merged)}"
+        )
+    merged.update(options or {})
+    if "k" in merged:
+        MultiStart(k=merged["k"], scale=merged["scale"], decay=merged["decay"])  # range checks, naming the field
+        merged["k"], merged["scale"], merged["decay"] = int(merged["k"]), float(merged["scale"]), float(merged["decay"])
+    if "root" in merged and merged["root"] not in ("best_of_k", "zero"):
+        raise ValueError(f"start_options.root: expected 'best_of_k' or 'zero', got {merged['root']!r}")
+    return merged
+
+
+# ---- start strategies ------------------------------------------------------------------------------
+def _input_matrix(problems: ProblemBatch) -> torch.Tensor:
+    """``(B, F)`` float64 inputs of each problem: boundary values and velocities, t0, t1, parameters."""
+    parts = [problems.start_position, problems.end_position, problems.start_velocity, problems.end_velocity]
+    parts += [problems.t0[:, None], problems.t1[:, None]]
+    parts += [v[:, None] for v in problems.parameters.values()]
+    return torch.cat([p.to("cpu", torch.float64) for p in parts], dim=1)
+
+
+def neighbour_tree(inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A nearest-neighbour tree through the rows of ``inputs`` (a minimum spanning tree, Prim's, grown
+    from the row nearest the mean), in inputs standardised per column (constant columns dropped).
+
+    Args:
+        inputs: ``(B, F)`` one row per problem.
+
+    Returns:
+        ``(parent, depth)``, each ``(B,)`` int64: every row's neighbour in the tree towards the root
+        (``-1`` for the root) and its distance in edges from the root.
+    """
+    X = inputs.to(torch.float64)
+    B = X.shape[0]
+    parent = torch.full((B,), -1, dtype=torch.long)
+    depth = torch.zeros(B, dtype=torch.long)
+    if B == 0:
+        return parent, depth
+    spread = X.std(dim=0) if B > 1 else torch.zeros(X.shape[1], dtype=X.dtype)
+    keep = spread > 0
+    Z = (X[:, keep] - X[:, keep].mean(dim=0)) / spread[keep] if bool(keep.any()) else X.new_zeros(B, 1)
+    D = torch.cdist(Z, Z)
+    root = int(Z.norm(dim=1).argmin())
+    in_tree = torch.zeros(B, dtype=torch.bool)
+    in_tree[root] = True
+    best, via = D[root].clone(), torch.full((B,), root, dtype=torch.long)
+    for _ in range(B - 1):  # Prim's algorithm: B - 1 vector steps of length B (book-keeping, not a solve)
+        j = int(torch.where(in_tree, torch.inf, best).argmin())
+        in_tree[j] = True
+        parent[j], depth[j] = via[j], depth[via[j]] + 1
+        closer = D[j] < best
+        best, via = torch.where(closer, D[j], best), torch.where(closer, j, via)
+    return parent, depth
+
+
+def solve_shard(
+    transcription: Transcription,
+    problems: ProblemBatch,
+    solver: Solver,
+    strategy: str = "zero",
+    options: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    *,
+    first_sample: int = 0,
+    interrupt: Any = None,
+) -> tuple[Solution, list[str], torch.Tensor]:
+    """Solve one shard's problems with a start strategy (:data:`START_STRATEGIES`).
+
+    * ``zero``: one batch from zero coefficients.
+    * ``best_of_k``: :class:`torch_effort.MultiStart` with the zero start and ``k`` random ones
+      (``scale``, ``decay``, seeded by ``seed``), one batch of ``B (k + 1)``; the lowest converged
+      effort per problem.
+    * ``continuation``: :func:`neighbour_tree` through the problems' inputs; its root solved with
+      ``root`` (``best_of_k`` as above, or ``zero``), then each tree level in one batch, every problem
+      warm-started from its parent's coefficients; a problem whose warm start does not converge is
+      solved again from zero in one batch per level (and its children start from that).
+
+    Args:
+        transcription, problems, solver: what to solve.
+        strategy, options: the start strategy and its options (:func:`start_options_of`).
+        seed: of the random starts (a dataset passes ``shard_seed(seed, shard)``).
+        first_sample: the ``sample`` index of the first problem (for the ``start`` labels).
+        interrupt: passed to the solves of ``zero`` and ``continuation``.
+
+    Returns:
+        ``(solution, start, start_from)``: the ``B`` rows in the problems' order; per problem a label
+        of the start that produced it (``zero``, ``random:<j>`` (``j = 1..k``), ``neighbour``,
+        ``zero-fallback``); ``(B,)`` int64 the sample whose solution was its warm start (``-1``: none).
+    """
+    opts = start_options_of(strategy, options)
+    B = problems.batch_size
+    none = torch.full((B,), -1, dtype=torch.long)
+    if strategy == "zero":
+        sol = solve(transcription, problems, solver=solver, throw=False, interrupt=interrupt)
+        return sol, ["zero"] * B, none
+    if strategy == "best_of_k":
+        return (*_best_of_k(transcription, problems, solver, opts, seed), none)
+    parent, depth = neighbour_tree(_input_matrix(problems))
+    labels = [""] * B
+    start_from = none.clone()
+    x = torch.zeros(B, transcription.n_variables, dtype=transcription.dtype, device=transcription.device)
+    pieces: list[tuple[Solution, torch.Tensor]] = []
+    for level in range(int(depth.max()) + 1 if B else 0):
+        rows = (depth == level).nonzero().squeeze(1)
+        dev = rows.to(x.device)
+        if level == 0:
+            if opts["root"] == "best_of_k":
+                sol, root_labels = _best_of_k(transcription, problems.take(dev), solver, opts, seed)
+            else:
+                sol = solve(transcription, problems.take(dev), solver=solver, throw=False, interrupt=interrupt)
+                root_labels = ["zero"] * rows.numel()
+            for r, label in zip(rows.tolist(), root_labels):
+                labels[r] = label
+        else:
+            sol = solve(
+                transcription,
+                problems.take(dev),
+                initial=x[parent[rows].to(x.device)],
+                solver=solver,
+                throw=False,
+                interrupt=interrupt,
+            )
+            for r in rows.tolist():
+                labels[r] = "neighbour"
+                start_from[r] = first_sample + int(parent[r])
+            failed = (~sol.converged).nonzero().squeeze(1).cpu()
+            if failed.numel():
+                retry = solve(
+                    transcription,
+                    problems.take(rows[failed].to(x.device)),
+                    solver=solver,
+                    throw=False,
+                    interrupt=interrupt,
+                )
+                better = retry.converged.cpu()
+                if bool(better.any()):
+                    keep = torch.ones(rows.numel(), dtype=torch.bool)
+                    keep[failed[better]] = False
+                    pieces.append((retry[better.nonzero().squeeze(1).to(x.device)], rows[failed[better]]))
+                    for r in rows[failed[better]].tolist():
+                        labels[r], start_from[r] = "zero-fallback", -1
+                    x[rows[failed[better]].to(x.device)] = retry.coefficients[better.to(x.device)]
+                    sol, rows = sol[keep.nonzero().squeeze(1).to(x.device)], rows[keep]
+        x[rows.to(x.device)] = sol.coefficients
+        pieces.append((sol, rows))
+    flat = pieces[0][0]
+    for piece, _ in pieces[1:]:
+        flat = cat_solutions(flat, piece)
+    order = torch.argsort(torch.cat([r for _, r in pieces]))
+    flat = flat[order.to(flat.coefficients.device)]
+    flat.wall_time = sum(p.wall_time for p, _ in pieces)
+    flat.data = None
+    return flat, labels, start_from
+
+
+def _best_of_k(transcription, problems, solver, opts, seed) -> tuple[Solution, list[str]]:
+    strategy = MultiStart(k=opts["k"], scale=opts["scale"], decay=opts["decay"], seed=seed, zero=True)
+    result = strategy.search(transcription, problems, solver=solver, throw=False)
+    labels = ["zero" if j == 0 else f"random:{j}" for j in result.origin.tolist()]
+    return result.solution, labels
 
 
 def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
@@ -201,7 +397,14 @@ def _input_columns(distribution: ProblemDistribution) -> list[str]:
     return cols
 
 
-def shard_table(solution: Solution, distribution: ProblemDistribution, index: int, start_strategy: str = "zero"):
+def shard_table(
+    solution: Solution,
+    distribution: ProblemDistribution,
+    index: int,
+    start_strategy: str = "zero",
+    start: Sequence[str] | None = None,
+    start_from: torch.Tensor | None = None,
+):
     """The Parquet table of shard ``index`` solved as ``solution`` (a ``pyarrow.Table``, one row per
     problem, failed ones included with their status). Floats are stored as float64.
 
@@ -210,6 +413,9 @@ def shard_table(solution: Solution, distribution: ProblemDistribution, index: in
         distribution: its distribution (for the coordinate and varying-parameter names).
         index: the shard's index (the ``sample`` column is ``index * B + row``).
         start_strategy: recorded in the ``start_strategy`` column.
+        start: per row the start that produced it (the ``start`` column; default ``start_strategy``).
+        start_from: ``(B,)`` per row the sample its warm start came from, ``-1`` for none (the
+            ``start_from`` column; default ``-1``).
     """
     pa = _pyarrow()
     pb, B = solution.problems, solution.batch_size
@@ -258,6 +464,9 @@ def shard_table(solution: Solution, distribution: ProblemDistribution, index: in
     columns["iterations"] = pa.array(solution.iterations.detach().cpu().numpy().astype(np.int64))
     columns["reduced_hessian_min_eigenvalue"] = pa.array(f64(solution.reduced_hessian_min_eigenvalue))
     columns["start_strategy"] = pa.array([start_strategy] * B, type=pa.string())
+    columns["start"] = pa.array(list(start) if start is not None else [start_strategy] * B, type=pa.string())
+    origin = start_from.cpu().numpy() if start_from is not None else np.full(B, -1)
+    columns["start_from"] = pa.array(origin.astype(np.int64))
     return pa.table(columns)
 
 
@@ -354,6 +563,7 @@ def generate(
     solver: Solver | None = None,
     *,
     start_strategy: str = "zero",
+    start_options: Mapping[str, Any] | None = None,
     interrupt: Any = None,
 ) -> dict[str, Any]:
     """Solve ``n_shards`` shards of ``distribution`` into Parquet files in ``folder``, resumably.
@@ -371,7 +581,10 @@ def generate(
         n_shards: shards to have in the folder, ``>= 1`` (a re-run with more extends the dataset).
         seed: the dataset's seed, ``>= 0``; shard ``i`` depends only on ``(seed, i)``.
         solver: default :meth:`Solver.for_dtype` of the transcription's dtype.
-        start_strategy: how each element starts: ``"zero"`` (zero coefficients; the only one so far).
+        start_strategy: how each element starts (:data:`START_STRATEGIES`, :func:`solve_shard`):
+            ``"zero"``, ``"best_of_k"`` or ``"continuation"``; random starts are seeded by
+            ``shard_seed(seed, i)``, so a shard still depends only on ``(seed, i)``.
+        start_options: the strategy's options (:data:`START_OPTIONS`; recorded in the manifest).
         interrupt: an object with ``is_set()`` (e.g. a ``threading.Event`` set by a signal handler):
             once set, the shard being solved is dropped (not written) and generation stops, with the
             manifest's ``complete`` false.
@@ -396,6 +609,7 @@ def generate(
     seed = _integer("seed", seed, 0)
     if start_strategy not in START_STRATEGIES:
         raise ValueError(f"start_strategy: expected one of {list(START_STRATEGIES)}, got {start_strategy!r}")
+    options = start_options_of(start_strategy, start_options)
     if not isinstance(transcription, Transcription):
         raise ValueError(f"transcription: expected a Transcription, got {type(transcription).__name__}")
     if not isinstance(distribution, ProblemDistribution):
@@ -407,7 +621,7 @@ def generate(
             f"but the transcription's model is a {type(model).__name__} {list(model.coordinates)}"
         )
     solver = solver if solver is not None else Solver.for_dtype(transcription.dtype)
-    config = dataset_config(transcription, distribution, shard_size, seed, solver, start_strategy)
+    config = dataset_config(transcription, distribution, shard_size, seed, solver, start_strategy, options)
     columns = _input_columns(distribution)
     _pyarrow()
 
@@ -458,10 +672,19 @@ def generate(
             break
         t = time.perf_counter()
         problems = distribution.shard(i, shard_size, seed, dtype=transcription.dtype, device=transcription.device)
-        solution = solve(transcription, problems, solver=solver, throw=False, interrupt=interrupt)
+        solution, starts, start_from = solve_shard(
+            transcription,
+            problems,
+            solver,
+            start_strategy,
+            options,
+            shard_seed(seed, i),
+            first_sample=i * shard_size,
+            interrupt=interrupt,
+        )
         if interrupt is not None and interrupt.is_set():
             break  # a shard with INTERRUPTED elements is not written: a re-run redoes it
-        data = _parquet_bytes(shard_table(solution, distribution, i, start_strategy))
+        data = _parquet_bytes(shard_table(solution, distribution, i, start_strategy, starts, start_from))
         name = shard_name(i)
         try:
             write_atomic(folder / name, data)

@@ -64,6 +64,7 @@ def task(cfg: DictConfig) -> None:
             cfg.seed,
             built.solver,
             start_strategy=cfg.start_strategy,
+            start_options=dict(cfg.start_options) if cfg.get("start_options") else None,
             interrupt=stop.event,
         )
     totals = manifest["totals"]

@@ -60,6 +60,7 @@ __all__ = [
     "BasinHopping",
     "Then",
     "random_starts",
+    "cat_solutions",
     "field_values",
     "with_field",
     "FIELDS",
@@ -333,11 +334,15 @@ class SearchResult:
         report: the :class:`SearchReport`.
         minima: per problem, the coefficients of its distinct minima, lowest effort first (each
             ``(M_b, n)``, ``M_b >= 0``): what :meth:`candidates` hands to a next strategy.
+        origin: ``(B,)`` which of the problem's elements in the last batch was returned (a
+            :class:`MultiStart`: the index of its start, 0 the zero start when ``zero=True``; a
+            :class:`Continuation`: its path); ``None`` for :class:`BasinHopping` and :class:`Then`.
     """
 
     solution: Solution
     report: SearchReport
     minima: list[torch.Tensor]
+    origin: torch.Tensor | None = None
 
     def candidates(self, keep: int = 1) -> torch.Tensor:
         """``(B, keep, n)`` starts for a next strategy: per problem its ``keep`` lowest distinct
@@ -491,7 +496,11 @@ def _finish(
         steps=list(steps),
     )
     found = [minima.coefficients(b, tr.n_variables, flat.coefficients) for b in range(batch_size)]
-    result = SearchResult(solution, report, found)
+    # the problem's elements are contiguous in the batch: origin = row - the problem's first row
+    owner = owner.to(rows.device)
+    first_row = torch.full((batch_size,), owner.numel(), dtype=torch.long, device=rows.device)
+    first_row = first_row.scatter_reduce(0, owner, torch.arange(owner.numel(), device=rows.device), reduce="amin")
+    result = SearchResult(solution, report, found, (rows - first_row).cpu())
     if throw:
         solution.error_if_failed()
     return result
@@ -844,7 +853,7 @@ class Continuation:
             pieces.append((sol, rest_idx))
         flat = pieces[0][0]
         for piece, _ in pieces[1:]:
-            flat = _cat_rows(flat, piece)
+            flat = cat_solutions(flat, piece)
         order = torch.argsort(torch.cat([p for _, p in pieces]))
         flat = flat[order.to(flat.coefficients.device)]
         minima = _Minima(B, self.tolerance)
@@ -929,7 +938,7 @@ class BasinHopping:
             minima.add(flat, owner)
             total += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
             # the incumbent and this round's rows: keep the lower (a converged one beats a failed one)
-            both = _cat_rows(best, flat)
+            both = cat_solutions(best, flat)
             rows = _best_rows(both, torch.cat([torch.arange(B), owner]), B)
             best = both[rows]
         result = _finish(
@@ -946,12 +955,13 @@ class BasinHopping:
             False,
             stages=[incumbent.report],
         )
+        result.origin = None  # the incumbent may come from any round
         if throw:
             result.solution.error_if_failed()
         return result
 
 
-def _cat_rows(a: Solution, b: Solution) -> Solution:
+def cat_solutions(a: Solution, b: Solution) -> Solution:
     """The rows of ``a`` then those of ``b`` (same transcription) as one :class:`Solution`."""
     pa, pb = a.problems, b.problems
     problems = ProblemBatch(
@@ -1020,7 +1030,7 @@ class Then:
         a = self.first.search(transcription, problems, starts, solver=solver, throw=False)
         b = self.second.search(transcription, problems, a.candidates(self.keep), solver=solver, throw=False)
         # the lower of the two per problem (the second usually is, but never report worse than the first)
-        both = _cat_rows(a.solution, b.solution)
+        both = cat_solutions(a.solution, b.solution)
         solution = both[_best_rows(both, torch.cat([torch.arange(B), torch.arange(B)]), B)]
         wall = time.perf_counter() - clock
         solution.wall_time = wall

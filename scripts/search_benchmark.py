@@ -1,0 +1,182 @@
+"""Search for the lowest effort of the hand-stands (issue 11, item 2): strategies against each other.
+
+For the lazy monkey's hand-stand (q 0 -> pi, alpha 0 -> 0, at rest, T = 60, N_a = 12, N_p = 120, the
+paper's power Eq. 69, the converged Gauss-Legendre rule) and for a HangingChain(3) hand-stand (theta1
+0 -> pi, the joints 0 -> 0, at rest, T = 60, N_a = 12, N_p = 120, P = Qdot . A), runs each strategy
+and reports the effort reached, the distinct minima found (their spread), solves, starts and wall
+time; then verifies the best solution (torch_effort.verify) at N_p = 120 and, refined from it by a
+warm-started solve, at N_p = 240.
+
+    python scripts/search_benchmark.py --model monkey --out docs/benchmarks/search-monkey.json
+    python scripts/search_benchmark.py --model chain3 --strategies zero,handmade,ensemble
+
+Each strategy is one call of its ``search``; every figure printed is measured in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+
+import torch
+
+import torch_effort as te
+from torch_effort.io import jsonable
+
+T = 60.0
+# the continuation the issue reports by hand: T = 20, 30, 40, 50, 60 from zero
+HANDMADE = te.Continuation(start=20.0, step=10.0, grow=1.0)
+# an ensemble of duration continuations, one batch: from T0 in 8..20 to 60 in 3, 4 or 5 equal steps
+ENSEMBLE_STARTS = [8.0, 10.0, 12.0, 15.0, 20.0]
+ENSEMBLE_STEPS = [3, 4, 5]
+ENSEMBLE = te.Continuation(
+    start=[s for s in ENSEMBLE_STARTS for _ in ENSEMBLE_STEPS],
+    step=[(T - s) / n for s in ENSEMBLE_STARTS for n in ENSEMBLE_STEPS],
+    grow=1.0,
+    min_step=0.5,
+)
+
+
+def strategies() -> dict[str, object]:
+    return {
+        "zero": te.SingleStart(),
+        "multi_start_16": te.MultiStart(k=16, scale=1.0, seed=0),
+        "handmade": HANDMADE,
+        "ensemble": ENSEMBLE,
+        "ensemble+basin_hopping": te.Then(ENSEMBLE, te.BasinHopping(rounds=2, k=8, scale=0.1, seed=0)),
+    }
+
+
+def handstand(model_name: str, n_passive_modes: int = 120):
+    """The transcription and the T = 60 hand-stand problem of ``model_name`` (``monkey`` or ``chain3``)."""
+    if model_name == "monkey":
+        model = te.models.LazyMonkey()
+        power = "paper"
+    elif model_name == "chain3":
+        model = te.models.HangingChain(3)
+        power = "full"
+    else:
+        raise ValueError(f"--model: expected monkey or chain3, got {model_name!r}")
+    tr = te.Transcription(model, n_active_modes=12, n_passive_modes=n_passive_modes, power=power)
+    end = torch.zeros(model.n_coordinates, dtype=torch.float64)
+    end[0] = math.pi  # the passive angle (q, theta1) turns over; the joints end where they started
+    problems = te.ProblemBatch(model, torch.zeros_like(end), end, t0=0.0, t1=T)
+    return tr, problems
+
+
+def refine(solution: te.Solution, n_passive_modes: int) -> te.Solution:
+    """The solution re-solved at ``n_passive_modes`` from its coefficients (the passive block padded
+    with zero modes), same everything else."""
+    tr = solution.transcription
+    fine = te.Transcription(
+        tr.model,
+        n_active_modes=tr.n_active_modes,
+        n_passive_modes=n_passive_modes,
+        power="paper" if isinstance(tr.model, te.models.LazyMonkey) else "full",
+    )
+    x = solution.coefficients
+    Dp, Np = tr.model.n_passive, tr.n_passive_modes
+    passive = x[:, : Dp * Np].reshape(-1, Dp, Np)
+    padded = torch.cat([passive, passive.new_zeros(passive.shape[0], Dp, n_passive_modes - Np)], dim=2)
+    start = torch.cat([padded.reshape(x.shape[0], -1), x[:, Dp * Np :]], dim=1)
+    return te.solve(fine, solution.problems, initial=start, throw=False)
+
+
+def verification(solution: te.Solution) -> dict:
+    report = te.verify(solution)
+    return {
+        "N_p": solution.transcription.n_passive_modes,
+        "status": solution.statuses()[0].name,
+        "effort": float(solution.effort[0]),
+        "effort_converged": float(solution.effort_converged[0]),
+        "passed": bool(report.passed[0]),
+        "node_violation": float(report.node_violation[0]),
+        "dense_residual": float(report.dense_residual[0]),
+        "windowed_deviation": float(report.windowed_deviation[0]),
+        "windowed_end_state_error": float(report.windowed_end_state_error[0]),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", default="monkey", help="monkey or chain3")
+    parser.add_argument("--strategies", default=",".join(strategies()), help="comma-separated names")
+    parser.add_argument("--no-verify", action="store_true", help="skip the verification of the best solution")
+    parser.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    tr, problems = handstand(args.model)
+    chosen = args.strategies.split(",")
+    table = strategies()
+    unknown = [name for name in chosen if name not in table]
+    if unknown:
+        raise SystemExit(f"--strategies: unknown {unknown}; expected names from {list(table)}")
+    rows, best = [], None
+    print(f"{args.model} hand-stand T = {T}, N_a = 12, N_p = 120, {tr.quadrature}, power {type(tr.power).__name__}")
+    print(
+        f"{'strategy':<24} {'status':<11} {'effort':>12} {'minima':>6} {'spread of minima':<26} {'solves':>6} "
+        f"{'starts':>6} {'wall s':>7}"
+    )
+    for name in chosen:
+        clock = time.perf_counter()
+        result = table[name].search(tr, problems, throw=False)
+        wall = time.perf_counter() - clock
+        p = result.report.problems[0]
+        efforts = [m.effort for m in p.minima]
+        spread = f"{min(efforts):.4f} .. {max(efforts):.4f}" if efforts else "-"
+        effort = f"{p.effort:.6f}" if p.effort is not None else "-"
+        print(
+            f"{name:<24} {p.status:<11} {effort:>12} {len(p.minima):>6} {spread:<26} {result.report.solves:>6} "
+            f"{result.report.starts:>6} {wall:>7.1f}",
+            flush=True,
+        )
+        rows.append(
+            {
+                "strategy": name,
+                "description": result.report.strategy,
+                "status": p.status,
+                "effort": p.effort,
+                "effort_converged": float(result.solution.effort_converged[0]),
+                "minima": [m.__dict__ for m in p.minima],
+                "solves": result.report.solves,
+                "starts": result.report.starts,
+                "wall_time_s": wall,
+            }
+        )
+        if p.effort is not None and (best is None or p.effort < best[1]):
+            best = (name, p.effort, result.solution)
+    record = {
+        "model": args.model,
+        "T": T,
+        "N_a": 12,
+        "N_p": 120,
+        "quadrature": str(tr.quadrature),
+        "power": type(tr.power).__name__,
+        "results": rows,
+        "machine": platform.platform(),
+        "torch": torch.__version__,
+        "threads": 1,
+    }
+    if best is not None and not args.no_verify:
+        name, effort, solution = best
+        checks = [verification(solution)]
+        fine = refine(solution, 240)
+        checks.append(verification(fine))
+        record["best"] = {"strategy": name, "effort": effort, "verification": checks}
+        for c in checks:
+            print(
+                f"best ({name}) at N_p = {c['N_p']}: {c['status']} effort {c['effort']:.6f} "
+                f"(converged rule {c['effort_converged']:.6f}); verify passed={c['passed']} "
+                f"dense residual {c['dense_residual']:.2e}, windowed deviation {c['windowed_deviation']:.2e}"
+            )
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(jsonable(record), f, indent=1)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
