@@ -45,7 +45,7 @@ def test_config_tree():
     assert group_choices("problem") == ["explicit", "monkey_handstand", "toy2_paper", "toy2_random"]
     assert group_choices("solver") == ["default", "float32"]
     assert group_choices("transcription") == ["default", "paper"]
-    assert group_choices("experiment") == ["handstand", "toy2_batch"]
+    assert group_choices("experiment") == ["handstand", "handstand_search", "handstand_sweep", "toy2_batch"]
 
 
 def test_default_config_is_the_papers_toy2():
@@ -381,3 +381,42 @@ def test_solver_time_limit_option():
     assert build_run(compose_config(["solver=float32", "solver.time_limit=3", *SMALL])).solver.time_limit == 3.0
     with pytest.raises(InstantiationException, match=r"Solver.time_limit: expected None or a number > 0 \(seconds\)"):
         build_run(compose_config(["solver.time_limit=0", *SMALL]))
+
+
+# ---- the search group (torch_effort.search) -----------------------------------------------------
+def test_search_group_builds_its_strategies():
+    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "zero"]
+    run = build_run(compose_config(SMALL))
+    assert isinstance(run.search, te.SingleStart)  # the default: one solve from zero
+    run = build_run(compose_config([*SMALL, "search=multi_start", "search.k=5", "search.scale=0.5"]))
+    assert run.search == te.MultiStart(k=5, scale=0.5)
+    nested = "+search.first={kind:multi_start,k:3}"
+    run = build_run(
+        compose_config([*SMALL, "search=continuation", "search.start=[1.5,1.8]", "search.step=0.5", nested])
+    )
+    assert run.search.start == (1.5, 1.8) and run.search.first == te.MultiStart(k=3) and run.search.max_step == math.inf
+    run = build_run(compose_config([*SMALL, "search=basin_hopping", "search.effort_tolerance=1e-4"]))
+    assert isinstance(run.search, te.BasinHopping) and run.search.tolerance.effort == 1e-4
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["search=multi_start", "search.k=-1"], "k: expected an integer >= 0"),
+        (["search=continuation", "search.step=0.0"], "step: expected a step > 0"),
+        (["search=continuation", "+search.first={kind:multistart}"], "search.kind: expected one of"),
+        (["search=continuation", "+search.first={kind:multi_start,kk:2}"], "search: unknown options \\['kk'\\]"),
+    ],
+)
+def test_a_bad_search_option_names_the_field(overrides, match):
+    with pytest.raises((ValueError, InstantiationException), match=match):
+        build_run(compose_config([*SMALL, *overrides]))
+
+
+def test_search_experiments_compose():
+    sweep = build_run(compose_config(["+experiment=handstand_sweep", *SMALL]))
+    assert isinstance(sweep.search, te.Continuation) and sweep.search.start == 12.0
+    assert float(sweep.problems.t1.min()) < 2 * math.sqrt(math.pi) < float(sweep.problems.t1[1])
+    best = build_run(compose_config(["+experiment=handstand_search", *SMALL]))
+    assert isinstance(best.search, te.BasinHopping) and len(best.search.first.start) == 15
+    assert best.search.first.step[1] == pytest.approx((60.0 - 8.0) / 4)

@@ -283,8 +283,8 @@ class ContinuationConfig(SearchConfig):
 
     kind: str = "continuation"
     field: str = "duration"
-    start: float = 20.0
-    step: float = 10.0
+    start: Any = 20.0  # a number, or a list (an ensemble of paths)
+    step: Any = 10.0  # a number, or one per start
     min_step: float = 0.1
     max_step: float | None = None
     grow: float = 1.5
@@ -842,6 +842,9 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         options["max_step"] = math.inf
     if "schedule" in options:
         options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    for name in ("start", "step"):
+        if isinstance(options.get(name), (list, tuple)):
+            options[name] = tuple(options[name])
     known = {f.name for f in fields(cls)} - {"tolerance"}
     unknown = sorted(set(options) - known)
     if unknown:
