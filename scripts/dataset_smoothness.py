@@ -66,15 +66,25 @@ def jump_fraction(tr, solver, data: datasets.SolutionDataset, problems: te.Probl
     }
 
 
-def main() -> None:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; ``cases`` is the list of start strategies (an unknown one is an error)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--shards", type=int, default=2)
     parser.add_argument("--shard-size", type=int, default=12)
     parser.add_argument("--k", type=int, default=3, help="random starts of best_of_k (and the continuation's root)")
-    parser.add_argument("--strategies", default="zero,best_of_k,continuation")
+    parser.add_argument("--strategies", dest="cases", default=",".join(datasets.START_STRATEGIES))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    args.cases = args.cases.split(",")
+    unknown = [s for s in args.cases if s not in datasets.START_STRATEGIES]
+    if unknown:
+        parser.error(f"--strategies: unknown {unknown}; expected names from {list(datasets.START_STRATEGIES)}")
+    return args
+
+
+def main() -> None:
+    args = parse_args()
     torch.set_num_threads(1)
     built = family()
     tr, dist, solver = built.transcription, built.distribution, built.solver
@@ -82,7 +92,7 @@ def main() -> None:
     rows = []
     print(f"monkey hand-stand family: {args.shards} shards of {args.shard_size}, N_a = 12, N_p = 120")
     print(f"{'strategy':<14} {'converged':>9} {'mean effort':>12} {'jump fraction':>14} {'pairs':>6} {'gen s':>7}")
-    for strategy in args.strategies.split(","):
+    for strategy in args.cases:
         options = {} if strategy == "zero" else {"k": args.k}
         with tempfile.TemporaryDirectory() as folder:
             clock = time.perf_counter()

@@ -100,20 +100,26 @@ def verification(solution: te.Solution) -> dict:
     }
 
 
-def main() -> None:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; ``cases`` is the list of strategy names (an unknown one is an error)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--model", default="monkey", help="monkey or chain3")
-    parser.add_argument("--strategies", default=",".join(strategies()), help="comma-separated names")
+    parser.add_argument("--model", default="monkey", choices=["monkey", "chain3"])
+    parser.add_argument("--strategies", dest="cases", default=",".join(strategies()), help="comma-separated names")
     parser.add_argument("--no-verify", action="store_true", help="skip the verification of the best solution")
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    args.cases = args.cases.split(",")
+    unknown = [name for name in args.cases if name not in strategies()]
+    if unknown:
+        parser.error(f"--strategies: unknown {unknown}; expected names from {list(strategies())}")
+    return args
+
+
+def main() -> None:
+    args = parse_args()
     torch.set_num_threads(1)
     tr, problems = handstand(args.model)
-    chosen = args.strategies.split(",")
-    table = strategies()
-    unknown = [name for name in chosen if name not in table]
-    if unknown:
-        raise SystemExit(f"--strategies: unknown {unknown}; expected names from {list(table)}")
+    chosen, table = args.cases, strategies()
     rows, best = [], None
     print(f"{args.model} hand-stand T = {T}, N_a = 12, N_p = 120, {tr.quadrature}, power {type(tr.power).__name__}")
     print(

@@ -119,7 +119,13 @@ def _bash_line(line: str, tmp: Path) -> None:
     if (
         words
         and words[0].endswith("python")
-        and words[1:2] in (["scripts/benchmark.py"], ["scripts/dataset_benchmark.py"])
+        and words[1:2]
+        in (
+            ["scripts/benchmark.py"],
+            ["scripts/dataset_benchmark.py"],
+            ["scripts/search_benchmark.py"],
+            ["scripts/dataset_smoothness.py"],
+        )
     ):
         return _benchmark(words[1][len("scripts/") : -len(".py")], words[2:])
     pytest.fail(f"no rule for the documented command {line!r}: add one to tests/test_docs.py")
