@@ -239,3 +239,18 @@ def test_bad_input_names_the_field(transcription):
         te.BasinHopping(scale=math.inf)
     with pytest.raises(ValueError, match="^starts:"):
         te.MultiStart(k=1).search(transcription, _swing_up(), torch.zeros(1, 3))
+
+
+@pytest.mark.slow
+def test_an_ensemble_of_continuations_beats_the_handmade_one_on_the_monkey_handstand():
+    """Issue 11's target: below 3.6175 (the hand-made continuation T = 20, 30, ..., 60 reaches 3.3194
+    with today's solver); the path T = 12, 24, ..., 60 of the ensemble reaches 2.948218."""
+    from problems import monkey_handstand
+
+    tr = te.Transcription(te.models.LazyMonkey(), n_active_modes=12, n_passive_modes=120, power="paper")
+    strategy = te.Continuation(start=[20.0, 12.0], step=[10.0, 12.0], grow=1.0)
+    result = strategy.search(tr, monkey_handstand(60.0))
+    found = result.report.problems[0]
+    assert [m.effort for m in found.minima] == pytest.approx([2.948218, 3.319398], abs=2e-6)
+    assert result.solution.effort.item() < 3.6175 and result.origin.tolist() == [1]  # the T0 = 12 path
+    assert result.report.solves == 1 + 4  # the two first solves in one batch, then four rounds (no re-solve)
