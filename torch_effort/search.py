@@ -34,6 +34,7 @@ with the smallest constraint violation), never a fabricated best; ``throw=True``
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import time
 from collections.abc import Sequence
@@ -68,6 +69,8 @@ __all__ = [
 
 FIELDS = ("duration", "t0", "t1", "parameters.<name>", "start.<q>", "end.<q>", "start_velocity.<q>", "end_velocity.<q>")
 """The inputs a :class:`Continuation` can follow (``<name>``: a model parameter, ``<q>``: a coordinate)."""
+
+log = logging.getLogger(__name__)
 
 _BOUNDARY = {
     "start": "start_position",
@@ -829,6 +832,17 @@ class Continuation:
             going[idx[arrived]] = False
             if bool(arrived.any()):
                 pieces.append((sol[arrived.nonzero().squeeze(1)], idx[arrived]))
+            log.info(
+                "continuation round %d: %d paths, %d converged, %d failed, %d gave up; %s from %.6g to %.6g",
+                rounds,
+                idx.numel(),
+                int(ok.sum()),
+                int((~ok).sum()),
+                int(stop.numel()),
+                self.field,
+                float(proposal.min()),
+                float(proposal.max()),
+            )
             steps.append(
                 {
                     "round": rounds,
