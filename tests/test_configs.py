@@ -420,3 +420,24 @@ def test_search_experiments_compose():
     best = build_run(compose_config(["+experiment=handstand_search", *SMALL]))
     assert isinstance(best.search, te.BasinHopping) and len(best.search.first.start) == 15
     assert best.search.first.step[1] == pytest.approx((60.0 - 8.0) / 4)
+
+
+def test_a_search_run_writes_its_report_and_csv(tmp_path):
+    import csv
+    import json
+
+    from torch_effort.cli import SEARCH_CSV_COLUMNS, run
+
+    cfg = compose_config([*SMALL, "search=multi_start", "search.k=3", "problem=toy2_random", "problem.batch_size=2"])
+    results = run(cfg, tmp_path)
+    report = results["search"]
+    assert report["strategy"]["kind"] == "multi_start" and report["starts"] == 2 * 4 and report["solves"] == 1
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["search"] == report
+    with open(tmp_path / "search.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[: len(SEARCH_CSV_COLUMNS)] == list(SEARCH_CSV_COLUMNS) and len(rows) == 2
+    for row, problem, record in zip(rows, report["problems"], saved["problems"]):
+        assert row["status"] == problem["status"] == record["status"]
+        assert float(row["effort"]) == record["effort"] and int(row["distinct_minima"]) == problem["distinct_minima"]
+        assert float(row["t1"]) == record["t1"] and row["path_reached"] == ""
