@@ -20,6 +20,9 @@ transcription:
 problem:
   t1: [3.4, 3.55, 3.6, 3.7, 3.8, 4.0, 4.5, 5.0, 6.0, 8.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0]
 
+solver:
+  max_iterations: 300  # a step towards an infeasible T fails sooner (the converged ones take 15-60)
+
 search:
   start: 12.0
   step: 12.0        # 12 -> 24 -> 36 -> 48 -> 60 for T = 60 (its lowest known path); shorter where a step fails
