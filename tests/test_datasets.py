@@ -438,3 +438,14 @@ def test_neighbour_tree_is_a_spanning_tree_grown_from_the_centre():
     parent, depth = datasets.neighbour_tree(x)
     # standardised, the row nearest the mean (3.2) is 3; the chain runs 3 -> 2 -> 1 -> 0 and 3 -> 4
     assert parent.tolist() == [1, 2, 3, -1, 3] and depth.tolist() == [3, 2, 1, 0, 1]
+
+
+def test_the_monkey_handstand_family_defaults_to_the_smoothest_start_strategy():
+    cfg = compose_generate(["+dataset=monkey_handstand"])
+    assert cfg.start_strategy == "continuation" and dict(cfg.start_options) == {"root": "best_of_k", "k": 3}
+    assert datasets.start_options_of(cfg.start_strategy, dict(cfg.start_options)) == {
+        "root": "best_of_k",
+        "k": 3,
+        "scale": 1.0,
+        "decay": 1.0,
+    }

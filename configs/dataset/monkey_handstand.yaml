@@ -9,6 +9,10 @@ defaults:
 name: monkey_handstand
 shard_size: 16
 n_shards: 4
+# one branch of minima (docs/search.md, scripts/dataset_smoothness.py, 2 shards of 12): continuation
+# jump fraction 0.33, mean effort 4.37; best_of_k (k = 3) 1.00, 5.05; zero 0.67, 36.6
+start_strategy: continuation
+start_options: {root: best_of_k, k: 3}
 transcription:
   n_active_modes: 12
   n_passive_modes: 120
