@@ -45,7 +45,13 @@ def test_config_tree():
     assert group_choices("problem") == ["explicit", "monkey_handstand", "toy2_paper", "toy2_random"]
     assert group_choices("solver") == ["default", "float32"]
     assert group_choices("transcription") == ["default", "paper"]
-    assert group_choices("experiment") == ["handstand", "handstand_search", "handstand_sweep", "toy2_batch"]
+    assert group_choices("experiment") == [
+        "handstand",
+        "handstand_search",
+        "handstand_sweep",
+        "handstand_threshold",
+        "toy2_batch",
+    ]
 
 
 def test_default_config_is_the_papers_toy2():

@@ -133,6 +133,7 @@ def test_continuation_is_batched_over_problems_with_their_own_targets(transcript
     result = te.Continuation(start=4.0, step=2.0, grow=1.0).search(transcription, problems)
     assert torch.equal(result.solution.problems.t1, problems.t1)
     assert [s["paths"] for s in result.report.steps] == [3, 2, 1]  # 4->6 (all), 6->8 (two), 8->9 (one)
+    assert result.report.stages[0].starts == 1  # at T = 4 the three are one problem, solved once
     for b, t1 in enumerate((6.0, 8.0, 9.0)):
         alone = te.Continuation(start=4.0, step=2.0, grow=1.0).search(transcription, _swing_up(t1))
         assert result.solution.effort[b].item() == pytest.approx(alone.solution.effort.item(), rel=1e-10)

@@ -526,6 +526,14 @@ def _solve_starts(tr, problems: ProblemBatch, starts: torch.Tensor, solver) -> t
     return sol, owner
 
 
+def _problem_key(problems: ProblemBatch) -> torch.Tensor:
+    """``(B, F)`` float64 on the CPU: everything that makes each problem what it is (boundary values
+    and velocities, t0, t1, parameters); equal rows are the same problem."""
+    parts = [problems.start_position, problems.end_position, problems.start_velocity, problems.end_velocity]
+    parts += [problems.t0[:, None], problems.t1[:, None]] + [v[:, None] for v in problems.parameters.values()]
+    return torch.cat([p.to("cpu", torch.float64) for p in parts], dim=1)
+
+
 def _check_problems(transcription, problems) -> None:
     if not isinstance(transcription, Transcription):
         raise ValueError(f"transcription: expected a Transcription, got {type(transcription).__name__}")
@@ -782,18 +790,29 @@ class Continuation:
             at_start = with_field(replicas, self.field, start_rows.to(target))
         except ValueError as e:
             raise ValueError(f"start: {self.field} = {self.start} is not a valid problem ({e})") from None
-        if starts is not None and S > 1:
+        if starts is not None:
             starts = _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device).repeat_interleave(S, dim=0)
-        first = self.first.search(tr, at_start, starts, solver=solver, throw=False)
+        # problems that differ only in the field are the same problem at the start: solve each once
+        key = _problem_key(at_start)
+        if starts is not None:
+            given = _as_starts(starts, B * S, tr.n_variables, tr.dtype, tr.device)
+            key = torch.cat([key, given.reshape(B * S, -1).to("cpu", torch.float64)], dim=1)
+        unique, inverse = torch.unique(key, dim=0, return_inverse=True)
+        R = key.shape[0]
+        representative = torch.full((unique.shape[0],), R, dtype=torch.long)
+        representative = representative.scatter_reduce(0, inverse, torch.arange(R), reduce="amin")
+        rep_dev = representative.to(at_start.device)
+        first_starts = None if starts is None else given[representative.to(given.device)]
+        first = self.first.search(tr, at_start.take(rep_dev), first_starts, solver=solver, throw=False)
         K = self.keep
         P = B * S * K
-        x = first.candidates(K).reshape(P, tr.n_variables).clone()
+        x = first.candidates(K)[inverse.to(first.solution.coefficients.device)].reshape(P, tr.n_variables).clone()
         owner = torch.arange(B).repeat_interleave(S * K)
         paths = problems if S * K == 1 else problems.repeat_interleave(S * K)
         goal = field_values(paths, self.field).to(torch.float64).cpu()
         # a path starts only from a minimum its first solve found
-        started = torch.tensor([first.minima[r].shape[0] > 0 for r in range(B * S)], dtype=torch.bool)
-        started = started.repeat_interleave(K)
+        found = torch.tensor([m.shape[0] > 0 for m in first.minima], dtype=torch.bool)
+        started = found[inverse].repeat_interleave(K)
         value = start_rows.repeat_interleave(K)
         h = step_values.repeat(B).repeat_interleave(K)
         going = started & (value != goal)
