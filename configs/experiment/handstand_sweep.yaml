@@ -31,4 +31,5 @@ search:
   max_rounds: 400
 
 allow_failures: true  # the durations below the bound cannot converge
+verify: true          # check every solution against Newton between the nodes (docs/verification.md)
 print_limit: null
