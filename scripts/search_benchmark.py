@@ -39,6 +39,16 @@ ENSEMBLE = te.Continuation(
     min_step=0.5,
 )
 
+# a wider ensemble: T0 in 6..24, 2 to 6 equal steps (60 paths)
+WIDE_STARTS = [6.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 16.0, 18.0, 20.0, 24.0]
+WIDE_STEPS = [2, 3, 4, 5, 6]
+ENSEMBLE_WIDE = te.Continuation(
+    start=[s for s in WIDE_STARTS for _ in WIDE_STEPS],
+    step=[(T - s) / n for s in WIDE_STARTS for n in WIDE_STEPS],
+    grow=1.0,
+    min_step=0.5,
+)
+
 
 def strategies() -> dict[str, object]:
     return {
@@ -47,6 +57,7 @@ def strategies() -> dict[str, object]:
         "handmade": HANDMADE,
         "ensemble": ENSEMBLE,
         "ensemble+basin_hopping": te.Then(ENSEMBLE, te.BasinHopping(rounds=2, k=8, scale=0.1, seed=0)),
+        "ensemble_wide": ENSEMBLE_WIDE,
     }
 
 
