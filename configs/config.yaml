@@ -7,6 +7,7 @@ defaults:
   - transcription: default
   - solver: default
   - outputs: default
+  - search: zero
   - _self_
 
 verify: false           # also run torch_effort.verification.verify and save its report

@@ -45,7 +45,13 @@ def test_config_tree():
     assert group_choices("problem") == ["explicit", "monkey_handstand", "toy2_paper", "toy2_random"]
     assert group_choices("solver") == ["default", "float32"]
     assert group_choices("transcription") == ["default", "paper"]
-    assert group_choices("experiment") == ["handstand", "toy2_batch"]
+    assert group_choices("experiment") == [
+        "handstand",
+        "handstand_search",
+        "handstand_sweep",
+        "handstand_threshold",
+        "toy2_batch",
+    ]
 
 
 def test_default_config_is_the_papers_toy2():
@@ -417,3 +423,63 @@ def test_generate_keeps_its_output_folder_option():
     with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_configs"):
         cfg = compose(config_name="generate", overrides=["+dataset=toy2", "output=elsewhere/toy2"])
     assert cfg.output == "elsewhere/toy2" and "outputs" not in cfg
+
+
+# ---- the search group (torch_effort.search) -----------------------------------------------------
+def test_search_group_builds_its_strategies():
+    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "zero"]
+    run = build_run(compose_config(SMALL))
+    assert isinstance(run.search, te.SingleStart)  # the default: one solve from zero
+    run = build_run(compose_config([*SMALL, "search=multi_start", "search.k=5", "search.scale=0.5"]))
+    assert run.search == te.MultiStart(k=5, scale=0.5)
+    nested = "+search.first={kind:multi_start,k:3}"
+    run = build_run(
+        compose_config([*SMALL, "search=continuation", "search.start=[1.5,1.8]", "search.step=0.5", nested])
+    )
+    assert run.search.start == (1.5, 1.8) and run.search.first == te.MultiStart(k=3) and run.search.max_step == math.inf
+    run = build_run(compose_config([*SMALL, "search=basin_hopping", "search.effort_tolerance=1e-4"]))
+    assert isinstance(run.search, te.BasinHopping) and run.search.tolerance.effort == 1e-4
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["search=multi_start", "search.k=-1"], "k: expected an integer >= 0"),
+        (["search=continuation", "search.step=0.0"], "step: expected a step > 0"),
+        (["search=continuation", "+search.first={kind:multistart}"], "search.kind: expected one of"),
+        (["search=continuation", "+search.first={kind:multi_start,kk:2}"], "search: unknown options \\['kk'\\]"),
+    ],
+)
+def test_a_bad_search_option_names_the_field(overrides, match):
+    with pytest.raises((ValueError, InstantiationException), match=match):
+        build_run(compose_config([*SMALL, *overrides]))
+
+
+def test_search_experiments_compose():
+    sweep = build_run(compose_config(["+experiment=handstand_sweep", *SMALL]))
+    assert isinstance(sweep.search, te.Continuation) and sweep.search.start == 12.0
+    assert float(sweep.problems.t1.min()) < 2 * math.sqrt(math.pi) < float(sweep.problems.t1[1])
+    best = build_run(compose_config(["+experiment=handstand_search", *SMALL]))
+    assert isinstance(best.search, te.BasinHopping) and len(best.search.first.start) == 15
+    assert best.search.first.step[1] == pytest.approx((60.0 - 8.0) / 4)
+
+
+def test_a_search_run_writes_its_report_and_csv(tmp_path):
+    import csv
+    import json
+
+    from torch_effort.cli import SEARCH_CSV_COLUMNS, run
+
+    cfg = compose_config([*SMALL, "search=multi_start", "search.k=3", "problem=toy2_random", "problem.batch_size=2"])
+    results = run(cfg, tmp_path)
+    report = results["search"]
+    assert report["strategy"]["kind"] == "multi_start" and report["starts"] == 2 * 4 and report["solves"] == 1
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["search"] == report
+    with open(tmp_path / "search.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[: len(SEARCH_CSV_COLUMNS)] == list(SEARCH_CSV_COLUMNS) and len(rows) == 2
+    for row, problem, record in zip(rows, report["problems"], saved["problems"]):
+        assert row["status"] == problem["status"] == record["status"]
+        assert float(row["effort"]) == record["effort"] and int(row["distinct_minima"]) == problem["distinct_minima"]
+        assert float(row["t1"]) == record["t1"] and row["path_reached"] == ""

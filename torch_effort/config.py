@@ -54,6 +54,11 @@ __all__ = [
     "Config",
     "DistributionConfig",
     "GenerateConfig",
+    "SearchConfig",
+    "MultiStartConfig",
+    "ContinuationConfig",
+    "BasinHoppingConfig",
+    "build_search",
     "register_configs",
     "build_model",
     "named_problems",
@@ -309,6 +314,70 @@ class OutputConfig:
     motion: MotionOutputConfig = field(default_factory=MotionOutputConfig)
 
 
+# ---- search group (torch_effort.search) -----------------------------------------------------------
+@dataclass
+class SearchConfig:
+    """Base of the ``search`` group, and its ``zero`` choice: how the lowest effort is searched for
+    (:func:`build_search`). ``zero``: one solve from zero coefficients (no search).
+
+    ``effort_tolerance`` and ``coefficient_tolerance`` tell distinct minima apart in the report
+    (:class:`torch_effort.search.MinimumTolerance`).
+    """
+
+    _target_: str = "torch_effort.config.build_search"
+    kind: str = "zero"
+    effort_tolerance: float = 1e-6
+    coefficient_tolerance: float = 1e-3
+
+
+@dataclass
+class MultiStartConfig(SearchConfig):
+    """:class:`torch_effort.MultiStart`: ``k`` seeded random starts (``b_j ~ N(0, (scale / k_j^decay)^2)``)
+    and the zero start per problem, in one batch."""
+
+    kind: str = "multi_start"
+    k: int = 16
+    scale: float = 1.0
+    decay: float = 1.0
+    seed: int = 0
+    zero: bool = True
+
+
+@dataclass
+class ContinuationConfig(SearchConfig):
+    """:class:`torch_effort.Continuation` along ``field`` from ``start`` to each problem's own value.
+    ``max_step`` null: unbounded; ``schedule``: values every path passes; ``first``: the search at
+    ``start`` as ``{kind: multi_start, k: 8, ...}`` (null: one solve from zero); ``keep``: its minima
+    continued per problem."""
+
+    kind: str = "continuation"
+    field: str = "duration"
+    start: Any = 20.0  # a number, or a list (an ensemble of paths)
+    step: Any = 10.0  # a number, or one per start
+    min_step: float = 0.1
+    max_step: float | None = None
+    grow: float = 1.5
+    shrink: float = 0.5
+    schedule: Any = None
+    first: Any = None
+    keep: int = 1
+    max_rounds: int = 200
+
+
+@dataclass
+class BasinHoppingConfig(SearchConfig):
+    """:class:`torch_effort.BasinHopping`: ``rounds`` of ``k`` perturbations of the incumbent, whose
+    first value comes from ``first`` (``{kind: continuation, ...}``; null: one solve from zero)."""
+
+    kind: str = "basin_hopping"
+    rounds: int = 4
+    k: int = 8
+    scale: float = 0.3
+    decay: float = 1.0
+    seed: int = 0
+    first: Any = None
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -328,6 +397,9 @@ class Config:
         progress: ``auto`` (a bar on a terminal, else a log line every 10 s), ``bar``, ``log`` or
             ``none`` (:class:`torch_effort.progress.SolveProgress`).
         outputs: what the run writes (the ``outputs`` group, :class:`OutputConfig`).
+        search: the ``search`` group (:class:`SearchConfig`): ``zero`` solves once from zero; another
+            strategy searches for the lowest effort (results.json gains a ``search`` report, and
+            ``search.csv`` one row per problem).
     """
 
     model: Any = MISSING
@@ -342,6 +414,7 @@ class Config:
     save_coefficients: bool = True
     progress: str = "auto"
     outputs: Any = MISSING
+    search: Any = None
 
 
 @dataclass
@@ -371,7 +444,9 @@ class GenerateConfig:
         name: the dataset's name (set by the ``dataset`` file; the default output folder).
         output: the dataset's folder (re-running into it resumes; another config there is refused).
         distribution: the problems (:class:`DistributionConfig`).
-        shard_size, n_shards, seed, start_strategy: as :func:`torch_effort.datasets.generate`.
+        shard_size, n_shards, seed, start_strategy, start_options: as
+            :func:`torch_effort.datasets.generate` (``start_options``: ``{k: 8, scale: 1.0, ...}``,
+            see :data:`torch_effort.datasets.START_OPTIONS`; null: the strategy's defaults).
         shards, part, parts: the shards this job does (:func:`torch_effort.datasets.shard_range`):
             ``shards`` null (all) or ``"start:stop"``, split into ``parts`` blocks of which this job
             does block ``part`` (a multirun: ``-m part=range(4) parts=4`` or ``-m shards=0:8,8:16``).
@@ -397,6 +472,7 @@ class GenerateConfig:
     engine: str = "local"
     ray_address: str | None = None
     progress: str = "auto"
+    start_options: Any = None
 
 
 _SCHEMAS = {
@@ -409,6 +485,10 @@ _SCHEMAS = {
     ("transcription", "transcription_schema"): TranscriptionConfig,
     ("solver", "solver_schema"): SolverConfig,
     ("outputs", "outputs_schema"): OutputConfig,
+    ("search", "search_schema"): SearchConfig,
+    ("search", "multi_start_schema"): MultiStartConfig,
+    ("search", "continuation_schema"): ContinuationConfig,
+    ("search", "basin_hopping_schema"): BasinHoppingConfig,
 }
 
 
@@ -813,6 +893,54 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping")
+
+
+def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
+    """A :mod:`torch_effort.search` strategy from plain options (the ``search`` group).
+
+    Args:
+        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation`` or
+            ``basin_hopping``.
+        effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
+        options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
+            :class:`BasinHoppingConfig`); ``first`` a nested ``{kind: ..., ...}`` (null: ``zero``),
+            ``max_step`` null for unbounded, ``schedule`` a list or null.
+
+    Raises:
+        ValueError: an unknown kind or option, and everything the strategy rejects.
+    """
+    from torch_effort import search
+
+    kind = choice_name(kind)
+    tolerance = search.MinimumTolerance(effort=effort_tolerance, coefficients=coefficient_tolerance)
+    classes = {
+        "zero": search.SingleStart,
+        "multi_start": search.MultiStart,
+        "continuation": search.Continuation,
+        "basin_hopping": search.BasinHopping,
+    }
+    if kind not in classes:
+        raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
+    cls = classes[kind]
+    options = dict(options)
+    if "first" in options:
+        first = options.pop("first")
+        options["first"] = build_search(**dict(first)) if first else search.SingleStart(tolerance)
+    if options.get("max_step", 0.0) is None:
+        options["max_step"] = math.inf
+    if "schedule" in options:
+        options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    for name in ("start", "step"):
+        if isinstance(options.get(name), (list, tuple)):
+            options[name] = tuple(options[name])
+    known = {f.name for f in fields(cls)} - {"tolerance"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"search: unknown options {unknown} for kind {kind!r}; expected names from {sorted(known)}")
+    return cls(**options, tolerance=tolerance)
+
+
 # ---- assembly (the one DictConfig consumer here) ---------------------------------------------------
 @dataclass
 class Run:
@@ -824,6 +952,7 @@ class Run:
     solver: te.Solver
     dtype: torch.dtype
     device: torch.device
+    search: Any = None  # a torch_effort.search strategy (the search group), None: one solve from zero
 
 
 def check_keys(cfg: DictConfig, path: str = "") -> None:
@@ -859,7 +988,8 @@ def build_run(cfg: DictConfig) -> Run:
     """
     model, transcription, solver, dtype, device = _build_common(cfg)
     problems = instantiate(cfg.problem, model=model, dtype=dtype, device=device, _convert_="all")
-    return Run(model, problems, transcription, solver, dtype, device)
+    search = instantiate(cfg.search, _convert_="all") if cfg.get("search") is not None else None
+    return Run(model, problems, transcription, solver, dtype, device, search)
 
 
 def _build_common(cfg: DictConfig):
