@@ -6,7 +6,7 @@ and :func:`solve`; the :class:`Solution` holds per-element coefficients, efforts
 evaluate the motion at any time.
 """
 
-from torch_effort import datasets, models, sampling, search, warm_start
+from torch_effort import datasets, models, motion, sampling, search, warm_start
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -61,6 +61,7 @@ __all__ = [
     "ProblemDistribution",
     "sampling",
     "datasets",
+    "motion",
     "search",
     "MultiStart",
     "Continuation",
