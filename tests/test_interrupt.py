@@ -227,3 +227,26 @@ def test_sigterm_ends_a_multirun_and_resume_redoes_only_unfinished_jobs(tmp_path
         results = load_results(sweep / str(i))
         assert results["run"]["complete"] is True and results["run"]["batch_size"] == size
         assert all(p["status"] == "CONVERGED" for p in results["problems"])
+
+
+def test_sigterm_stops_a_search_and_saves_its_best_so_far(tmp_path, start):
+    # a continuation over the spring constant k: every round is a solve, and the signal reaches the one running
+    out = tmp_path / "out"
+    search = ["search=continuation", "search.field=parameters.k", "search.start=0.2", "search.step=0.1"]
+    job = start(*SLOW_BATCH, *search, "search.grow=1.0", f"hydra.run.dir={out}")
+    job.wait_for("continuation round 1:")  # the first solve and one round are done: the next round is solving
+    seconds = job.signal_and_wait(signal.SIGTERM)
+    assert job.finish() == 143, job.output[-3000:]
+    assert seconds < 20, seconds
+    assert "stopped by SIGTERM" in job.output and "Traceback" not in job.output
+    results = load_results(out)
+    assert results["run"]["complete"] is False and results["search"]["interrupted"] is True
+    statuses = [p["status"] for p in results["problems"]]
+    assert len(statuses) == 256 and set(statuses) <= {"INTERRUPTED", "CONVERGED"} and "INTERRUPTED" in statuses
+    searched = results["search"]["problems"]
+    assert [p["status"] for p in searched] == statuses
+    assert all(p["interrupted"] for p, s in zip(searched, statuses) if s == "INTERRUPTED")
+    rows = (out / "search.csv").read_text().splitlines()
+    assert len(rows) == 257 and rows[0].startswith("element,t0,t1,duration,status")
+    saved = torch.load(out / "coefficients.pt")
+    assert saved["status"].tolist() == [int(te.Status[s]) for s in statuses]

@@ -255,3 +255,106 @@ def test_an_ensemble_of_continuations_beats_the_handmade_one_on_the_monkey_hands
     assert [m.effort for m in found.minima] == pytest.approx([2.948218, 3.319398], abs=2e-6)
     assert result.solution.effort.item() < 3.6175 and result.origin.tolist() == [1]  # the T0 = 12 path
     assert result.report.solves == 1 + 4  # the two first solves in one batch, then four rounds (no re-solve)
+
+
+# ---- interrupts ---------------------------------------------------------------------------------------
+def _stop_at_solve(n: int, event=None):
+    """A solve callback that, at the first pass of the search's ``n``-th solve, sets ``event`` (or,
+    with no event, raises KeyboardInterrupt as Ctrl-C would)."""
+    solves = []
+
+    def callback(progress):
+        if progress.iteration == 1:
+            solves.append(progress.batch_size)
+            if len(solves) == n:
+                if event is None:
+                    raise KeyboardInterrupt
+                event.set()
+
+    return callback, solves
+
+
+def _check_continuation_cut_in_round_two(result, full):
+    # 4 -> 6 done for all three paths, then round two (6 -> 8) stopped after one iteration: problem 0
+    # (T = 6) has its finished answer; 1 and 2 return their last converged point (T = 6), evaluated at
+    # their own T without a step
+    report = result.report
+    assert report.interrupted and [p.interrupted for p in report.problems] == [False, True, True]
+    assert result.solution.statuses() == [te.Status.CONVERGED, te.Status.INTERRUPTED, te.Status.INTERRUPTED]
+    assert [p.status for p in report.problems] == ["CONVERGED", "INTERRUPTED", "INTERRUPTED"]
+    assert result.solution.effort[0].item() == full.solution.effort[0].item()
+    assert torch.equal(result.solution.coefficients[1], result.solution.coefficients[0])
+    assert torch.equal(result.solution.coefficients[2], result.solution.coefficients[0])
+    assert result.solution.iterations.tolist()[1:] == [0, 0] and report.problems[1].effort is None
+    assert [s["interrupted"] for s in report.steps] == [0, 2] and [s["failed"] for s in report.steps] == [0, 0]
+    assert [p.path["reached"] for p in report.problems] == [True, False, False]
+    assert report.solves == 4  # at T = 4, round one, round two (stopped), the evaluation at 8 and 9
+    assert torch.equal(result.solution.problems.t1, full.solution.problems.t1)
+    record = json.loads(json.dumps(report.to_dict()))
+    assert record["interrupted"] is True and [p["interrupted"] for p in record["problems"]] == [False, True, True]
+
+
+def test_an_interrupt_set_mid_continuation_keeps_the_best_so_far(transcription):
+    import threading
+
+    problems = _swing_up([6.0, 8.0, 9.0])
+    strategy = te.Continuation(start=4.0, step=2.0, grow=1.0)
+    full = strategy.search(transcription, problems)
+    assert not full.report.interrupted and full.solution.iterations.tolist() == [3, 3, 3]
+    event = threading.Event()
+    callback, solves = _stop_at_solve(3, event)
+    result = strategy.search(transcription, problems, throw=False, interrupt=event, callback=callback)
+    assert solves == [1, 3, 2, 2]  # the callback saw every solve: T = 4, round one, round two, the evaluation
+    _check_continuation_cut_in_round_two(result, full)
+    # throw=True: the same result, raised
+    event.clear()
+    callback, _ = _stop_at_solve(3, event)
+    with pytest.raises(te.SolveInterrupted) as caught:
+        strategy.search(transcription, problems, interrupt=event, callback=callback)
+    assert isinstance(caught.value, te.search.SearchInterrupted)
+    _check_continuation_cut_in_round_two(caught.value.result, full)
+    assert caught.value.solution is caught.value.result.solution
+
+
+def test_a_keyboard_interrupt_in_a_solve_ends_the_search_with_what_it_found(transcription):
+    problems = _swing_up([6.0, 8.0, 9.0])
+    strategy = te.Continuation(start=4.0, step=2.0, grow=1.0)
+    full = strategy.search(transcription, problems)
+    callback, _ = _stop_at_solve(3)  # Ctrl-C inside round two's first iteration: that iteration is discarded
+    with pytest.raises(te.search.SearchInterrupted) as caught:
+        strategy.search(transcription, problems, throw=False, callback=callback)  # raised whatever throw says
+    assert isinstance(caught.value, KeyboardInterrupt)
+    _check_continuation_cut_in_round_two(caught.value.result, full)
+
+
+def test_interrupted_multi_start_basin_hopping_and_then(transcription, global_minimum):
+    import threading
+
+    low, high = global_minimum
+    event = threading.Event()
+    event.set()  # before the search: every start is evaluated where it is, no step, no second solve
+    multi = te.MultiStart(k=3, scale=3.0, seed=0, zero=False)
+    result = multi.search(transcription, _swing_up([8.0, 12.0]), throw=False, interrupt=event)
+    assert result.solution.statuses() == [te.Status.INTERRUPTED] * 2 and result.solution.iterations.tolist() == [0, 0]
+    assert result.report.interrupted and all(p.interrupted and p.effort is None for p in result.report.problems)
+    starts = multi.starts_for(transcription, _swing_up([8.0, 12.0]))
+    assert any(torch.equal(result.solution.coefficients[0], s) for s in starts[0])  # a real start, unmoved
+    # basin hopping from the higher minimum, stopped in its first round: the incumbent, marked unfinished
+    stuck = te.MultiStart(k=12, scale=3.0, seed=0, zero=False).search(transcription, _swing_up())
+    worse = stuck.minima[0][1:2]
+    event = threading.Event()
+    callback, solves = _stop_at_solve(2, event)
+    hop = te.BasinHopping(rounds=3, k=6, scale=3.0, seed=0)
+    found = hop.search(transcription, _swing_up(), worse, throw=False, interrupt=event, callback=callback)
+    assert solves == [1, 6] and found.report.solves == 2
+    assert found.solution.statuses() == [te.Status.CONVERGED] and found.report.problems[0].interrupted
+    assert found.solution.effort.item() == pytest.approx(high, rel=1e-9)
+    # Then: interrupted in its first strategy, the second is not run
+    event = threading.Event()
+    callback, solves = _stop_at_solve(1, event)
+    then = te.Then(te.SingleStart(), te.BasinHopping(rounds=1, k=4, scale=3.0))
+    found = then.search(transcription, _swing_up(), worse, throw=False, interrupt=event, callback=callback)
+    assert solves == [1] and len(found.report.stages) == 1 and found.report.interrupted
+    assert found.solution.effort.item() == pytest.approx(high, rel=1e-9)  # the single start converged at once
+    with pytest.raises(ValueError, match="^interrupt: expected an object with is_set"):
+        multi.search(transcription, _swing_up(), interrupt=True)

@@ -11,8 +11,9 @@ Exit codes: 0 every element converged (or ``allow_failures=true``); 1 an error (
 not compose or build, a Python exception: Hydra reports it); 2 a malformed command line (Hydra's
 argument parser); 3 some element did not converge (:data:`EXIT_FAILURES`; in a multirun, after every
 job ran); 130 / 143 stopped by SIGINT / SIGTERM (:data:`EXIT_SIGNAL`). On the first SIGINT or SIGTERM
-the solve stops at its next iteration, the results are saved (``results.json`` marked incomplete,
-the elements still running ``INTERRUPTED``) and the process exits, ending a multirun after the
+the solve stops at its next iteration (a ``search``: its running solve, and no other starts), the
+results are saved (``results.json`` marked incomplete, the elements still running ``INTERRUPTED``; a
+search's best so far per problem, its report ``interrupted``) and the process exits, ending a multirun after the
 current job (``resume=true`` in the same output directory redoes only unfinished jobs); a second
 signal exits at once.
 
@@ -309,8 +310,21 @@ def _run(
     keyboard = None
     report = None
     if built.search is not None and not isinstance(built.search, te.SingleStart):
-        # a search composes several solves; the signal handler's event is not threaded through them
-        found = built.search.search(tr, pb, solver=built.solver, throw=False)
+        # a search composes several solves: the interrupt reaches each, and the search stops with its
+        # best so far; progress is reported per solve (a new bar or log sequence at each solve's first pass)
+        with SolveProgress(cfg.progress, interrupt=interrupt, logger=log, desc="search solve") as progress:
+
+            def per_solve(p) -> None:
+                if p.iteration == 1:
+                    progress.close()
+                progress(p)
+
+            try:
+                found = built.search.search(
+                    tr, pb, solver=built.solver, throw=False, interrupt=interrupt, callback=per_solve
+                )
+            except te.search.SearchInterrupted as e:  # Ctrl-C without our signal handler: save, re-raise
+                found, keyboard = e.result, e
         solution, report = found.solution, found.report
         log.info("search\n%s", report.format_table(cfg.print_limit))
     else:

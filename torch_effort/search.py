@@ -16,7 +16,7 @@ single solve ends in whichever one its start leads to. The strategies here compo
 * :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far.
 
 Every strategy has one method, ``search(transcription, problems, starts=None, *, solver=None,
-throw=True) -> SearchResult``, and strategies compose through fields rather than flags: a
+throw=True, interrupt=None, callback=None) -> SearchResult``, and strategies compose through fields rather than flags: a
 :class:`Continuation` and a :class:`BasinHopping` hold the strategy of their first solve
 (``first=MultiStart(...)``), carrying its ``keep`` best distinct minima per problem along
 (``Continuation(start=20, first=MultiStart(k=16), keep=4)``: a multi-start at ``T = 20``, then the
@@ -28,7 +28,15 @@ Which minima were found is reported: :class:`SearchReport` lists per problem the
 efforts, how many starts reached each, and the solves, starts and wall time used; ``to_dict()`` is
 JSON-ready. A problem none of whose elements converged keeps the status of a real element (the one
 with the smallest constraint violation), never a fabricated best; ``throw=True`` then raises
-:class:`~torch_effort.SolveError`. See ``docs/search.md``.
+:class:`~torch_effort.SolveError`.
+
+A search can be stopped, and nothing it found is lost: ``interrupt`` (an object with ``is_set()``,
+as :func:`~torch_effort.solve` takes) is handed to every solve and checked between them; once set,
+the solve running stops at its next iteration, no further solve starts, and the result keeps the
+best found so far per problem (a problem with nothing converged yet: ``INTERRUPTED``; the report
+says ``interrupted``). A ``KeyboardInterrupt`` inside a solve (Ctrl-C) ends the search the same way
+and raises :class:`SearchInterrupted` (a :class:`~torch_effort.SolveInterrupted`) carrying the
+result. See ``docs/search.md``.
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ from typing import Any, Protocol
 import torch
 
 from torch_effort.problem import ProblemBatch
-from torch_effort.result import Solution, Status
+from torch_effort.result import Solution, SolveInterrupted, Status
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
 
@@ -60,6 +68,7 @@ __all__ = [
     "Continuation",
     "BasinHopping",
     "Then",
+    "SearchInterrupted",
     "random_starts",
     "cat_solutions",
     "field_values",
@@ -254,6 +263,8 @@ class ProblemSearch:
         minima: the distinct minima found, lowest effort first.
         path: for a continuation, ``{"reached": bool, "value": the last value solved, "step": the last
             step}``; else ``None``.
+        interrupted: the search of this problem was stopped by an interrupt before it finished (its
+            best so far is returned; ``status`` is ``INTERRUPTED`` when nothing had converged yet).
     """
 
     status: str
@@ -262,10 +273,12 @@ class ProblemSearch:
     converged: int
     minima: list[Minimum] = dataclasses.field(default_factory=list)
     path: dict[str, Any] | None = None
+    interrupted: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "status": self.status,
+            "interrupted": self.interrupted,
             "effort": self.effort,
             "starts": self.starts,
             "converged": self.converged,
@@ -287,8 +300,11 @@ class SearchReport:
         wall_time: seconds, stages included.
         tolerance: how minima were told apart.
         stages: the reports of the strategies this one composed (a continuation's first solve, ...).
-        steps: a continuation's rounds: ``{"round", "paths", "succeeded", "failed", "gave_up", "steps"}``
-            each (``steps``: the lengths tried, of the first eight paths of the round).
+        steps: a continuation's rounds: ``{"round", "paths", "succeeded", "failed", "interrupted",
+            "gave_up", "steps"}`` each (``steps``: the lengths tried, of the first eight paths of the round;
+            ``interrupted``: paths whose solve an interrupt stopped, neither a success nor a failure).
+        interrupted: an interrupt stopped the search before it finished (some problem's
+            :attr:`ProblemSearch.interrupted` says which).
     """
 
     strategy: dict[str, Any]
@@ -299,11 +315,13 @@ class SearchReport:
     tolerance: MinimumTolerance
     stages: list[SearchReport] = dataclasses.field(default_factory=list)
     steps: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    interrupted: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict of everything in the report."""
         return {
             "strategy": self.strategy,
+            "interrupted": self.interrupted,
             "solves": self.solves,
             "starts": self.starts,
             "wall_time_s": self.wall_time,
@@ -323,7 +341,9 @@ class SearchReport:
             lines.append(f"{i:>5} {p.status:<15} {effort} {p.starts:>6} {p.converged:>5} {len(p.minima):>6}  {lows}")
         if limit and len(self.problems) > limit:
             lines.append(f"... {len(self.problems) - limit} more problems")
-        lines.append(f"{self.strategy.get('kind')}: {self.solves} solves, {self.starts} starts, {self.wall_time:.2f} s")
+        stopped = ", interrupted before it finished" if self.interrupted else ""
+        kind = self.strategy.get("kind")
+        lines.append(f"{kind}: {self.solves} solves, {self.starts} starts, {self.wall_time:.2f} s{stopped}")
         return "\n".join(lines)
 
 
@@ -376,9 +396,123 @@ class Strategy(Protocol):
         *,
         solver: Solver | None = None,
         throw: bool = True,
-    ) -> SearchResult: ...
+        interrupt: Any = None,
+        callback: Any = None,
+    ) -> SearchResult:
+        """Search ``problems`` (``B``) from ``starts`` (``(B, n)``, ``(B, K, n)`` or ``None``).
+
+        Args:
+            transcription: the finite problem.
+            problems: ``B`` problems of its model.
+            starts: caller-supplied starting coefficients (what each strategy does with them: its
+                docstring).
+            solver: of every solve (default :meth:`~torch_effort.Solver.for_dtype`).
+            throw: raise :class:`~torch_effort.SolveError` when a problem has no converged element,
+                and :class:`SearchInterrupted` when an interrupt stopped the search.
+            interrupt: an object with ``is_set()`` (e.g. a ``threading.Event``), handed to every
+                solve: once set, the running solve stops at its next iteration, no other starts, and
+                the best found so far is returned.
+            callback: handed to every solve as its ``callback`` (see :func:`~torch_effort.solve`); a
+                solve's first pass has ``iteration == 1``.
+
+        Returns:
+            :class:`SearchResult`: ``B`` rows.
+
+        Raises:
+            ValueError: bad arguments (naming them); ``interrupt`` without ``is_set()``.
+            torch_effort.SolveError: ``throw=True`` and a problem with no converged element.
+            SearchInterrupted: a ``KeyboardInterrupt`` in a solve (whatever ``throw`` says), or
+                ``throw=True`` and the interrupt was set before the search finished.
+        """
+        ...
 
     def describe(self) -> dict[str, Any]: ...
+
+
+# ---- interrupts ---------------------------------------------------------------------------------------
+class SearchInterrupted(SolveInterrupted):
+    """A search stopped by an interrupt: a ``KeyboardInterrupt`` (Ctrl-C) inside one of its solves,
+    or, under ``throw=True``, the ``interrupt`` it was given. A :class:`~torch_effort.SolveInterrupted`
+    (so a ``KeyboardInterrupt``: ``except Exception`` does not swallow it), whose ``.solution`` is
+    the search's :attr:`SearchResult.solution` (the best found so far per problem) and ``.result``
+    the whole :class:`SearchResult` (its report says ``interrupted``)::
+
+        try:
+            found = te.MultiStart(k=64).search(tr, problems)
+        except te.search.SearchInterrupted as e:
+            found = e.result
+    """
+
+    def __init__(self, message: str, result: SearchResult) -> None:
+        super().__init__(message, result.solution)
+        self.result = result
+
+
+class _Stop:
+    """The interrupt a search hands its solves: set once the caller's ``interrupt`` is, or once a
+    ``KeyboardInterrupt`` ended one of the search's solves (:attr:`keyboard`)."""
+
+    def __init__(self, interrupt: Any) -> None:
+        if interrupt is not None and not callable(getattr(interrupt, "is_set", None)):
+            raise ValueError(f"interrupt: expected an object with is_set() (e.g. a threading.Event), got {interrupt!r}")
+        self.interrupt = interrupt
+        self.keyboard: KeyboardInterrupt | None = None
+
+    def is_set(self) -> bool:
+        return self.keyboard is not None or (self.interrupt is not None and bool(self.interrupt.is_set()))
+
+
+def _guarded_solve(tr, problems, stop: _Stop, solver, callback, initial=None) -> Solution:
+    """One ``solve(..., throw=False)``; a Ctrl-C inside it returns its partial solution (noted in ``stop``)."""
+    try:
+        return solve(tr, problems, initial=initial, solver=solver, throw=False, interrupt=stop, callback=callback)
+    except SolveInterrupted as e:
+        stop.keyboard = e
+        return e.solution
+
+
+def _guarded_search(strategy, tr, problems, starts, stop: _Stop, solver, callback) -> SearchResult:
+    """A composed strategy's ``search(..., throw=False)``; a Ctrl-C inside it returns what it found."""
+    try:
+        return strategy.search(tr, problems, starts, solver=solver, throw=False, interrupt=stop, callback=callback)
+    except SearchInterrupted as e:
+        stop.keyboard = e
+        return e.result
+
+
+def _rows_interrupted(solution: Solution, owner: torch.Tensor, batch_size: int) -> torch.Tensor:
+    """``(B,)`` bool: problems with an ``INTERRUPTED`` row in ``solution`` (row ``r`` is ``owner[r]``'s)."""
+    hit = (solution.status == Status.INTERRUPTED).cpu().long()
+    return torch.zeros(batch_size, dtype=torch.long).index_add_(0, owner.cpu(), hit) > 0
+
+
+def _mark_interrupted(result: SearchResult, interrupted: torch.Tensor) -> SearchResult:
+    """Record which problems' searches an interrupt stopped (``(B,)`` bool); those with nothing
+    converged get status ``INTERRUPTED`` (the returned element is still a real one)."""
+    flags = interrupted.cpu().tolist()
+    result.report.interrupted = any(flags)
+    for b, (p, flag) in enumerate(zip(result.report.problems, flags)):
+        p.interrupted = bool(flag)
+        if flag and p.status != Status.CONVERGED.name:
+            p.status = Status.INTERRUPTED.name
+            result.solution.status[b] = int(Status.INTERRUPTED)
+    return result
+
+
+def _end(result: SearchResult, stop: _Stop, throw: bool) -> SearchResult:
+    """Return ``result``, or raise: :class:`SearchInterrupted` after a Ctrl-C (always) or an interrupt
+    (``throw``), :class:`~torch_effort.SolveError` for a problem with nothing converged (``throw``)."""
+    if stop.keyboard is not None or (throw and result.report.interrupted):
+        n = sum(p.interrupted for p in result.report.problems)
+        why = "a KeyboardInterrupt" if stop.keyboard is not None else "the interrupt"
+        raise SearchInterrupted(
+            f"search interrupted by {why}: {n} of {len(result.report.problems)} problems' searches did not finish; "
+            "the best found so far is this exception's .result (.solution its rows)",
+            result,
+        ) from stop.keyboard
+    if throw:
+        result.solution.error_if_failed()
+    return result
 
 
 # ---- shared machinery -------------------------------------------------------------------------------
@@ -517,11 +651,13 @@ def _counts(flat: Solution, owner: torch.Tensor, batch_size: int) -> torch.Tenso
     return torch.stack([total, conv], dim=1).cpu().tolist()
 
 
-def _solve_starts(tr, problems: ProblemBatch, starts: torch.Tensor, solver) -> tuple[Solution, torch.Tensor]:
+def _solve_starts(
+    tr, problems: ProblemBatch, starts: torch.Tensor, solver, stop: _Stop, callback
+) -> tuple[Solution, torch.Tensor]:
     """One batched solve of ``(B, K, n)`` starts: ``B K`` elements, problem ``b``'s at rows ``b K .. b K + K - 1``."""
     B, K, n = starts.shape
     flat_problems = problems if K == 1 else problems.repeat_interleave(K)
-    sol = solve(tr, flat_problems, initial=starts.reshape(B * K, n), solver=solver, throw=False)
+    sol = _guarded_solve(tr, flat_problems, stop, solver, callback, initial=starts.reshape(B * K, n))
     owner = torch.arange(B).repeat_interleave(K)
     return sol, owner
 
@@ -556,19 +692,23 @@ class SingleStart:
     def describe(self) -> dict[str, Any]:
         return {"kind": "single_start"}
 
-    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
         """See :class:`Strategy`: ``starts`` ``(B, n)`` or ``(B, K, n)``, default zero."""
         _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
         x = _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device)
         if x.shape[1] == 0:
             x = torch.zeros(B, 1, tr.n_variables, dtype=tr.dtype, device=tr.device)
-        flat, owner = _solve_starts(tr, problems, x, solver)
+        flat, owner = _solve_starts(tr, problems, x, solver, stop, callback)
         minima = _Minima(B, self.tolerance)
         minima.add(flat, owner)
         counts = _counts(flat, owner, B)
-        return _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, throw)
+        result = _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, False)
+        return _end(_mark_interrupted(result, _rows_interrupted(flat, owner, B)), stop, throw)
 
 
 @dataclass(frozen=True)
@@ -637,17 +777,21 @@ class MultiStart:
             )
         return x
 
-    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
         """See :class:`Strategy`; ``starts`` ``(B, n)`` or ``(B, K', n)`` are added to the zero and random ones."""
         _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
         x = self.starts_for(tr, problems, starts)
-        flat, owner = _solve_starts(tr, problems, x, solver)
+        flat, owner = _solve_starts(tr, problems, x, solver, stop, callback)
         minima = _Minima(B, self.tolerance)
         minima.add(flat, owner)
         counts = _counts(flat, owner, B)
-        return _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, throw)
+        result = _finish(self, tr, flat, owner, minima, B, counts, 1, flat.batch_size, clock, False)
+        return _end(_mark_interrupted(result, _rows_interrupted(flat, owner, B)), stop, throw)
 
 
 @dataclass(frozen=True)
@@ -763,9 +907,17 @@ class Continuation:
             "first": self.first.describe(),
         }
 
-    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
-        """See :class:`Strategy`; ``starts`` are passed to ``first`` (the solve at ``start``)."""
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first`` (the solve at ``start``).
+
+        Interrupted, no further round starts; a path not yet at its problem ends with one evaluation
+        there at its last converged point (a solve with the interrupt set takes no step), so its row is
+        that point's real figures at the given problem (status ``INTERRUPTED`` unless it happens to
+        be converged there)."""
         _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
         target = field_values(problems, self.field)
@@ -803,7 +955,7 @@ class Continuation:
         representative = representative.scatter_reduce(0, inverse, torch.arange(R), reduce="amin")
         rep_dev = representative.to(at_start.device)
         first_starts = None if starts is None else given[representative.to(given.device)]
-        first = self.first.search(tr, at_start.take(rep_dev), first_starts, solver=solver, throw=False)
+        first = _guarded_search(self.first, tr, at_start.take(rep_dev), first_starts, stop, solver, callback)
         K = self.keep
         P = B * S * K
         x = first.candidates(K)[inverse.to(first.solution.coefficients.device)].reshape(P, tr.n_variables).clone()
@@ -817,10 +969,13 @@ class Continuation:
         h = step_values.repeat(B).repeat_interleave(K)
         going = started & (value != goal)
         gave_up = ~started
+        # paths whose first solve an interrupt stopped
+        first_cut = torch.tensor([p.interrupted for p in first.report.problems], dtype=torch.bool)
+        cut = first_cut[inverse].repeat_interleave(K)
         schedule = torch.tensor(sorted(float(v) for v in self.schedule), dtype=torch.float64)
         pieces: list[tuple[Solution, torch.Tensor]] = []  # (rows solved at their own problem, their paths)
         steps, solves, n_starts, rounds = [], first.report.solves, first.report.starts, 0
-        while bool(going.any()) and rounds < self.max_rounds:
+        while bool(going.any()) and rounds < self.max_rounds and not stop.is_set():
             rounds += 1
             idx = going.nonzero().squeeze(1)
             c, g = value[idx], goal[idx]
@@ -835,29 +990,34 @@ class Continuation:
                 nxt = torch.where(torch.isfinite(near), schedule[j], g)
             proposal = torch.where((nxt - c).abs() <= h[idx], nxt, c + direction * h[idx])
             sub = with_field(paths.take(idx.to(paths.device)), self.field, proposal.to(target))
-            sol = solve(tr, sub, initial=x[idx.to(x.device)], solver=solver, throw=False)
+            sol = _guarded_solve(tr, sub, stop, solver, callback, initial=x[idx.to(x.device)])
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             ok = sol.converged.cpu()
-            good, bad = idx[ok], idx[~ok]
+            # a solve an interrupt stopped is neither a success nor a failure: the path stays where it was
+            halted = (sol.status == Status.INTERRUPTED).cpu()
+            failed = ~ok & ~halted
+            good, bad = idx[ok], idx[failed]
             x[good.to(x.device)] = sol.coefficients[ok.to(x.device)]
             taken = (proposal - c).abs()
             value[good] = proposal[ok]
             h[good] = torch.clamp(torch.maximum(h[good], taken[ok]) * self.grow, max=self.max_step)
-            h[bad] = taken[~ok] * self.shrink
-            stop = bad[h[bad] < self.min_step]
-            gave_up[stop] = True
-            going[stop] = False
+            h[bad] = taken[failed] * self.shrink
+            ended = bad[h[bad] < self.min_step]
+            gave_up[ended] = True
+            going[ended] = False
             arrived = ok & (proposal == g)
             going[idx[arrived]] = False
             if bool(arrived.any()):
                 pieces.append((sol[arrived.nonzero().squeeze(1)], idx[arrived]))
             log.info(
-                "continuation round %d: %d paths, %d converged, %d failed, %d gave up; %s from %.6g to %.6g",
+                "continuation round %d: %d paths, %d converged, %d failed, %d interrupted, %d gave up; %s from %.6g "
+                "to %.6g",
                 rounds,
                 idx.numel(),
                 int(ok.sum()),
-                int((~ok).sum()),
-                int(stop.numel()),
+                int(failed.sum()),
+                int(halted.sum()),
+                int(ended.numel()),
                 self.field,
                 float(proposal.min()),
                 float(proposal.max()),
@@ -867,12 +1027,16 @@ class Continuation:
                     "round": rounds,
                     "paths": int(idx.numel()),
                     "succeeded": int(ok.sum()),
-                    "failed": int((~ok).sum()),
-                    "gave_up": int(stop.numel()),
+                    "failed": int(failed.sum()),
+                    "interrupted": int(halted.sum()),
+                    "gave_up": int(ended.numel()),
                     "steps": [float(v) for v in taken[:8]],
                 }
             )
-        gave_up |= going  # out of rounds
+        if stop.is_set():
+            cut |= going  # stopped on the way
+        else:
+            gave_up |= going  # out of rounds
         # the paths with no solve at their own problem yet (gave up, never started, or starting there):
         # one direct solve from their last converged point
         arrived_paths = torch.cat([p for _, p in pieces]) if pieces else torch.zeros(0, dtype=torch.long)
@@ -881,9 +1045,11 @@ class Continuation:
         rest_idx = rest.nonzero().squeeze(1)
         if rest_idx.numel():
             rows = rest_idx.to(x.device)
-            sol = solve(tr, paths.take(rows), initial=x[rows], solver=solver, throw=False)
+            # interrupted: an evaluation at the problem (no step), its last converged point's real figures
+            sol = _guarded_solve(tr, paths.take(rows), stop, solver, callback, initial=x[rows])
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             pieces.append((sol, rest_idx))
+            cut[rest_idx] |= (sol.status == Status.INTERRUPTED).cpu()
         flat = pieces[0][0]
         for piece, _ in pieces[1:]:
             flat = cat_solutions(flat, piece)
@@ -899,13 +1065,12 @@ class Continuation:
         for b, p in enumerate(result.report.problems):
             r = int(chosen[b])
             p.path = {
-                "reached": not bool(gave_up[r]),
+                "reached": not bool(gave_up[r] | cut[r]),
                 "value": float(value[r]) if bool(started[r]) else None,
                 "step": float(h[r]),
             }
-        if throw:
-            result.solution.error_if_failed()
-        return result
+        interrupted = torch.zeros(B, dtype=torch.long).index_add_(0, owner, cut.long()) > 0
+        return _end(_mark_interrupted(result, interrupted), stop, throw)
 
 
 @dataclass(frozen=True)
@@ -952,12 +1117,17 @@ class BasinHopping:
             "first": self.first.describe(),
         }
 
-    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
-        """See :class:`Strategy`; ``starts`` are passed to ``first``."""
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``. Interrupted, no further round
+        starts (every problem's search is then unfinished) and the incumbent is returned."""
         _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
-        incumbent = self.first.search(tr, problems, starts, solver=solver, throw=False)
+        incumbent = _guarded_search(self.first, tr, problems, starts, stop, solver, callback)
+        cut = torch.tensor([p.interrupted for p in incumbent.report.problems], dtype=torch.bool)
         best = incumbent.solution
         minima = _Minima(B, self.tolerance)
         minima.add_result(incumbent)
@@ -965,8 +1135,14 @@ class BasinHopping:
         solves, n_starts = incumbent.report.solves, incumbent.report.starts
         owner = torch.arange(B).repeat_interleave(self.k)
         for r in range(self.rounds):
+            if stop.is_set():  # the rounds left are not done: no problem's search finished
+                cut[:] = True
+                break
             noise = random_starts(tr, B, self.k, self.scale, self.decay, self.seed + r)
-            flat, _ = _solve_starts(tr, problems, best.coefficients[:, None] + noise, solver)
+            flat, _ = _solve_starts(tr, problems, best.coefficients[:, None] + noise, solver, stop, callback)
+            cut |= _rows_interrupted(flat, owner, B)
+            if stop.is_set() and r < self.rounds - 1:
+                cut[:] = True
             solves, n_starts = solves + 1, n_starts + flat.batch_size
             minima.add(flat, owner)
             total += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
@@ -989,9 +1165,7 @@ class BasinHopping:
             stages=[incumbent.report],
         )
         result.origin = None  # the incumbent may come from any round
-        if throw:
-            result.solution.error_if_failed()
-        return result
+        return _end(_mark_interrupted(result, cut), stop, throw)
 
 
 def cat_solutions(a: Solution, b: Solution) -> Solution:
@@ -1056,41 +1230,50 @@ class Then:
     def describe(self) -> dict[str, Any]:
         return {"kind": "then", "first": self.first.describe(), "second": self.second.describe(), "keep": self.keep}
 
-    def search(self, transcription, problems, starts=None, *, solver=None, throw=True) -> SearchResult:
-        """See :class:`Strategy`; ``starts`` are passed to ``first``."""
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``. Interrupted during ``first``,
+        ``second`` is not run (every problem's search is then unfinished)."""
+        stop = _Stop(interrupt)
         clock = time.perf_counter()
         B = problems.batch_size
-        a = self.first.search(transcription, problems, starts, solver=solver, throw=False)
-        b = self.second.search(transcription, problems, a.candidates(self.keep), solver=solver, throw=False)
+        a = _guarded_search(self.first, transcription, problems, starts, stop, solver, callback)
+        results = [a]
+        if not stop.is_set():
+            results.append(
+                _guarded_search(self.second, transcription, problems, a.candidates(self.keep), stop, solver, callback)
+            )
         # the lower of the two per problem (the second usually is, but never report worse than the first)
-        both = cat_solutions(a.solution, b.solution)
-        solution = both[_best_rows(both, torch.cat([torch.arange(B), torch.arange(B)]), B)]
+        both = a.solution
+        for r in results[1:]:
+            both = cat_solutions(both, r.solution)
+        solution = both[_best_rows(both, torch.arange(B).repeat(len(results)), B)]
         wall = time.perf_counter() - clock
         solution.wall_time = wall
-        minima = _Minima(B, b.report.tolerance)
-        minima.add_result(a)
-        minima.add_result(b)
+        minima = _Minima(B, results[-1].report.tolerance)
+        for r in results:
+            minima.add_result(r)
         rows = []
         for i in range(B):
             st = Status(int(solution.status[i]))
-            pa, pb = a.report.problems[i], b.report.problems[i]
+            parts = [r.report.problems[i] for r in results]
             effort = float(solution.effort[i]) if st == Status.CONVERGED else None
-            rows.append(
-                ProblemSearch(
-                    st.name, effort, pa.starts + pb.starts, pa.converged + pb.converged, minima.minima(i), pb.path
-                )
-            )
+            starts_i, conv_i = sum(p.starts for p in parts), sum(p.converged for p in parts)
+            path = results[1].report.problems[i].path if len(results) > 1 else None
+            rows.append(ProblemSearch(st.name, effort, starts_i, conv_i, minima.minima(i), path))
         report = SearchReport(
             self.describe(),
             rows,
-            a.report.solves + b.report.solves,
-            a.report.starts + b.report.starts,
+            sum(r.report.solves for r in results),
+            sum(r.report.starts for r in results),
             wall,
             minima.tolerance,
-            [a.report, b.report],
+            [r.report for r in results],
         )
         found = [minima.coefficients(i, transcription.n_variables, solution.coefficients) for i in range(B)]
         result = SearchResult(solution, report, found)
-        if throw:
-            solution.error_if_failed()
-        return result
+        cut = torch.tensor([any(r.report.problems[i].interrupted for r in results) for i in range(B)], dtype=torch.bool)
+        if len(results) == 1:  # second never ran
+            cut[:] = True
+        return _end(_mark_interrupted(result, cut), stop, throw)
