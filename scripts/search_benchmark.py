@@ -11,6 +11,18 @@ warm-started solve, at N_p = 240.
     python scripts/search_benchmark.py --model chain3 --strategies zero,handmade,ensemble
 
 Each strategy is one call of its ``search``; every figure printed is measured in this run.
+
+``--threshold`` measures instead the lazy monkey's feasibility threshold (issue 11, item 3) with
+verification as the test of success: a duration continuation *down* from ``--t-start`` (solved from
+zero), every step warm-started from the last verified solution; a step succeeds only when its solve
+converges *and* ``te.verify`` passes. A converged solution that fails verification is re-solved at
+twice the passive modes (the passive block padded with zero modes, the same motion) up to
+``--np-max`` (and within the transcription's memory estimate), then verified again; a step that
+fails is retried at half the length, and the search ends when the step falls below ``--min-step``
+or the wall-time budget is spent. It reports the shortest verified T against the proven bound
+T >= 2 sqrt(pi) ~ 3.545 and every attempt (T, N_p, status, effort, verification figures, seconds)::
+
+    python scripts/search_benchmark.py --threshold --out docs/benchmarks/handstand-threshold-verified.json
 """
 
 from __future__ import annotations
@@ -111,6 +123,121 @@ def verification(solution: te.Solution) -> dict:
     }
 
 
+BOUND = 2.0 * math.sqrt(math.pi)
+"""The proven bound on the hand-stand's duration: the bar's angular momentum bounds |dq| <= T^2/4."""
+
+
+def monkey_at(T: float) -> te.ProblemBatch:
+    """The lazy monkey's hand-stand (q 0 -> pi, alpha 0 -> 0, at rest) in ``T``."""
+    model = te.models.LazyMonkey()
+    return te.ProblemBatch(model, [0.0, 0.0], [math.pi, 0.0], t0=0.0, t1=float(T))
+
+
+def threshold(args: argparse.Namespace) -> dict:
+    """The verified duration continuation of ``--threshold`` (module docstring): its record."""
+    clock = time.perf_counter()
+    model = te.models.LazyMonkey()
+    transcriptions: dict[int, te.Transcription] = {}
+
+    def transcription(n_p: int) -> te.Transcription | None:
+        if n_p not in transcriptions:
+            try:
+                transcriptions[n_p] = te.Transcription(
+                    model, n_active_modes=args.n_active, n_passive_modes=n_p, power="paper"
+                )
+            except ValueError as e:  # over the memory estimate's limit
+                print(f"  N_p = {n_p}: {e}")
+                return None
+        return transcriptions[n_p]
+
+    def pad(x: torch.Tensor, n_from: int, n_to: int) -> torch.Tensor:
+        """Coefficients at ``n_to`` passive modes for the same motion (the monkey has one passive q)."""
+        return torch.cat([x[:, :n_from], x.new_zeros(x.shape[0], n_to - n_from), x[:, n_from:]], dim=1)
+
+    attempts: list[dict] = []
+
+    def attempt(T: float, n_p: int, initial: torch.Tensor | None) -> tuple[te.Solution, dict]:
+        t = time.perf_counter()
+        tr = transcription(n_p)
+        sol = te.solve(tr, monkey_at(T), initial=initial, throw=False)
+        row = {
+            "T": T,
+            "N_p": n_p,
+            "N_a": args.n_active,
+            "status": sol.statuses()[0].name,
+            "iterations": int(sol.iterations[0]),
+            "effort": float(sol.effort[0]),
+            "effort_converged": float(sol.effort_converged[0]),
+            "node_violation": float(sol.constraint_violation[0]),
+            "memory": tr.size.describe(),
+        }
+        if bool(sol.converged[0]):
+            report = te.verify(sol)
+            row.update(
+                passed=bool(report.passed[0]),
+                dense_residual=float(report.dense_residual[0]),
+                windowed_deviation=float(report.windowed_deviation[0]),
+                windowed_end_state_error=float(report.windowed_end_state_error[0]),
+            )
+        else:
+            row["passed"] = False
+        row["seconds"] = time.perf_counter() - t
+        attempts.append(row)
+        shown = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items() if k != "memory"}
+        print("  " + ", ".join(f"{k} {v}" for k, v in shown.items()), flush=True)
+        return sol, row
+
+    def verified(T: float, n_p: int, x: torch.Tensor | None, n_from: int) -> tuple[te.Solution | None, int]:
+        """Solve at ``T`` from ``x`` (at ``n_from`` modes), raising N_p while it converges but fails."""
+        while True:
+            sol, row = attempt(T, n_p, None if x is None else pad(x, n_from, n_p))
+            if row["passed"]:
+                return sol, n_p
+            if row["status"] != "CONVERGED" or 2 * n_p > args.np_max or transcription(2 * n_p) is None:
+                return None, n_p
+            n_p *= 2
+
+    sol, n_p = verified(args.t_start, args.np, None, args.np)
+    best = None if sol is None else (args.t_start, n_p, sol)
+    T, h = args.t_start, args.step
+    while best is not None and h >= args.min_step and time.perf_counter() - clock < args.budget:
+        target = max(T - h, args.t_min)
+        if target >= T:
+            break
+        print(f"T {T:.4g} -> {target:.4g} (step {h:.3g}), from N_p = {best[1]}", flush=True)
+        sol, n_p = verified(target, best[1], best[2].coefficients, best[1])
+        if sol is not None:
+            T, best = target, (target, n_p, sol)
+            h *= args.grow
+        else:
+            h *= 0.5
+    record = {
+        "bound": BOUND,
+        "t_start": args.t_start,
+        "t_min": args.t_min,
+        "min_step": args.min_step,
+        "N_a": args.n_active,
+        "N_p_start": args.np,
+        "N_p_max": args.np_max,
+        "shortest_verified_T": None if best is None else best[0],
+        "its_N_p": None if best is None else best[1],
+        "its_effort": None if best is None else float(best[2].effort[0]),
+        "last_step": h,
+        "stopped_by": "budget" if time.perf_counter() - clock >= args.budget else "min_step or t_min",
+        "attempts": attempts,
+        "wall_time_s": time.perf_counter() - clock,
+        "machine": platform.platform(),
+        "torch": torch.__version__,
+        "threads": 1,
+    }
+    if best is not None:
+        print(
+            f"shortest verified T = {best[0]:.6g} (N_p = {best[1]}, effort {record['its_effort']:.6g}); "
+            f"the bound 2 sqrt(pi) = {BOUND:.6f}; {len(attempts)} solves, {record['wall_time_s']:.0f} s"
+        )
+    return record
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line; ``cases`` is the list of strategy names (an unknown one is an error)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -118,6 +245,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--strategies", dest="cases", default=",".join(strategies()), help="comma-separated names")
     parser.add_argument("--no-verify", action="store_true", help="skip the verification of the best solution")
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
+    parser.add_argument("--threshold", action="store_true", help="the monkey's verified feasibility threshold")
+    parser.add_argument("--t-start", type=float, default=12.0, help="--threshold: first T, solved from zero")
+    parser.add_argument("--t-min", type=float, default=BOUND - 0.045, help="--threshold: lowest T tried")
+    parser.add_argument("--step", type=float, default=2.0, help="--threshold: first step down in T")
+    parser.add_argument("--grow", type=float, default=1.0, help="--threshold: step factor after a success")
+    parser.add_argument("--min-step", type=float, default=0.02, help="--threshold: stop below this step")
+    parser.add_argument("--np", type=int, default=120, help="--threshold: first N_p")
+    parser.add_argument("--np-max", type=int, default=960, help="--threshold: largest N_p")
+    parser.add_argument("--n-active", type=int, default=12, help="--threshold: N_a")
+    parser.add_argument("--budget", type=float, default=280.0, help="--threshold: wall seconds")
     args = parser.parse_args(argv)
     args.cases = args.cases.split(",")
     unknown = [name for name in args.cases if name not in strategies()]
@@ -129,6 +266,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(1)
+    if args.threshold:
+        record = threshold(args)
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(jsonable(record), f, indent=1)
+            print(f"wrote {args.out}")
+        return
     tr, problems = handstand(args.model)
     chosen, table = args.cases, strategies()
     rows, best = [], None
