@@ -5,6 +5,10 @@
 # step control: the paths to T under the threshold shrink their step until it falls below min_step,
 # and the shortest T they reached (search.csv: path_value) brackets the threshold from above.
 # N_a = 12, N_p = 120, the paper's power, the converged Gauss-Legendre rule.
+# Its test of success is convergence at the collocation nodes, which is not feasibility: it reports
+# CONVERGED down to T = 3.4, below the bound, and every one of those rows fails the verification
+# (verify: true below). The threshold with verification as the test, raising N_p as T shrinks, is
+# `python scripts/search_benchmark.py --threshold` (docs/search.md, "The verified threshold search").
 #   python -m torch_effort +experiment=handstand_threshold
 defaults:
   - override /model: lazy_monkey
