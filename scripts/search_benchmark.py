@@ -90,6 +90,22 @@ def handstand(model_name: str, n_passive_modes: int = 120):
     return tr, problems
 
 
+def pad_passive(x: torch.Tensor, transcription: te.Transcription, n_passive_modes: int) -> torch.Tensor:
+    """``(B, n)`` coefficients of ``transcription`` as ``(B, n')`` ones at ``n_passive_modes >=
+    N_p`` passive modes describing the same motion: each passive coordinate's block padded with zero
+    coefficients for the new modes (the basis functions ``sin(pi s) sin(k pi s)`` do not depend on N_p).
+
+    Raises:
+        ValueError: ``n_passive_modes < N_p``.
+    """
+    Dp, Np = transcription.model.n_passive, transcription.n_passive_modes
+    if n_passive_modes < Np:
+        raise ValueError(f"n_passive_modes: expected >= N_p = {Np}, got {n_passive_modes}")
+    passive = x[:, : Dp * Np].reshape(-1, Dp, Np)
+    padded = torch.cat([passive, passive.new_zeros(passive.shape[0], Dp, n_passive_modes - Np)], dim=2)
+    return torch.cat([padded.reshape(x.shape[0], -1), x[:, Dp * Np :]], dim=1)
+
+
 def refine(solution: te.Solution, n_passive_modes: int) -> te.Solution:
     """The solution re-solved at ``n_passive_modes`` from its coefficients (the passive block padded
     with zero modes), same everything else."""
@@ -100,11 +116,7 @@ def refine(solution: te.Solution, n_passive_modes: int) -> te.Solution:
         n_passive_modes=n_passive_modes,
         power="paper" if isinstance(tr.model, te.models.LazyMonkey) else "full",
     )
-    x = solution.coefficients
-    Dp, Np = tr.model.n_passive, tr.n_passive_modes
-    passive = x[:, : Dp * Np].reshape(-1, Dp, Np)
-    padded = torch.cat([passive, passive.new_zeros(passive.shape[0], Dp, n_passive_modes - Np)], dim=2)
-    start = torch.cat([padded.reshape(x.shape[0], -1), x[:, Dp * Np :]], dim=1)
+    start = pad_passive(solution.coefficients, tr, n_passive_modes)
     return te.solve(fine, solution.problems, initial=start, throw=False)
 
 
@@ -150,10 +162,6 @@ def threshold(args: argparse.Namespace) -> dict:
                 return None
         return transcriptions[n_p]
 
-    def pad(x: torch.Tensor, n_from: int, n_to: int) -> torch.Tensor:
-        """Coefficients at ``n_to`` passive modes for the same motion (the monkey has one passive q)."""
-        return torch.cat([x[:, :n_from], x.new_zeros(x.shape[0], n_to - n_from), x[:, n_from:]], dim=1)
-
     attempts: list[dict] = []
 
     def attempt(T: float, n_p: int, initial: torch.Tensor | None) -> tuple[te.Solution, dict]:
@@ -190,7 +198,7 @@ def threshold(args: argparse.Namespace) -> dict:
     def verified(T: float, n_p: int, x: torch.Tensor | None, n_from: int) -> tuple[te.Solution | None, int]:
         """Solve at ``T`` from ``x`` (at ``n_from`` modes), raising N_p while it converges but fails."""
         while True:
-            sol, row = attempt(T, n_p, None if x is None else pad(x, n_from, n_p))
+            sol, row = attempt(T, n_p, None if x is None else pad_passive(x, transcription(n_from), n_p))
             if row["passed"]:
                 return sol, n_p
             if row["status"] != "CONVERGED" or 2 * n_p > args.np_max or transcription(2 * n_p) is None:

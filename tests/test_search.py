@@ -358,3 +358,31 @@ def test_interrupted_multi_start_basin_hopping_and_then(transcription, global_mi
     assert found.solution.effort.item() == pytest.approx(high, rel=1e-9)  # the single start converged at once
     with pytest.raises(ValueError, match="^interrupt: expected an object with is_set"):
         multi.search(transcription, _swing_up(), interrupt=True)
+
+
+def test_the_threshold_search_pads_the_passive_modes_without_changing_the_motion():
+    # scripts/search_benchmark.py --threshold raises N_p mid-continuation from the last verified point
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "search_benchmark.py"
+    spec = importlib.util.spec_from_file_location("search_benchmark", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    model = te.models.HangingChain(2)  # two passive coordinates: the blocks are padded one by one
+    coarse = te.Transcription(model, n_active_modes=3, n_passive_modes=4)
+    fine = te.Transcription(model, n_active_modes=3, n_passive_modes=7)
+    x = torch.randn(2, coarse.n_variables, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    padded = bench.pad_passive(x, coarse, 7)
+    assert padded.shape == (2, fine.n_variables)
+    problems = te.ProblemBatch(model, [0.0, 0.0], [1.0, 0.0], t0=0.0, t1=3.0).repeat_interleave(2)
+    times = torch.linspace(0.0, 3.0, 13, dtype=torch.float64)
+    solver = te.Solver.for_dtype(torch.float64, max_iterations=0)  # the starts themselves, as solutions
+    a = te.solve(coarse, problems, initial=x, solver=solver, throw=False)
+    b = te.solve(fine, problems, initial=padded, solver=solver, throw=False)
+    assert torch.equal(a.coefficients, x) and torch.equal(b.coefficients, padded)
+    a, b = a.evaluate(times), b.evaluate(times)
+    for name in ("position", "velocity", "acceleration"):
+        torch.testing.assert_close(a[name], b[name], rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="^n_passive_modes: expected >= N_p = 4, got 3"):
+        bench.pad_passive(x, coarse, 3)
