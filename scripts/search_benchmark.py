@@ -231,7 +231,16 @@ def threshold(args: argparse.Namespace) -> dict:
         "its_N_p": None if best is None else best[1],
         "its_effort": None if best is None else float(best[2].effort[0]),
         "last_step": h,
-        "stopped_by": "budget" if time.perf_counter() - clock >= args.budget else "min_step or t_min",
+        "stopped_by": [
+            why
+            for why, hit in (
+                ("no verified start", best is None),
+                ("budget", time.perf_counter() - clock >= args.budget),
+                ("min_step", h < args.min_step),
+                ("t_min", best is not None and best[0] <= args.t_min),
+            )
+            if hit
+        ],
         "attempts": attempts,
         "wall_time_s": time.perf_counter() - clock,
         "machine": platform.platform(),
