@@ -386,3 +386,25 @@ def test_the_threshold_search_pads_the_passive_modes_without_changing_the_motion
         torch.testing.assert_close(a[name], b[name], rtol=0, atol=1e-10)
     with pytest.raises(ValueError, match="^n_passive_modes: expected >= N_p = 4, got 3"):
         bench.pad_passive(x, coarse, 3)
+
+
+def test_cat_solutions_keeps_the_warm_start_record():
+    """Rows joined by cat_solutions keep which started warm and why the others did not."""
+    from torch_effort.search import cat_solutions
+
+    model = te.models.SpringMasses()
+    tr = te.Transcription(model, n_active_modes=4, n_passive_modes=8)
+    pb = te.ProblemBatch(
+        model,
+        start_position=torch.zeros(2, 2, dtype=torch.float64),
+        end_position=torch.tensor([[0.5, 1.0], [0.2, -0.3]], dtype=torch.float64),
+        t0=0.0,
+        t1=2.0,
+    )
+    cold = te.solve(tr, pb)
+    warm = te.solve(tr, pb, warm_start=te.warm_start.SolutionWarmStart(cold))
+    assert warm.warm_started.tolist() == [True, True]
+    cold.warm_started = torch.zeros(2, dtype=torch.bool)  # as a solve with a warm start that used none
+    both = cat_solutions(cold, warm)
+    assert both.warm_started.tolist() == [False, False, True, True]
+    assert len(both.warm_start_notes) == 4 and both.warm_start_notes[2:] == ["", ""]

@@ -1199,6 +1199,12 @@ def cat_solutions(a: Solution, b: Solution) -> Solution:
     tol = None
     if a.feasibility_tolerance is not None and b.feasibility_tolerance is not None:
         tol = torch.cat([a.feasibility_tolerance, b.feasibility_tolerance])
+    # which elements started warm: known for the rows of both only when both solves record it
+    warm = notes = None
+    if a.warm_started is not None and b.warm_started is not None:
+        warm = torch.cat([a.warm_started, b.warm_started])
+    if a.warm_start_notes is not None or b.warm_start_notes is not None:
+        notes = (a.warm_start_notes or [""] * a.batch_size) + (b.warm_start_notes or [""] * b.batch_size)
     return Solution(
         a.transcription,
         problems,
@@ -1207,6 +1213,8 @@ def cat_solutions(a: Solution, b: Solution) -> Solution:
         data=None,
         reasons={**a.reasons, **b.reasons},
         feasibility_tolerance=tol,
+        warm_started=warm,
+        warm_start_notes=notes,
     )
 
 
