@@ -77,7 +77,26 @@ def _bar(total: int, desc: str, unit: str, stream: TextIO | None):
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr if stream is None else stream, dynamic_ncols=True)
 
 
-class SolveProgress:
+class _BarOwner:
+    """What both progress reporters share: the tqdm bar they may own, closed on ``close()`` or on
+    leaving a ``with`` block."""
+
+    _bar = None
+
+    def close(self) -> None:
+        """Close the bar (if one was drawn)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SolveProgress(_BarOwner):
     """A ``callback`` for :func:`torch_effort.solve` that shows how the solve goes.
 
     Args:
@@ -143,24 +162,12 @@ class SolveProgress:
     def _postfix(p: Progress) -> str:
         return f"it {p.iteration}, converged {p.converged}, failed {p.failed}, worst violation {_violation(p)}"
 
-    def close(self) -> None:
-        """Close the bar (if one was drawn)."""
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
-
-    def __enter__(self) -> SolveProgress:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
 
 def _violation(p: Progress) -> str:
     return "-" if math.isnan(p.worst_violation) else f"{p.worst_violation:.1e}"
 
 
-class GenerationProgress:
+class GenerationProgress(_BarOwner):
     """What :func:`torch_effort.datasets.generate` reports as it solves shards.
 
     :func:`~torch_effort.datasets.generate` makes one from its ``progress`` mode, or takes one made by
@@ -263,15 +270,3 @@ class GenerationProgress:
     def _postfix(self) -> str:
         share = f"{100.0 * self.converged / self.problems:.1f}%" if self.problems else "-"
         return f"shards {self.shards}/{self.n_shards}, converged {share}"
-
-    def close(self) -> None:
-        """Close the bar (if one was drawn)."""
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
-
-    def __enter__(self) -> GenerationProgress:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
