@@ -79,3 +79,74 @@ def test_quadrature_rules():
     s, w = te.Simpson(8).nodes_and_weights()
     assert float((w * s**3).sum()) == pytest.approx(0.25, abs=1e-14)  # exact for cubics
     assert float((w * torch.sin(math.pi * torch.as_tensor(s)).numpy()).sum()) == pytest.approx(2 / math.pi, abs=1e-3)
+
+
+# ---- Eq. 7 for the strengths given (issue 21) ----------------------------------------------------
+@pytest.mark.parametrize("strengths", [[-10.0, -10.0], [-1.0, 1.0], [1.0, float("nan")], [True, 1.0]])
+def test_a_breaking_strength_that_can_make_the_rate_negative_is_refused(strengths):
+    """A negative strength makes f = P^2 + (A . B . A)^n negative for large forces (toy 2 once
+    'converged' to an effort of -7436 with strengths -10); refused when built, naming the entry."""
+    with pytest.raises(ValueError, match=r"BreakingStrength.strengths\[[01]\]: expected a finite number >= 0"):
+        te.BreakingStrength(strengths)
+
+
+def test_breaking_strengths_must_match_the_model():
+    model = te.models.SpringMasses()
+    with pytest.raises(ValueError, match=r"expected 2 entries \(one per coordinate of the model\), got 3"):
+        te.Transcription(model, 2, 4, effort_rate=te.BreakingStrength([1.0, 1.0, 1.0]))
+    with pytest.raises(ValueError, match=r"strengths\[0\]: 'stiffness' is not a parameter of the model"):
+        te.Transcription(model, 2, 4, effort_rate=te.BreakingStrength(["stiffness", 1.0]))
+
+
+def _strength_model(strength: float = 1.0) -> te.FunctionModel:
+    """Toy 2 written out with a real-valued parameter ``b`` that only the effort rate reads."""
+
+    def kinetic(Q, Qd, p):
+        return 0.5 * p["m"] * (Qd**2).sum()
+
+    def potential(Q, p):
+        return 0.5 * p["k"] * (Q[0] - Q[1]) ** 2
+
+    return te.FunctionModel(
+        passive=["q"],
+        active=["alpha"],
+        kinetic_energy=kinetic,
+        potential_energy=potential,
+        parameters={"m": 1.0, "k": 1.0, "b": strength},
+    )
+
+
+def test_named_strengths_are_checked_per_element_and_solve_as_numbers():
+    """A strength named by a model parameter varies per element: each element solves as the same
+    problem with that number as its strength, and an element whose value is negative is refused,
+    naming the element (the model's own value too, when the transcription is built)."""
+    import problems as P
+
+    model = _strength_model()
+    rate = te.BreakingStrength(["b", 0.5], exponent=1.0)
+    tr = te.Transcription(model, 6, 30, effort_rate=rate)
+    b = torch.tensor([0.0, 0.3, 2.0], dtype=torch.float64)
+    bc = (P.TOY2_START, P.TOY2_END, P.TOY2_START_VELOCITY, P.TOY2_END_VELOCITY)
+    batch = te.ProblemBatch(model, *bc, t0=0.0, t1=2.0, parameters={"b": b})
+    sol = te.solve(tr, batch)
+    for i, value in enumerate(b.tolist()):
+        alone = te.Transcription(model, 6, 30, effort_rate=te.BreakingStrength([value, 0.5]))
+        one = te.solve(alone, te.ProblemBatch(model, *bc, t0=0.0, t1=2.0))
+        assert float(sol.effort[i]) == pytest.approx(float(one.effort[0]), rel=1e-9)
+    assert float(sol.effort[2]) > float(sol.effort[1]) > float(sol.effort[0]) > 0
+    bad = te.ProblemBatch(model, *bc, t0=0.0, t1=2.0, parameters={"b": torch.tensor([1.0, -0.5, 2.0])})
+    with pytest.raises(ValueError, match=r"parameter 'b': expected values >= 0 .*got -0.5 in element 1"):
+        te.solve(tr, bad)
+    with pytest.raises(ValueError, match=r"parameter 'b': expected a value >= 0 .*the model's value -1.0"):
+        te.Transcription(_strength_model(-1.0), 6, 30, effort_rate=rate)
+
+
+def test_a_rate_negative_at_a_non_zero_force_is_refused():
+    """Eq. 7 holds whatever the generalized force: a user's rate with a negative force term is refused."""
+
+    class Negative(te.effort.EffortRate):
+        def __call__(self, P, A, p):
+            return P * P - 1e-3 * (A * A).sum()
+
+    with pytest.raises(ValueError, match=r"Negative: f\(0, A\) must be >= 0 .*f\(0, A=\[0.01, 0.0\]\) = -1"):
+        te.Transcription(te.models.SpringMasses(), 2, 4, effort_rate=Negative())

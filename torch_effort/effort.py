@@ -20,11 +20,15 @@ Effort rates: :class:`PowerSquared` (``f = P^2``, Eq. 38, default), :class:`Powe
 The paper requires (Eqs. 7-8) ``f(0) = 0``, ``f(P) > 0`` for ``P != 0``, and ``f'(P)`` with the sign
 of ``P``; the solver (a Newton method on the node Hessians of ``f``) also needs ``f`` twice continuously
 differentiable (no kink such as ``|P|`` at 0). :meth:`EffortRate.check_properties` tests these on a
-grid of powers.
+grid of powers, and ``f(P, A) > 0`` for ``P != 0`` on a grid of generalized forces too (a rate with a
+force term, such as :class:`BreakingStrength`, must not turn negative where ``A != 0``), at the model's
+parameter values; :meth:`EffortRate.check_elements` checks what depends on each element's parameters
+(a :class:`BreakingStrength` whose strengths name model parameters) in every solve.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -163,30 +167,46 @@ class EffortRate:
     def __call__(self, P: torch.Tensor, A: torch.Tensor, p: Params) -> torch.Tensor:  # pragma: no cover
         raise NotImplementedError
 
-    def check_properties(self, powers: torch.Tensor | None = None, force_dim: int = 1) -> None:
-        """Check Eqs. 7-8 (with ``A = 0``) on a grid of powers.
+    def check_properties(
+        self,
+        powers: torch.Tensor | None = None,
+        force_dim: int = 1,
+        parameters: Mapping[str, float | torch.Tensor] | None = None,
+    ) -> None:
+        """Check Eqs. 7-8 on a grid of powers (with ``A = 0``), and ``f(P, A) > 0`` for ``P != 0`` on a
+        grid of non-zero generalized forces.
 
         Args:
             powers: 1-D powers to test; default 0 and 200 log-spaced magnitudes in ``[1e-3, 10]`` of
                 each sign.
-            force_dim: size of the zero force passed to the rate.
+            force_dim: size of the generalized force passed to the rate (the model's ``D``).
+            parameters: the model's parameter values (name -> number or 0-d tensor) the rate is called
+                with; default none.
 
         Raises:
             ValueError: naming the first power where ``f(0) != 0``, ``f(P) <= 0`` or ``f'(P)`` has the
-                wrong sign, or where ``f`` is not twice continuously differentiable: ``f''`` is not
-                finite, or ``f'`` changes between neighbouring grid powers by other than the integral
-                of ``f''`` (Simpson's rule, to 1e-3 relative), which a kink or a jump of ``f''`` breaks.
+                wrong sign, the first power and force where ``f(P, A) <= 0`` for ``P != 0`` (or
+                ``f(0, A) < 0``; forces ``+-c e_i`` and ``+-c (1, ..., 1)`` for ``c`` in 1e-2, 1, 1e2),
+                or where ``f`` is not twice continuously differentiable: ``f''`` is not finite, or
+                ``f'`` changes between neighbouring grid powers by other than the integral of ``f''``
+                (Simpson's rule, to 1e-3 relative), which a kink or a jump of ``f''`` breaks.
         """
         if powers is None:
             mags = torch.logspace(-3, 1, 200, dtype=torch.float64)
             powers = torch.cat([-mags.flip(0), mags.new_zeros(1), mags])
+        params = {k: torch.as_tensor(v, dtype=powers.dtype) for k, v in (parameters or {}).items()}
         zero_force = torch.zeros(force_dim, dtype=powers.dtype)
-        # first under the transforms the transcription takes (a clear error for an `if` or `.item()`)
-        sample = (powers[powers != 0][:2], zero_force.expand(2, -1) + 0.1)
-        check_transformable(f"effort_rate {type(self).__name__}", lambda P, A: self(P, A, {}), sample, (0, 1))
+        # first under the transforms the transcription takes (a clear error for an `if` or `.item()`),
+        # with the parameters batched per node as the transcription batches them
+        sample = (
+            powers[powers != 0][:2],
+            zero_force.expand(2, -1) + 0.1,
+            {k: v.expand(2) for k, v in params.items()},
+        )
+        check_transformable(f"effort_rate {type(self).__name__}", self._rate_of, sample, (0, 1))
 
         def rate(P):
-            return self(P, zero_force, {})
+            return self(P, zero_force, params)
 
         values = torch.func.vmap(rate)(powers)
         slopes = torch.func.vmap(torch.func.grad(rate))(powers)
@@ -207,6 +227,48 @@ class EffortRate:
                 f"{type(self).__name__}: f'(P) must have the sign of P (Eq. 8); f'({P}) = {float(slopes[bad][0])}"
             )
         self._check_smooth(rate, powers.sort().values)
+        self._check_with_forces(powers, force_dim, params)
+
+    def check_elements(self, parameters: Mapping[str, torch.Tensor], force_dim: int) -> None:
+        """Check what depends on each element's parameter values (:meth:`Transcription.prepare
+        <torch_effort.Transcription.prepare>` calls it for every batch it solves); nothing for a rate
+        that does not read them.
+
+        Args:
+            parameters: name -> ``(B,)`` values of the batch.
+            force_dim: the model's ``D``.
+
+        Raises:
+            ValueError: naming the element, the parameter and its value, where the rate would break Eq. 7.
+        """
+
+    def _rate_of(self, P, A, p):
+        return self(P, A, p)
+
+    def _check_with_forces(self, powers: torch.Tensor, force_dim: int, params) -> None:
+        """``f(P, A) > 0`` for ``P != 0`` (and ``>= 0`` at ``P = 0``) on forces ``+-c e_i``, ``+-c 1``."""
+        if force_dim < 1:
+            return
+        eye = torch.eye(force_dim, dtype=powers.dtype)
+        ones = torch.ones(1, force_dim, dtype=powers.dtype)
+        directions = torch.cat([eye, -eye, ones, -ones])
+        scales = torch.tensor([1e-2, 1.0, 1e2], dtype=powers.dtype)
+        forces = (scales[:, None, None] * directions[None]).reshape(-1, force_dim)  # (K, D)
+
+        def at_force(A):
+            return torch.func.vmap(lambda P: self(P, A, params))(powers)
+
+        values = torch.func.vmap(at_force)(forces)  # (K, N)
+        zero = (powers == 0)[None, :]
+        bad = torch.where(zero, ~(values >= 0), ~(values > 0))
+        if bad.any():
+            k, j = (int(i) for i in bad.nonzero()[0])
+            P, A = float(powers[j]), [float(a) for a in forces[k]]
+            want = "f(0, A) must be >= 0" if P == 0 else "f(P, A) must be > 0 for P != 0"
+            raise ValueError(
+                f"{type(self).__name__}: {want} (Eq. 7, whatever the generalized force A); "
+                f"f({P:.4g}, A={A}) = {float(values[k, j])!r}"
+            )
 
     def _check_smooth(self, rate, powers: torch.Tensor) -> None:
         """``f'(b) - f'(a) = integral_a^b f''`` between neighbouring powers (see :meth:`check_properties`)."""
@@ -265,27 +327,99 @@ class BreakingStrength(EffortRate):
     """``f = base(P) + (A . B . A)^n`` (section XIV) with diagonal ``B``.
 
     Args:
-        strengths: ``D`` diagonal entries of ``B``.
+        strengths: ``D`` diagonal entries of ``B``, one per coordinate in ``Q`` order: each a number
+            ``>= 0`` or the name of a model parameter, whose value then comes from each problem
+            (``ProblemBatch(parameters=...)``), so that strengths may differ per batch element.
         exponent: ``n > 0``; ``n >= 1`` keeps the rate twice differentiable at ``A = 0``.
         base: the power-dependent part (default :class:`PowerSquared`).
+
+    A negative strength would make ``f`` negative wherever its force component is large (against
+    Eq. 7, and the minimiser would seek large forces): numbers are checked here, named strengths
+    against the model's values when a transcription is built and against every element's values in
+    every solve (:meth:`check_elements`).
+
+    Raises:
+        ValueError: an exponent ``<= 0``; a strength that is neither a finite number ``>= 0`` nor a name.
     """
 
-    strengths: Sequence[float]
+    strengths: Sequence[float | str]
     exponent: float = 1.0
     base: EffortRate = field(default_factory=PowerSquared)
 
     def __post_init__(self):
         if not self.exponent > 0:
             raise ValueError(f"BreakingStrength.exponent: expected > 0, got {self.exponent!r}")
+        entries = self.strengths.tolist() if isinstance(self.strengths, torch.Tensor) else self.strengths
+        if isinstance(entries, (str, bytes)) or not isinstance(entries, Sequence):
+            raise ValueError(f"BreakingStrength.strengths: expected a sequence of D strengths, got {self.strengths!r}")
+        for i, value in enumerate(entries):
+            if isinstance(value, str):
+                continue
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"BreakingStrength.strengths[{i}]: expected a finite number >= 0 (or a model parameter's "
+                    f"name), got {value!r}; a negative strength makes the effort rate negative for large forces, "
+                    "against Eq. 7 (f > 0 for P != 0)"
+                )
+        object.__setattr__(self, "strengths", tuple(entries))
+
+    def _diagonal(self, A, p):
+        values = [p[s].to(A.dtype) if isinstance(s, str) else A.new_tensor(float(s)) for s in self.strengths]
+        return torch.stack(values)
 
     def __call__(self, P, A, p):
-        b = torch.tensor(list(self.strengths), dtype=A.dtype, device=A.device)
-        if b.shape != A.shape:
-            raise ValueError(f"BreakingStrength.strengths: expected {A.shape[0]} entries, got {b.shape[0]}")
+        if len(self.strengths) != A.shape[0]:
+            raise ValueError(f"BreakingStrength.strengths: expected {A.shape[0]} entries, got {len(self.strengths)}")
+        b = self._diagonal(A, p)
         return self.base(P, A, p) + ((A * b * A).sum()) ** self.exponent
 
-    def check_properties(self, powers=None, force_dim=None):
-        super().check_properties(powers, force_dim=len(self.strengths))
+    def check_properties(self, powers=None, force_dim=None, parameters=None):
+        """As :meth:`EffortRate.check_properties`, after checking the strengths against the model.
+
+        Raises:
+            ValueError: ``force_dim`` (the model's ``D``) other than the number of strengths; a named
+                strength that is not one of ``parameters`` or whose value there is negative.
+        """
+        n = len(self.strengths)
+        if force_dim is not None and force_dim != n:
+            raise ValueError(
+                f"BreakingStrength.strengths: expected {force_dim} entries (one per coordinate of the model), got {n}"
+            )
+        params = dict(parameters or {})
+        for i, name in enumerate(self.strengths):
+            if not isinstance(name, str):
+                continue
+            if name not in params:
+                raise ValueError(
+                    f"BreakingStrength.strengths[{i}]: {name!r} is not a parameter of the model; expected a number "
+                    f">= 0 or one of {sorted(params)}"
+                )
+            if not float(params[name]) >= 0:
+                raise ValueError(
+                    f"BreakingStrength.strengths[{i}] = parameter {name!r}: expected a value >= 0 (a negative strength "
+                    f"makes the effort rate negative, against Eq. 7), got the model's value {float(params[name])!r}"
+                )
+        super().check_properties(powers, force_dim=n, parameters=params)
+
+    def check_elements(self, parameters, force_dim):
+        """Every element's value of each named strength is a finite number ``>= 0``.
+
+        Raises:
+            ValueError: naming the strength, the parameter, the first element below 0 and its value.
+        """
+        for i, name in enumerate(self.strengths):
+            if not isinstance(name, str) or name not in parameters:
+                continue
+            values = torch.as_tensor(parameters[name]).reshape(-1)
+            # a non-finite value is the solver's NONFINITE_INPUT, not solved; anything else must be >= 0
+            bad = torch.isfinite(values) & ~(values >= 0)
+            if bad.any():
+                j = int(bad.nonzero()[0])
+                raise ValueError(
+                    f"BreakingStrength.strengths[{i}] = parameter {name!r}: expected values >= 0 (a negative strength "
+                    f"makes the effort rate negative, against Eq. 7), got {float(values[j])!r} in element {j}"
+                )
 
 
 @dataclass(frozen=True)

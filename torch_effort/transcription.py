@@ -286,7 +286,7 @@ class Transcription:
         self.effort_rate = effort_rate if effort_rate is not None else PowerSquared()
         if not isinstance(self.effort_rate, EffortRate):
             raise ValueError(f"effort_rate: expected an EffortRate, got {self.effort_rate!r}")
-        self.effort_rate.check_properties(force_dim=model.n_coordinates)
+        self.effort_rate.check_properties(force_dim=model.n_coordinates, parameters=model.parameters)
         self.dtype = dtype
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.joint_limits = self._check_limits(joint_limits or {})
@@ -406,9 +406,11 @@ class Transcription:
         values used are the batch's (``problems.parameters``), see the class docstring.
 
         Raises:
-            ValueError: if the batch is for another model, outside joint limits, or the model's mass
-                matrix is not positive definite at an element's start or end state (naming the element,
-                the state and the coordinates).
+            ValueError: if the batch is for another model, outside joint limits, an element's parameters
+                make the effort rate break Eq. 7 (:meth:`EffortRate.check_elements
+                <torch_effort.effort.EffortRate.check_elements>`), or the model's mass matrix is not positive
+                definite at an element's start or end state (naming the element, the state and the
+                coordinates).
         """
         difference = self.model.difference(problems.model)
         if difference is not None:
@@ -417,6 +419,7 @@ class Transcription:
                 f"may differ: the problems' are used), got a different model ({difference})"
             )
         problems = problems.to(self.dtype, self.device)
+        self.effort_rate.check_elements(problems.parameters, self.n_coordinates)
         self._check_boundary_mass(problems)
         x0, x1, v0, v1 = self._boundary_to_solver(problems)
         T = problems.duration
