@@ -21,6 +21,22 @@ progress: auto          # auto (a bar on a terminal, else a log line every 10 s)
 hydra:
   job:
     name: torch_effort
+  help:
+    # Hydra's default help, listing the choices of each group without the *_schema entries (they type
+    # the groups' files and are not choices; torch_effort.config.config_choices)
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${torch_effort_choices:}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   callbacks:
     gather_sweep:  # a multirun: effort against duration over its jobs (outputs.plot.sweep)
       _target_: torch_effort.cli.GatherSweep

@@ -27,3 +27,19 @@ progress: auto            # auto (a bar on a terminal, else log lines) | bar | l
 hydra:
   job:
     name: generate
+  help:
+    # Hydra's default help, listing the choices of each group without the *_schema entries (they type
+    # the groups' files and are not choices; torch_effort.config.config_choices)
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${torch_effort_choices:}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}

@@ -283,3 +283,39 @@ def test_verification_block_keeps_nan_and_infinity_apart():
     assert (kept[nan_field], kept[inf_field]) == ("NaN", "Infinity")
     with pytest.raises(ValueError, match="non_finite: expected 'null' or 'keep', got 'drop'"):
         report.to_dict(non_finite="drop")
+
+
+# ---- issue 21: one clear error, not a traceback ---------------------------------------------------
+@pytest.mark.parametrize(
+    "overrides, text",
+    [
+        (["problem=explicit"], "problem.end, problem.start, problem.t1: required by the chosen configs but not given"),
+        (["solver.device=cuda:0"], "solver.device: 'cuda:0' needs a CUDA"),
+    ],
+)
+def test_a_config_that_cannot_run_is_one_error(tmp_path, overrides, text):
+    """``problem=explicit`` without a start was a 25-line traceback ending in omegaconf's
+    MissingMandatoryValue; ``solver.device=cuda`` on a machine without CUDA an AssertionError from a
+    builder. Each is one message naming the key and what is missing, exit code 1."""
+    import torch
+
+    if "solver.device=cuda:0" in overrides and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: solver.device=cuda:0 runs")
+    code, output = cli(tmp_path, *overrides, "outputs=minimal", f"hydra.run.dir={tmp_path / 'out'}")
+    assert code == 1, output[-3000:]
+    assert text in output and "Traceback" not in output, output[-3000:]
+
+
+@pytest.mark.parametrize("module", ["torch_effort", "torch_effort.generate"])
+def test_help_lists_the_choices_without_the_schemas(tmp_path, module):
+    """``--help`` listed ``model: free_mass, free_mass_schema, ...`` as if a user should pick the
+    schemas (they type the groups' files); now the choices only, every group still there."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    cmd = [sys.executable, "-W", f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning", "-m", module, "--help"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    groups = proc.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
+    assert "_schema" not in groups
+    assert "model: free_mass, hanging_chain, lazy_monkey, spring_masses\n" in groups
+    assert "search: basin_hopping, continuation, multi_start, zero\n" in groups
+    assert "outputs: all, default, minimal\n" in groups and "dataset: monkey_handstand, toy2\n" in groups

@@ -13,7 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, InstantiationException
 from omegaconf import OmegaConf
-from omegaconf.errors import ConfigKeyError, MissingMandatoryValue, ValidationError
+from omegaconf.errors import ConfigKeyError, ValidationError
 from problems import (
     MONKEY_T1,
     TOY2_END,
@@ -266,10 +266,18 @@ def test_misspelt_key_in_a_yaml_file_is_an_error(tmp_path):
 
 
 def test_required_values_are_required():
+    """``problem=explicit`` without its values: one error naming each missing key and how to give it
+    (a ConfigError, which Hydra's command line prints without a traceback)."""
+    from hydra.errors import CompactHydraException
+
+    from torch_effort.config import ConfigError
+
     cfg = compose_config(["problem=explicit", *SMALL])
     assert OmegaConf.is_missing(cfg.problem, "start") and OmegaConf.is_missing(cfg.problem, "t1")
-    with pytest.raises((InstantiationException, MissingMandatoryValue)):
+    with pytest.raises(ConfigError, match=r"problem.end, problem.start, problem.t1: required by the chosen") as e:
         build_run(cfg)
+    assert isinstance(e.value, ValueError) and isinstance(e.value, CompactHydraException)
+    assert "'problem.start={q:0.8,alpha:0}'" in str(e.value)
 
 
 RANDOM4 = ["problem=toy2_random", "problem.batch_size=4"]

@@ -132,16 +132,27 @@ def test_chunked_iterations_give_the_unchunked_results():
 def test_scaled_model_converges_to_the_same_motion():
     """m = k = 1e8 gives the same motion as m = k = 1 with forces 1e8 larger: the constraint values
     then carry rounding of ~1e-8, far above the absolute 1e-10 tolerance, which the loop raises to the
-    rounding level of the constraint terms. Same coefficients, effort 1e16 times larger."""
+    rounding level of the constraint terms (1.3e-7 to 2e-7: 1300 to 2000 times the tolerance asked).
+    Held so far above what was asked, the elements end IMPRECISE, not CONVERGED (issue 21); a tolerance
+    fit for forces of 1e8 (1e-6), or accepting any raise, gives CONVERGED: the same coefficients, the
+    effort 1e16 times larger."""
     tr = te.Transcription(te.models.SpringMasses(), 10, 100)
     pb = P.toy2_family(4, seed=1)
     big = dataclasses.replace(pb, parameters={"m": 1e8 * pb.parameters["m"], "k": 1e8 * pb.parameters["k"]})
     small = te.solve(tr, pb)
-    large = te.solve(tr, big)
-    assert bool((large.feasibility_tolerance > 1e-9).all()) and bool((small.feasibility_tolerance == 1e-10).all())
-    assert bool((large.constraint_violation <= large.feasibility_tolerance).all())
-    torch.testing.assert_close(large.coefficients, small.coefficients, rtol=0, atol=1e-6)
-    torch.testing.assert_close(large.effort / small.effort, torch.full_like(small.effort, 1e16), rtol=1e-8, atol=0)
+    held = te.solve(tr, big, throw=False)
+    assert held.statuses() == [te.Status.IMPRECISE] * 4
+    assert bool((held.feasibility_tolerance > 100 * 1e-10).all())
+    assert "more than max_tolerance_raise = 100 times the tolerance asked" in held.reason(te.Status.IMPRECISE)
+    with pytest.raises(te.SolveError, match="element 0: IMPRECISE"):
+        te.solve(tr, big)
+    for solver in (te.Solver(constraint_tolerance=1e-6), te.Solver(max_tolerance_raise=math.inf)):
+        large = te.solve(tr, big, solver=solver)
+        assert bool((large.constraint_violation <= large.feasibility_tolerance).all())
+        torch.testing.assert_close(large.coefficients, small.coefficients, rtol=0, atol=1e-6)
+        ratio = large.effort / small.effort
+        torch.testing.assert_close(ratio, torch.full_like(small.effort, 1e16), rtol=1e-8, atol=0)
+    assert bool((small.feasibility_tolerance == 1e-10).all())
 
 
 def test_an_unreachable_stationarity_tolerance_stalls_early_and_says_why():
@@ -246,3 +257,176 @@ def test_every_method_is_at_the_front_door():
         assert getattr(te, cls.__name__) is cls
         assert cls.__name__ in te.__all__
     assert isinstance(te.Solver().method, te.AugmentedLagrangianSQP)
+
+
+# ---- CONVERGED means converged, INFEASIBLE means infeasible (issue 21) ------------------------------
+def _toy2_pair(**changes) -> te.ProblemBatch:
+    """Two toy-2 problems: the paper's, then the paper's with ``changes``."""
+    bc = {"start": P.TOY2_START, "end": P.TOY2_END, "start_velocity": P.TOY2_START_VELOCITY}
+    bc.update(end_velocity=P.TOY2_END_VELOCITY, t1=P.TOY2_T1)
+    pair = {k: torch.tensor([v, changes.get(k, v)], dtype=torch.float64) for k, v in bc.items()}
+    return te.ProblemBatch(
+        te.models.SpringMasses(),
+        pair["start"],
+        pair["end"],
+        pair["start_velocity"],
+        pair["end_velocity"],
+        t0=0.0,
+        t1=pair["t1"],
+    )
+
+
+@pytest.mark.parametrize(
+    "changes, held",
+    [({"t1": 1e-6}, (1e-3, 1e-1)), ({"end": [0.27788, 1e12]}, (1e-4, 1e-2))],
+)
+def test_a_result_held_far_above_the_tolerance_asked_is_not_converged(changes, held):
+    """Toy 2 over T = 1e-6, or to an end position of 1e12: the constraint terms are so large that the
+    violation cannot fall below their rounding level, 1e-3 to 1e-2 against the 1e-10 asked. Such an
+    element once read CONVERGED (and failed te.verify); it ends IMPRECISE, naming the level it was held
+    to, throw=True raises, and a normal element in the same batch converges as alone."""
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+    batch = _toy2_pair(**changes)
+    odd = batch.take(torch.tensor([1]))
+    sol = te.solve(tr, odd, throw=False)
+    assert sol.statuses() == [te.Status.IMPRECISE] and not bool(sol.converged.any())
+    low, high = held
+    assert low < float(sol.feasibility_tolerance[0]) < high
+    assert float(sol.constraint_violation[0]) <= float(sol.feasibility_tolerance[0])
+    reason = sol.reason(te.Status.IMPRECISE)
+    assert "element 0: violation" in reason and "times the constraint tolerance 1e-10" in reason
+    assert "IMPRECISE" in sol.format_table() and "converged 0/1: IMPRECISE 1" in sol.format_table()
+    with pytest.raises(te.SolveError, match="element 0: IMPRECISE"):
+        te.solve(tr, odd)
+    loose = te.solve(tr, odd, solver=te.Solver(max_tolerance_raise=math.inf))
+    assert loose.statuses() == [te.Status.CONVERGED]
+    both = te.solve(tr, batch, throw=False)
+    alone = te.solve(tr, batch.take(torch.tensor([0])))
+    assert both.statuses() == [te.Status.CONVERGED, te.Status.IMPRECISE]
+    torch.testing.assert_close(both.coefficients[:1], alone.coefficients, rtol=1e-12, atol=1e-14)
+
+
+@dataclasses.dataclass(frozen=True)
+class _GivesUpOnce:
+    """A method that, at its ``at``-th step, gives up on every element as INFEASIBLE (its own test
+    firing on a feasible problem), and otherwise steps as ``inner``."""
+
+    inner: object
+    at: int
+    calls: list = dataclasses.field(default_factory=list)
+
+    @property
+    def factorises_jacobian(self):
+        return self.inner.factorises_jacobian
+
+    def start(self, x, multipliers):
+        return self.inner.start(x, multipliers)
+
+    def stationarity_multipliers(self, multipliers, state, constraints):
+        return self.inner.stationarity_multipliers(multipliers, state, constraints)
+
+    def reasons(self):
+        return {int(te.Status.INFEASIBLE): "the test method gave up"}
+
+    def for_dtype(self, dtype):
+        return self
+
+    def advance(self, problem, x, lam, state, d, limits):
+        step = self.inner.advance(problem, x, lam, state, d, limits)
+        self.calls.append(1)
+        if len(self.calls) == self.at:
+            step.verdict[:] = int(te.Status.INFEASIBLE)
+            step.x.copy_(x)
+        return step
+
+
+def test_a_method_giving_up_on_a_feasible_problem_is_restarted_from_a_feasible_point():
+    """The method's infeasibility test fires on feasible toy-2 problems at its second step: a
+    feasibility solve from that iterate finds a feasible point, the method restarts from it and the
+    elements converge to the optimum of an uninterrupted solve. With no restart allowed they end
+    STAGNATED (not INFEASIBLE), saying a feasible point was found."""
+    tr = te.Transcription(te.models.SpringMasses(), 6, 60)
+    pb = P.toy2_family(3, seed=4)
+    plain = te.solve(tr, pb)
+    method = _GivesUpOnce(te.AugmentedLagrangianSQP(), at=2)
+    restarted = te.solve(tr, pb, solver=te.Solver(method=method))
+    assert restarted.statuses() == [te.Status.CONVERGED] * 3
+    torch.testing.assert_close(restarted.effort, plain.effort, rtol=1e-9, atol=0)
+    assert bool((restarted.iterations > plain.iterations).all())  # the feasibility solve's iterations count
+    check = te.solvers.FeasibilityCheck(restarts=0)
+    method = _GivesUpOnce(te.AugmentedLagrangianSQP(), at=2)
+    lost = te.solve(tr, pb, solver=te.Solver(method=method, feasibility_check=check), throw=False)
+    assert lost.statuses() == [te.Status.STAGNATED] * 3
+    reason = lost.reason(te.Status.STAGNATED)
+    assert "the test method gave up" in reason and "element 0: a feasible point" in reason
+
+
+def test_feasibility_check_finds_the_local_minimum_of_an_impossible_hand_stand():
+    """T = 3 is below the bound 2 sqrt(pi): from where the default method gives up, the feasibility
+    solve stops at a local minimum of the violation (measured max |C| = 7.56, |J^T C| ~ 2e-6 |J| |C|)."""
+    from torch_effort.solvers import Problem
+    from torch_effort.solvers.feasibility import Feasibility
+
+    tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")
+    pb = P.monkey_handstand(3.0)
+    sol = te.solve(tr, pb, throw=False, solver=te.Solver(max_iterations=300))
+    assert sol.statuses() == [te.Status.INFEASIBLE]
+    assert "local minimum of the violation above the tolerance (element 0: max |C| = 7.56" in sol.reason(
+        te.Status.INFEASIBLE
+    )
+    found = te.solvers.FeasibilityCheck().run(Problem(tr, tr.prepare(pb)), sol.coefficients, torch.tensor([1e-10]))
+    assert found.verdict.tolist() == [int(Feasibility.INFEASIBLE)]
+    assert 7.0 < float(found.violation[0]) < 8.0 and float(found.stationarity[0]) <= 1e-4
+
+
+@pytest.mark.slow
+def test_the_simpson_24_hand_stand_is_never_infeasible_whatever_the_kernels_round():
+    """The README's reference row (T = 60, N_a = 12, N_p = 120, Eq. 69, Simpson(24)) with MKL's
+    reproducible kernels (MKL_CBWR=COMPATIBLE) and with those it picks for this CPU: the constraints are
+    those of the Gauss-Legendre rule, which converges, so the problem is feasible. The default method's
+    path depends on the kernels' rounding (measured: converged at 0.7257 in 168 iterations under
+    COMPATIBLE; on an AMD EPYC with MKL's own choice it wandered at a violation of 2.5e-2 and its own
+    test gave up after 319 iterations, once reported INFEASIBLE); either way the element converges."""
+    script = (
+        "import sys; sys.path.insert(0, 'tests'); import problems, torch_effort as te\n"
+        "tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power='paper', quadrature=te.Simpson(24))\n"
+        "s = te.solve(tr, problems.monkey_handstand(60.0), throw=False)\n"
+        "print(s.statuses()[0].name, int(s.iterations[0]), float(s.effort[0]))\n"
+    )
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    for kernels in ("COMPATIBLE", None):
+        env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(repo))
+        env.pop("MKL_CBWR", None)
+        if kernels:
+            env["MKL_CBWR"] = kernels
+        out = subprocess.run([sys.executable, "-c", script], cwd=repo, env=env, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-2000:]
+        status, iterations, effort = out.stdout.split()
+        assert status == "CONVERGED", (kernels, out.stdout)
+        if kernels == "COMPATIBLE":
+            assert int(iterations) == 168 and float(effort) == pytest.approx(0.7256976, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_a_family_feasible_under_another_rule_is_never_infeasible():
+    """24 hand-stands of 58 to 62 time units with the paper's Simpson-24 rule: the same constraints as
+    under the default Gauss-Legendre rule, where every one converges, so each is feasible; none may
+    end INFEASIBLE (each converges, or, at worst, says the method lost its way). A family, so that
+    some element meets a path on which the default method gives up whatever the CPU rounds (measured:
+    T = 60.78 was INFEASIBLE after 36 iterations with MKL's AVX2 and with its reproducible kernels; a
+    feasibility solve from there finds no local minimum of the violation: STAGNATED)."""
+    durations = torch.linspace(58.0, 62.0, 24, dtype=torch.float64)
+    pb = P.monkey_handstand(durations)
+    simpson = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper", quadrature=te.Simpson(24))
+    sol = te.solve(simpson, pb, throw=False)
+    assert te.Status.INFEASIBLE not in sol.statuses(), sol.format_table()
+    assert set(sol.statuses()) <= {te.Status.CONVERGED, te.Status.STAGNATED}, sol.format_table()
+    # the feasibility of those that did not converge here: the Gauss-Legendre rule's solve converges
+    others = (~sol.converged).nonzero().squeeze(1)
+    gauss = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
+    assert bool(te.solve(gauss, pb.take(others), throw=False).converged.all())

@@ -125,3 +125,33 @@ def test_from_named_broadcasts_scalars(toy2):
     torch.testing.assert_close(pb.end_velocity, torch.zeros(3, 2, dtype=torch.float64))
     with pytest.raises(ValueError, match="share one batch size"):
         te.ProblemBatch.from_named(toy2, start={"q": [0.0, 0.1], "alpha": [0.0, 0.1, 0.2]}, end={"q": 1, "alpha": 1})
+
+
+# ---- issue 21: a device this machine lacks is named, with what is missing --------------------------
+def test_a_device_this_machine_lacks_is_a_clear_error():
+    """``device='cuda'`` without CUDA ended in ``AssertionError('Torch not compiled with CUDA enabled')``
+    from a tensor built deep in the transcription; it is a ValueError naming the argument and what is
+    missing, from the transcription and from a problem batch."""
+    from torch_effort._device import check_device
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA (test_a_cuda_index_beyond_the_devices_is_a_clear_error runs)")
+    assert check_device("cpu") == torch.device("cpu")
+    why = "needs a CUDA build of torch" if torch.version.cuda is None else "needs a CUDA device, and none is visible"
+    with pytest.raises(ValueError, match=rf"^device: 'cuda' {why}"):
+        te.Transcription(te.models.SpringMasses(), 2, 4, device="cuda")
+    with pytest.raises(ValueError, match=rf"^device: 'cuda:1' {why}"):
+        te.ProblemBatch(te.models.SpringMasses(), [0.0, 0.0], [1.0, 1.0], t0=0.0, t1=1.0, device="cuda:1")
+    with pytest.raises(ValueError, match=r"solver.device: expected a device such as 'cpu' or 'cuda', got 'gpu'"):
+        check_device("gpu", "solver.device")
+
+
+def test_a_cuda_index_beyond_the_devices_is_a_clear_error():
+    from torch_effort._device import check_device
+
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA here (test_a_device_this_machine_lacks_is_a_clear_error runs)")
+    count = torch.cuda.device_count()
+    with pytest.raises(ValueError, match=rf"device: 'cuda:{count}' asks for CUDA device {count}, but {count}"):
+        te.Transcription(te.models.SpringMasses(), 2, 4, device=f"cuda:{count}")
+    assert check_device("cuda") == torch.device("cuda")

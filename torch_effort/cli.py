@@ -130,6 +130,7 @@ def _problem_records(run: Run, solution: te.Solution) -> list[dict[str, Any]]:
                 "effort": _number(r["effort"]),
                 "effort_converged": _number(r["effort_converged"]),
                 "violation": _number(r["violation"]),
+                "feasibility_tolerance": _number(r["feasibility_tolerance"]),
                 "stationarity": _number(r["stationarity"]),
                 "iterations": r["iterations"],
                 "min_reduced_eig": _number(r["min_reduced_eig"]),

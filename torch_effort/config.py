@@ -27,10 +27,12 @@ from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.errors import CompactHydraException
 from hydra.utils import instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort._device import check_device
 from torch_effort.sampling import ProblemDistribution, Uniform
 
 __all__ = [
@@ -60,6 +62,9 @@ __all__ = [
     "BasinHoppingConfig",
     "build_search",
     "register_configs",
+    "config_choices",
+    "ConfigError",
+    "check_missing",
     "build_model",
     "named_problems",
     "random_problems",
@@ -494,12 +499,46 @@ _SCHEMAS = {
 
 def register_configs() -> None:
     """Store the schemas in Hydra's ConfigStore (idempotent): ``config_schema`` at the top and
-    ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them."""
+    ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them; and
+    register the ``torch_effort_choices`` resolver the ``--help`` text lists the choices with
+    (:func:`config_choices`)."""
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     cs.store(name="generate_schema", node=GenerateConfig)
     for (group, name), node in _SCHEMAS.items():
         cs.store(group=group, name=name, node=node)
+    OmegaConf.register_new_resolver("torch_effort_choices", config_choices, replace=True)
+
+
+def config_choices() -> str:
+    """The config groups and their choices, one line per group (``model: free_mass, ...``), as Hydra's
+    ``$APP_CONFIG_GROUPS`` lists them but without the ``*_schema`` entries, which type the groups'
+    files and are not choices to make (``configs/config.yaml``'s ``hydra.help.template`` uses it as
+    ``${torch_effort_choices:}``). Empty outside a Hydra command line."""
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.object_type import ObjectType
+
+    hydra = GlobalHydra.instance()
+    if not hydra.is_initialized():
+        return ""
+    loader = hydra.config_loader()
+
+    def groups(parent: str) -> list[str]:
+        out = []
+        for name in loader.get_group_options(parent, ObjectType.GROUP):
+            group = f"{parent}/{name}" if parent else name
+            if group == "hydra" or group.startswith("hydra/"):
+                continue
+            out.append(group)
+            out += groups(group)
+        return out
+
+    lines = []
+    for group in sorted(groups("")):
+        options = [o for o in loader.get_group_options(group, ObjectType.CONFIG) if not o.endswith("_schema")]
+        if options:
+            lines.append(f"{group}: {', '.join(sorted(options))}")
+    return "\n".join(lines)
 
 
 # ---- builders (typed arguments in, library objects out) -------------------------------------------
@@ -955,6 +994,39 @@ class Run:
     search: Any = None  # a torch_effort.search strategy (the search group), None: one solve from zero
 
 
+class ConfigError(ValueError, CompactHydraException):
+    """A composed config that cannot run, said in one message: a ``ValueError`` that Hydra's command
+    line prints as it is, without a traceback (a Hydra "compact" exception)."""
+
+
+def check_missing(cfg: DictConfig, groups: Sequence[str] | None = None) -> None:
+    """Every required value (``???`` in a config, e.g. ``problem.start`` of ``problem=explicit``) is given.
+
+    Args:
+        cfg: the composed config.
+        groups: check only the keys under these top-level groups (default: every key).
+
+    Raises:
+        ConfigError: naming every missing key, with how to give them on the command line.
+    """
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if groups is not None:
+        missing = [key for key in missing if key.split(".")[0] in groups]
+    if not missing:
+        return
+    example = " ".join(f"'{key}=...'" for key in missing)
+    hint = ""
+    if any(key.startswith("problem.") for key in missing):
+        hint = (
+            " (positions and velocities by coordinate name, a number or a list of B numbers each, e.g. "
+            "'problem.start={q:0.8,alpha:0}' 'problem.end={q:0.3,alpha:2.2}' 'problem.t1=[1.5,2.0]')"
+        )
+    raise ConfigError(
+        f"{', '.join(missing)}: required by the chosen configs but not given; give "
+        f"{'it' if len(missing) == 1 else 'them'} on the command line: {example}{hint}"
+    )
+
+
 def check_keys(cfg: DictConfig, path: str = "") -> None:
     """Every key of a schema-typed node is a field of its schema.
 
@@ -962,7 +1034,7 @@ def check_keys(cfg: DictConfig, path: str = "") -> None:
     explicitly with ``+`` (``+model.mm=2``, ``+verfy=true``), which Hydra lets past a schema.
 
     Raises:
-        ValueError: naming the unknown key and the expected ones.
+        ConfigError: a ``ValueError`` naming the unknown key and the expected ones.
     """
     schema = OmegaConf.get_type(cfg)
     if dataclasses.is_dataclass(schema):
@@ -970,7 +1042,7 @@ def check_keys(cfg: DictConfig, path: str = "") -> None:
         unknown = [k for k in cfg if k not in expected]
         if unknown:
             where = path or "the top level"
-            raise ValueError(f"{where}: unknown keys {unknown} for {schema.__name__}; expected keys from {expected}")
+            raise ConfigError(f"{where}: unknown keys {unknown} for {schema.__name__}; expected keys from {expected}")
     for key in cfg:
         if OmegaConf.is_missing(cfg, key):
             continue
@@ -983,7 +1055,8 @@ def build_run(cfg: DictConfig) -> Run:
     """Instantiate ``cfg.model``, ``cfg.problem``, ``cfg.transcription`` and ``cfg.solver``.
 
     Raises:
-        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        ConfigError: a ``ValueError``: a key the schemas do not know (see :func:`check_keys`), a required
+            value not given (:func:`check_missing`), a ``solver.device`` this machine does not have.
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
     model, transcription, solver, dtype, device = _build_common(cfg)
@@ -996,11 +1069,16 @@ def _build_common(cfg: DictConfig):
     """The groups the solve and the generation entry points share: check the keys, then build the
     model, its transcription and the solver in the solver group's dtype and device."""
     check_keys(cfg)
+    check_missing(cfg, ("model", "transcription", "solver"))
     dtype = torch_dtype(cfg.solver.dtype)
-    device = torch.device(cfg.solver.device)
+    try:
+        device = check_device(cfg.solver.device, "solver.device")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     model = instantiate(cfg.model, _convert_="all")
     transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
     solver = instantiate(cfg.solver, _convert_="all")
+    check_missing(cfg)  # the problems, the distribution, ...: once the groups above are known to build
     return model, transcription, solver, dtype, device
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from torch_effort._device import check_device
 from torch_effort.model import LagrangianModel
 
 __all__ = ["ProblemBatch"]
@@ -87,6 +88,8 @@ class ProblemBatch:
                 f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
                 f"expected {sorted(self.model.parameters)}"
             )
+        if self.device is not None:
+            self.device = check_device(self.device, "device")
         x0 = _tensor("start_position", self.start_position, dt, self.device)
         dev = x0.device
         self.device = dev

@@ -28,6 +28,8 @@ class Status(enum.IntEnum):
     INTERRUPTED = 7
     TIME_LIMIT = 8
     INDEFINITE_MASS = 9
+    STAGNATED = 10
+    IMPRECISE = 11
 
     @property
     def message(self) -> str:
@@ -41,7 +43,8 @@ _MESSAGES = {
     Status.NONFINITE_INPUT: "non-finite boundary values, times or parameters; not solved",
     Status.NONFINITE: "effort, constraints or derivatives became non-finite during the solve",
     Status.INFEASIBLE: (
-        "no feasible point found (the method's own test; see Solution.reason); the problem may have no solution"
+        "no feasible point nearby: a feasibility solve from the last iterate stopped at a local minimum of the "
+        "constraint violation above the tolerance (see Solution.reason); the problem may have no solution"
     ),
     Status.STALLED: "the line search made no progress (stalled) before converging",
     Status.NOT_A_MINIMUM: "stationary and feasible, but the reduced Hessian has a negative eigenvalue (a saddle)",
@@ -50,6 +53,16 @@ _MESSAGES = {
     Status.INDEFINITE_MASS: (
         "the model's mass matrix (the kinetic energy's velocity Hessian) is not positive definite along this "
         "element's motion: the model is not physical there"
+    ),
+    Status.STAGNATED: (
+        "the method stopped making progress towards feasibility, but nothing shows the problem to be infeasible "
+        "(a feasibility solve from its iterate found a feasible point, or no local minimum of the violation): the "
+        "method lost its way; try another start or method"
+    ),
+    Status.IMPRECISE: (
+        "feasible and stationary only at the rounding level of its constraint terms, far above the constraint "
+        "tolerance asked (Solver.max_tolerance_raise): its figures carry no more precision than that; the problem "
+        "is badly scaled (a very short duration, huge positions or parameters)"
     ),
 }
 
@@ -233,8 +246,10 @@ class Solution:
 
     # ---- reporting ---------------------------------------------------------------------------
     def summary_rows(self) -> list[dict[str, Any]]:
-        """One dict per element: status, effort, converged effort, violation, stationarity, iterations."""
+        """One dict per element: status, effort, converged effort, violation, the violation it was held to
+        (``feasibility_tolerance``, ``nan`` for a solution built without it), stationarity, iterations."""
         per = self.wall_time / max(1, self.batch_size)
+        held = self.feasibility_tolerance
         rows = []
         for i in range(self.batch_size):
             rows.append(
@@ -244,6 +259,7 @@ class Solution:
                     "effort": float(self.effort[i]),
                     "effort_converged": float(self.effort_converged[i]),
                     "violation": float(self.constraint_violation[i]),
+                    "feasibility_tolerance": float(held[i]) if held is not None else math.nan,
                     "stationarity": float(self.stationarity[i]),
                     "iterations": int(self.iterations[i]),
                     "min_reduced_eig": float(self.reduced_hessian_min_eigenvalue[i]),

@@ -32,6 +32,7 @@ import torch
 from torch.func import grad_and_value, jacrev, vmap
 
 from torch_effort._batch import selects_all
+from torch_effort._device import check_device
 from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
 from torch_effort.model import LagrangianModel, check_transformable
@@ -288,7 +289,7 @@ class Transcription:
             raise ValueError(f"effort_rate: expected an EffortRate, got {self.effort_rate!r}")
         self.effort_rate.check_properties(force_dim=model.n_coordinates, parameters=model.parameters)
         self.dtype = dtype
-        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.device = check_device(device, "device") if device is not None else torch.device("cpu")
         self.joint_limits = self._check_limits(joint_limits or {})
 
         Dp, Da = model.n_passive, model.n_active

@@ -13,6 +13,9 @@ share; one module per method:
   augmented-Lagrangian merit search;
 * :class:`MethodOfMultipliers` (:mod:`~torch_effort.solvers.multipliers`, old name ``Newton``).
 
+:mod:`~torch_effort.solvers.feasibility` is the evidence behind ``INFEASIBLE``: a feasibility solve
+(:class:`FeasibilityCheck`) of every element a method gives up on as infeasible.
+
 Every method is batched on dimension 0 and owns its per-element state.
 """
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 import torch
 
 from torch_effort.solvers.augmented_lagrangian import AugmentedLagrangianSQP
+from torch_effort.solvers.feasibility import FeasibilityCheck
 from torch_effort.solvers.filter_sqp import FilterSQP
 from torch_effort.solvers.line_search import BacktrackingLineSearch
 from torch_effort.solvers.loop import IterationState, Progress, Solver, solve
@@ -45,6 +49,7 @@ __all__ = [
     "AugmentedLagrangian",
     "BacktrackingLineSearch",
     "ShiftSchedule",
+    "FeasibilityCheck",
     "BatchState",
     "IterationState",
     "Limits",

@@ -23,6 +23,7 @@ from torch_effort._batch import selects_all
 from torch_effort._linalg import intra_op_threads, reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, SolveInterrupted, Status
+from torch_effort.solvers.feasibility import Feasibility, FeasibilityCheck
 from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
@@ -57,6 +58,12 @@ class IterationState(BatchState):
     effort: torch.Tensor  # (B,)
     violation: torch.Tensor  # (B,)
     stationarity: torch.Tensor  # (B,)
+    restarts: torch.Tensor  # (B,) restarts from a feasible point the feasibility check found
+    # (B,) what the last feasibility check found (Feasibility codes; RUNNING: none ran), the violation
+    # it reached and its stationarity ratio |J^T C| / (|J| |C|) there
+    feasibility: torch.Tensor
+    feasibility_violation: torch.Tensor
+    feasibility_stationarity: torch.Tensor
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,14 @@ class Solver:
     without its stationarity improving for ``stall_after`` iterations ends ``STALLED``, as does one
     whose steps are rejected ``stall_after`` times in a row.
 
+    An element whose constraints are met only at a raised tolerance more than ``max_tolerance_raise``
+    times the one asked ends ``IMPRECISE``, not ``CONVERGED`` (its figures carry no more precision than
+    that level). An element a method gives up on as infeasible goes to ``feasibility_check``
+    (:class:`~torch_effort.solvers.feasibility.FeasibilityCheck`): it ends ``INFEASIBLE`` only where that
+    feasibility solve stops at a local minimum of the violation above the tolerance; where it finds a
+    feasible point the method is restarted from there (``feasibility_check.restarts`` times), and an
+    element that is neither shown infeasible nor converges after that ends ``STAGNATED``.
+
     Args:
         method: the iteration rule (default :func:`~torch_effort.solvers.default_method`); see
             :data:`~torch_effort.solvers.METHODS`.
@@ -182,6 +197,13 @@ class Solver:
         time_limit: seconds (from the start of :meth:`solve`) after which the elements still running
             stop with ``TIME_LIMIT``, as an interrupt request stops them (see :meth:`solve`);
             ``None``: no limit.
+        max_tolerance_raise: the most the constraint tolerance may be raised to an element's rounding
+            level (:meth:`constraint_tolerance_for`) for it to still count as ``CONVERGED``; beyond it
+            the element ends ``IMPRECISE``. Default 100 (float32 families reach 10x: the monkey swing
+            is held to 1e-4 against 1e-5; toy 2 at T = 1e-6 would be held to 7.6e-3 against 1e-10).
+            ``math.inf``: any raise counts as converged.
+        feasibility_check: what an element a method gives up on as infeasible is checked with
+            (:class:`~torch_effort.solvers.feasibility.FeasibilityCheck`).
     """
 
     method: Method = field(default_factory=_default_method)
@@ -194,6 +216,8 @@ class Solver:
     chunk_size: int | None = None
     threads: int | None = 1
     time_limit: float | None = None
+    max_tolerance_raise: float = 100.0
+    feasibility_check: FeasibilityCheck = field(default_factory=FeasibilityCheck)
 
     def __post_init__(self) -> None:
         for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
@@ -212,6 +236,13 @@ class Solver:
         limit = self.time_limit
         if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 0):
             raise ValueError(f"Solver.time_limit: expected None or a number > 0 (seconds), got {limit!r}")
+        raise_ = self.max_tolerance_raise
+        if isinstance(raise_, bool) or not isinstance(raise_, (int, float)) or not raise_ >= 1:
+            raise ValueError(f"Solver.max_tolerance_raise: expected a number >= 1 (or math.inf), got {raise_!r}")
+        if not isinstance(self.feasibility_check, FeasibilityCheck):
+            raise ValueError(
+                f"Solver.feasibility_check: expected a te.solvers.FeasibilityCheck, got {self.feasibility_check!r}"
+            )
         for name, low in (("max_iterations", 0), ("stall_after", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < low:
@@ -257,6 +288,10 @@ class Solver:
             effort=nan,
             violation=nan.clone(),
             stationarity=nan.clone(),
+            restarts=zeros.clone(),
+            feasibility=torch.full((B,), int(Feasibility.RUNNING), dtype=torch.long, device=x0.device),
+            feasibility_violation=nan.clone(),
+            feasibility_stationarity=nan.clone(),
         )
 
     def constraint_tolerance_for(self, d, x: torch.Tensor, it: IterationState) -> torch.Tensor:
@@ -313,7 +348,10 @@ class Solver:
             it.stationarity[cand[better]] = stat_ls[better]
             it.estimate[cand[better]] = lam_ls[better]
         done = (viol <= tol) & (it.stationarity <= target) & finite
-        it.status[done] = int(Status.CONVERGED)
+        # held to a tolerance far looser than asked (the rounding level of huge constraint terms): not CONVERGED
+        loose = tol > self.max_tolerance_raise * self.constraint_tolerance
+        it.status[done & ~loose] = int(Status.CONVERGED)
+        it.status[done & loose] = int(Status.IMPRECISE)
         # elements at the limit were evaluated once more (final figures); they take no step
         it.status[(it.iterations >= self.max_iterations) & (it.status == Status.RUNNING)] = int(Status.MAX_ITERATIONS)
         # feasible, the effort unchanged beyond rounding and stationarity not improving: no progress
@@ -347,6 +385,34 @@ class Solver:
         it.iterations[rows] += 1
         it.failures[rows] = torch.where(step.accepted[moved], 0, it.failures[rows] + 1)
         it.status[rows[it.failures[rows] >= self.stall_after]] = int(Status.STALLED)
+        gave_up = go[step.verdict == Status.INFEASIBLE]
+        if gave_up.numel():
+            self._check_feasibility(problem, it, state, gave_up, tol[gave_up])
+
+    def _check_feasibility(self, problem: Problem, it: IterationState, state: BatchState, rows, tol) -> None:
+        """The method gave up on ``rows`` as infeasible: keep ``INFEASIBLE`` only where a feasibility solve
+        stops at a local minimum of the violation; restart the method from a feasible point it finds (up to
+        ``feasibility_check.restarts`` times); ``STAGNATED`` otherwise."""
+        check = self.feasibility_check
+        found = check.run(problem.take(rows), it.x[rows], tol)
+        it.iterations[rows] += found.iterations
+        it.feasibility[rows] = found.verdict
+        it.feasibility_violation[rows] = found.violation
+        it.feasibility_stationarity[rows] = found.stationarity
+        feasible = found.verdict == Feasibility.FEASIBLE
+        restart = feasible & (it.restarts[rows] < check.restarts)
+        lost = (feasible & ~restart) | (found.verdict == Feasibility.UNDECIDED)
+        it.status[rows[lost]] = int(Status.STAGNATED)
+        if restart.any():
+            again, x, lam = rows[restart], found.x[restart], found.multipliers[restart]
+            it.x[again], it.multipliers[again], it.estimate[again] = x, lam, lam
+            state.put(again, self.method.start(x, lam))
+            it.status[again] = int(Status.RUNNING)
+            it.restarts[again] += 1
+            for name in ("failures", "flat", "violation_flat"):
+                getattr(it, name)[again] = 0
+            it.best_stationarity[again] = float("inf")
+            it.best_violation[again] = float("inf")
 
     def solve(
         self,
@@ -528,6 +594,64 @@ class Solver:
             "the iterate reached is kept",
         }
 
+    def _feasibility_reasons(self, it: IterationState, reasons: dict[int, str]) -> dict[int, str]:
+        """``INFEASIBLE`` and ``STAGNATED`` in words: the method's trigger, then what the feasibility check
+        found, per element (the first five)."""
+        check = self.feasibility_check
+        trigger = reasons.get(int(Status.INFEASIBLE), "the method's own infeasibility test")
+        out = {}
+        lines = {Status.INFEASIBLE: [], Status.STAGNATED: []}
+        for i in (it.feasibility != Feasibility.RUNNING).nonzero().squeeze(1).tolist():
+            status = Status(int(it.status[i]))
+            if status not in lines:
+                continue
+            found = Feasibility(int(it.feasibility[i]))
+            v, r = float(it.feasibility_violation[i]), float(it.feasibility_stationarity[i])
+            if found == Feasibility.INFEASIBLE:
+                what = f"max |C| = {v:.3g}, |J^T C| = {r:.1e} |J| |C|"
+            elif found == Feasibility.FEASIBLE:
+                restarts = int(it.restarts[i])
+                what = (
+                    f"a feasible point (max |C| = {v:.1e}); restarted from it {restarts} time(s), the method gave up "
+                    "again"
+                )
+            else:
+                what = f"no local minimum of the violation within its iterations (max |C| = {v:.3g}, still falling)"
+            lines[status].append(f"element {i}: {what}")
+        for status, found_lines in lines.items():
+            if not found_lines:
+                continue
+            shown = "; ".join(found_lines[:5]) + ("; ..." if len(found_lines) > 5 else "")
+            if status == Status.INFEASIBLE:
+                out[int(status)] = (
+                    f"{trigger}; confirmed by {check.describe()}, which stopped at a local minimum of the violation "
+                    f"above the tolerance ({shown})"
+                )
+            else:
+                out[int(status)] = (
+                    f"{Status.STAGNATED.message}. The method's test ({trigger}) fired, and {check.describe()} "
+                    f"found {shown}"
+                )
+        return out
+
+    def _imprecise_reason(self, it: IterationState) -> dict[int, str]:
+        """``IMPRECISE`` in words, with each element's held tolerance (the first five)."""
+        rows = (it.status == Status.IMPRECISE).nonzero().squeeze(1).tolist()
+        if not rows:
+            return {}
+        asked = self.constraint_tolerance
+        parts = [
+            f"element {i}: violation {float(it.violation[i]):.2e} held to {float(it.tolerance[i]):.2e}, "
+            f"{float(it.tolerance[i]) / asked:.2g} times the constraint tolerance {asked:g}"
+            for i in rows[:5]
+        ]
+        listed = "; ".join(parts) + ("; ..." if len(rows) > 5 else "")
+        return {
+            int(Status.IMPRECISE): f"{Status.IMPRECISE.message}; more than max_tolerance_raise = "
+            f"{self.max_tolerance_raise:g} times the tolerance asked ({listed}); rescale the problem, or pass "
+            "Solver(max_tolerance_raise=math.inf) to accept such figures"
+        }
+
     def _finish(
         self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool, warm=(None, None)
     ) -> Solution:
@@ -558,6 +682,9 @@ class Solver:
                     f"{Status.INDEFINITE_MASS.message} ({'; '.join(where[:5])}{'; ...' if len(where) > 5 else ''})"
                 )
         penalty = getattr(state, "penalty", None)
+        reasons = {**self.reasons(), **self.method.reasons(), **mass_reason}
+        reasons.update(self._feasibility_reasons(it, reasons))
+        reasons.update(self._imprecise_reason(it))
         sol = Solution(
             transcription=tr,
             problems=problems,
@@ -573,7 +700,7 @@ class Solver:
             reduced_hessian_min_eigenvalue=eig,
             wall_time=time.perf_counter() - start,
             data=problem.data,
-            reasons={**self.reasons(), **self.method.reasons(), **mass_reason},
+            reasons=reasons,
             feasibility_tolerance=it.tolerance,
             warm_started=warm if warm is not None else torch.zeros(B, dtype=torch.bool, device=it.x.device),
             warm_start_notes=notes,
