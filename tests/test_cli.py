@@ -126,6 +126,26 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
     assert "stand-in verification table" in caplog.text
 
 
+def test_a_refused_verification_is_recorded_and_the_results_kept(tmp_path, monkeypatch, caplog):
+    """verify=true on a solution te.verify refuses (its estimated time above its limit): the job logs the
+    refusal, records it as results.json["verification"]["refused"] and keeps the solve's results."""
+    fake = types.ModuleType("torch_effort.verification")
+
+    class VerificationRefused(ValueError):
+        pass
+
+    def verify(solution):
+        raise VerificationRefused("verify: estimated 1.3e+05 s (36 h) ...; exceeds max_seconds = 3600 s")
+
+    fake.VerificationRefused, fake.verify = VerificationRefused, verify
+    monkeypatch.setitem(sys.modules, "torch_effort.verification", fake)
+    run(compose_config(["verify=true", "transcription.n_active_modes=2"]), tmp_path)
+    saved = load_results(tmp_path)
+    assert saved["verification"] == {"refused": "verify: estimated 1.3e+05 s (36 h) ...; exceeds max_seconds = 3600 s"}
+    assert saved["problems"][0]["status"] == "CONVERGED" and saved["run"]["complete"]
+    assert "verification refused: verify: estimated" in caplog.text
+
+
 def test_verify_without_the_module_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "torch_effort.verification", None)  # import fails
     with pytest.raises(RuntimeError, match="verify=true needs torch_effort.verification"):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import time
 
 import problems
 import pytest
@@ -284,3 +285,56 @@ def test_shorter_windows_track_closer(monkey_solution, monkey_report):
     one = resimulate_passive(monkey_solution, window=1.0)
     assert int(one.windows[0]) == 60
     assert float(one.deviation[0]) < 0.9 * float(monkey_report.windowed_deviation[0])
+
+
+# ---- bounded work (issue 21) --------------------------------------------------------------------
+def _toy2_over(T: float) -> te.Solution:
+    bc = (problems.TOY2_START, problems.TOY2_END, problems.TOY2_START_VELOCITY, problems.TOY2_END_VELOCITY)
+    pb = te.ProblemBatch(te.models.SpringMasses(), *bc, t0=0.0, t1=T)
+    return te.solve(te.Transcription(te.models.SpringMasses(), 10, 100), pb, throw=False)
+
+
+def test_a_verification_that_would_take_hours_is_refused_before_it_starts():
+    """Toy 2 over T = 1e6: verify's work grows with T (1 s at T = 2, 131 s at T = 1000; about 36 h
+    here) and it did not return. Now its probes estimate the time within seconds and it is refused,
+    naming the estimate and the override; the memory is estimated before anything runs."""
+    from torch_effort.verification import VerificationRefused
+
+    sol = _toy2_over(1e6)
+    start = time.perf_counter()
+    with pytest.raises(VerificationRefused, match=r"verify: estimated .* h\) for 1 element\(s\) \(200000 windows") as e:
+        verify(sol)
+    assert time.perf_counter() - start < 60
+    assert "exceeds max_seconds = 3600 s. Pass max_seconds=None to run it anyway" in str(e.value)
+    with pytest.raises(VerificationRefused, match=r"verify: estimated memory .* GiB .* exceeds max_memory"):
+        verify(sol, max_memory=1 << 20)
+    assert isinstance(e.value, ValueError)
+
+
+def test_time_limit_stops_the_re_simulation_and_says_so():
+    """T = 100 takes about 40 s to verify here; with time_limit = 3 s it returns after about that, its
+    re-simulations not verified (NaN, no element passes, the failures say why), the residuals computed."""
+    sol = _toy2_over(100.0)
+    report = verify(sol, time_limit=3.0)
+    assert report.wall_time < 3.0 + 10.0  # the residuals and one right-hand side evaluation past the deadline
+    assert set(report.unfinished) == {"whole-horizon re-simulation", "windowed re-simulation"}
+    assert not report.all_passed and math.isnan(float(report.deviation[0]))
+    assert report.failures()[0][0].startswith("not verified: the ") and "time limit (3 s)" in report.failures()[0][0]
+    assert math.isfinite(float(report.dense_residual[0])) and math.isfinite(float(report.node_violation[0]))
+    d = report.to_dict()
+    assert d["time_limit"] == 3.0 and set(d["unfinished"]) == set(report.unfinished)
+    assert "stopped at the time limit" in report.format_table()
+
+
+def test_a_short_verification_is_timed_by_its_probe_and_unchanged(toy2_solution, toy2_report):
+    """A verification shorter than its probe runs once: the estimate is its own time, and the figures
+    are those of a verification without any limit."""
+    from torch_effort.verification import estimate_verification
+
+    estimate = estimate_verification(toy2_solution)
+    assert estimate.reached == {"whole-horizon re-simulation": 1.0} and estimate.windows == 0
+    assert 0 < estimate.total_seconds() < 60 and estimate.memory_bytes > 0
+    limited = verify(toy2_solution, time_limit=600.0, max_seconds=600.0)
+    assert limited.unfinished == () and limited.estimate.reached["whole-horizon re-simulation"] == 1.0
+    for name in ("deviation", "windowed_deviation", "dense_residual"):
+        torch.testing.assert_close(getattr(limited, name), getattr(toy2_report, name), rtol=0, atol=0)

@@ -27,6 +27,7 @@ Examples::
 
 from __future__ import annotations
 
+import importlib
 import json
 import logging
 import os
@@ -186,14 +187,20 @@ def _metadata(cfg: DictConfig, run: Run, solution: te.Solution, wall: float, out
 
 
 def _verify(solution: te.Solution):
+    """``(report, None)``, or ``(None, why)`` where :func:`~torch_effort.verification.verify` refused to
+    start (its estimated time or memory is above its limits)."""
     try:
-        from torch_effort.verification import verify
+        verification = importlib.import_module("torch_effort.verification")
     except ImportError as e:
         raise RuntimeError(
             f"verify=true needs torch_effort.verification.verify, which could not be imported ({e}); "
             "run with verify=false"
         ) from e
-    return verify(solution)
+    refused = getattr(verification, "VerificationRefused", ())
+    try:
+        return verification.verify(solution), None
+    except refused as e:
+        return None, str(e)
 
 
 def _write_json(path: Path, results: dict[str, Any]) -> None:
@@ -363,9 +370,13 @@ def _run(
         _write_json(output_dir / "results.json", results)
     # verification runs after the solve's results are safely on disk
     if cfg.verify and not interrupted:
-        report = _verify(solution)
-        log.info("verification\n%s", report.format_table())
-        results["verification"] = _jsonable(report.to_dict(non_finite="keep"))
+        report, refused = _verify(solution)
+        if refused is not None:  # too long or too large to verify (te.verify's limits): say so, keep the results
+            log.error("verification refused: %s", refused)
+            results["verification"] = {"refused": refused}
+        else:
+            log.info("verification\n%s", report.format_table())
+            results["verification"] = _jsonable(report.to_dict(non_finite="keep"))
         results["run"]["complete"] = not (interrupt is not None and interrupt.is_set()) and not pending
         if plan.results:
             _write_json(output_dir / "results.json", results)

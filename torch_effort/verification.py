@@ -37,18 +37,55 @@ from torchdiffeq import odeint
 
 from torch_effort._linalg import lapack_threads
 from torch_effort.result import Solution, Status
-from torch_effort.transcription import ProblemData, Transcription
+from torch_effort.transcription import DEFAULT_MAX_MEMORY, ProblemData, Transcription
 
 __all__ = [
     "Tolerances",
     "Resimulation",
     "VerificationReport",
+    "VerificationEstimate",
+    "VerificationTimeout",
+    "VerificationRefused",
+    "DEFAULT_MAX_SECONDS",
+    "PROBE_SECONDS",
     "verify",
+    "estimate_verification",
     "resimulate_passive",
     "dense_residual",
     "node_violation",
     "passive_acceleration",
 ]
+
+
+DEFAULT_MAX_SECONDS = 3600.0
+"""The estimated time above which :func:`verify` refuses to start (``max_seconds``; ``None``: no limit)."""
+
+PROBE_SECONDS = 5.0
+"""How long :func:`verify` runs each re-simulation before it extrapolates the time it would take."""
+
+
+class VerificationRefused(ValueError):
+    """:func:`verify` refused to start: the estimated memory or time is above its limit (the message
+    gives the estimate and how to override the limit)."""
+
+
+class VerificationTimeout(TimeoutError):
+    """A re-simulation stopped at its deadline (:func:`resimulate_passive`'s ``time_limit``).
+
+    Attributes:
+        fraction: the share of the integration's span reached, in ``[0, 1]`` (its last right-hand side
+            evaluation: the same share of every row, which share one time variable).
+        elapsed: seconds it ran.
+        total: the seconds the whole integration would take, extrapolated: ``elapsed`` plus the rest of
+            the span at the pace of the second half of the run (its start, with the set-up and the first
+            calls, is slower); ``inf`` when it reached nothing.
+    """
+
+    def __init__(self, message: str, fraction: float, elapsed: float, total: float = math.inf) -> None:
+        super().__init__(message)
+        self.fraction = fraction
+        self.elapsed = elapsed
+        self.total = total
 
 
 @dataclass(frozen=True)
@@ -153,15 +190,52 @@ def _batched_passive_acceleration(
 class _PassiveDynamics(torch.nn.Module):
     """Right-hand side in window time ``u in [0, 1]``: ``s = s_start + u s_len``, ``t = t0 + T s``."""
 
-    def __init__(self, transcription: Transcription, data: ProblemData, x, s_start, s_len) -> None:
+    def __init__(
+        self, transcription: Transcription, data: ProblemData, x, s_start, s_len, time_limit=None, probe=None
+    ) -> None:
         super().__init__()
         self.tr, self.data, self.x = transcription, data, x
         self.s_start, self.s_len = s_start, s_len
         self.rate = (data.duration * s_len)[:, None]  # dt/du
         self.calls = 0
+        self.started = time.perf_counter()
+        self.deadline = None if time_limit is None else self.started + time_limit
+        # (seconds, callback(elapsed, fraction, total)): called once, that many seconds in (it may raise)
+        self.probe_at = None if probe is None else self.started + probe[0]
+        self.on_probe = None if probe is None else probe[1]
+        self.reached = 0.0  # the largest u evaluated so far
+        self.pace: list[tuple[float, float]] = []  # (seconds, u) at each call, with a deadline or a probe
+
+    def _total(self, elapsed: float) -> float:
+        """Seconds for the whole span: ``elapsed`` plus the rest at the pace of the run's second half."""
+        if not self.pace or self.reached <= 0:
+            return math.inf
+        half = next((p for p in self.pace if p[0] >= elapsed / 2), self.pace[0])
+        last = self.pace[-1]
+        if last[0] > half[0] and last[1] > half[1]:
+            rate = (last[1] - half[1]) / (last[0] - half[0])
+        else:
+            rate = self.reached / elapsed
+        return elapsed + (1.0 - self.reached) / rate
 
     def forward(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         self.calls += 1
+        if self.deadline is not None or self.probe_at is not None:
+            now = time.perf_counter()
+            if self.probe_at is not None and now >= self.probe_at:
+                self.probe_at = None
+                elapsed = now - self.started
+                self.on_probe(elapsed, self.reached, self._total(elapsed))
+            if self.deadline is not None and now >= self.deadline:
+                elapsed = now - self.started
+                raise VerificationTimeout(
+                    f"re-simulation stopped at its time limit ({elapsed:.3g} s) at {self.reached:.3g} of its span",
+                    self.reached,
+                    elapsed,
+                    self._total(elapsed),
+                )
+            self.reached = max(self.reached, float(u))
+            self.pace.append((now - self.started, self.reached))
         Dp = self.tr.n_passive
         s = (self.s_start + u * self.s_len).clamp(0.0, 1.0)
         # the prescribed active motion; the passive columns of y are not used
@@ -197,6 +271,9 @@ def resimulate_passive(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     method: str = "dopri5",
+    time_limit: float | None = None,
+    _rows: int | None = None,
+    _probe=None,
 ) -> Resimulation:
     """Integrate Lagrange's equations of the passive coordinates under the solution's active motion.
 
@@ -209,6 +286,8 @@ def resimulate_passive(
         rtol, atol: torchdiffeq tolerances; the error norm is the max norm over the whole batch, so the
             worst element controls the step.
         method: a torchdiffeq adaptive method.
+        time_limit: seconds the integration may run (checked at each right-hand side evaluation);
+            ``None``: no limit.
 
     Returns:
         :class:`Resimulation`; elements with non-finite coefficients or inputs get NaN. A model without
@@ -216,6 +295,7 @@ def resimulate_passive(
 
     Raises:
         ValueError: on ``window <= 0`` or ``points_per_interval < 1``.
+        VerificationTimeout: the integration ran past ``time_limit`` (with the share of its span reached).
     """
     if window is not None and not window > 0:
         raise ValueError(f"window: expected a positive length or None, got {window!r}")
@@ -233,6 +313,8 @@ def resimulate_passive(
     elem, s0, sl = _windows(data_all.duration, window)
     windows = torch.bincount(torch.tensor(elem), minlength=B)
     keep = [i for i, b in enumerate(elem) if bool(ok[b])]
+    if _rows is not None:  # a probe of the first rows only (verify's estimate; the figures are partial)
+        keep = keep[:_rows]
     if not keep:
         return Resimulation(nan, nan.clone(), nan.clone(), nan.clone(), windows)
     idx = torch.tensor([elem[i] for i in keep], device=x_all.device)
@@ -246,7 +328,7 @@ def resimulate_passive(
     s_grid = (s_start[:, None] + u[None, :] * s_len[:, None]).clamp(0.0, 1.0)
     reference = tr.states_at(data, x, s_grid)  # (E, n_out, 3, D)
     y0 = torch.cat([reference[:, 0, 0, :Dp], reference[:, 0, 1, :Dp]], dim=1)
-    rhs = _PassiveDynamics(tr, data, x, s_start, s_len)
+    rhs = _PassiveDynamics(tr, data, x, s_start, s_len, time_limit, _probe)
     # one intra-op thread: the right-hand-side tensors are tiny, and on a busy machine the thread pool
     # hand-offs cost milliseconds per elementwise op (measured: torch.cos on 100 doubles, 4.5 ms with 2
     # threads on a loaded 2-core machine, 1 us with one); lapack_threads() pins one thread and restores
@@ -298,6 +380,232 @@ def node_violation(solution: Solution) -> torch.Tensor:
     return c.abs().amax(dim=1)
 
 
+# ---- the budget ------------------------------------------------------------------------------
+_WHOLE = "whole-horizon re-simulation"
+_PROBE_ROWS = 256  # windows the windowed re-simulation's probe integrates at most
+_WINDOWED = "windowed re-simulation"
+
+
+@dataclass(frozen=True)
+class VerificationEstimate:
+    """What verifying a solution is expected to cost, measured before the bulk of the work
+    (:func:`estimate_verification`; :func:`verify` refuses above its limits).
+
+    Attributes:
+        elements: ``B``.
+        windows: rows of the windowed re-simulation (``ceil(T / window)`` per element; 0 when no
+            element is longer than one window, and the whole-horizon figures serve).
+        grid_points: dense-grid points per element, ``points_per_interval (N_p + 1) + 1``.
+        memory_bytes: the largest working set expected: basis matrices and states on the
+            re-simulations' output grids, or the dense grid's node physics, whichever is larger.
+        seconds: per check (``"whole-horizon re-simulation"``, ``"windowed re-simulation"``): seconds it
+            took where it finished within its probe, else the probe's seconds plus the rest of the span
+            at the pace of the probe's second half (the re-simulation's cost grows with its span: about
+            linear in the duration). The windowed re-simulation's probe integrates at most 256 windows
+            (or ``B``), and its time is scaled by the number of windows.
+        reached: per check, the share of its work its probe did (1.0: finished within the probe).
+        probe_seconds: how long each probe could run.
+    """
+
+    elements: int
+    windows: int
+    grid_points: int
+    memory_bytes: int
+    seconds: dict[str, float]
+    reached: dict[str, float]
+    probe_seconds: float
+
+    def total_seconds(self) -> float:
+        """The estimated seconds of the re-simulations (the residuals are cheap beside them)."""
+        return float(sum(self.seconds.values()))
+
+    def describe(self) -> str:
+        """``"estimated 1.3e+05 s (36.0 h): whole-horizon re-simulation 1.3e+05 s (its probe reached 7.7e-06
+        of the span in 1.0 s), ...; memory 1.2 MiB"``."""
+        parts = []
+        for name, sec in self.seconds.items():
+            reached = self.reached[name]
+            how = "finished within its probe" if reached >= 1 else f"its probe did {reached:.2g} of it"
+            parts.append(f"{name} {_duration(sec)} ({how})")
+        total = self.total_seconds()
+        return (
+            f"estimated {_duration(total)} for {self.elements} element(s) ({self.windows} windows, "
+            f"{self.grid_points} dense points each): {'; '.join(parts) or 'nothing to re-simulate'}; "
+            f"memory {self.memory_bytes / (1 << 20):.3g} MiB"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "elements": self.elements,
+            "windows": self.windows,
+            "grid_points": self.grid_points,
+            "memory_bytes": self.memory_bytes,
+            "seconds": dict(self.seconds),
+            "reached": dict(self.reached),
+            "probe_seconds": self.probe_seconds,
+        }
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return f"{seconds} s"
+    if seconds >= 3600:
+        return f"{seconds:.3g} s ({seconds / 3600:.3g} h)"
+    return f"{seconds:.3g} s"
+
+
+def _memory_estimate(solution: Solution, window: float | None, points_per_interval: int) -> tuple[int, int, int]:
+    """``(memory_bytes, windows, grid_points)`` of verifying ``solution`` (see :class:`VerificationEstimate`)."""
+    tr = solution.transcription
+    B, D = solution.batch_size, tr.n_coordinates
+    K = max(tr.n_passive_modes, tr.n_active_modes)
+    n_dense = points_per_interval * (tr.n_passive_modes + 1)
+    grid = n_dense + 1
+    duration = solution.problems.duration.detach().double().cpu()
+    finite = torch.isfinite(duration)
+    windows = 0
+    if window is not None and B and bool(finite.any()) and float(duration[finite].max()) > window:
+        windows = int(torch.ceil(duration[finite] / window - 1e-9).clamp(min=1).sum())
+    if tr.n_passive == 0:
+        return 0, windows, grid
+    # one point of a per-row output grid: basis (K) and boundary (4) matrices, the states and their parts
+    per_point = 8 * 3 * (K + 4 + 3 * D)
+    whole = B * grid * per_point
+    windowed = 0
+    if windows:
+        longest = float(duration[finite].max())
+        n_out = max(2, math.ceil(n_dense * min(1.0, window / longest)) + 1)
+        windowed = windows * n_out * per_point
+    # the dense grid: shared basis matrices, then the node physics (states, forces and their autograd
+    # intermediates, about 16 D^2 numbers a node)
+    dense = grid * 3 * (K + 4) * 8 + B * grid * 8 * (10 * D + 1 + 16 * D * D)
+    return int(max(whole, windowed, dense)), windows, grid
+
+
+def _nan_resimulation(B: int, dtype, device) -> Resimulation:
+    nan = torch.full((B,), math.nan, dtype=dtype, device=device)
+    return Resimulation(nan, nan.clone(), nan.clone(), nan.clone(), torch.zeros(B, dtype=torch.long))
+
+
+class _Refused(Exception):
+    """Raised from inside a probe to stop the work (:class:`_Budget`)."""
+
+
+class _Budget:
+    """The probes and the estimate of one verification (see :func:`verify`).
+
+    ``windowed()`` probes the windowed re-simulation first (on at most ``_PROBE_ROWS`` windows, or all of
+    it when there are no more), then ``whole()`` runs the whole-horizon re-simulation with a probe that
+    estimates its time ``probe`` seconds in and either refuses (``max_seconds``) or lets it go on: the
+    probe costs nothing when the work goes ahead.
+    """
+
+    def __init__(self, solution, window, points_per_interval, opts, probe, max_memory, max_seconds, stop_after_probe):
+        memory, windows, grid = _memory_estimate(solution, window, points_per_interval)
+        if max_memory is not None and memory > max_memory:
+            raise VerificationRefused(
+                f"verify: estimated memory {memory / (1 << 30):.3g} GiB for {solution.batch_size} element(s) "
+                f"({windows} windows, {grid} dense points each) exceeds max_memory = "
+                f"{max_memory / (1 << 30):.3g} GiB; verify fewer elements at once, fewer points_per_interval, or pass "
+                "max_memory=<bytes> (None: no limit)"
+            )
+        self.solution, self.window, self.opts, self.probe = solution, window, opts, probe
+        self.max_seconds, self.stop_after_probe = max_seconds, stop_after_probe
+        self.memory, self.windows, self.grid = memory, windows, grid
+        self.seconds: dict[str, float] = {}
+        self.reached: dict[str, float] = {}
+
+    def estimate(self) -> VerificationEstimate:
+        return VerificationEstimate(
+            self.solution.batch_size,
+            self.windows,
+            self.grid,
+            self.memory,
+            dict(self.seconds),
+            dict(self.reached),
+            self.probe,
+        )
+
+    def _check(self) -> None:
+        if self.max_seconds is not None and self.estimate().total_seconds() > self.max_seconds:
+            raise VerificationRefused(
+                f"verify: {self.estimate().describe()}; exceeds max_seconds = {self.max_seconds:g} s. Pass "
+                "max_seconds=None to run it anyway (with time_limit=<seconds> to stop it at a deadline), or verify "
+                "fewer or shorter elements"
+            )
+
+    def windowed(self, time_limit) -> Resimulation | None:
+        """Probe the windowed re-simulation; return it where the probe did all of it."""
+        if not self.windows:
+            return None
+        rows = max(_PROBE_ROWS, self.solution.batch_size)
+        subset = rows if self.windows > rows else None
+        scale = 1.0 if subset is None else self.windows / subset
+        limit = self.probe if time_limit is None else min(self.probe, time_limit)
+        start = time.perf_counter()
+        try:
+            done = resimulate_passive(self.solution, window=self.window, time_limit=limit, _rows=subset, **self.opts)
+        except VerificationTimeout as e:
+            self.seconds[_WINDOWED], self.reached[_WINDOWED] = e.total * scale, e.fraction / scale
+            done = None
+        else:
+            self.seconds[_WINDOWED] = (time.perf_counter() - start) * scale
+            self.reached[_WINDOWED] = 1.0 / scale
+            done = done if subset is None else None
+        self._check()
+        return done
+
+    def whole(self, time_limit) -> Resimulation:
+        """The whole-horizon re-simulation, refused ``probe`` seconds in if the estimate is too long."""
+
+        def decide(elapsed: float, fraction: float, total: float) -> None:
+            self.seconds[_WHOLE], self.reached[_WHOLE] = total, fraction
+            self._check()
+            if self.stop_after_probe:
+                raise _Refused
+
+        start = time.perf_counter()
+        done = resimulate_passive(
+            self.solution, window=None, time_limit=time_limit, _probe=(self.probe, decide), **self.opts
+        )
+        if _WHOLE not in self.reached:  # finished before its probe
+            self.seconds[_WHOLE], self.reached[_WHOLE] = time.perf_counter() - start, 1.0
+        return done
+
+
+def estimate_verification(
+    solution: Solution,
+    *,
+    window: float | None = 5.0,
+    points_per_interval: int = 20,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    method: str = "dopri5",
+    probe: float = PROBE_SECONDS,
+) -> VerificationEstimate:
+    """What :func:`verify` with these settings would cost, from probes of at most ``probe`` seconds of
+    each re-simulation (see :class:`VerificationEstimate`; a re-simulation shorter than its probe is
+    simply timed).
+
+    Raises:
+        ValueError: bad ``window``, ``points_per_interval`` or ``probe``.
+    """
+    if window is not None and not window > 0:
+        raise ValueError(f"window: expected a positive length or None, got {window!r}")
+    if isinstance(probe, bool) or not (isinstance(probe, (int, float)) and probe > 0):
+        raise ValueError(f"probe: expected a number of seconds > 0, got {probe!r}")
+    if solution.data is None:
+        solution = replace(solution, data=solution.problem_data())
+    opts = {"points_per_interval": points_per_interval, "rtol": rtol, "atol": atol, "method": method}
+    budget = _Budget(solution, window, points_per_interval, opts, float(probe), None, None, True)
+    budget.windowed(None)
+    try:
+        budget.whole(None)
+    except _Refused:
+        pass
+    return budget.estimate()
+
+
 # ---- the report ------------------------------------------------------------------------------
 _FIELDS = (
     "node_violation",
@@ -328,6 +636,10 @@ class VerificationReport:
         status: the solver's status codes, for the table.
         window, points_per_interval, tolerances, rtol, atol: how the report was made.
         wall_time: seconds spent verifying the batch.
+        unfinished: the checks stopped at ``time_limit`` (their figures are NaN and no element passes).
+        time_limit: the ``time_limit`` :func:`verify` was given (``None``: none).
+        estimate: the :class:`VerificationEstimate` made before the work (``None`` for a report built
+            by hand).
     """
 
     node_violation: torch.Tensor
@@ -346,6 +658,9 @@ class VerificationReport:
     rtol: float = 1e-10
     atol: float = 1e-12
     wall_time: float = 0.0
+    unfinished: tuple[str, ...] = ()
+    time_limit: float | None = None
+    estimate: VerificationEstimate | None = None
 
     @property
     def batch_size(self) -> int:
@@ -360,14 +675,21 @@ class VerificationReport:
 
         Checks: ``window deviation``, ``window end state``, ``dense |A_p|`` (with the at-node ``|C|``
         next to it, which tells a solution exact at the nodes but not between them from one that is
-        infeasible) and ``not finite`` (NaN or infinite figures, e.g. non-finite coefficients).
+        infeasible), ``not finite`` (NaN or infinite figures, e.g. non-finite coefficients) and ``not
+        verified`` (a re-simulation stopped at ``time_limit``).
         """
         tol = self.tolerances
         out = []
+        stopped = ""
+        if self.unfinished:
+            limit = "" if self.time_limit is None else f" ({self.time_limit:g} s)"
+            stopped = f"not verified: the {' and the '.join(self.unfinished)} stopped at the time limit{limit}"
         for i in range(self.batch_size):
             dev, end = float(self.windowed_deviation[i]), float(self.windowed_end_state_error[i])
             dense, nodes = float(self.dense_residual[i]), float(self.node_violation[i])
-            why = []
+            why = [stopped] if stopped else []
+            if stopped:
+                dev = end = 0.0  # not computed: said above
             if not all(math.isfinite(v) for v in (dev, end, dense, nodes)):
                 why.append("not finite")
             if dev > tol.deviation:
@@ -416,6 +738,9 @@ class VerificationReport:
             "atol": self.atol,
             "tolerances": asdict(self.tolerances),
             "wall_time_s": self.wall_time,
+            "time_limit": self.time_limit,
+            "unfinished": list(self.unfinished),
+            "estimate": None if self.estimate is None else self.estimate.to_dict(),
             "elements": [{k: clean(v) for k, v in r.items()} for r in self.rows()],
         }
 
@@ -439,10 +764,11 @@ class VerificationReport:
         if limit and len(rows) > limit:
             lines.append(f"... {len(rows) - limit} more rows")
         window = "whole horizon" if self.window is None else f"{self.window:g} time units"
+        stopped = f"; stopped at the time limit: {', '.join(self.unfinished)}" if self.unfinished else ""
         lines.append(
             f"passed {int(self.passed.sum())}/{self.batch_size} (window {window}; tolerances: deviation "
             f"{tol.deviation:.0e}, end state {tol.end_state:.0e}, dense |A_p| {tol.dense_residual:.0e}); "
-            f"{self.wall_time:.2f} s"
+            f"{self.wall_time:.2f} s{stopped}"
         )
         return "\n".join(lines)
 
@@ -459,8 +785,20 @@ def verify(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     method: str = "dopri5",
+    max_seconds: float | None = DEFAULT_MAX_SECONDS,
+    time_limit: float | None = None,
+    max_memory: float | None = DEFAULT_MAX_MEMORY,
 ) -> VerificationReport:
     """Verify a solution against Newton between the nodes, by re-simulation and a dense residual.
+
+    The work is bounded. Before anything else the memory of the grids is estimated, and a solution
+    above ``max_memory`` is refused. Then the windowed re-simulation is probed (at most
+    :data:`PROBE_SECONDS` on at most 256 windows), and the whole-horizon re-simulation starts;
+    :data:`PROBE_SECONDS` in, the time of both is extrapolated (:class:`VerificationEstimate`, kept in
+    the report) and, above ``max_seconds``, the verification is refused; otherwise it goes on (the probe
+    costs nothing then). ``time_limit`` stops the work at a deadline: a re-simulation not finished by
+    then is reported ``not verified`` (NaN figures, no element passes); the residuals are still
+    computed.
 
     Args:
         solution: the result of :func:`torch_effort.solve` (any status; non-finite elements fail).
@@ -470,31 +808,64 @@ def verify(
             re-simulation deviations.
         tolerances: pass tolerances; default :class:`Tolerances`.
         rtol, atol, method: torchdiffeq settings of the re-simulation (float64).
+        max_seconds: refuse a verification estimated to take longer (default :data:`DEFAULT_MAX_SECONDS`,
+            one hour); ``None``: no limit.
+        time_limit: seconds after which the re-simulations stop (above); ``None``: none.
+        max_memory: bytes; refuse a verification whose grids are estimated to need more (default 4 GiB,
+            as :class:`~torch_effort.Transcription`); ``None``: no limit.
 
     Returns:
         :class:`VerificationReport`.
 
     Raises:
-        ValueError: bad ``window`` or ``points_per_interval``; ``solution.data`` without one row per element.
+        ValueError: bad ``window``, ``points_per_interval``, ``max_seconds``, ``time_limit``;
+            ``solution.data`` without one row per element.
+        VerificationRefused: a ``ValueError``: an estimated memory above ``max_memory`` or time above
+            ``max_seconds`` (naming the estimate and how to override the limit).
     """
     start = time.perf_counter()
     if window is not None and not window > 0:
         raise ValueError(f"window: expected a positive length or None, got {window!r}")
+    for name, value in (("max_seconds", max_seconds), ("time_limit", time_limit)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0):
+            raise ValueError(f"{name}: expected None or a number of seconds > 0, got {value!r}")
     tol = tolerances if tolerances is not None else Tolerances()
     if solution.data is None:  # a solution built by hand: prepare once for every check below
         solution = replace(solution, data=solution.problem_data())
     opts = {"points_per_interval": points_per_interval, "rtol": rtol, "atol": atol, "method": method}
-    whole = resimulate_passive(solution, window=None, **opts)
-    if window is None:
+    budget = _Budget(solution, window, points_per_interval, opts, PROBE_SECONDS, max_memory, max_seconds, False)
+    unfinished = []
+
+    def left() -> float | None:
+        return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - start))
+
+    def stopped(name: str) -> Resimulation:
+        unfinished.append(name)
+        return _nan_resimulation(solution.batch_size, solution.transcription.dtype, solution.coefficients.device)
+
+    try:
+        windowed = budget.windowed(left())
+    except VerificationTimeout:  # its probe was cut short by time_limit: no estimate, and no time left
+        windowed = None
+    try:
+        whole = budget.whole(left())
+    except VerificationTimeout:
+        whole = stopped(_WHOLE)
+    if not budget.windows:
         windowed = whole
-    else:
-        T_max = float(solution.problems.duration.max()) if solution.batch_size else 0.0
-        windowed = whole if T_max <= window else resimulate_passive(solution, window=window, **opts)
+    elif windowed is None:
+        try:
+            windowed = resimulate_passive(solution, window=window, time_limit=left(), **opts)
+        except VerificationTimeout:
+            windowed = stopped(_WINDOWED)
+    estimate = budget.estimate()
     residual = dense_residual(solution, points_per_interval)
     violation = node_violation(solution)
     w_dev, w_end = windowed.deviation, windowed.end_state_error
     passed = (w_dev <= tol.deviation) & (w_end <= tol.end_state) & (residual <= tol.dense_residual)
     passed &= torch.isfinite(violation)
+    if unfinished:
+        passed &= False
     return VerificationReport(
         node_violation=violation,
         dense_residual=residual,
@@ -512,4 +883,7 @@ def verify(
         rtol=rtol,
         atol=atol,
         wall_time=time.perf_counter() - start,
+        unfinished=tuple(unfinished),
+        time_limit=time_limit,
+        estimate=estimate,
     )
