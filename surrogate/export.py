@@ -19,7 +19,12 @@ What every file is (checked before it is written; docs/surrogate-engines.md for 
 - ``onnx.checker.check_model(full_check=True)`` passes (with shape inference);
 - ``metadata_props`` with the surrogate's spec (:func:`metadata`), and a JSON sidecar
   ``<file>.json`` (``surrogate.onnx`` -> ``surrogate.onnx.json``) with the same record plus the
-  input/output layout, the operators and the file's sha256.
+  input/output layout, the operators and the file's sha256;
+- nothing else of the machine that built it: the exporter's own per-node and per-value records
+  (``namespace``, ``pkg.torch.onnx.*``: stack traces naming the checkout's and the virtual
+  environment's files, class paths, FX node text) and doc strings are removed, and the file is refused
+  if a path of this checkout, of the Python installation or of the home folder is left in it. So the
+  same network exported from two checkouts in different folders gives byte-identical files.
 """
 
 from __future__ import annotations
@@ -298,6 +303,7 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str, version: s
     for key, value in props.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
+    _strip_builder_records(model)
     operators = sorted({node.op_type for node in model.graph.node})
     outside = [op for op in operators if op not in ALLOWED_OPERATORS]
     if outside:
@@ -314,7 +320,42 @@ def _finish(model, *, opset: int, props: Mapping[str, str], doc: str, version: s
         if not dims or dims[0].dim_param != "batch":
             raise RuntimeError(f"graph value {value.name!r}: expected a dynamic first axis named 'batch', got {dims}")
     onnx.checker.check_model(model, full_check=True)
+    _refuse_builder_paths(model.SerializeToString())
     return model, operators
+
+
+def _strip_builder_records(model) -> None:
+    """Remove what the exporter records of the machine and the Python process that built the graph:
+    ``metadata_props`` and doc strings of the graph, its nodes, values and initializers (stack traces
+    with absolute paths, class paths, FX node text, torch.export signatures). The model's own
+    ``metadata_props`` (:func:`metadata`, set by :func:`_finish`) are kept."""
+    graph = model.graph
+    for item in [graph, *graph.node, *graph.input, *graph.output, *graph.value_info, *graph.initializer]:
+        item.ClearField("doc_string")  # absent, not an empty string (which would still be written)
+        item.ClearField("metadata_props")
+
+
+def _builder_paths() -> list[str]:
+    """Absolute folders whose names must not appear in an exported file: this checkout, the Python
+    installation and environment, the home folder."""
+    import site
+
+    folders = {Path(__file__).resolve().parents[1], Path(sys.prefix), Path(sys.base_prefix), Path.home()}
+    for extra in (*site.getsitepackages(), site.getusersitepackages()):
+        folders.add(Path(extra))
+    return sorted({str(f) for f in folders if len(f.parts) > 2})  # not "/" or "/usr"-like roots alone
+
+
+def _refuse_builder_paths(data: bytes) -> None:
+    """Raise if the serialised file names a folder of :func:`_builder_paths` (or holds a stack trace)."""
+    found = [path for path in _builder_paths() if path.encode() in data]
+    if b'File "' in data:
+        found.append('File "... (a stack trace)')
+    if found:
+        raise RuntimeError(
+            f"the exported graph still names {found}: the exporter recorded something of this machine that "
+            "_strip_builder_records does not remove"
+        )
 
 
 def _layout(values, names_by_axis: Mapping[str, Sequence[str]] | None = None) -> list[dict[str, Any]]:
@@ -567,7 +608,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description="Write STEM.onnx and STEM.pose.onnx (and their sidecars) from a saved surrogate.",
     )
     parser.add_argument("stem", help="the saved surrogate: STEM.json and STEM.pt (either file may be named)")
-    parser.add_argument("--output", help="folder for the files (default: the stem's folder)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--output", help="folder for the files (default: the current folder)")
+    where.add_argument("--beside", action="store_true", help="write the files beside the stem, in its folder")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace files that exist (default: refuse, naming them)"
+    )
     parser.add_argument("--opset", type=int, default=15, choices=SUPPORTED_OPSETS, help="ONNX opset (default 15)")
     parser.add_argument("--verify", action="store_true", help="run the files and compare with torch and torch_effort")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="largest difference --verify accepts (1e-5)")
@@ -622,13 +668,38 @@ def time_graphs(
     return out
 
 
+def _tracked(path: Path) -> bool:
+    """Whether ``path`` is a file git tracks in its checkout (``False`` without git or a checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "--error-unmatch", path.name],
+            cwd=path.parent,
+            capture_output=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return out.returncode == 0
+
+
+def _existing(paths: Sequence[Path]) -> list[str]:
+    """The files of ``paths`` that exist, each as ``"<path>"`` or ``"<path> (tracked by git)"``."""
+    return [f"{p}{' (tracked by git)' if _tracked(p) else ''}" for p in paths if p.exists()]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m surrogate.export STEM``: write ``STEM.onnx`` and ``STEM.pose.onnx`` (and sidecars)
     from a saved surrogate (``STEM.json`` + ``STEM.pt``, :meth:`SurrogateNetwork.save`).
 
+    The files go to ``--output`` (default: the current folder), or beside the stem with ``--beside``;
+    a file that exists there (a checked-in artefact, say) is never replaced without ``--overwrite``.
+
     Returns:
-        0; 1 when the surrogate cannot be read (a missing or malformed file, named on stderr) or when
-        ``--verify`` measures a difference above ``--tolerance``.
+        0; 1 when the surrogate cannot be read (a missing or malformed file, named on stderr), when a
+        file to write exists and ``--overwrite`` is not given (named on stderr, nothing written), or
+        when ``--verify`` measures a difference above ``--tolerance``.
     """
     from surrogate.network import SurrogateNetwork
 
@@ -645,7 +716,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:  # a truncated or foreign file, named in the message
         print(f"python -m surrogate.export: {e}", file=sys.stderr)
         return 1
-    folder = Path(args.output) if args.output else stem.parent
+    folder = stem.parent if args.beside else Path(args.output) if args.output else Path.cwd()
+    targets = [folder / f"{stem.name}.onnx", folder / f"{stem.name}.pose.onnx"]
+    exist = _existing([p for t in targets for p in (t, sidecar_path(t))])
+    if exist and not args.overwrite:
+        print(
+            f"python -m surrogate.export: {', '.join(exist)} exist; not replaced (pass --overwrite to replace them, "
+            "or --output FOLDER to write elsewhere)",
+            file=sys.stderr,
+        )
+        return 1
     folder.mkdir(parents=True, exist_ok=True)
     graphs = [
         export_onnx(network, folder / f"{stem.name}.onnx", opset=args.opset),

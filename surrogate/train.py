@@ -176,6 +176,58 @@ def evaluate(network: SurrogateNetwork, data: SurrogateData, index: torch.Tensor
     )
 
 
+def declared_ranges(model, input_names, inputs: torch.Tensor, distribution: Mapping[str, Any] | None):
+    """The training ranges of a surrogate: per input, the range its dataset's distribution declares
+    (a uniform's ``[low, high]``, a fixed value; the duration's from ``duration``, or from ``t1`` and
+    ``t0``), widened to the dataset's own rows where they reach beyond it; the rows' min and max where
+    the distribution declares no finite range (a normal) or there is no distribution record.
+
+    A sample's extremes lie inside the declared range (1024 monkey hand-stands with T ~ U[55, 65]
+    reach 55.0058 and 64.9981), so ranges taken from the rows alone made the family's own end points
+    look untrained (the surrogate then started T = 55 and T = 65 cold).
+
+    Args:
+        model: the dataset's model.
+        input_names: the surrogate's inputs (:func:`surrogate.network.input_names_for`).
+        inputs: ``(N, F)`` the dataset's inputs in that layout.
+        distribution: the manifest's ``config["distribution"]`` record (``None``: none).
+
+    Returns:
+        ``{"min": [...], "max": [...]}``, one entry per input.
+    """
+    from torch_effort.sampling import ProblemDistribution
+
+    low, high = inputs.amin(dim=0).tolist(), inputs.amax(dim=0).tolist()
+    if not distribution:
+        return {"min": low, "max": high}
+    dist = ProblemDistribution.from_dict(model, distribution)
+
+    def extent(spec) -> tuple[float, float]:
+        # a uniform's declared low and high, and the ends its draws reach (centre -+ half width, which
+        # may differ from them in the last bit)
+        low, high = spec.bounds
+        return min(low, getattr(spec, "low", low)), max(high, getattr(spec, "high", high))
+
+    def declared(name: str) -> tuple[float, float] | None:
+        group, _, key = name.partition(".")
+        if group in ("start", "end", "start_velocity", "end_velocity"):
+            return extent(getattr(dist, group)[key])
+        if name == "duration":
+            if dist.duration is not None:
+                return extent(dist.duration)
+            (t1_low, t1_high), (t0_low, t0_high) = extent(dist.t1), extent(dist.t0)
+            return t1_low - t0_high, t1_high - t0_low
+        if group == "parameters" and key in dist.parameters:
+            return extent(dist.parameters[key])
+        return None
+
+    for j, name in enumerate(input_names):
+        bounds = declared(name)
+        if bounds is not None and all(math.isfinite(b) for b in bounds):
+            low[j], high[j] = min(low[j], bounds[0]), max(high[j], bounds[1])
+    return {"min": low, "max": high}
+
+
 def _progress(options: TrainOptions, total: int):
     from tqdm.auto import tqdm
 
@@ -217,10 +269,9 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         data.coefficients[train_idx].float(),
         data.multipliers[train_idx].float() if options.predicts_multipliers else None,
     )
-    net.spec["training_ranges"] = {  # the ranges of every row the dataset covers, not the split's
-        "min": data.inputs.amin(dim=0).tolist(),
-        "max": data.inputs.amax(dim=0).tolist(),
-    }
+    net.spec["training_ranges"] = declared_ranges(
+        data.transcription.model, data.input_names, data.inputs, data.manifest["config"].get("distribution")
+    )
     X = data.inputs.float()
     Y = (data.coefficients.float() - net.output_shift) / net.output_scale
     M = None

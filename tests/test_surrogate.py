@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -99,10 +100,18 @@ def test_train_seeded_early_stopping_figures_and_files(tiny_dataset, tmp_path):
     for k, v in net.state_dict().items():  # same seed, same network
         assert torch.equal(v, again.state_dict()[k]), k
     assert report2["validation"] == report["validation"]
-    # normalisation: the training rows' mean and std; the ranges: every row's min and max
+    # normalisation: the training rows' mean and std; the ranges: the distribution's declared ones (issue
+    # 21: the rows' own min and max left the family's end points out), which hold every row
     train_idx, val_idx = data.split(options.validation_fraction, options.seed)
     assert torch.allclose(net.input_shift.double(), data.inputs[train_idx].mean(0), rtol=1e-6, atol=1e-7)
-    assert net.spec["training_ranges"]["max"] == data.inputs.amax(0).tolist()
+    dist = toy2_distribution()
+    ranges = net.spec["training_ranges"]
+    assert ranges["min"][data.input_names.index("duration")] == dist.t1.bounds[0]
+    assert ranges["max"][data.input_names.index("parameters.k")] == dist.parameters["k"].bounds[1]
+    assert ranges["min"][data.input_names.index("start.q")] == dist.start["q"].bounds[0]
+    lo, hi = torch.tensor(ranges["min"], dtype=torch.float64), torch.tensor(ranges["max"], dtype=torch.float64)
+    assert bool(((data.inputs >= lo) & (data.inputs <= hi)).all())
+    assert bool((lo < data.inputs.amin(0)).all())  # every input here is drawn uniformly: strictly inside
     # the reported figures are those of the validation rows, recomputed here by hand for one of them
     fig = evaluate(net, data, val_idx)
     assert fig.to_dict() == report["validation"]
@@ -353,3 +362,29 @@ def test_monkey_warm_start_reaches_the_generators_minimum():
     same = reference_ok & warm.converged & (rel <= 1e-8)
     assert float(same.double().mean()) >= 0.95, (rel.tolist(), warm.statuses())
     assert float(warm.iterations.double().median()) < float(data.iterations.double().median())
+
+
+def test_the_monkey_surrogate_is_warm_over_its_whole_family():
+    """The checked-in monkey surrogate's family declares T in [55, 65]: its training ranges are those
+    declared ranges, so the family's end points start warm (they started cold when the ranges were the
+    sample's own min and max, 55.0058 and 64.9981); just outside, they start cold, saying why."""
+    spec = json.loads(MONKEY.with_suffix(".json").read_text())
+    duration = spec["input_names"].index("duration")
+    assert (spec["training_ranges"]["min"][duration], spec["training_ranges"]["max"][duration]) == (55.0, 65.0)
+    onnx_spec = json.loads({p.key: p.value for p in _onnx_metadata(MONKEY.with_suffix(".onnx"))}["torch_effort.spec"])
+    assert onnx_spec["training_ranges"] == spec["training_ranges"]  # the checked-in ONNX file carries them
+    model = te.models.LazyMonkey()
+    t1 = torch.tensor([55.0, 65.0, 54.9, 65.1], dtype=torch.float64)
+    end = torch.tensor([[math.pi, 0.0]] * 4, dtype=torch.float64)
+    problems = te.ProblemBatch(model, torch.zeros(4, 2, dtype=torch.float64), end, t0=0.0, t1=t1)
+    warm = OnnxWarmStart(MONKEY.with_suffix(".onnx"))
+    tr = te.Transcription(model, 12, 120, power="paper")
+    start = warm(tr, problems)
+    assert start.used.tolist() == [True, True, False, False]
+    assert start.reasons[2].startswith("duration=54.9 outside the training range [55")
+
+
+def _onnx_metadata(path):
+    import onnx
+
+    return onnx.load(str(path), load_external_data=False).metadata_props

@@ -547,6 +547,97 @@ def test_command_line_names_a_missing_surrogate(tmp_path, capsys):
     assert not list(tmp_path.glob("*.onnx"))
 
 
+# ---- files that carry nothing of their builder (issue 21) -------------------------------------------
+def _checkout(root: Path) -> Path:
+    """A copy of the packages the export needs (torch_effort, surrogate) and the toy-2 surrogate's
+    files, under ``root``: a checkout in another folder."""
+    root.mkdir(parents=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "node", "artifacts", "_configs")
+    for package in ("torch_effort", "surrogate"):
+        shutil.copytree(REPO / package, root / package, ignore=ignore)
+    for suffix in (".json", ".pt"):
+        shutil.copy2(ARTIFACTS / f"toy2{suffix}", root / f"toy2{suffix}")
+    return root
+
+
+@pytest.mark.slow
+def test_exports_from_two_checkouts_are_byte_identical_and_name_no_path(tmp_path):
+    """``python -m surrogate.export`` of the same network from two checkouts in different folders gives
+    byte-identical files (both graphs and their sidecars), equal to the checked-in toy2.onnx and its
+    sidecar, and no file names a folder of either checkout, of this repository, of the Python
+    installation or of the home folder, nor holds a stack trace (the exporter's per-node records once
+    named 27 absolute paths in toy2.onnx, 61 in the pose graph)."""
+    import os
+    import site
+    import sys
+
+    outputs = []
+    for root in (tmp_path / "one" / "checkout", tmp_path / "two" / "somewhere" / "else"):
+        checkout = _checkout(root)
+        env = dict(os.environ, PYTHONPATH=str(checkout), OMP_NUM_THREADS="1")
+        cmd = [sys.executable, "-m", "surrogate.export", "toy2", "--output", "out"]
+        proc = subprocess.run(cmd, cwd=checkout, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        outputs.append({p.name: p.read_bytes() for p in sorted((checkout / "out").iterdir())})
+    first, second = outputs
+    assert sorted(first) == ["toy2.onnx", "toy2.onnx.json", "toy2.pose.onnx", "toy2.pose.onnx.json"]
+    assert first == second
+    assert first["toy2.onnx"] == (ARTIFACTS / "toy2.onnx").read_bytes()
+    assert first["toy2.onnx.json"] == (ARTIFACTS / "toy2.onnx.json").read_bytes()
+    folders = {tmp_path, REPO, Path(sys.prefix), Path(sys.base_prefix), Path.home(), *map(Path, site.getsitepackages())}
+    for name, data in first.items():
+        for folder in folders:
+            assert str(folder).encode() not in data, (name, folder)
+        assert b"site-packages" not in data and b'File "' not in data and b'.py"' not in data, name
+        assert b"pkg.torch.onnx" not in data and b"namespace" not in data, name
+
+
+def test_the_command_line_writes_beside_the_stem_only_when_asked_and_never_replaces_a_file(
+    toy2, tmp_path, capsys, monkeypatch
+):
+    """Without --output or --beside the files go to the current folder; --beside writes next to the
+    stem; a file that exists (a checked-in artefact, say) is not replaced without --overwrite, and
+    nothing is written then."""
+    _, net, _ = toy2
+    net.save(tmp_path / "stem" / "toy2")
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    assert main([str(tmp_path / "stem" / "toy2")]) == 0
+    assert sorted(p.name for p in here.iterdir()) == [
+        "toy2.onnx",
+        "toy2.onnx.json",
+        "toy2.pose.onnx",
+        "toy2.pose.onnx.json",
+    ]
+    assert sorted(p.name for p in (tmp_path / "stem").iterdir()) == ["toy2.json", "toy2.pt"]
+    assert main([str(tmp_path / "stem" / "toy2"), "--beside"]) == 0
+    beside = tmp_path / "stem" / "toy2.onnx"
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "stem").iterdir()}
+    capsys.readouterr()
+    assert main([str(tmp_path / "stem" / "toy2"), "--beside"]) == 1
+    err = capsys.readouterr().err
+    assert f"{beside}" in err and "exist; not replaced (pass --overwrite to replace them" in err
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "stem").iterdir()} == before
+    assert main([str(tmp_path / "stem" / "toy2"), "--beside", "--overwrite"]) == 0
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "stem" / "toy2"), "--beside", "--output", str(here)])
+
+
+def test_a_checked_in_artefact_is_not_replaced_by_default(capsys, monkeypatch, tmp_path):
+    """``python -m surrogate.export surrogate/artifacts/toy2 --beside`` once rewrote the checked-in
+    toy2.onnx; it now refuses, saying the file is tracked by git, and leaves it as it is."""
+    shipped = ARTIFACTS / "toy2.onnx"
+    data = shipped.read_bytes()
+    monkeypatch.chdir(tmp_path)
+    assert main([str(ARTIFACTS / "toy2"), "--beside"]) == 1
+    err = capsys.readouterr().err
+    assert f"{shipped}" in err and "not replaced" in err
+    if shutil.which("git") and (REPO / ".git").exists():
+        assert f"{shipped} (tracked by git)" in err
+    assert shipped.read_bytes() == data and not list(tmp_path.iterdir())
+
+
 def test_verification_catches_a_changed_file(case, tmp_path):
     """A pose file whose weights were changed by 1e-3 (relative) fails verify_export's comparison."""
     model = onnx.load(str(case["graphs"][1].path))
