@@ -442,6 +442,37 @@ def test_bad_options_name_the_option(format, tmp_path):
     assert not path.exists()
 
 
+@pytest.mark.parametrize("format", motion.FORMATS)
+def test_too_many_frames_and_another_formats_suffix_are_refused(format, tmp_path):
+    """fps=1e9 over two time units once asked for a 160 GB allocation: it is refused before any frame
+    is made, naming fps and max_frames; and a path ending in another format's suffix (x.csv with
+    format="gltf" once silently got binary glTF) is refused, naming the path and both formats."""
+    solution = made_up_solution(BRANCHING, [2.0, 3.0], seed=6)
+    path = tmp_path / f"out{motion.SUFFIXES[format][0]}"
+    with pytest.raises(ValueError, match=r"^fps: 1000000000.0 frames per unit of model time over element 0's 2.0 "
+                       r"time units is 2000000001 frames, more than max_frames = 1000000"):  # fmt: skip
+        motion.write_motion(solution, path, format, fps=1e9)
+    with pytest.raises(ValueError, match=r"^fps: 30.0 frames .* is 61 frames, more than max_frames = 60"):
+        motion.write_motion(solution, path, format, max_frames=60)
+    with pytest.raises(ValueError, match=r"^max_frames: expected an integer >= 1, got 0"):
+        motion.write_motion(solution, path, format, max_frames=0)
+    if format != "csv":
+        with pytest.raises(ValueError, match=r"^fps: 30.0 frames per second, 2.0 s per model time unit .* 121 frames"):
+            motion.write_motion(solution, path, format, time_unit=2.0, max_frames=120)
+    assert not path.exists()
+    motion.write_motion(solution, path, format, max_frames=61)  # exactly as many frames as allowed
+    for other, suffixes in motion.SUFFIXES.items():
+        if other == format:
+            continue
+        wrong = tmp_path / f"wrong{suffixes[0]}"
+        message = rf"^path: .*wrong\{suffixes[0]}' ends in '\{suffixes[0]}', the suffix of format='{other}', but "
+        with pytest.raises(ValueError, match=message + rf"format='{format}' was asked; name it wrong\{path.suffix}"):
+            motion.write_motion(solution, wrong, format)
+        with pytest.raises(ValueError, match=message):
+            motion.check_motion_options(format, model=BRANCHING, path=wrong)
+        assert not wrong.exists()
+
+
 def test_frame_times():
     np.testing.assert_array_equal(motion.frame_times(0.0, 60.0, 30.0).numpy(), np.arange(1801) / 30.0)
     assert motion.frame_times(0.0, 0.1 * 3, 10.0).tolist()[-1] == pytest.approx(0.3, abs=1e-15)  # 0.30000000000000004

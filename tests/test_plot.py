@@ -327,6 +327,11 @@ def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
             [*MONKEY, "outputs.animation.time_range=[1,4]"],
             r"outputs.animation.time_range: expected \[start, end\] within element 0's \[t0, t1\] = \[0, 3\]",
         ),
+        (
+            ["outputs.motion.formats=[csv]", "outputs.motion.fps=1e9"],
+            r"outputs.motion.fps: 1000000000.0 frames per unit of model time over element 0's 2 time units is "
+            r"2000000001 frames, more than 1000000",
+        ),
         (["outputs.folder=../elsewhere"], "outputs.folder: expected a folder inside the run directory"),
         (["outputs.folder=blocked"], "outputs.folder: cannot write to"),
         (["outputs.results=false", "resume=true"], "resume=true needs results.json"),

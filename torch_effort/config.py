@@ -1190,7 +1190,8 @@ class OutputPlan:
             ValueError: ``when=always`` (or glTF/BVH motion files) for a model without geometry; an
                 element index (``outputs.plot.elements``, ``outputs.animation.element``,
                 ``outputs.motion.element``) outside the batch; a ``time_range`` outside that element's
-                ``[t0, t1]``.
+                ``[t0, t1]``; an ``outputs.motion.fps`` that would give more than
+                :data:`torch_effort.motion.MAX_FRAMES` frames.
         """
         batch_size = problems.batch_size
         name = type(model).__name__
@@ -1225,6 +1226,18 @@ class OutputPlan:
             if used and span is not None and not t0 <= span[0] < span[1] <= t1:
                 raise ValueError(
                     f"{label}: expected [start, end] within element {i}'s [t0, t1] = [{t0:g}, {t1:g}], got {list(span)}"
+                )
+        if self.motion_formats:  # the frames a motion file would hold, before the solve (te.motion.MAX_FRAMES)
+            from torch_effort.motion import MAX_FRAMES
+
+            i, span = self.motion["element"], self.motion["time_range"]
+            length = (span[1] - span[0]) if span is not None else float(problems.t1[i] - problems.t0[i])
+            count = math.floor(length * self.motion["fps"] * (1 + 1e-12) + 1e-9) + 1
+            if count > MAX_FRAMES:
+                raise ValueError(
+                    f"outputs.motion.fps: {self.motion['fps']!r} frames per unit of model time over element {i}'s "
+                    f"{length:g} time units is {count} frames, more than {MAX_FRAMES} a motion file holds; lower "
+                    "outputs.motion.fps or set outputs.motion.time_range"
                 )
         return replace(self, animation_formats=formats)
 

@@ -69,6 +69,11 @@ __all__ = [
 ]
 
 FORMATS = ("csv", "gltf", "bvh")
+# the suffixes of each format: a path ending in another format's suffix is refused (x.csv with format="gltf")
+SUFFIXES = {"csv": (".csv",), "gltf": (".glb", ".gltf"), "bvh": (".bvh",)}
+MAX_FRAMES = 1_000_000
+"""The most frames a motion file holds per element unless told otherwise (``max_frames=``): a frame rate
+of 1e9 over two time units once asked for a 160 GB allocation."""
 _GENERATOR = "torch-effort"
 # a link's translation is animated only when it moves by more than this (relative to the body's size):
 # rounding in points() stays far below it, a link that really changes length far above
@@ -258,6 +263,28 @@ def frame_times(start: float, end: float, fps: float) -> torch.Tensor:
     return t.clamp(max=end)
 
 
+def _check_frames(
+    solution: Solution, indices: list[int], time_range: Any, fps: float, max_frames: Any, time_unit: float = 1.0
+) -> None:
+    """Each element's number of frames at ``fps`` (per second of the file's clock, ``time_unit`` seconds
+    per model time unit) is at most ``max_frames``, before any frame is made.
+
+    Raises:
+        ValueError: naming ``fps`` (and ``max_frames``), the element and its number of frames.
+    """
+    if isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 1:
+        raise ValueError(f"max_frames: expected an integer >= 1, got {max_frames!r}")
+    for i in indices:
+        start, end = _range_for(solution, i, time_range)
+        count = math.floor((end - start) * fps * time_unit * (1 + 1e-12) + 1e-9) + 1
+        if count > max_frames:
+            per = "per unit of model time" if time_unit == 1.0 else f"per second, {time_unit!r} s per model time unit"
+            raise ValueError(
+                f"fps: {fps!r} frames {per} over element {i}'s {end - start!r} time units is {count} frames, more "
+                f"than max_frames = {max_frames}; lower fps or the time_range (or pass max_frames=)"
+            )
+
+
 def _check_fps(fps: Any) -> float:
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps: expected a finite frame rate > 0 (frames per unit of model time), got {fps!r}")
@@ -298,7 +325,7 @@ def check_motion_options(
     if model is not None and format != "csv":
         _check_geometry(model, format)
     if path is not None:
-        _check_path(path)
+        _check_path(path, format)
 
 
 def _check_geometry(model: Any, format: str) -> None:
@@ -311,8 +338,16 @@ def _check_geometry(model: Any, format: str) -> None:
     skeleton(model.point_names, model.point_parents)
 
 
-def _check_path(path: str | os.PathLike) -> Path:
+def _check_path(path: str | os.PathLike, format: str | None = None) -> Path:
     path = Path(path)
+    suffix = path.suffix.lower()
+    owner = next((f for f, suffixes in SUFFIXES.items() if suffix in suffixes), None)
+    if format is not None and owner is not None and owner != format:
+        want = " or ".join(SUFFIXES[format])
+        raise ValueError(
+            f"path: {str(path)!r} ends in {suffix!r}, the suffix of format={owner!r}, but format={format!r} was asked; "
+            f"name it {path.stem}{SUFFIXES[format][0]} ({want}), or ask for format={owner!r}"
+        )
     folder = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise ValueError(f"path: expected a file name, got the folder {str(path)!r}")
@@ -416,6 +451,7 @@ def write_motion(
     element: int | None = 0,
     length_unit: float = 1.0,
     time_unit: float = 1.0,
+    max_frames: int = MAX_FRAMES,
 ) -> Path:
     """Write the motion of one element (``csv``: or every element) of ``solution`` to ``path``.
 
@@ -429,18 +465,21 @@ def write_motion(
         element: the batch element; ``None`` for every element (CSV only, with an ``element`` column).
         length_unit: metres per model length unit (glTF and BVH; the CSV keeps the model's units).
         time_unit: seconds per model time unit (glTF and BVH), e.g. ``sqrt(r / 3 g)`` for the lazy monkey.
+        max_frames: the most frames per element (default :data:`MAX_FRAMES`, a million); more is refused
+            before any frame is made.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
 
     Raises:
-        ValueError: naming the option: an unknown ``format``, ``fps <= 0``, a ``time_range`` outside the
-            solution, an ``element`` out of range, a model without geometry for ``gltf``/``bvh``, a
-            ``path`` that cannot be written.
+        ValueError: naming the option: an unknown ``format``, ``fps <= 0`` or so large that an element
+            has more than ``max_frames`` frames, a ``time_range`` outside the solution, an ``element``
+            out of range, a model without geometry for ``gltf``/``bvh``, a ``path`` that cannot be
+            written or whose suffix is another format's (``x.csv`` with ``format="gltf"``).
     """
     if format not in FORMATS:
         raise ValueError(f"format: expected one of {FORMATS}, got {format!r}")
-    options = {"fps": fps, "time_range": time_range, "element": element}
+    options = {"fps": fps, "time_range": time_range, "element": element, "max_frames": max_frames}
     if format == "csv":
         check_motion_options(format, fps=fps, length_unit=length_unit, time_unit=time_unit)
         return write_csv(solution, path, **options)
@@ -455,6 +494,7 @@ def write_csv(
     fps: float = 30.0,
     time_range: tuple[float, float] | None = None,
     element: int | None = 0,
+    max_frames: int = MAX_FRAMES,
 ) -> Path:
     """A CSV table of the motion, one row per frame (see :func:`write_motion` for the arguments).
 
@@ -472,9 +512,8 @@ def write_csv(
     """
     indices = _check_element(solution, element, True, "csv")
     fps = _check_fps(fps)
-    for i in indices:
-        _range_for(solution, i, time_range)
-    path = _check_path(path)
+    _check_frames(solution, indices, time_range, fps, max_frames)
+    path = _check_path(path, "csv")
     model = solution.transcription.model
     geometry = bool(getattr(model, "has_geometry", False))
     coords = list(model.coordinates)
@@ -768,6 +807,7 @@ def write_gltf(
     element: int = 0,
     length_unit: float = 1.0,
     time_unit: float = 1.0,
+    max_frames: int = MAX_FRAMES,
 ) -> Path:
     """A glTF 2.0 scene of one element's motion: binary ``.glb``, or JSON ``.gltf`` (buffer embedded as a
     data URI) when ``path`` ends in ``.gltf``. See :func:`write_motion` for the arguments.
@@ -788,7 +828,8 @@ def write_gltf(
     fps = _check_fps(fps)
     length_unit, time_unit = _check_unit("length_unit", length_unit), _check_unit("time_unit", time_unit)
     _planar_checks(solution, element, time_range, "gltf")
-    path_ = _check_path(path)
+    _check_frames(solution, [element], time_range, fps, max_frames, time_unit)
+    path_ = _check_path(path, "gltf")
     doc, data = _gltf_document(solution, element, time_range, fps, length_unit, time_unit)
     _warn_unconverged(solution, [element])
     if path_.suffix.lower() == ".gltf":
@@ -819,6 +860,7 @@ def write_bvh(
     element: int = 0,
     length_unit: float = 1.0,
     time_unit: float = 1.0,
+    max_frames: int = MAX_FRAMES,
 ) -> Path:
     """A BVH file of one element's motion (see :func:`write_motion` for the arguments).
 
@@ -838,7 +880,8 @@ def write_bvh(
     fps = _check_fps(fps)
     length_unit, time_unit = _check_unit("length_unit", length_unit), _check_unit("time_unit", time_unit)
     _planar_checks(solution, element, time_range, "bvh")
-    path_ = _check_path(path)
+    _check_frames(solution, [element], time_range, fps, max_frames, time_unit)
+    path_ = _check_path(path, "bvh")
     _, fr, pose = _planar_pose(solution, element, time_range, fps, "bvh", length_unit, time_unit)
     sk = pose.skeleton
     children = sk.children
