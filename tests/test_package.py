@@ -116,3 +116,35 @@ def test_the_installed_wheel_runs_both_entry_points_from_any_folder(built, tmp_p
     assert "2 shards, 6 problems, converged" in out.stdout + out.stderr
     manifest = json.loads((anywhere / "ds" / "_manifest.json").read_text())
     assert manifest["complete"] and manifest["rows"] == 6 and manifest["config"]["transcription"]["N_a"] == 4
+
+
+def test_the_wheel_without_extras_runs_the_default_job(built, tmp_path):
+    """``pip install torch-effort`` (the wheel and its base dependencies, no extras) in a fresh virtual
+    environment, then ``python -m torch_effort``: the default run writes its results and says in one
+    line that the figure needs the plot extra (it once failed: the default outputs needed matplotlib).
+    The venv gets torch 2.13.0 and the base dependencies through pip's own configuration, as a user's
+    install would (this machine's wheel cache and index)."""
+    _, wheel = built
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", str(venv)], tmp_path)
+    python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    pip = [str(python), "-m", "pip", "--disable-pip-version-check", "install", "--quiet"]
+    _run([*pip, f"torch=={torch.__version__.split('+')[0]}"], tmp_path, timeout=900)
+    _run([*pip, str(wheel)], tmp_path, timeout=900)
+    env = _clean_env()
+    probe = "import importlib.util as u; print([m for m in ('matplotlib', 'PIL', 'imageio') if u.find_spec(m)])"
+    assert _run([str(python), "-c", probe], tmp_path, env).stdout.strip() == "[]"  # no plotting packages
+    anywhere = tmp_path / "anywhere"
+    anywhere.mkdir()
+    job = [str(python), "-m", "torch_effort", "transcription.n_active_modes=4", "hydra.run.dir=run"]
+    out = _run(job, anywhere, env)
+    log = out.stdout + out.stderr
+    results = json.loads((anywhere / "run" / "results.json").read_text())
+    assert results["run"]["complete"] and results["run"]["converged"] == 1
+    assert sorted(p.name for p in (anywhere / "run").iterdir() if p.is_file()) == [
+        "coefficients.pt",
+        "results.json",
+        "torch_effort.log",
+    ]
+    assert "solution.png not written: plots and animations need matplotlib" in log
+    assert "pip install torch-effort[plot]" in log and "Traceback" not in log

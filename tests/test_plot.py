@@ -285,6 +285,33 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
+def test_the_default_outputs_without_the_plot_extra_write_the_rest_and_say_so(tmp_path, monkeypatch, caplog):
+    """The base install (no matplotlib, pillow, imageio): the default run writes its results and says in
+    one line that the figure and the animation need the plot extra (it once failed before the solve).
+    Asking for figures explicitly (outputs.plot.enabled=true, outputs=all, animation.when=always) is
+    still an error before the solve."""
+    for module in ("matplotlib", "PIL", "imageio", "imageio_ffmpeg"):
+        monkeypatch.setitem(sys.modules, module, None)  # not installed
+    caplog.set_level("WARNING", logger="torch_effort.cli")
+    results = run(compose_config(MONKEY), tmp_path / "default")
+    assert results["run"]["complete"] and results["problems"][0]["status"] == "CONVERGED"
+    assert "outputs" not in results["run"]
+    assert sorted(p.name for p in (tmp_path / "default").iterdir()) == ["coefficients.pt", "results.json"]
+    notes = [r.getMessage() for r in caplog.records if "not written" in r.getMessage()]
+    assert len(notes) == 1 and notes[0].startswith("solution.png, animation.gif not written: plots and animations")
+    assert "pip install torch-effort[plot]" in notes[0]
+    for overrides, label in (
+        (["outputs.plot.enabled=true"], "outputs.plot"),
+        (["outputs=all", "outputs.motion.formats=[]"], "outputs.plot"),
+        (["outputs.plot.enabled=false", "outputs.animation.when=always"], "outputs.animation"),
+    ):
+        with pytest.raises(ValueError, match=rf"^{label}: plots and animations need matplotlib"):
+            run(compose_config([*MONKEY, *overrides]), tmp_path / "asked")
+        assert not (tmp_path / "asked" / "results.json").exists()
+    with pytest.raises(ValueError, match=r"outputs.plot.enabled: expected true, false or auto, got 'sometimes'"):
+        run(compose_config([*MONKEY, "outputs.plot.enabled=sometimes"]), tmp_path / "bad")
+
+
 def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
     overrides = ["transcription.n_active_modes=2", "problem.t1=[1.5,2.0,2.5]", "outputs.plot.n_times=20"]
     results = run(compose_config(overrides), tmp_path)

@@ -294,6 +294,8 @@ def _job(cfg: DictConfig, output_dir, interrupt) -> tuple[dict[str, Any], te.Sol
         log.info("resume: %s; solving", why)
     built = build_run(cfg)
     plan = plan.for_model(built.model, built.problems)  # e.g. an animation of a model without geometry
+    for note in plan.notes:  # e.g. the default figure without the plot extra
+        log.warning("%s", note)
     # the solver's thread count (solver.threads) holds for the whole job, verification included
     with intra_op_threads(built.solver.threads if built.device.type == "cpu" else None):
         return _run(cfg, built, output_dir, start, interrupt, plan)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import importlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -260,8 +261,9 @@ class SolverConfig:
 
 # ---- outputs group (what a run writes) -----------------------------------------------------------
 class AnimationWhen(enum.Enum):
-    """When a run writes its animation: ``auto`` (if the model has a geometry), ``always`` (a model
-    without one is an error before the solve) or ``never``."""
+    """When a run writes its animation: ``auto`` (if the model has a geometry and the plotting packages
+    are installed), ``always`` (a model without one, or missing packages, is an error before the solve)
+    or ``never``."""
 
     auto = "auto"
     always = "always"
@@ -272,9 +274,10 @@ class AnimationWhen(enum.Enum):
 class PlotOutputConfig:
     """Figures of each run's solution (``enabled``: :func:`torch_effort.plot.plot_solution`) and of a
     multirun's efforts against duration (``sweep``, into the sweep folder when the multirun ends),
-    in ``formats``."""
+    in ``formats``. ``enabled``: ``true``, ``false``, or ``auto`` (the default outputs: the figures
+    where the plotting packages, the ``plot`` extra, are installed, else a one-line note)."""
 
-    enabled: bool = True
+    enabled: Any = True
     formats: list[str] = field(default_factory=lambda: ["png"])
     elements: Any = None
     n_times: int = 400
@@ -1165,6 +1168,8 @@ class OutputPlan:
             duration, time_range, size).
         motion_formats: formats of ``motion.<suffix>`` (:data:`MOTION_FORMATS`).
         motion: the keyword arguments of ``torch_effort.motion.write_motion`` (fps, time_range, element).
+        skipped: ``(file, why)`` of what is not written for want of the plotting packages
+            (``outputs.plot.enabled=auto``, ``animation.when=auto``); :attr:`notes` says it in a line.
     """
 
     name: str
@@ -1181,6 +1186,18 @@ class OutputPlan:
     animation: dict[str, Any]
     motion_formats: tuple[str, ...]
     motion: dict[str, Any]
+    skipped: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """One line for the run's log saying what is not written and why (empty: nothing skipped)."""
+        if not self.skipped:
+            return ()
+        files = ", ".join(name for name, _ in self.skipped)
+        return (
+            f"{files} not written: {self.skipped[0][1]} (outputs.plot.enabled=true or outputs.animation.when=always "
+            "makes that an error; outputs=minimal writes no figures)",
+        )
 
     def for_model(self, model: te.LagrangianModel, problems: te.ProblemBatch) -> OutputPlan:
         """The plan for a run of ``problems`` of ``model``: animation dropped under ``when=auto``
@@ -1227,19 +1244,24 @@ class OutputPlan:
                 raise ValueError(
                     f"{label}: expected [start, end] within element {i}'s [t0, t1] = [{t0:g}, {t1:g}], got {list(span)}"
                 )
-        if self.motion_formats:  # the frames a motion file would hold, before the solve (te.motion.MAX_FRAMES)
-            from torch_effort.motion import MAX_FRAMES
-
+        # the frames a motion file would hold, before the solve (the writers check it again)
+        limit = None
+        if self.motion_formats:
+            limit = getattr(importlib.import_module("torch_effort.motion"), "MAX_FRAMES", None)
+        if limit is not None:
             i, span = self.motion["element"], self.motion["time_range"]
             length = (span[1] - span[0]) if span is not None else float(problems.t1[i] - problems.t0[i])
             count = math.floor(length * self.motion["fps"] * (1 + 1e-12) + 1e-9) + 1
-            if count > MAX_FRAMES:
+            if count > limit:
                 raise ValueError(
                     f"outputs.motion.fps: {self.motion['fps']!r} frames per unit of model time over element {i}'s "
-                    f"{length:g} time units is {count} frames, more than {MAX_FRAMES} a motion file holds; lower "
+                    f"{length:g} time units is {count} frames, more than {limit} a motion file holds; lower "
                     "outputs.motion.fps or set outputs.motion.time_range"
                 )
-        return replace(self, animation_formats=formats)
+        skipped = (
+            self.skipped if model.has_geometry else tuple(p for p in self.skipped if not p[0].startswith("animation"))
+        )
+        return replace(self, animation_formats=formats, skipped=skipped)
 
 
 def _formats(label: str, value: Any, allowed: Sequence[str]) -> tuple[str, ...]:
@@ -1318,8 +1340,11 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
         raise ValueError(f"outputs.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
 
     formats = _formats("outputs.plot.formats", plot.get("formats"), FIGURE_FORMATS)
-    plot_formats = formats if plot.get("enabled", True) else ()
-    sweep_formats = formats if plot.get("sweep", True) else ()
+    enabled = plot.get("enabled", True)
+    if not (isinstance(enabled, bool) or enabled == "auto"):
+        raise ValueError(f"outputs.plot.enabled: expected true, false or auto, got {enabled!r}")
+    plot_formats = formats if enabled else ()
+    sweep_formats = formats if plot.get("sweep", True) and enabled else ()
     elements = plot.get("elements")
     if elements is not None:
         elements = tuple(
@@ -1357,6 +1382,28 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     }
 
     from torch_effort.plot import require_plotting
+
+    def missing(*modules: str) -> str | None:
+        """Why the plotting packages ``modules`` cannot be used (``None``: they can)."""
+        for module in modules:
+            try:
+                require_plotting(module)
+            except ImportError as e:
+                return str(e)
+        return None
+
+    # auto (the default outputs): what the installed packages allow; OutputPlan.notes says the rest
+    skipped = []
+    figure_why = missing("matplotlib") if enabled == "auto" and (plot_formats or sweep_formats) else None
+    if figure_why:
+        skipped += [(f"solution.{f}", figure_why) for f in plot_formats]
+        plot_formats, sweep_formats = (), ()
+    animation_modules = {"gif": ("matplotlib", "PIL"), "mp4": ("matplotlib", "imageio", "imageio_ffmpeg")}
+    if when == "auto" and animation_formats:
+        animation_why = missing(*dict.fromkeys(m for f in animation_formats for m in animation_modules[f]))
+        if animation_why:
+            skipped += [(f"animation.{f}", animation_why) for f in animation_formats]
+            animation_formats = ()
 
     needs = []
     if plot_formats or animation_formats:
@@ -1406,4 +1453,5 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
         animation=animate,
         motion_formats=motion_formats,
         motion=write_motion,
+        skipped=tuple(skipped),
     )

@@ -12,13 +12,13 @@ summary: true           # log the summary table
 results: true           # results.json
 coefficients: true      # coefficients.pt
 plot:
-  enabled: true
+  enabled: auto         # auto: if the plot extra is installed (else a one-line note); true: else an error
   formats: [png]        # png, svg
   elements: null        # an index or a list; null: the first four
   n_times: 400
   sweep: true           # a multirun: effort_vs_duration.<format> in the sweep folder
 animation:
-  when: auto            # auto: if the model has a geometry; always: else an error; never
+  when: auto            # auto: if the model has a geometry and the plot extra is installed; always: else an error; never
   formats: [gif]        # gif, mp4
   element: 0
   fps: 20.0
