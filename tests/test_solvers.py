@@ -381,12 +381,13 @@ def test_feasibility_check_finds_the_local_minimum_of_an_impossible_hand_stand()
 
 @pytest.mark.slow
 def test_the_simpson_24_hand_stand_is_never_infeasible_whatever_the_kernels_round():
-    """The README's reference row (T = 60, N_a = 12, N_p = 120, Eq. 69, Simpson(24)) with MKL's
-    reproducible kernels (MKL_CBWR=COMPATIBLE) and with those it picks for this CPU: the constraints are
-    those of the Gauss-Legendre rule, which converges, so the problem is feasible. The default method's
-    path depends on the kernels' rounding (measured: converged at 0.7257 in 168 iterations under
-    COMPATIBLE; on an AMD EPYC with MKL's own choice it wandered at a violation of 2.5e-2 and its own
-    test gave up after 319 iterations, once reported INFEASIBLE); either way the element converges."""
+    """The README's reference row (T = 60, N_a = 12, N_p = 120, Eq. 69, Simpson(24)) with reproducible
+    kernels (MKL_CBWR=COMPATIBLE, torch's ATEN_CPU_CAPABILITY=default: the same rounding on any x86 CPU)
+    and with those MKL and torch pick for this CPU: the constraints are those of the Gauss-Legendre
+    rule, which converges, so the problem is feasible. The default method's path depends on the
+    kernels' rounding (measured: converged at 0.7257 in 168 iterations with the reproducible kernels;
+    on an AMD EPYC with MKL's own choice it wandered at a violation of 2.5e-2 and its own test gave up
+    after 319 iterations, once reported INFEASIBLE); either way the element converges."""
     script = (
         "import sys; sys.path.insert(0, 'tests'); import problems, torch_effort as te\n"
         "tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power='paper', quadrature=te.Simpson(24))\n"
@@ -402,8 +403,9 @@ def test_the_simpson_24_hand_stand_is_never_infeasible_whatever_the_kernels_roun
     for kernels in ("COMPATIBLE", None):
         env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(repo))
         env.pop("MKL_CBWR", None)
+        env.pop("ATEN_CPU_CAPABILITY", None)
         if kernels:
-            env["MKL_CBWR"] = kernels
+            env.update(MKL_CBWR=kernels, ATEN_CPU_CAPABILITY="default")
         out = subprocess.run([sys.executable, "-c", script], cwd=repo, env=env, capture_output=True, text=True)
         assert out.returncode == 0, out.stderr[-2000:]
         status, iterations, effort = out.stdout.split()
