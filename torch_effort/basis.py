@@ -18,10 +18,14 @@ whole solver is built on this factorisation.
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
 import torch
 
-__all__ = ["mode_matrices", "boundary_matrices", "boundary_coefficients"]
+from torch_effort.quadrature import GaussLegendre, Quadrature, converged_quadrature, default_quadrature
+
+__all__ = ["Basis", "AppendixA", "make_basis", "BASES", "mode_matrices", "boundary_matrices", "boundary_coefficients"]
 
 
 def mode_matrices(s: torch.Tensor, n_modes: int) -> torch.Tensor:
@@ -86,3 +90,104 @@ def boundary_coefficients(
     a2 = 2 * u0 / pi
     a3 = -2 * u1 / pi
     return torch.stack([a0, a1, a2, a3], dim=1)
+
+
+class Basis:
+    """A trajectory basis: how every coordinate is written on ``[t0, t1]`` in normalised time
+    ``s = (t - t0) / T``, as fixed boundary functions carrying the boundary values and velocities plus
+    modes that vanish with their first derivative at both ends (so any coefficients meet the boundary
+    conditions).
+
+    A basis supplies fixed matrices at nodes ``s_j``: :meth:`mode_matrices` ``(N, 3, K)`` and
+    :meth:`boundary_matrices` ``(N, 3, n_boundary)``, the values and first two ``s``-derivatives, and
+    :meth:`boundary_coefficients`; the transcription contracts them with coefficients. It also chooses
+    its own default effort quadrature, the 4x finer rule that scores solutions, and the collocation
+    times of Eq. 18.
+    """
+
+    name: str = ""
+    n_boundary: int = 0
+
+    def mode_matrices(self, s: torch.Tensor, n_modes: int) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def boundary_matrices(self, s: torch.Tensor) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def boundary_coefficients(self, x0, x1, v0, v1, duration) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def default_passive_modes(self, n_active_modes: int) -> int:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def default_quadrature(self, n_passive_modes: int, n_active_modes: int) -> Quadrature:  # pragma: no cover
+        raise NotImplementedError
+
+    def converged_quadrature(self, n_passive_modes: int, n_active_modes: int) -> Quadrature:  # pragma: no cover
+        raise NotImplementedError
+
+    def collocation_nodes(self, n: int) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """The record files carry: ``{"name": ...}``."""
+        return {"name": self.name}
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Basis) and self.describe() == other.describe()
+
+    def __hash__(self) -> int:
+        return hash(self.name)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class AppendixA(Basis):
+    """The paper's Appendix A basis (Eq. A1, module docstring): ``N_p = 10 N_a`` by default
+    (section V.B), Gauss-Legendre effort quadrature in ``s`` with ``2 (max(N_p, N_a) + 2)`` nodes,
+    collocation at ``N_p + 2`` equally spaced times including both ends."""
+
+    name = "appendix_a"
+    n_boundary = 4
+
+    def mode_matrices(self, s: torch.Tensor, n_modes: int) -> torch.Tensor:
+        return mode_matrices(s, n_modes)
+
+    def boundary_matrices(self, s: torch.Tensor) -> torch.Tensor:
+        return boundary_matrices(s)
+
+    def boundary_coefficients(self, x0, x1, v0, v1, duration) -> torch.Tensor:
+        return boundary_coefficients(x0, x1, v0, v1, duration)
+
+    def default_passive_modes(self, n_active_modes: int) -> int:
+        return 10 * int(n_active_modes)
+
+    def default_quadrature(self, n_passive_modes: int, n_active_modes: int) -> GaussLegendre:
+        return default_quadrature(n_passive_modes, n_active_modes)
+
+    def converged_quadrature(self, n_passive_modes: int, n_active_modes: int) -> GaussLegendre:
+        return converged_quadrature(n_passive_modes, n_active_modes)
+
+    def collocation_nodes(self, n: int) -> np.ndarray:
+        return np.linspace(0.0, 1.0, n)
+
+
+BASES: dict[str, type[Basis]] = {AppendixA.name: AppendixA}
+
+
+def make_basis(basis: str | Basis | dict | None) -> Basis:
+    """A :class:`Basis` from its name, its record (:meth:`Basis.describe`) or itself; ``None`` is the default.
+
+    Raises:
+        ValueError: an unknown name or something that is not a basis.
+    """
+    if basis is None:
+        return AppendixA()
+    if isinstance(basis, Basis):
+        return basis
+    if isinstance(basis, dict):
+        basis = basis.get("name")
+    if isinstance(basis, str) and basis in BASES:
+        return BASES[basis]()
+    raise ValueError(f"basis: expected one of {sorted(BASES)} or a Basis, got {basis!r}")

@@ -32,11 +32,11 @@ import torch
 from torch.func import grad_and_value, jacrev, vmap
 
 from torch_effort._batch import selects_all
-from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
+from torch_effort.basis import Basis, make_basis
 from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
 from torch_effort.model import LagrangianModel, check_transformable
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature, converged_quadrature, default_quadrature
+from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature
 
 __all__ = ["Transcription", "ProblemData", "Derivatives", "SizeEstimate", "estimate_size", "DEFAULT_MAX_MEMORY"]
 
@@ -103,6 +103,7 @@ def estimate_size(
     quadrature: Quadrature,
     constraints: str = "collocation",
     dtype: torch.dtype = torch.float64,
+    basis: Basis | str | None = None,
 ) -> SizeEstimate:
     """Memory and work of a transcription, before building it; the formulas follow what
     :class:`Transcription` builds and a solve passes through.
@@ -120,7 +121,7 @@ def estimate_size(
     Nf = (n_passive_modes + 2) if Dp else 0  # constraint functions
     Nc = 0 if not Dp else (Nf if constraints == "collocation" else Ne)
     n, m = Dp * n_passive_modes + Da * n_active_modes, Dp * Nf
-    fine = converged_quadrature(n_passive_modes, n_active_modes).n_nodes
+    fine = make_basis(basis).converged_quadrature(n_passive_modes, n_active_modes).n_nodes
     # Held: mode matrices (N, 3, K) of the effort and constraint nodes and their concatenation, the
     # converged rule's (cached at the end of the first solve), cached basis products; the second
     # products table ("effort+constraint") only for a model whose passive forces are not linear in the
@@ -133,7 +134,7 @@ def estimate_size(
     # companion matrix and eigvalsh workspace (16 n^2 bytes) for a rule of at most 1000 nodes (larger
     # ones come from the O(n) recurrence), a rule's mode matrices being formed (about 6 N K
     # temporaries), or a products table being formed (float64, 3 temporaries of its size).
-    gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []
+    gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []  # rules from numpy's eigenvalue problem
     eigen = [N for N in gauss + [fine] if N <= _EIGEN_LIMIT]
     phases = [16 * N * N for N in eigen] + [6 * K * fine * item] + [24 * size for size in tables]
     total_tables = held + max(phases) + _RUNTIME_MEMORY
@@ -219,6 +220,9 @@ class Transcription:
             tables and quadrature set-up plus one element's solve) exceeds it. Default
             :data:`DEFAULT_MAX_MEMORY` (4 GiB); ``None`` for no limit. A batch needs about
             ``per_element`` more per element solved at once (:attr:`size`).
+        basis: the trajectory basis (:mod:`torch_effort.basis`): ``"appendix_a"`` (default, the paper's
+            Eq. A1) or a :class:`~torch_effort.basis.Basis`. It also sets the defaults of ``N_p``, the
+            quadrature, the collocation times and the converged rule that scores every solution.
 
     The model's functions (energies, friction), the power and the effort rate are evaluated once here on
     a sample state under the ``torch.func`` transforms the derivatives use, so that a Python ``if`` on a
@@ -251,13 +255,15 @@ class Transcription:
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
         max_memory: float | None = DEFAULT_MAX_MEMORY,
+        basis: Basis | str | None = None,
     ) -> None:
         if not isinstance(model, LagrangianModel):
             raise ValueError(f"model: expected a LagrangianModel, got {type(model).__name__}")
         if int(n_active_modes) != n_active_modes or n_active_modes < 1:
             raise ValueError(f"n_active_modes: expected an integer >= 1, got {n_active_modes!r}")
+        self.basis = make_basis(basis)
         if n_passive_modes is None:
-            n_passive_modes = 10 * int(n_active_modes)
+            n_passive_modes = self.basis.default_passive_modes(int(n_active_modes))
         if int(n_passive_modes) != n_passive_modes or (model.n_passive and n_passive_modes < n_active_modes):
             raise ValueError(
                 f"n_passive_modes: expected an integer >= n_active_modes = {n_active_modes}, got {n_passive_modes!r}"
@@ -270,11 +276,15 @@ class Transcription:
         self.n_active_modes = int(n_active_modes)
         self.n_passive_modes = int(n_passive_modes)
         self.quadrature = (
-            quadrature if quadrature is not None else default_quadrature(self.n_passive_modes, self.n_active_modes)
+            quadrature
+            if quadrature is not None
+            else self.basis.default_quadrature(self.n_passive_modes, self.n_active_modes)
         )
         if not isinstance(self.quadrature, Quadrature):
             raise ValueError(f"quadrature: expected a Quadrature, got {self.quadrature!r}")
-        self.size = estimate_size(model, self.n_active_modes, self.n_passive_modes, self.quadrature, constraints, dtype)
+        self.size = estimate_size(
+            model, self.n_active_modes, self.n_passive_modes, self.quadrature, constraints, dtype, self.basis
+        )
         if max_memory is not None and self.size.total() > max_memory:
             raise ValueError(
                 f"Transcription(n_active_modes={self.n_active_modes}, n_passive_modes={self.n_passive_modes}): "
@@ -337,20 +347,20 @@ class Transcription:
         s_e, w_e = self.quadrature.nodes_and_weights()
         self.effort_nodes = self._tensor(s_e)
         self.effort_weights = self._tensor(w_e)
-        self.phi_effort = mode_matrices(self.effort_nodes, K)
-        self.psi_effort = boundary_matrices(self.effort_nodes)
+        self.phi_effort = self.basis.mode_matrices(self.effort_nodes, K)
+        self.psi_effort = self.basis.boundary_matrices(self.effort_nodes)
         if self.n_passive == 0:
             s_c = np.zeros(0)
             self.constraint_matrix = None
         elif self.constraint_kind == "collocation":
-            s_c = np.linspace(0.0, 1.0, self.n_constraint_functions)
+            s_c = self.basis.collocation_nodes(self.n_constraint_functions)
             self.constraint_matrix = None
         else:
             s_c = s_e
             self.constraint_matrix = self._fourier_matrix(s_e, w_e)
         self.constraint_nodes = self._tensor(s_c)
-        self.phi_constraint = mode_matrices(self.constraint_nodes, K)
-        self.psi_constraint = boundary_matrices(self.constraint_nodes)
+        self.phi_constraint = self.basis.mode_matrices(self.constraint_nodes, K)
+        self.psi_constraint = self.basis.boundary_matrices(self.constraint_nodes)
         self._phi_all = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
 
     def _fourier_matrix(self, s, w) -> torch.Tensor:
@@ -420,7 +430,7 @@ class Transcription:
         self._check_boundary_mass(problems)
         x0, x1, v0, v1 = self._boundary_to_solver(problems)
         T = problems.duration
-        boundary = boundary_coefficients(x0, x1, v0, v1, T)
+        boundary = self.basis.boundary_coefficients(x0, x1, v0, v1, T)
         scales = torch.stack([torch.ones_like(T), 1 / T, 1 / T**2], dim=1)
         base_e = torch.einsum("jrc,bcd->bjrd", self.psi_effort, boundary)
         base_c = torch.einsum("jrc,bcd->bjrd", self.psi_constraint, boundary)
@@ -505,14 +515,14 @@ class Transcription:
         """
         K = max(self.n_passive_modes, self.n_active_modes)
         if s.ndim == 1:  # shared times: one set of basis matrices for the whole batch
-            base = torch.einsum("jrc,bcd->bjrd", boundary_matrices(s), data.boundary)
-            return self._states(x, base, mode_matrices(s, K), data.scales)
+            base = torch.einsum("jrc,bcd->bjrd", self.basis.boundary_matrices(s), data.boundary)
+            return self._states(x, base, self.basis.mode_matrices(s, K), data.scales)
         B = x.shape[0]
         if s.ndim != 2 or s.shape[0] != B:
             raise ValueError(f"s: expected shape (N,) or ({B}, N), got {tuple(s.shape)}")
         N, flat = s.shape[1], s.reshape(-1)
-        psi = boundary_matrices(flat).reshape(B, N, 3, 4)
-        phi = mode_matrices(flat, K).reshape(B, N, 3, K)
+        psi = self.basis.boundary_matrices(flat).reshape(B, N, 3, -1)
+        phi = self.basis.mode_matrices(flat, K).reshape(B, N, 3, K)
         base = torch.einsum("bjrc,bcd->bjrd", psi, data.boundary)
         groups = zip(self._groups, self.split(x))
         parts = [torch.einsum("bjrk,bdk->bjrd", phi[..., :modes], c) for (_, _, modes, _), c in groups]
@@ -604,12 +614,12 @@ class Transcription:
             s_np, w_np = quadrature.nodes_and_weights()
             s = self._tensor(s_np)
             K = max(self.n_passive_modes, self.n_active_modes)
-            cache[quadrature] = (s, self._tensor(w_np), mode_matrices(s, K), boundary_matrices(s))
+            cache[quadrature] = (s, self._tensor(w_np), self.basis.mode_matrices(s, K), self.basis.boundary_matrices(s))
         return cache[quadrature]
 
     def converged_effort(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
         """``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule."""
-        return self.effort(data, x, converged_quadrature(self.n_passive_modes, self.n_active_modes))
+        return self.effort(data, x, self.basis.converged_quadrature(self.n_passive_modes, self.n_active_modes))
 
     def constraints(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
         """``(B, m)`` constraint values (see module docstring for the layout)."""
