@@ -34,7 +34,7 @@ import struct
 import sys
 import tempfile
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -244,6 +244,8 @@ def export_points_onnx(network: SurrogateNetwork, path: str | Path) -> Path:
         "point_parents": [int(p) for p in model.point_parents],
         "dimension": dimension,
     }
+    for node in proto.graph.node:  # the exporter's notes on each node name this script's module: not kept
+        del node.metadata_props[:]
     del proto.metadata_props[:]
     for key, value in props.items():
         entry = proto.metadata_props.add()

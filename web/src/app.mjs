@@ -26,6 +26,7 @@ ort.env.wasm.wasmPaths = new URL("node_modules/onnxruntime-web/dist/", document.
 const SESSION = { executionProviders: ["wasm"], graphOptimizationLevel: "all" };
 
 const $ = (id) => document.getElementById(id);
+const formatEffort = (value) => String(Number(value.toPrecision(6)));
 const plain = (a) => (a ? Array.from(a) : null);
 
 const state = {
@@ -48,6 +49,9 @@ const state = {
   messages: [],
   errors: [],
   timings: { poseMs: [], pointsMs: [], frames: 0, fps: null, updatesPerSecond: null },
+  selecting: 0, // surrogates being loaded
+  computed: 0, // motions computed
+  refused: 0, // requests refused for their inputs
 };
 
 // ---- messages ----------------------------------------------------------------------------------
@@ -203,6 +207,7 @@ async function compute() {
       [`Refused (the motion shown is unchanged):`, ...checked.errors.map((e) => e.message)],
       "inputs",
     );
+    state.refused += 1;
     return null;
   }
   try {
@@ -221,6 +226,7 @@ async function compute() {
       }
       state.motion = { ...result, inputs: checked.inputs, values: checked.values, times, duration: T, points };
       state.selected = Math.min(state.selected, result.K - 1);
+      state.computed += 1;
       clearMessages("inputs");
       clearMessages("compute");
       redrawMotion();
@@ -254,7 +260,7 @@ function showEffort() {
     const row = document.createElement("tr");
     row.dataset.hypothesis = String(k);
     row.className = k === state.selected ? "selected" : "";
-    const effort = m.effort ? formatNumber(m.effort[k]) : "not predicted";
+    const effort = m.effort ? formatEffort(m.effort[k]) : "not predicted";
     row.append(
       Object.assign(document.createElement("td"), { textContent: m.K > 1 ? `${k + 1} of ${m.K}` : "the motion" }),
       Object.assign(document.createElement("td"), { textContent: effort }),
@@ -330,13 +336,13 @@ function overlayText() {
   const m = state.motion;
   if (m && state.pose) {
     const which = m.K > 1 ? ` (hypothesis ${state.selected + 1} of ${m.K})` : "";
-    const effort = m.effort ? `predicted F = ${formatNumber(m.effort[state.selected])}` : "effort not predicted by this surrogate";
-    lines.push(`${state.gltf && state.viewport.body ? "left, " : ""}surrogate ${state.entry?.id ?? ""}${which}: ${effort}`);
+    const effort = m.effort ? `predicted F = ${formatEffort(m.effort[state.selected])}` : "effort not predicted by this surrogate";
+    lines.push(`${state.gltf && state.viewport.body ? "left, " : ""}surrogate ${state.entry?.pose ?? ""}${which}: ${effort}`);
   }
   if (state.gltf) {
     const x = state.gltf.extras || {};
     const where = state.viewport.body ? (state.viewport.layoutMode === "side" ? "right, " : "overlaid, ") : "";
-    const effort = Number.isFinite(x.effort_converged) ? `F = ${formatNumber(x.effort_converged)}` : "";
+    const effort = Number.isFinite(x.effort_converged) ? `F = ${formatEffort(x.effort_converged)}` : "";
     lines.push(`${where}glTF ${state.gltf.name}${x.model ? `: ${x.model}` : ""} ${x.status ?? ""} ${effort}`.trim());
   }
   return lines.join("\n");
@@ -409,7 +415,7 @@ async function setGltf(motion) {
 function gltfInfo(g, label) {
   const x = g.extras;
   const parts = [label || g.name];
-  if (x.model) parts.push(`${x.model}, ${x.status}, effort ${formatNumber(Number(x.effort_converged))} (converged rule)`);
+  if (x.model) parts.push(`${x.model}, ${x.status}, effort ${formatEffort(Number(x.effort_converged))} (converged rule)`);
   if (x.frames) parts.push(`${x.frames} frames at ${x.fps} per model time unit, t in [${x.time_range}]`);
   if (!g.animated) parts.push("no animation in the file");
   return parts.join(" · ");
@@ -433,11 +439,14 @@ async function selectEntry(id) {
   if (!entry) throw new Error(`no surrogate ${JSON.stringify(id)}`);
   state.playing = false;
   $("play").textContent = "Play";
+  state.selecting += 1;
   try {
     const bytes = entry.poseBytes ?? (await fetchBytes(MODELS + entry.pose));
     const { session, metadata } = await openGraph(ort, bytes, entry.pose, SESSION);
     const pose = new PoseModel(ort, session, metadata, entry.pose);
     const { points, note } = await geometryFor(entry, pose);
+    // an opened file has no problem of its own: keep the values set now where it takes the same inputs
+    const problem = entry.problem ?? currentProblem(pose);
     state.entry = entry;
     state.pose = pose;
     state.points = points;
@@ -447,7 +456,7 @@ async function selectEntry(id) {
     state.t = 0;
     $("surrogate-select").value = id;
     $("model-info").textContent = modelInfo(pose, points, note);
-    buildControls(pose, entry.problem);
+    buildControls(pose, problem);
     clearMessages();
     const computed = await compute();
     if (entry.source === "manifest") {
@@ -461,7 +470,19 @@ async function selectEntry(id) {
   } catch (error) {
     fail("surrogate", error);
     return null;
+  } finally {
+    state.selecting -= 1;
   }
+}
+
+function currentProblem(pose) {
+  const texts = controlTexts();
+  const out = {};
+  pose.inputNames.forEach((name, j) => {
+    const value = Number(texts[name]);
+    if (name in texts && texts[name].trim() !== "" && value >= pose.ranges.min[j] && value <= pose.ranges.max[j]) out[name] = value;
+  });
+  return out;
 }
 
 function modelInfo(pose, points, note) {
@@ -774,14 +795,20 @@ const page = {
     const median = (a) => (a.length ? [...a].sort((x, y) => x - y)[Math.floor(a.length / 2)] : null);
     return { frames: t.frames, poseMedianMs: median(t.poseMs), pointsMedianMs: median(t.pointsMs), fps: t.fps, updatesPerSecond: t.updatesPerSecond };
   },
+  get computed() {
+    return state.computed;
+  },
+  get refused() {
+    return state.refused;
+  },
   get time() {
     return state.t;
   },
   get playing() {
     return state.playing;
   },
-  get idle() {
-    return !state.inFlight && !computeQueued;
+  get busy() {
+    return state.selecting > 0 || state.inFlight || computeQueued;
   },
   select: (id) => selectEntry(id),
   compute: () => compute(),

@@ -65,7 +65,8 @@ export class CoordinatePlot {
     g.fillText(high.toPrecision(3), left - 4, top + 9);
     g.textAlign = "center";
     g.fillText("0", left, h - 6);
-    g.fillText(`t = ${T}`, right - 20, h - 6);
+    g.textAlign = "right";
+    g.fillText(`t = ${Number(T.toPrecision(6))}`, right, h - 6);
     if (low < 0 && high > 0) {
       g.strokeStyle = "#e5e5e5";
       g.beginPath();

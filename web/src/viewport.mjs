@@ -31,7 +31,7 @@ function point(data, dims, k, f, p) {
 export class Viewport {
   constructor(canvas) {
     this.canvas = canvas;
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
     this.renderer.setPixelRatio(window.devicePixelRatio || 1);
     this.renderer.setClearColor(0xf7f7f4, 1);
     this.scene = new THREE.Scene();
@@ -147,7 +147,7 @@ export class Viewport {
       bar.position.set(x, y, z - 1.5 * radius);
       this.surrogateGroup.add(bar);
     }
-    box.expandByScalar(0.04 * size);
+    box.expandByScalar(0.06 * size + 2 * radius);
     this.body = { parents, bodies, box, radius, frames: F, fixedRoots: fixed, leaves };
     this.fit(true);
   }
