@@ -209,6 +209,12 @@ def _surrogate_benchmark(words: list[str]) -> None:
     assert (REPO / f"{args.stem}.json").is_file(), args.stem
 
 
+def _static_server(words: list[str]) -> None:
+    """``python -m http.server PORT --directory web``: the folder it serves has the page."""
+    folder = words[words.index("--directory") + 1] if "--directory" in words else "."
+    assert (REPO / folder / "index.html").is_file(), f"{folder}/index.html: no page to serve"
+
+
 def _bash_line(line: str, tmp: Path) -> None:
     words = shlex.split(line)
     while words and "=" in words[0] and not words[0].startswith("-"):  # VAR=value prefixes
@@ -229,6 +235,8 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _surrogate_job(words[2], words[3:], tmp)
     if words and words[0].endswith("python") and words[1:2] == ["scripts/surrogate_benchmark.py"]:
         return _surrogate_benchmark(words[2:])
+    if words and words[0].endswith("python") and words[1:3] == ["-m", "http.server"]:
+        return _static_server(words[3:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:
         files = [w for w in words[3:] if w.endswith(".py")]
         assert all((REPO / f).is_file() for f in files), files

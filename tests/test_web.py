@@ -372,6 +372,40 @@ def test_gltf_opened_from_disk(page, tmp_path):
     assert _angle_error(angles["hips"], Q[:, 1]) <= TOLERANCE
     page.page.select_option("#motion-select", "none")
     page.page.wait_for_function("window.effortPage.gltf === null")
+    # the same file dropped on the view
+    page.js(
+        """async bytes => {
+            const transfer = new DataTransfer();
+            transfer.items.add(new File([new Uint8Array(bytes)], "dropped.glb"));
+            const drop = new DragEvent("drop", { dataTransfer: transfer, bubbles: true });
+            document.getElementById("view-box").dispatchEvent(drop);
+        }""",
+        list(path.read_bytes()),
+    )
+    page.page.wait_for_function("window.effortPage.gltf && window.effortPage.gltf.name === 'dropped.glb'")
+    assert _angle_error(_sampled(page, seconds)["hips"], Q[:, 1]) <= TOLERANCE
+
+
+def test_transport_keyboard_and_layout(page):
+    """Play and pause (button and space bar), the scrub bar, the arrow keys, and the glTF placed on the
+    body instead of beside it."""
+    page.select("monkey_handstand")
+    page.page.click("#play")
+    page.page.wait_for_function("window.effortPage.playing && window.effortPage.time > 0")
+    page.page.click("#play")
+    assert not page.js("window.effortPage.playing")
+    page.page.locator("#scrub").evaluate("el => { el.value = '500'; el.dispatchEvent(new Event('input')); }")
+    page.page.wait_for_function("window.effortPage.lastPose && Math.abs(window.effortPage.lastPose.time - 30) < 1e-6")
+    page.page.locator("body").press("ArrowRight")
+    page.page.wait_for_function("Math.abs(window.effortPage.time - 30.1) < 1e-9")
+    page.page.locator("body").press("Space")
+    page.page.wait_for_function("window.effortPage.playing")
+    page.page.locator("body").press("Space")
+    assert not page.js("window.effortPage.playing")
+    assert "right, glTF monkey_handstand.glb" in page.page.inner_text("#overlay")
+    page.page.select_option("#layout", "overlay")
+    page.page.wait_for_function("document.getElementById('overlay').textContent.includes('overlaid, glTF')")
+    page.page.select_option("#layout", "side")
 
 
 def _png(data: bytes) -> np.ndarray:
@@ -395,6 +429,7 @@ def test_canvas_is_drawn_and_moves(page, artifacts):
         page.js("t => window.effortPage.seek(t)", t)
         page.page.wait_for_timeout(100)  # the composited frame after the render
         shots[name] = page.page.locator("#view").screenshot(path=str(artifacts / f"view-monkey-{name}.png"))
+    page.js("document.getElementById('panel').scrollTop = 0")
     page.page.screenshot(path=str(artifacts / "page-monkey-middle.png"))
     start, middle = _png(shots["start"]), _png(shots["middle"])
     assert start.shape[0] > 300 and start.shape[1] > 600
@@ -408,6 +443,7 @@ def test_canvas_is_drawn_and_moves(page, artifacts):
     page.page.wait_for_timeout(100)
     toy = _png(page.page.locator("#view").screenshot(path=str(artifacts / "view-toy2.png")))
     assert _drawn(toy) > 20
+    page.js("document.getElementById('panel').scrollTop = 0")
     page.page.screenshot(path=str(artifacts / "page-toy2.png"))
 
 
