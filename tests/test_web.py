@@ -207,12 +207,11 @@ class _Page:
             self.page.fill(f'#controls input.value[data-name="{name}"]', text)
 
     def compute(self) -> None:
-        """Press "Pose it" and wait until the page has computed the motion or refused the inputs."""
-        before = self.js("[window.effortPage.computed, window.effortPage.refused]")
+        """Press "Pose it" and wait until the page has computed the motion, refused the inputs or failed."""
+        done = "(p => p.computed + p.refused + p.failed)(window.effortPage)"
+        before = self.js(done)
         self.page.click("#compute")
-        self.page.wait_for_function(
-            "b => window.effortPage.computed + window.effortPage.refused > b[0] + b[1]", arg=before, timeout=30_000
-        )
+        self.page.wait_for_function(f"b => {done} > b", arg=before, timeout=30_000)
         self.js("window.effortPage.settle()")
 
 
@@ -596,3 +595,28 @@ def test_frame_cost(page, artifacts):
         f"frames/s, {timings['updatesPerSecond']:.1f} pose updates/s, per-frame pose {timings['poseMedianMs']} ms "
         f"(timer 0.1 ms); load average {os.getloadavg()[0]:.2f}"
     )
+
+
+def test_non_finite_pose_is_refused(page, tmp_path):
+    """A pose graph that gives NaN (here the hand-stand's with its positions times NaN) is refused
+    with a message, not drawn."""
+    import onnx
+    from onnx import helper, numpy_helper
+
+    model = onnx.load(str(MODELS / "monkey_handstand.pose.onnx"))
+    for node in model.graph.node:
+        node.input[:] = ["position_one" if i == "position" else i for i in node.input]
+        node.output[:] = ["position_one" if o == "position" else o for o in node.output]
+    model.graph.initializer.append(numpy_helper.from_array(np.array(np.nan, dtype=np.float32), "not_a_number"))
+    model.graph.node.append(helper.make_node("Mul", ["position_one", "not_a_number"], ["position"]))
+    onnx.checker.check_model(model, full_check=True)
+    path = tmp_path / "nan.pose.onnx"
+    onnx.save(model, str(path))
+    failed = page.js("window.effortPage.failed")
+    page.page.set_input_files("#open-surrogate", str(path))
+    page.page.wait_for_function("f => window.effortPage.failed > f", arg=failed, timeout=30_000)
+    assert (
+        "nan.pose.onnx: the pose graph gave a non-finite position (element 0); nothing drawn"
+        in page.page.inner_text("#messages")
+    )
+    assert page.js("window.effortPage.motion") is None

@@ -52,6 +52,7 @@ const state = {
   selecting: 0, // surrogates being loaded
   computed: 0, // motions computed
   refused: 0, // requests refused for their inputs
+  failed: 0, // computations that failed (a graph that would not run, or gave a non-finite value)
 };
 
 // ---- messages ----------------------------------------------------------------------------------
@@ -217,8 +218,10 @@ async function compute() {
       for (let f = 0; f < DENSE_FRAMES; f += 1) times[f] = (T * f) / (DENSE_FRAMES - 1);
       times[DENSE_FRAMES - 1] = T;
       const result = await pose.evaluate(checked.inputs, times);
-      const bad = result.position.findIndex((v) => !Number.isFinite(v));
-      if (bad >= 0) throw new Error(`${pose.file}: the pose graph gave a non-finite position (element ${bad}); nothing drawn`);
+      for (const [name, values] of [["position", result.position], ["velocity", result.velocity], ["effort", result.effort]]) {
+        const bad = values ? values.findIndex((v) => !Number.isFinite(v)) : -1;
+        if (bad >= 0) throw new Error(`${pose.file}: the pose graph gave a non-finite ${name} (element ${bad}); nothing drawn`);
+      }
       let points = null;
       if (state.points) {
         const params = parameterValues(state.points, checked.values, pose, result.K);
@@ -233,6 +236,7 @@ async function compute() {
       return state.motion;
     });
   } catch (error) {
+    state.failed += 1;
     fail("compute", error);
     return null;
   }
@@ -800,6 +804,9 @@ const page = {
   },
   get refused() {
     return state.refused;
+  },
+  get failed() {
+    return state.failed;
   },
   get time() {
     return state.t;
