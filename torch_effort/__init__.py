@@ -7,6 +7,7 @@ evaluate the motion at any time.
 """
 
 from torch_effort import datasets, models, motion, sampling, search, warm_start
+from torch_effort.basis import AppendixA, Basis, Chebyshev
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -22,7 +23,7 @@ from torch_effort.effort import (
 )
 from torch_effort.model import FunctionModel, LagrangianModel
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import GaussLegendre, Quadrature, Simpson
+from torch_effort.quadrature import GaussLegendre, MappedGaussLegendre, Quadrature, Simpson
 from torch_effort.result import Solution, SolveError, SolveInterrupted, Status
 from torch_effort.sampling import ProblemDistribution
 from torch_effort.search import (
@@ -77,6 +78,10 @@ __all__ = [
     "VerificationReport",
     "Tolerances",
     "GaussLegendre",
+    "MappedGaussLegendre",
+    "Basis",
+    "AppendixA",
+    "Chebyshev",
     "Simpson",
     "Quadrature",
     "Power",

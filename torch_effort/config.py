@@ -31,6 +31,7 @@ from hydra.utils import instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort.basis import make_basis
 from torch_effort.sampling import ProblemDistribution, Uniform
 
 __all__ = [
@@ -90,7 +91,13 @@ class DType(enum.Enum):
 
 class QuadratureKind(enum.Enum):
     gauss_legendre = "gauss_legendre"
+    mapped_gauss_legendre = "mapped_gauss_legendre"
     simpson = "simpson"
+
+
+class BasisKind(enum.Enum):
+    appendix_a = "appendix_a"
+    chebyshev = "chebyshev"
 
 
 class Constraints(enum.Enum):
@@ -199,10 +206,11 @@ class RandomProblemsConfig(NamedProblemsConfig):
 # ---- transcription group --------------------------------------------------------------------------
 @dataclass
 class QuadratureConfig:
-    """``gauss_legendre`` with ``nodes`` (null: the converged default ``2 (N_p + 2)``) or ``simpson``
-    with ``intervals`` (null: ``2 N_a``, the paper's code)."""
+    """``gauss_legendre`` (in ``s``) or ``mapped_gauss_legendre`` (in the angle variable of the
+    Chebyshev basis) with ``nodes``, or ``simpson`` with ``intervals`` (null: ``2 N_a``, the paper's
+    code). A null kind or null nodes: the basis's default rule."""
 
-    kind: QuadratureKind = QuadratureKind.gauss_legendre
+    kind: QuadratureKind | None = None
     nodes: int | None = None
     intervals: int | None = None
 
@@ -222,6 +230,7 @@ class TranscriptionConfig:
     _target_: str = "torch_effort.config.build_transcription"
     n_active_modes: int = MISSING
     n_passive_modes: int | None = None
+    basis: BasisKind = BasisKind.appendix_a
     quadrature: QuadratureConfig = field(default_factory=QuadratureConfig)
     constraints: Constraints = Constraints.collocation
     power: PowerKind = PowerKind.full
@@ -745,6 +754,7 @@ def build_transcription(
     power: str | PowerKind = "full",
     effort_rate: Mapping[str, Any] | None = None,
     joint_limits: Mapping[str, Sequence[float]] | None = None,
+    basis: str | BasisKind = "appendix_a",
     *,
     dtype: torch.dtype = torch.float64,
     device: str | torch.device | None = None,
@@ -753,13 +763,16 @@ def build_transcription(
 
     Args:
         model: the model.
-        n_active_modes, n_passive_modes: ``N_a``, ``N_p`` (``None``: ``10 N_a``).
-        quadrature: ``{"kind": "gauss_legendre", "nodes": n | None}`` (``None``: the default rule) or
-            ``{"kind": "simpson", "intervals": k | None}`` (``None``: ``2 N_a``, the paper's code).
+        n_active_modes, n_passive_modes: ``N_a``, ``N_p`` (``None``: the basis's default, ``10 N_a``
+            for Appendix A).
+        quadrature: ``{"kind": "gauss_legendre" | "mapped_gauss_legendre", "nodes": n | None}``
+            (``None``: the basis's default rule; a null kind too) or ``{"kind": "simpson",
+            "intervals": k | None}`` (``None``: ``2 N_a``, the paper's code).
         constraints: ``"collocation"`` or ``"fourier"``.
         power: ``"full"``, ``"active"`` or ``"paper"``.
         effort_rate: ``{"kind": "p2"}`` or ``{"kind": "polynomial", "coefficients": {n: c_n}}``.
         joint_limits: ``{active coordinate: [lower, upper]}``.
+        basis: ``"appendix_a"`` or ``"chebyshev"`` (:mod:`torch_effort.basis`).
         dtype, device: of the transcription.
 
     Raises:
@@ -767,20 +780,26 @@ def build_transcription(
             :class:`~torch_effort.Transcription` rejects.
     """
     quadrature = dict(quadrature or {})
-    kind = choice_name(quadrature.get("kind", "gauss_legendre"))
+    kind = quadrature.get("kind")
+    kind = None if kind is None else choice_name(kind)
     nodes, intervals = quadrature.get("nodes"), quadrature.get("intervals")
-    if kind == "gauss_legendre":
+    if kind in (None, "gauss_legendre", "mapped_gauss_legendre"):
         if intervals is not None:
-            raise ValueError(
-                f"quadrature.intervals: applies to kind simpson only, got {intervals!r} with gauss_legendre"
-            )
-        rule = None if nodes is None else te.GaussLegendre(int(nodes))
+            raise ValueError(f"quadrature.intervals: applies to kind simpson only, got {intervals!r} with {kind}")
+        if nodes is None:
+            rule = None
+        elif kind is None:  # the basis's own Gauss-Legendre family
+            rule = make_basis(choice_name(basis)).rule(int(nodes))
+        else:
+            rule = (te.GaussLegendre if kind == "gauss_legendre" else te.MappedGaussLegendre)(int(nodes))
     elif kind == "simpson":
         if nodes is not None:
             raise ValueError(f"quadrature.nodes: applies to kind gauss_legendre only, got {nodes!r} with simpson")
         rule = te.Simpson(2 * int(n_active_modes) if intervals is None else int(intervals))
     else:
-        raise ValueError(f"quadrature.kind: expected 'gauss_legendre' or 'simpson', got {kind!r}")
+        raise ValueError(
+            f"quadrature.kind: expected 'gauss_legendre', 'mapped_gauss_legendre' or 'simpson', got {kind!r}"
+        )
 
     effort_rate = dict(effort_rate or {})
     rate_kind = choice_name(effort_rate.get("kind", "p2"))
@@ -815,6 +834,7 @@ def build_transcription(
         joint_limits=limits or None,
         dtype=dtype,
         device=device,
+        basis=choice_name(basis),
     )
 
 

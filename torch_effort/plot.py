@@ -222,7 +222,7 @@ def plot_solution(
     n_passive = model.n_passive
 
     sub = solution[chosen]
-    times = sub.uniform_times(n_times)
+    times = sub.grid_times(n_times)
     with torch.no_grad():
         motion = {k: v.detach().cpu().double() for k, v in sub.evaluate(times).items()}
     times = times.detach().cpu().double()

@@ -11,7 +11,14 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["Quadrature", "GaussLegendre", "Simpson", "default_quadrature", "converged_quadrature"]
+__all__ = [
+    "Quadrature",
+    "GaussLegendre",
+    "MappedGaussLegendre",
+    "Simpson",
+    "default_quadrature",
+    "converged_quadrature",
+]
 
 
 class Quadrature:
@@ -127,3 +134,28 @@ def default_quadrature(n_passive_modes: int, n_active_modes: int) -> GaussLegend
 def converged_quadrature(n_passive_modes: int, n_active_modes: int) -> GaussLegendre:
     """A rule 4x finer than :func:`default_quadrature`, used to report converged efforts."""
     return GaussLegendre(4 * default_quadrature(n_passive_modes, n_active_modes).nodes)
+
+
+@dataclass(frozen=True)
+class MappedGaussLegendre(Quadrature):
+    """Gauss-Legendre with ``nodes`` nodes in the angle variable ``tau`` of ``s = (1 - cos(pi tau)) / 2``.
+
+    Nodes ``s_j = sin^2(pi tau_j / 2)``, weights ``w_j (pi / 2) sin(pi tau_j)`` (the Jacobian
+    ``ds/dtau``): exponentially convergent for integrands analytic in ``tau``, such as the effort of a
+    motion that leaves rest with ``v ~ sqrt(t - t0)`` (:class:`~torch_effort.basis.Chebyshev`), where a
+    rule in ``s`` converges only algebraically.
+    """
+
+    nodes: int
+
+    def __post_init__(self) -> None:
+        if int(self.nodes) < 1:
+            raise ValueError(f"MappedGaussLegendre.nodes: expected an integer >= 1, got {self.nodes!r}")
+
+    def nodes_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        tau, w = _gauss_legendre(int(self.nodes))
+        return np.sin(tau * (np.pi / 2)) ** 2, w * (np.pi / 2) * np.sin(np.pi * tau)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.nodes)

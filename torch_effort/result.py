@@ -197,7 +197,14 @@ class Solution:
 
         Returns:
             dict: ``position``, ``velocity``, ``acceleration``, ``force`` of shape ``(B, N, D)``;
-            ``power`` ``(B, N)`` (the transcription's power expression).
+            ``power`` ``(B, N)`` (the transcription's power expression). Under the Chebyshev basis
+            (:class:`~torch_effort.basis.Chebyshev`) ``acceleration``, ``force`` and ``power`` are NaN at
+            ``t0`` and ``t1`` themselves: a least-effort motion from or to rest has an unbounded
+            acceleration there (``v ~ sqrt(t - t0)``); positions and velocities are exact.
+            :meth:`grid_times` avoids the ends.
+
+        Raises:
+            ValueError: times of another shape, or outside an element's interval.
         """
         tr = self.transcription
         t = torch.as_tensor(times, dtype=tr.dtype, device=tr.device)
@@ -230,6 +237,14 @@ class Solution:
         """``(B, n)`` equally spaced physical times over each element's interval."""
         u = torch.linspace(0, 1, n, dtype=self.problems.t0.dtype, device=self.problems.t0.device)
         return self.problems.t0[:, None] + u[None, :] * self.problems.duration[:, None]
+
+    def grid_times(self, n: int) -> torch.Tensor:
+        """``(B, n)`` physical times even in the basis's grid variable
+        (:meth:`Basis.dense_grid <torch_effort.basis.Basis.dense_grid>`): :meth:`uniform_times` for
+        Appendix A; for the Chebyshev basis times denser near the ends, where the motion changes
+        fastest, and inside them (every quantity finite)."""
+        s = self.transcription.basis.dense_grid(n - 1, dtype=self.problems.t0.dtype, device=self.problems.t0.device)
+        return self.problems.t0[:, None] + s[None, :] * self.problems.duration[:, None]
 
     # ---- reporting ---------------------------------------------------------------------------
     def summary_rows(self) -> list[dict[str, Any]]:

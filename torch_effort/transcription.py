@@ -158,6 +158,9 @@ class ProblemData:
     parameters: dict[str, torch.Tensor]  # name -> (B,)
     base_effort: torch.Tensor  # (B, Ne, 3, D) boundary part at effort nodes, s-units
     base_constraint: torch.Tensor  # (B, Nc, 3, D)
+    # (B, Nc, D_p) subtracted from A_p at the collocation nodes: at a node flagged by the basis
+    # (Basis.collocation_matrices) A_p at zero acceleration amplitude, else 0; None: no flagged node
+    constraint_offset: torch.Tensor | None = None
 
     def take(self, index: torch.Tensor) -> ProblemData:
         """The rows ``index`` (the object itself when ``index`` selects every row in order)."""
@@ -170,6 +173,7 @@ class ProblemData:
             {k: v[index] for k, v in self.parameters.items()},
             self.base_effort[index],
             self.base_constraint[index],
+            None if self.constraint_offset is None else self.constraint_offset[index],
         )
 
     @property
@@ -359,8 +363,13 @@ class Transcription:
             s_c = s_e
             self.constraint_matrix = self._fourier_matrix(s_e, w_e)
         self.constraint_nodes = self._tensor(s_c)
-        self.phi_constraint = self.basis.mode_matrices(self.constraint_nodes, K)
-        self.psi_constraint = self.basis.boundary_matrices(self.constraint_nodes)
+        if self.constraint_kind == "collocation" and self.n_passive:
+            phi, psi, flags = self.basis.collocation_matrices(self.constraint_nodes, K)
+        else:
+            phi = self.basis.mode_matrices(self.constraint_nodes, K)
+            psi = self.basis.boundary_matrices(self.constraint_nodes)
+            flags = torch.zeros(self.constraint_nodes.shape[0], dtype=torch.bool, device=self.device)
+        self.phi_constraint, self.psi_constraint, self.amplitude_nodes = phi, psi, flags
         self._phi_all = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
 
     def _fourier_matrix(self, s, w) -> torch.Tensor:
@@ -434,7 +443,21 @@ class Transcription:
         scales = torch.stack([torch.ones_like(T), 1 / T, 1 / T**2], dim=1)
         base_e = torch.einsum("jrc,bcd->bjrd", self.psi_effort, boundary)
         base_c = torch.einsum("jrc,bcd->bjrd", self.psi_constraint, boundary)
-        return ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+        data = ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+        if bool(self.amplitude_nodes.any()):
+            data.constraint_offset = self._constraint_offset(data)
+        return data
+
+    def _constraint_offset(self, data: ProblemData) -> torch.Tensor:
+        """``(B, Nc, D_p)``: ``A_p`` at the flagged collocation nodes with the acceleration amplitude set
+        to zero (every mode has zero value and velocity there, so this is fixed by the boundary data);
+        subtracted, it leaves ``M_p(Q_end) a``, linear in the coefficients."""
+        flags = self.amplitude_nodes
+        Y = data.base_constraint[:, flags] * data.scales[:, None, :, None]
+        Y = torch.cat([Y[:, :, :2], torch.zeros_like(Y[:, :, 2:])], dim=2)
+        offset = data.base_constraint.new_zeros(data.batch_size, flags.shape[0], self.n_passive)
+        offset[:, flags] = self._map_nodes(self._node_passive_force, Y, data.parameters)
+        return offset
 
     def _check_boundary_mass(self, problems: ProblemBatch) -> None:
         """The mass matrix at every finite element's start and end state, in one batched check."""
@@ -628,6 +651,8 @@ class Transcription:
             return x.new_zeros(B, 0)
         Y = self._states(x, data.base_constraint, self.phi_constraint, data.scales)
         a = self._map_nodes(self._node_passive_force, Y, data.parameters)  # (B, Nc, Dp)
+        if data.constraint_offset is not None:
+            a = a - data.constraint_offset
         if self.constraint_matrix is not None:
             a = torch.einsum("ci,bip->bcp", self.constraint_matrix, a)
         return a.reshape(B, -1)
@@ -675,6 +700,8 @@ class Transcription:
         a, ja, ha = self._map_nodes(
             self._node_force_derivatives, Yc, data.parameters, factors=(None, jac_factor, hess_factor)
         )
+        if data.constraint_offset is not None:
+            a = a - data.constraint_offset
         phi = self.phi_constraint
         Ja = torch.cat(
             [
@@ -778,6 +805,49 @@ class Transcription:
         return self._assemble("effort+constraint", self._phi_all, torch.cat([H, hc], dim=1))
 
     # ---- evaluation at arbitrary times -------------------------------------------------------
+    def fit(self, data: ProblemData, s: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """Coefficients whose motion is closest to given positions and velocities, in least squares.
+
+        For moving a motion between transcriptions (another basis or other mode counts): sample the old
+        solution (``Solution.evaluate``) on a grid inside ``(0, 1)`` and fit. Each coordinate is fitted
+        on its own, positions and ``T``-scaled velocities weighted alike, in solver coordinates (a
+        joint-limited coordinate's map is undone first).
+
+        Args:
+            data: this transcription's problem data (:meth:`prepare`), ``B`` rows.
+            s: ``(N,)`` normalised times, shared by every element.
+            position, velocity: ``(B, N, D)`` model-coordinate positions and velocities at ``s``.
+
+        Returns:
+            ``(B, n)`` coefficients.
+
+        Raises:
+            ValueError: shapes that do not match.
+        """
+        B, D = data.batch_size, self.n_coordinates
+        if s.ndim != 1 or position.shape != (B, s.shape[0], D) or velocity.shape != position.shape:
+            raise ValueError(
+                f"fit: expected s (N,) and position, velocity ({B}, N, {D}), got {tuple(s.shape)}, "
+                f"{tuple(position.shape)}, {tuple(velocity.shape)}"
+            )
+        X, Xd = position.clone(), velocity.clone()
+        for i, (lo, hi) in self.joint_limits.items():  # alpha = lo + span cos^2 x
+            span = hi - lo
+            x = torch.arccos(torch.sqrt(((position[..., i] - lo) / span).clamp(0.0, 1.0)))
+            X[..., i] = x
+            Xd[..., i] = velocity[..., i] / (-span * torch.sin(2 * x))
+        K = max(self.n_passive_modes, self.n_active_modes)
+        phi = self.basis.mode_matrices(s, K)[:, :2]  # (N, 2, K): value and s-derivative
+        base = torch.einsum("jrc,bcd->bjrd", self.basis.boundary_matrices(s)[:, :2], data.boundary)
+        target = torch.stack([X, Xd * data.duration[:, None, None]], dim=2) - base  # (B, N, 2, D), s units
+        out = []
+        for d0, d1, modes, _ in self._groups:
+            A = phi[..., :modes].reshape(-1, modes)  # (2N, K)
+            rhs = target[..., d0:d1].reshape(B, -1, d1 - d0)  # (B, 2N, d)
+            coef = torch.linalg.lstsq(A.expand(B, *A.shape), rhs).solution  # (B, K, d)
+            out.append(coef.transpose(1, 2).reshape(B, -1))
+        return torch.cat(out, dim=1)
+
     def evaluate(self, data: ProblemData, x: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
         """Model quantities at normalised times (:meth:`states_at`, then the node physics).
 

@@ -151,24 +151,32 @@ def _batched_passive_acceleration(
 
 
 class _PassiveDynamics(torch.nn.Module):
-    """Right-hand side in window time ``u in [0, 1]``: ``s = s_start + u s_len``, ``t = t0 + T s``."""
+    """Right-hand side in window time ``u in [0, 1]``: grid variable ``g = g_start + u g_len`` of the
+    basis (:meth:`~torch_effort.basis.Basis.grid_variable`; ``g = s`` for Appendix A), ``t = t0 + T s(g)``.
 
-    def __init__(self, transcription: Transcription, data: ProblemData, x, s_start, s_len) -> None:
+    In the angle variable of the Chebyshev basis the equations are smooth although the accelerations
+    are unbounded at a rest end (``dt/dg`` vanishes there as ``1 / q_ddot`` grows); ``g`` is kept
+    ``basis.end_margin`` from the ends, where the prescribed acceleration itself is not finite.
+    """
+
+    def __init__(self, transcription: Transcription, data: ProblemData, x, g_start, g_len) -> None:
         super().__init__()
         self.tr, self.data, self.x = transcription, data, x
-        self.s_start, self.s_len = s_start, s_len
-        self.rate = (data.duration * s_len)[:, None]  # dt/du
+        self.g_start, self.g_len = g_start, g_len
+        self.margin = transcription.basis.end_margin
         self.calls = 0
 
     def forward(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         self.calls += 1
         Dp = self.tr.n_passive
-        s = (self.s_start + u * self.s_len).clamp(0.0, 1.0)
+        g = (self.g_start + u * self.g_len).clamp(self.margin, 1.0 - self.margin)
+        s, ds = self.tr.basis.grid_time(g)
         # the prescribed active motion; the passive columns of y are not used
         y = self.tr.states_at(self.data, self.x, s[:, None])[:, 0]  # (E, 3, D)
         q, qd = state[:, :Dp], state[:, Dp:]
         qdd = _batched_passive_acceleration(self.tr, y, q, qd, self.data.parameters)
-        return torch.cat([qd, qdd], dim=1) * self.rate
+        rate = (self.data.duration * ds * self.g_len)[:, None]  # dt/du
+        return torch.cat([qd, qdd], dim=1) * rate
 
 
 def _windows(duration: torch.Tensor, window: float | None):
@@ -237,16 +245,19 @@ def resimulate_passive(
         return Resimulation(nan, nan.clone(), nan.clone(), nan.clone(), windows)
     idx = torch.tensor([elem[i] for i in keep], device=x_all.device)
     s_start = torch.tensor([s0[i] for i in keep], dtype=tr.dtype, device=x_all.device)
-    s_len = torch.tensor([sl[i] for i in keep], dtype=tr.dtype, device=x_all.device)
+    s_end = (s_start + torch.tensor([sl[i] for i in keep], dtype=tr.dtype, device=x_all.device)).clamp(max=1.0)
+    # windows are even in time; each is integrated in the basis's grid variable
+    g_start, g_end = tr.basis.grid_variable(s_start), tr.basis.grid_variable(s_end)
+    g_len = g_end - g_start
     data, x = data_all.take(idx), x_all[idx]
 
     n_dense = points_per_interval * (tr.n_passive_modes + 1)
-    n_out = max(2, math.ceil(n_dense * float(s_len.max())) + 1)
+    n_out = max(2, math.ceil(n_dense * float(g_len.max())) + 1)
     u = torch.linspace(0.0, 1.0, n_out, dtype=tr.dtype, device=x.device)
-    s_grid = (s_start[:, None] + u[None, :] * s_len[:, None]).clamp(0.0, 1.0)
-    reference = tr.states_at(data, x, s_grid)  # (E, n_out, 3, D)
+    s_grid = tr.basis.grid_time((g_start[:, None] + u[None, :] * g_len[:, None]).clamp(0.0, 1.0))[0]
+    reference = tr.states_at(data, x, s_grid)  # (E, n_out, 3, D): positions and velocities finite everywhere
     y0 = torch.cat([reference[:, 0, 0, :Dp], reference[:, 0, 1, :Dp]], dim=1)
-    rhs = _PassiveDynamics(tr, data, x, s_start, s_len)
+    rhs = _PassiveDynamics(tr, data, x, g_start, g_len)
     # one intra-op thread: the right-hand-side tensors are tiny, and on a busy machine the thread pool
     # hand-offs cost milliseconds per elementwise op (measured: torch.cos on 100 doubles, 4.5 ms with 2
     # threads on a loaded 2-core machine, 1 us with one); lapack_threads() pins one thread and restores
@@ -277,14 +288,18 @@ def resimulate_passive(
 def dense_residual(solution: Solution, points_per_interval: int = 20) -> torch.Tensor:
     """``(B,)`` ``max |A_p(t)|`` on ``points_per_interval`` points per collocation interval.
 
-    The grid has ``points_per_interval * (N_p + 1) + 1`` equally spaced times, so it contains the
-    collocation nodes of ``constraints="collocation"``. Zero for a model without passive coordinates.
+    The grid (:meth:`Basis.dense_grid <torch_effort.basis.Basis.dense_grid>`) has
+    ``points_per_interval * (N_p + 1) + 1`` times even in the basis's grid variable: for Appendix A
+    equally spaced times from ``t0`` to ``t1``, which contain the collocation nodes of
+    ``constraints="collocation"``; for the Chebyshev basis the midpoints of as many equal intervals
+    of its angle variable (``A_p`` is not finite at a rest end itself, where the accelerations are
+    unbounded). Zero for a model without passive coordinates.
     """
     tr = solution.transcription
     if tr.n_passive == 0:
         return torch.zeros(solution.batch_size, dtype=tr.dtype)
     data = solution.problem_data()
-    s = torch.linspace(0.0, 1.0, points_per_interval * (tr.n_passive_modes + 1) + 1, dtype=tr.dtype, device=tr.device)
+    s = tr.basis.dense_grid(points_per_interval * (tr.n_passive_modes + 1), dtype=tr.dtype, device=tr.device)
     force = tr.evaluate(data, solution.coefficients.to(tr.dtype), s)["force"][..., : tr.n_passive]
     return force.abs().amax(dim=(1, 2))
 

@@ -4,10 +4,11 @@ defaults:
   - _self_
 
 n_active_modes: 10
-n_passive_modes: null       # null: 10 * n_active_modes (paper section V.B)
+n_passive_modes: null       # null: the basis's default (appendix_a: 10 * n_active_modes, paper section V.B)
+basis: appendix_a           # appendix_a (the paper's Eq. A1) | chebyshev (mapped Chebyshev, docs/basis.md)
 quadrature:
-  kind: gauss_legendre      # gauss_legendre | simpson
-  nodes: null               # gauss_legendre: null = 2 (N_p + 2) nodes, converged on the reference tasks
+  kind: null                # null: the basis's rule | gauss_legendre | mapped_gauss_legendre | simpson
+  nodes: null               # null = the basis's default (appendix_a: Gauss-Legendre with 2 (N_p + 2) nodes)
   intervals: null           # simpson: null = 2 * n_active_modes (the paper's code)
 constraints: collocation    # collocation (Eq. 18) | fourier (Eq. 16)
 power: full                 # full (Qdot . A, Eq. 26) | active | paper (Eq. 54 toy 2, Eq. 69 monkey)

@@ -213,6 +213,10 @@ class CasadiTranscription:
             Qc = states(numpy(tr.phi_constraint), numpy(tr.psi_constraint))
             Ac, _ = self.node.map(Nc)(Qc[0], Qc[1], Qc[2], ca.repmat(p, 1, Nc))
             Ap = Ac[:Dp, :]  # (Dp, Nc)
+            flags = numpy(tr.amplitude_nodes.double())
+            if flags.any():  # Transcription's constraint_offset: A_p there without its amplitude part
+                A0, _ = self.node.map(Nc)(Qc[0], Qc[1], ca.DM.zeros(D, Nc), ca.repmat(p, 1, Nc))
+                Ap = Ap - A0[:Dp, :] * ca.repmat(ca.DM(flags).T, Dp, 1)
             if tr.constraint_matrix is not None:
                 Ap = ca.mtimes(Ap, ca.DM(numpy(tr.constraint_matrix)).T)  # (Dp, n_functions)
             C = ca.vec(Ap)  # node-major: index i * Dp + p, as Transcription.constraints
