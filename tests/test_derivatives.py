@@ -21,6 +21,18 @@ def _cases():
         ("monkey-fourier", te.Transcription(monkey, 3, 30, constraints="fourier"), handstand),
         ("chain3-limits", te.Transcription(chain, 3, 12, joint_limits={"phi2": (-1.0, 1.5)}), chain_pb),
         ("toy2-polynomial", te.Transcription(te.models.SpringMasses(), 3, 9, effort_rate=polynomial), P.toy2_family(2)),
+        # the mapped Chebyshev basis: end collocation nodes hold acceleration amplitudes (constraint_offset)
+        ("monkey-chebyshev", te.Transcription(monkey, 4, 8, power="paper", basis="chebyshev"), handstand),
+        (
+            "chain3-chebyshev-limits",
+            te.Transcription(chain, 3, 6, joint_limits={"phi2": (-1.0, 1.5)}, basis="chebyshev"),
+            chain_pb,
+        ),
+        (
+            "toy2-chebyshev-fourier",
+            te.Transcription(te.models.SpringMasses(), 3, 6, constraints="fourier", basis="chebyshev"),
+            P.toy2_family(2),
+        ),
     ]
 
 

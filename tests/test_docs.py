@@ -242,6 +242,7 @@ def _bash_line(line: str, tmp: Path) -> None:
             ["scripts/dataset_benchmark.py"],
             ["scripts/search_benchmark.py"],
             ["scripts/dataset_smoothness.py"],
+            ["scripts/basis_study.py"],
         )
     ):
         return _benchmark(words[1][len("scripts/") : -len(".py")], words[2:])

@@ -300,10 +300,22 @@ class Chebyshev(Basis):
     give NaN for the second derivative at ``s = 0`` and ``s = 1`` themselves, and exact positions and
     velocities there.
 
-    Defaults, chosen by measurement (docs/basis.md): ``N_p = N_a``, Gauss-Legendre effort quadrature in
-    ``tau`` (:class:`~torch_effort.quadrature.MappedGaussLegendre`) with ``2 (max(N_p, N_a) + 6)`` nodes,
-    collocation of Eq. 18 at the ``N_p + 2`` Chebyshev-Gauss points in ``tau`` (interior, so the
-    unbounded end accelerations never enter a constraint).
+    Defaults, chosen by measurement (docs/basis.md): ``N_p = 4 N_a`` (the dense passive residual falls
+    to ~1e-11 by ``N_a = 16-24`` on the short reference motions; ``N_p = N_a`` and ``2 N_a`` leave
+    1e-3 .. 1e-6), Gauss-Legendre effort quadrature in ``tau``
+    (:class:`~torch_effort.quadrature.MappedGaussLegendre`) with ``2 (max(N_p, N_a) + 6)`` nodes,
+    collocation of Eq. 18 at both ends (:meth:`collocation_matrices`) and the ``N_p`` Chebyshev-Gauss
+    points in ``tau`` between them.
+
+    Where it is the better basis, and where not (docs/basis.md): motions of a few seconds without
+    many oscillations converge exponentially (toy 1 to rounding at ``N_a = 6``; the physics between
+    the nodes to 1e-11 on toy 2, the cart-pole at rest, moving and with friction), but a polynomial in
+    ``tau`` spends its resolution near the ends: long oscillatory motions (the monkey's T = 60
+    hand-stand, a 3-link chain over T = 20) need several times the modes of Appendix A, and from zero
+    coefficients the chain's solves end in spurious points that obey Newton only at the nodes. And
+    wherever an active velocity passes through zero inside the interval, a least-effort motion has
+    the same ``sqrt`` behaviour there (the paper, end of section XI), which no global basis
+    represents: efforts then converge algebraically in either basis.
     """
 
     name = "chebyshev"
@@ -426,7 +438,7 @@ class Chebyshev(Basis):
         return torch.stack([x0, u0, u1, x1 - x0 - (u0 + u1) / 2], dim=1)
 
     def default_passive_modes(self, n_active_modes: int) -> int:
-        return int(n_active_modes)
+        return 4 * int(n_active_modes)
 
     def default_quadrature(self, n_passive_modes: int, n_active_modes: int) -> Quadrature:
         return MappedGaussLegendre(2 * (max(n_passive_modes, n_active_modes) + 6))
