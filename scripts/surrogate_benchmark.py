@@ -32,7 +32,6 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch_effort as te  # noqa: E402
-from surrogate.data import model_from_record, transcription_from_record  # noqa: E402
 from surrogate.network import SurrogateNetwork  # noqa: E402
 from surrogate.warm_start import OnnxWarmStart  # noqa: E402
 
@@ -110,8 +109,8 @@ def main() -> None:
     stem = Path(args.stem)
     net = SurrogateNetwork.load(stem)
     spec = net.spec
-    model = model_from_record(spec["model"])
-    tr = transcription_from_record(model, spec["transcription"])
+    model = te.models.from_record(spec["model"])
+    tr = te.Transcription.from_record(model, spec["transcription"])
     dataset = spec["training"]["dataset"]
     distribution = te.ProblemDistribution.from_dict(model, dataset["distribution"])
     problems = distribution.sample(args.problems, args.seed)

@@ -26,8 +26,8 @@ import torch
 
 import torch_effort as te
 from surrogate.network import input_names_for
-from torch_effort.datasets import SolutionDataset, _first_difference, _transcription_record
-from torch_effort.io import jsonable
+from torch_effort.datasets import SolutionDataset
+from torch_effort.transcription import compare_records
 
 __all__ = [
     "SurrogateData",
@@ -40,71 +40,15 @@ __all__ = [
 
 
 def model_from_record(record: Mapping[str, Any]) -> te.LagrangianModel:
-    """A built-in model from a manifest's ``config.model`` block (``class``, ``parameters``).
-
-    Raises:
-        ValueError: a class that is not a built-in model, or parameters it does not take.
-    """
-    classes = {cls.__name__: cls for cls in te.models.MODELS.values()}
-    name = record.get("class")
-    if name not in classes:
-        raise ValueError(f"model.class: expected one of the built-in models {sorted(classes)}, got {name!r}")
-    try:
-        return classes[name](**dict(record.get("parameters") or {}))
-    except TypeError as e:
-        raise ValueError(f"model.parameters: {name} does not take {record.get('parameters')!r} ({e})") from None
-
-
-_POWERS = {"FullPower": "full", "ActivePower": "active", "PaperPower": "paper"}
+    """A built-in model from a manifest's ``config.model`` block: :func:`torch_effort.models.from_record`
+    (the older name)."""
+    return te.models.from_record(record)
 
 
 def transcription_from_record(model: te.LagrangianModel, record: Mapping[str, Any]) -> te.Transcription:
-    """The :class:`~torch_effort.Transcription` a manifest's ``config.transcription`` record describes.
-
-    Args:
-        model: the dataset's model (:func:`model_from_record`).
-        record: ``N_a``, ``N_p``, ``quadrature``, ``constraints``, ``power``, ``effort_rate``,
-            ``joint_limits``, ``dtype``.
-
-    Returns:
-        The transcription; its own record equals ``record``.
-
-    Raises:
-        ValueError: a quadrature, power or effort rate that cannot be rebuilt from its record (pass the
-            transcription yourself), or a rebuilt transcription whose record differs (naming the field).
-    """
-    quad = dict(record["quadrature"])
-    kind = quad.pop("kind")
-    if kind not in ("GaussLegendre", "Simpson"):
-        raise ValueError(f"transcription.quadrature.kind: expected GaussLegendre or Simpson, got {kind!r}")
-    quadrature = getattr(te, kind)(**quad)
-    power_kind = record["power"]["kind"]
-    if power_kind not in _POWERS:
-        raise ValueError(f"transcription.power.kind: expected one of {sorted(_POWERS)}, got {power_kind!r}")
-    rate = dict(record["effort_rate"])
-    rate_kind = rate.pop("kind")
-    if rate_kind == "PowerSquared":
-        effort_rate = te.PowerSquared()
-    elif rate_kind == "PowerPolynomial":
-        coefficients = rate.get("coefficients", {})
-        effort_rate = te.PowerPolynomial({int(k): float(v) for k, v in dict(coefficients).items()})
-    else:
-        raise ValueError(f"transcription.effort_rate.kind: expected PowerSquared or PowerPolynomial, got {rate_kind!r}")
-    tr = te.Transcription(
-        model,
-        record["N_a"],
-        record["N_p"],
-        quadrature=quadrature,
-        constraints=record["constraints"],
-        power=_POWERS[power_kind],
-        effort_rate=effort_rate,
-        joint_limits={k: tuple(v) for k, v in dict(record.get("joint_limits") or {}).items()} or None,
-        dtype=getattr(torch, record.get("dtype", "float64")),
-    )
-    diff = _first_difference(jsonable(dict(record)), jsonable(_transcription_record(tr)))
-    if diff is not None:
-        raise ValueError(f"transcription: the rebuilt transcription differs from the record at {diff}")
-    return tr
+    """The transcription a manifest's ``config.transcription`` record describes:
+    :meth:`torch_effort.Transcription.from_record` (the older name)."""
+    return te.Transcription.from_record(model, record)
 
 
 @dataclass
@@ -215,11 +159,11 @@ def load_dataset(
     ds = SolutionDataset(folder, converged_only=converged_only)
     config = ds.manifest["config"]
     if transcription is None:
-        transcription = transcription_from_record(model_from_record(config["model"]), config["transcription"])
+        transcription = te.Transcription.from_record(te.models.from_record(config["model"]), config["transcription"])
     else:
-        diff = _first_difference(jsonable(config["transcription"]), jsonable(_transcription_record(transcription)))
-        if diff is not None:
-            raise ValueError(f"transcription: not the dataset's transcription, it differs at {diff}")
+        diff = compare_records(config["transcription"], transcription.record(), saved_name="the dataset")
+        if diff:
+            raise ValueError(f"transcription: not the dataset's transcription, it differs at {diff[0]}")
         model, want = transcription.model, config["model"]
         if type(model).__name__ != want["class"] or list(model.coordinates) != want["coordinates"]:
             raise ValueError(

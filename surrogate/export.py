@@ -493,7 +493,7 @@ def verify_export(
         network: the exported network (its float32 copy is the torch reference).
         coefficient_path, pose_path: the files of :func:`export_onnx` and :func:`export_pose_onnx`.
         transcription: the surrogate's transcription; default rebuilt from the spec
-            (``surrogate.data.transcription_from_record``, built-in models only).
+            (:meth:`torch_effort.Transcription.from_record`, built-in models only).
         batch, frames: problems and frames per problem.
         seed: of the draws.
 
@@ -509,15 +509,14 @@ def verify_export(
     import numpy as np
     import onnxruntime as ort
 
-    from surrogate.data import model_from_record, transcription_from_record
-
     spec = _spec_of(network)
     ranges = spec.get("training_ranges")
     if not ranges:
         raise ValueError("network.spec.training_ranges: absent (set by training); inputs are drawn within them")
     if transcription is None:
-        model = model_from_record(spec["model"])
-        transcription = transcription_from_record(model, spec["transcription"])
+        import torch_effort as te
+
+        transcription = te.Transcription.from_record(te.models.from_record(spec["model"]), spec["transcription"])
     module = copy.deepcopy(network).to(torch.float32).eval()
     g = torch.Generator().manual_seed(seed)
     low = torch.tensor(ranges["min"], dtype=torch.float64)

@@ -27,8 +27,7 @@ from typing import Any
 import torch
 
 import torch_effort as te
-from torch_effort.datasets import _transcription_record
-from torch_effort.io import jsonable, write_json
+from torch_effort.io import write_json
 
 __all__ = [
     "FORMAT",
@@ -431,18 +430,19 @@ def make_spec(
             f"{list(model.parameters)}"
         )
     varying = [p for p in model.parameters if p in varying_parameters]  # the model's order
+    described, layout = model.describe(), transcription.layout
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
-        "model": {"class": type(model).__name__, "parameters": jsonable(dict(model.parameters))},
-        "coordinates": {"passive": list(model.passive), "active": list(model.active)},
+        "model": {"class": described["class"], "parameters": described["parameters"]},
+        "coordinates": {"passive": list(layout.passive), "active": list(layout.active)},
         "varying_parameters": varying,
         "input_names": input_names_for(model.coordinates, varying),
-        "n_variables": transcription.n_variables,
-        "n_constraints": transcription.n_constraints,
-        "N_a": transcription.n_active_modes,
-        "N_p": transcription.n_passive_modes,
-        "transcription": _transcription_record(transcription),
+        "n_variables": layout.n_variables,
+        "n_constraints": layout.n_constraints,
+        "N_a": layout.n_active_modes,
+        "N_p": layout.n_passive_modes,
+        "transcription": transcription.record(),
         "hidden": [int(h) for h in hidden],
         "activation": activation,
         "predicts_multipliers": bool(predicts_multipliers),

@@ -36,6 +36,8 @@ from typing import Any
 
 import torch
 
+from torch_effort.transcription import Layout
+
 __all__ = ["PoseGraph", "pose_layout"]
 
 _GROUPS = ("start", "end", "start_velocity", "end_velocity")
@@ -69,12 +71,12 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
         raise ValueError(f"spec.coordinates: expected {{'passive': [...], 'active': [...]}}, got {coordinates!r}")
     passive, active = list(coordinates["passive"]), list(coordinates["active"])
     names = passive + active
-    n_passive_modes, n_active_modes = int(spec["N_p"]), int(spec["N_a"])
-    modes = [n_passive_modes] * len(passive) + [n_active_modes] * len(active)
-    if sum(modes) != int(spec["n_variables"]):
+    layout = Layout(passive, active, int(spec["N_p"]), int(spec["N_a"]))
+    modes = [block.modes for block in layout.blocks]
+    if layout.n_variables != int(spec["n_variables"]):
         raise ValueError(
-            f"spec.n_variables: expected D_p N_p + D_a N_a = {len(passive)}*{n_passive_modes} + "
-            f"{len(active)}*{n_active_modes} = {sum(modes)}, got {spec['n_variables']!r}"
+            f"spec.n_variables: expected D_p N_p + D_a N_a = {len(passive)}*{layout.n_passive_modes} + "
+            f"{len(active)}*{layout.n_active_modes} = {layout.n_variables}, got {spec['n_variables']!r}"
         )
     inputs = list(spec["input_names"])
     where = {name: j for j, name in enumerate(inputs)}

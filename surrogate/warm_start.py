@@ -28,8 +28,8 @@ import torch
 
 import torch_effort as te
 from surrogate.network import SurrogateNetwork, check_spec, inputs_in_range, problem_inputs
-from torch_effort.datasets import _first_difference, _transcription_record
 from torch_effort.io import jsonable
+from torch_effort.transcription import compare_records
 from torch_effort.warm_start import WarmStart
 
 __all__ = ["SurrogateWarmStart", "TorchWarmStart", "OnnxWarmStart", "check_compatible", "SPEC_METADATA_KEY"]
@@ -46,8 +46,8 @@ def check_compatible(spec: Mapping[str, Any], transcription: te.Transcription) -
 
     Compares, in this order: the model class, its fixed parameters (those not among the surrogate's
     inputs), the passive and active coordinate names, ``N_a``, ``N_p``, ``n_variables``,
-    ``n_constraints`` and the transcription record (quadrature, constraints, power, effort rate,
-    joint limits; not the dtype).
+    ``n_constraints`` and the transcription record (basis, quadrature, constraints, power, effort
+    rate, joint limits; not the dtype; :func:`torch_effort.transcription.compare_records`).
 
     Raises:
         ValueError: naming the first mismatching field with both values.
@@ -71,19 +71,24 @@ def check_compatible(spec: Mapping[str, Any], transcription: te.Transcription) -
         refuse("coordinates.passive", list(coords["passive"]), list(model.passive))
     if list(coords["active"]) != list(model.active):
         refuse("coordinates.active", list(coords["active"]), list(model.active))
+    layout = transcription.layout
     for key, here in (
-        ("N_a", transcription.n_active_modes),
-        ("N_p", transcription.n_passive_modes),
-        ("n_variables", transcription.n_variables),
-        ("n_constraints", transcription.n_constraints),
+        ("N_a", layout.n_active_modes),
+        ("N_p", layout.n_passive_modes),
+        ("n_variables", layout.n_variables),
+        ("n_constraints", layout.n_constraints),
     ):
         if spec[key] != here:
             refuse(key, spec[key], here)
-    trained = {k: v for k, v in dict(spec["transcription"]).items() if k not in _NOT_LAYOUT}
-    current = {k: v for k, v in jsonable(_transcription_record(transcription)).items() if k not in _NOT_LAYOUT}
-    diff = _first_difference(trained, current)
-    if diff is not None:
-        raise ValueError(f"surrogate: transcription differs at {diff} (there: the surrogate's, here: this one's)")
+    diff = compare_records(
+        spec["transcription"],
+        transcription.record(),
+        saved_name="the surrogate",
+        current_name="the transcription",
+        ignore=_NOT_LAYOUT,
+    )
+    if diff:
+        raise ValueError(f"surrogate: transcription differs at {diff[0]}")
 
 
 class SurrogateWarmStart:

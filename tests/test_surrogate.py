@@ -17,10 +17,11 @@ import torch
 from test_sampling import toy2_distribution
 
 import torch_effort as te
-from surrogate.data import load_dataset, model_from_record, transcription_from_record
+from surrogate.data import load_dataset
 from surrogate.network import SurrogateNetwork, input_names_for, make_spec, problem_inputs
 from surrogate.train import TrainOptions, evaluate, options_from_mapping, train
 from surrogate.warm_start import OnnxWarmStart, TorchWarmStart, check_compatible
+from torch_effort.basis import AppendixA
 
 REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS = REPO / "surrogate" / "artifacts"
@@ -30,7 +31,7 @@ MONKEY_HELDOUT = ARTIFACTS / "monkey_handstand_heldout"
 
 
 def transcription_of(spec) -> te.Transcription:
-    return transcription_from_record(model_from_record(spec["model"]), spec["transcription"])
+    return te.Transcription.from_record(te.models.from_record(spec["model"]), spec["transcription"])
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +86,11 @@ def test_load_dataset_layout_matches_problem_inputs(tiny_dataset):
     sol = te.solve(data.transcription, problems)
     assert (sol.coefficients - data.coefficients[:6]).abs().max() <= 1e-10
     # another transcription than the dataset's is refused, naming the field
-    with pytest.raises(ValueError, match="N_a"):
+    with pytest.raises(ValueError, match="it differs at N_a: the dataset has 4, transcription has 5"):
         load_dataset(tiny_dataset, transcription=te.Transcription(te.models.SpringMasses(), 5))
+    other = te.Transcription(te.models.SpringMasses(), 4, basis=RenamedBasis())
+    with pytest.raises(ValueError, match="differs at basis: the dataset has 'appendix_a', transcription has 'renamed"):
+        load_dataset(tiny_dataset, transcription=other)
 
 
 # ---- training -----------------------------------------------------------------------------------
@@ -270,6 +274,12 @@ def test_out_of_range_elements_start_cold(toy2_net, toy2_heldout):
 
 
 # ---- refusals -----------------------------------------------------------------------------------
+class RenamedBasis(AppendixA):
+    """Appendix A under another name: a basis the checked-in surrogates were not trained with."""
+
+    name = "renamed_for_test"
+
+
 def test_surrogate_for_another_transcription_is_refused(toy2_net):
     spec = toy2_net.spec
     model = te.models.SpringMasses()
@@ -280,6 +290,11 @@ def test_surrogate_for_another_transcription_is_refused(toy2_net):
         (te.Transcription(model, 10, 80), "surrogate: N_p differs: .* 100.* 80"),
         (te.Transcription(model, 10, power="active"), r"surrogate: transcription differs at power.kind"),
         (te.Transcription(model, 10, quadrature=te.GaussLegendre(100)), "transcription differs at quadrature.nodes"),
+        (
+            te.Transcription(model, 10, basis=RenamedBasis()),
+            "surrogate: transcription differs at basis: the surrogate has 'appendix_a', the transcription has "
+            "'renamed_for_test'",
+        ),
         (te.Transcription(te.models.SpringMasses(m=2.0), 10), None),  # m is an input: accepted
     ]
     for tr, message in cases:

@@ -41,7 +41,7 @@ try:  # manifest updates from concurrent jobs are serialised with flock (not on 
 except ImportError:  # pragma: no cover
     fcntl = None
 
-from torch_effort.io import describe_options, jsonable, write_atomic, write_json
+from torch_effort.io import jsonable, write_atomic, write_json
 from torch_effort.problem import ProblemBatch
 from torch_effort.progress import GenerationProgress, format_duration
 from torch_effort.result import Solution, Status
@@ -128,45 +128,6 @@ def _integer(where: str, value: Any, minimum: int) -> int:
 
 
 # ---- what a dataset is -----------------------------------------------------------------------------
-def _transcription_record(tr: Transcription) -> dict[str, Any]:
-    return {
-        "N_a": tr.n_active_modes,
-        "N_p": tr.n_passive_modes,
-        "n_variables": tr.n_variables,
-        "n_constraints": tr.n_constraints,
-        "quadrature": describe_options(tr.quadrature),
-        "constraints": tr.constraint_kind,
-        "power": describe_options(tr.power),
-        "effort_rate": describe_options(tr.effort_rate),
-        "joint_limits": {tr.model.coordinates[i]: list(b) for i, b in sorted(tr.joint_limits.items())},
-        "dtype": str(tr.dtype).removeprefix("torch."),
-    }
-
-
-def _layout(tr: Transcription) -> dict[str, Any]:
-    model = tr.model
-    return {
-        "n": tr.n_variables,
-        "m": tr.n_constraints,
-        "N_a": tr.n_active_modes,
-        "N_p": tr.n_passive_modes,
-        "order": "passive coordinates first, each its N_p coefficients, then the active ones, each its N_a",
-        "passive": list(model.passive),
-        "active": list(model.active),
-        "blocks": [{"coordinate": name, "start": start, "stop": start + modes} for name, start, modes in _blocks(tr)],
-    }
-
-
-def _blocks(tr: Transcription):
-    start = 0
-    for name in tr.model.passive:
-        yield name, start, tr.n_passive_modes
-        start += tr.n_passive_modes
-    for name in tr.model.active:
-        yield name, start, tr.n_active_modes
-        start += tr.n_active_modes
-
-
 def dataset_config(
     transcription: Transcription,
     distribution: ProblemDistribution,
@@ -190,13 +151,9 @@ def dataset_config(
         solver_record.pop(key, None)
     return {
         "format_version": FORMAT_VERSION,
-        "model": {
-            "class": type(model).__name__,
-            "coordinates": list(model.coordinates),
-            "parameters": jsonable(dict(model.parameters)),
-        },
-        "layout": _layout(transcription),
-        "transcription": _transcription_record(transcription),
+        "model": model.describe(),
+        "layout": transcription.layout.describe(),
+        "transcription": transcription.record(),
         "distribution": distribution.to_dict(),
         "solver": {"method_class": type(solver.method).__name__, **solver_record},
         "seed": seed,

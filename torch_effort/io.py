@@ -11,12 +11,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-__all__ = ["json_number", "jsonable", "describe_options", "write_atomic", "write_json"]
+__all__ = ["json_number", "jsonable", "describe_options", "record_differences", "ABSENT", "write_atomic", "write_json"]
+
+ABSENT = "<absent>"
+"""What :func:`record_differences` reports for a key one record lacks."""
 
 
 def json_number(x: float) -> float | str:
@@ -55,6 +59,33 @@ def describe_options(obj: Any) -> dict[str, Any]:
     if dataclasses.is_dataclass(obj):
         out.update(jsonable(dataclasses.asdict(obj)))
     return out
+
+
+def record_differences(saved: Any, current: Any, path: str = "") -> list[tuple[str, Any, Any]]:
+    """Where two JSON-like records differ: ``(dotted path, saved value, current value)`` per field,
+    in the saved record's key order (then the keys only ``current`` has); a key one record lacks has
+    the value :data:`ABSENT` there. Lists of equal length are compared element by element
+    (``path[i]``), anything else by ``==``.
+
+    Args:
+        saved, current: the two records (dicts, lists, numbers, strings).
+        path: prefix of the reported paths.
+
+    Returns:
+        The differences, empty when the records are equal.
+    """
+    if isinstance(saved, Mapping) and isinstance(current, Mapping):
+        out = []
+        for key in list(saved) + [k for k in current if k not in saved]:
+            where = f"{path}.{key}" if path else str(key)
+            if key not in saved or key not in current:
+                out.append((where, saved.get(key, ABSENT), current.get(key, ABSENT)))
+            else:
+                out += record_differences(saved[key], current[key], where)
+        return out
+    if isinstance(saved, list) and isinstance(current, list) and len(saved) == len(current):
+        return [d for i, (a, b) in enumerate(zip(saved, current)) for d in record_differences(a, b, f"{path}[{i}]")]
+    return [] if saved == current else [(path, saved, current)]
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:

@@ -463,6 +463,18 @@ class LagrangianModel:
             **fields,
         }
 
+    def describe(self) -> dict[str, object]:
+        """The record files carry of the model: ``{"class": class name, "coordinates": [Q order],
+        "parameters": {name: value}}`` (a dataset manifest's ``config.model``); a built-in model is
+        rebuilt from it by :func:`torch_effort.models.from_record`."""
+        from torch_effort.io import jsonable
+
+        return {
+            "class": type(self).__name__,
+            "coordinates": list(self.coordinates),
+            "parameters": jsonable(dict(self.parameters)),
+        }
+
     def difference(self, other: LagrangianModel) -> str | None:
         """How ``other`` differs from this model in anything but parameter values, or ``None``.
 

@@ -146,15 +146,6 @@ def with_field(problems: ProblemBatch, name: str, values: torch.Tensor | float) 
 
 
 # ---- random starts ----------------------------------------------------------------------------------
-def _mode_numbers(transcription: Transcription) -> torch.Tensor:
-    """``(n,)`` the mode number ``k`` of every coefficient (``1..N_p`` per passive coordinate, then
-    ``1..N_a`` per active one; the coefficient layout of :mod:`torch_effort.transcription`)."""
-    tr = transcription
-    parts = [torch.arange(1, tr.n_passive_modes + 1)] * tr.model.n_passive
-    parts += [torch.arange(1, tr.n_active_modes + 1)] * tr.model.n_active
-    return torch.cat(parts).to(torch.float64) if parts else torch.zeros(0, dtype=torch.float64)
-
-
 def _check_scale(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -198,7 +189,7 @@ def random_starts(
     seed = _check_int("seed", seed, 0)
     n = transcription.n_variables
     g = torch.Generator().manual_seed(seed)
-    amplitude = scale / _mode_numbers(transcription) ** decay
+    amplitude = scale / transcription.layout.mode_numbers() ** decay
     x = torch.randn(batch_size, k, n, generator=g, dtype=torch.float64) * amplitude
     return x.to(dtype=transcription.dtype, device=transcription.device)
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -33,12 +34,34 @@ from torch.func import grad_and_value, jacrev, vmap
 
 from torch_effort._batch import selects_all
 from torch_effort.basis import Basis, make_basis
-from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
+from torch_effort.effort import (
+    ActivePower,
+    BreakingStrength,
+    EffortRate,
+    FullPower,
+    PaperPower,
+    Power,
+    PowerPolynomial,
+    PowerSquared,
+    WeightedPower,
+    make_power,
+)
+from torch_effort.io import ABSENT, describe_options, jsonable, record_differences
 from torch_effort.model import LagrangianModel, check_transformable
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature
+from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature, Simpson
 
-__all__ = ["Transcription", "ProblemData", "Derivatives", "SizeEstimate", "estimate_size", "DEFAULT_MAX_MEMORY"]
+__all__ = [
+    "Transcription",
+    "Layout",
+    "CoordinateBlock",
+    "compare_records",
+    "ProblemData",
+    "Derivatives",
+    "SizeEstimate",
+    "estimate_size",
+    "DEFAULT_MAX_MEMORY",
+]
 
 # Node-batched passes are split into chunks of at most this many nodes (memory bound). Smaller
 # chunks (2^14) were 1.13-1.15x faster on one thread but up to 1.45x slower on two threads of this
@@ -146,6 +169,222 @@ def estimate_size(
     setup = sum(4 / 3 * N**3 for N in eigen) + sum(15.0 * N * N for N in newton) + 9 * K * (2 * (Ne + Nc) + fine)
     iteration = 4.0 * n**3 + 2.0 * n * m * m + 6.0 * (Ne + Nc) * K * K * D * D
     return SizeEstimate(int(total_tables), int(per_element), float(setup), float(iteration))
+
+
+# ---- the coefficient layout and the record of a transcription -----------------------------------
+@dataclass(frozen=True)
+class CoordinateBlock:
+    """One coordinate's coefficients in the coefficient vector ``x`` (:class:`Layout`).
+
+    Attributes:
+        name: the coordinate's name.
+        passive: a passive coordinate (``N_p`` modes) or an active one (``N_a``).
+        modes: its number of coefficients.
+        start: the index of its first coefficient in ``x``.
+    """
+
+    name: str
+    passive: bool
+    modes: int
+    start: int
+
+    @property
+    def stop(self) -> int:
+        """One past the index of its last coefficient."""
+        return self.start + self.modes
+
+    @property
+    def slice(self) -> slice:
+        """``x[:, block.slice]`` are its coefficients, mode 1 first."""
+        return slice(self.start, self.stop)
+
+    @property
+    def kind(self) -> str:
+        """``"passive"`` or ``"active"``."""
+        return "passive" if self.passive else "active"
+
+    @property
+    def mode_numbers(self) -> range:
+        """The mode number ``k`` of each of its coefficients: ``1 .. modes``."""
+        return range(1, self.modes + 1)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The coefficient layout (the documented contract of the module docstring): coordinate-major in
+    ``Q`` order, every passive coordinate's ``N_p`` coefficients, then every active one's ``N_a``;
+    multipliers ``(m,)`` node-major, ``m = D_p (N_p + 2)``.
+
+    It depends only on the coordinate names and the mode counts, so a file's record rebuilds it
+    (``Layout(passive, active, N_p, N_a)``) without building a transcription.
+
+    Args:
+        passive, active: the coordinate names.
+        n_passive_modes, n_active_modes: ``N_p`` and ``N_a``.
+    """
+
+    passive: tuple[str, ...]
+    active: tuple[str, ...]
+    n_passive_modes: int
+    n_active_modes: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "passive", tuple(self.passive))
+        object.__setattr__(self, "active", tuple(self.active))
+        object.__setattr__(self, "n_passive_modes", int(self.n_passive_modes))
+        object.__setattr__(self, "n_active_modes", int(self.n_active_modes))
+
+    @property
+    def blocks(self) -> tuple[CoordinateBlock, ...]:
+        """One :class:`CoordinateBlock` per coordinate, in ``Q`` order."""
+        out, start = [], 0
+        groups = ((self.passive, True, self.n_passive_modes), (self.active, False, self.n_active_modes))
+        for names, passive, modes in groups:
+            for name in names:
+                out.append(CoordinateBlock(name, passive, modes, start))
+                start += modes
+        return tuple(out)
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        return self.passive + self.active
+
+    @property
+    def n_variables(self) -> int:
+        """``n = D_p N_p + D_a N_a``."""
+        return len(self.passive) * self.n_passive_modes + len(self.active) * self.n_active_modes
+
+    @property
+    def n_constraints(self) -> int:
+        """``m = D_p (N_p + 2)`` (constraint functions per passive coordinate: ``N_p + 2``)."""
+        return len(self.passive) * (self.n_passive_modes + 2) if self.passive else 0
+
+    def block(self, name: str) -> CoordinateBlock:
+        """The block of coordinate ``name``.
+
+        Raises:
+            ValueError: an unknown name.
+        """
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise ValueError(f"coordinate: expected one of {list(self.coordinates)}, got {name!r}")
+
+    def mode_numbers(self, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+        """``(n,)`` the mode number ``k`` of every coefficient (``1..N_p`` per passive coordinate, then
+        ``1..N_a`` per active one), on the CPU."""
+        numbers = [k for b in self.blocks for k in b.mode_numbers]
+        return torch.tensor(numbers, dtype=dtype) if numbers else torch.zeros(0, dtype=dtype)
+
+    @property
+    def groups(self) -> list[tuple[int, int, int, slice]]:
+        """Coordinates sharing a mode count: ``(first coordinate, last + 1, modes, slice of x)``,
+        the passive group first (absent when ``D_p = 0``); the transcription contracts per group."""
+        Dp, Da = len(self.passive), len(self.active)
+        n_p = Dp * self.n_passive_modes
+        out = [(0, Dp, self.n_passive_modes, slice(0, n_p))] if Dp else []
+        out.append((Dp, Dp + Da, self.n_active_modes, slice(n_p, self.n_variables)))
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """The record files carry (a dataset manifest's ``config.layout``): ``n``, ``m``, ``N_a``,
+        ``N_p``, ``order`` (in words), ``passive``, ``active`` and ``blocks`` (``{"coordinate",
+        "start", "stop"}`` each)."""
+        return {
+            "n": self.n_variables,
+            "m": self.n_constraints,
+            "N_a": self.n_active_modes,
+            "N_p": self.n_passive_modes,
+            "order": "passive coordinates first, each its N_p coefficients, then the active ones, each its N_a",
+            "passive": list(self.passive),
+            "active": list(self.active),
+            "blocks": [{"coordinate": b.name, "start": b.start, "stop": b.stop} for b in self.blocks],
+        }
+
+
+def _normalised(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A transcription record with its basis by name (absent: Appendix A, as in every file written
+    before the basis was recorded) and JSON values, so that records compare field by field."""
+    out = jsonable(dict(record))
+    basis = out.get("basis")
+    if basis is None:
+        out["basis"] = make_basis(None).name
+    elif isinstance(basis, dict) and set(basis) == {"name"}:  # a basis with no options: by its name
+        out["basis"] = basis["name"]
+    return out
+
+
+def compare_records(
+    saved: Mapping[str, Any],
+    current: Mapping[str, Any],
+    *,
+    saved_name: str = "file",
+    current_name: str = "transcription",
+    ignore: tuple[str, ...] = (),
+) -> list[str]:
+    """The fields where two transcription records differ, each in words: ``"basis: file has
+    'appendix_a', transcription has 'chebyshev'"``, ``"quadrature.nodes: file has 88, transcription
+    has 204"``.
+
+    A record without ``basis`` is an Appendix A one (every file written before the basis was
+    recorded); a record without ``model`` is not compared on it (files keep the model in a block of
+    their own).
+
+    Args:
+        saved: the record a file carries (:meth:`Transcription.record` or :meth:`Transcription.describe`).
+        current: the record of the transcription at hand.
+        saved_name, current_name: what to call each side in the messages.
+        ignore: top-level fields not compared (e.g. ``("dtype",)``).
+
+    Returns:
+        One line per differing field, in the saved record's order; empty when they agree.
+    """
+    a, b = _normalised(saved), _normalised(current)
+    for key in ignore:
+        a.pop(key, None), b.pop(key, None)
+    if "model" not in a or "model" not in b:
+        a.pop("model", None), b.pop("model", None)
+    order = ["basis"] + [k for k in a if k != "basis"]
+    a = {k: a[k] for k in order if k in a}
+    lines = []
+    for path, x, y in record_differences(a, b):
+        shown = [v if v == ABSENT else repr(v) for v in (x, y)]
+        lines.append(f"{path}: {saved_name} has {shown[0]}, {current_name} has {shown[1]}")
+    return lines
+
+
+_POWERS = {FullPower.__name__: "full", ActivePower.__name__: "active", PaperPower.__name__: "paper"}
+
+
+def _quadrature_from(record: Mapping[str, Any]) -> Quadrature:
+    options = dict(record)
+    kind = options.pop("kind", None)
+    rules = {"GaussLegendre": GaussLegendre, "Simpson": Simpson}
+    if kind not in rules:
+        raise ValueError(f"quadrature.kind: expected one of {sorted(rules)}, got {kind!r}")
+    return rules[kind](**options)
+
+
+def _power_from(record: Mapping[str, Any]) -> str | Power:
+    kind = record.get("kind")
+    if kind in _POWERS:
+        return _POWERS[kind]
+    if kind == WeightedPower.__name__:
+        return WeightedPower(record["weights"])
+    names = sorted([*_POWERS, WeightedPower.__name__])
+    raise ValueError(f"power.kind: expected one of {names} (pass the transcription yourself), got {kind!r}")
+
+
+def _rate_from(record: Mapping[str, Any]) -> EffortRate:
+    kind = record.get("kind")
+    if kind == PowerSquared.__name__:
+        return PowerSquared()
+    if kind == PowerPolynomial.__name__:
+        return PowerPolynomial({int(k): float(v) for k, v in dict(record.get("coefficients", {})).items()})
+    if kind == BreakingStrength.__name__ and not record.get("base"):  # base {}: the default P^2
+        return BreakingStrength(tuple(record["strengths"]), record.get("exponent", 1.0))
+    names = [PowerSquared.__name__, PowerPolynomial.__name__, BreakingStrength.__name__]
+    raise ValueError(f"effort_rate.kind: expected one of {names} (pass the transcription yourself), got {kind!r}")
 
 
 @dataclass
@@ -308,14 +547,92 @@ class Transcription:
         self.n_variables = Dp * self.n_passive_modes + Da * self.n_active_modes
         self.n_constraint_functions = (self.n_passive_modes + 2) if Dp else 0
         self.n_constraints = Dp * self.n_constraint_functions
+        self.layout = Layout(model.passive, model.active, self.n_passive_modes, self.n_active_modes)
         # groups of coordinates sharing a mode count: (first coord, last coord, modes, x slice)
-        groups = []
-        if Dp:
-            groups.append((0, Dp, self.n_passive_modes, slice(0, Dp * self.n_passive_modes)))
-        groups.append((Dp, Dp + Da, self.n_active_modes, slice(Dp * self.n_passive_modes, self.n_variables)))
-        self._groups = groups
+        self._groups = self.layout.groups
         self._build_nodes()
         self._check_functions()
+
+    # ---- what the transcription is (the records files carry) --------------------------------
+    def describe(self) -> dict[str, Any]:
+        """Everything that makes the transcription what it is, JSON-ready.
+
+        Returns:
+            ``{"model": model.describe(), "basis": basis.describe(), "N_a", "N_p", "n_variables",
+            "n_constraints", "quadrature", "constraints", "power", "effort_rate", "joint_limits",
+            "dtype"}``; :meth:`from_record` rebuilds the transcription from it (for a built-in model
+            with built-in power, rate and quadrature).
+        """
+        return {"model": self.model.describe(), "basis": self.basis.describe(), **self._fields()}
+
+    def record(self) -> dict[str, Any]:
+        """The transcription block files carry (a dataset manifest's ``config.transcription``, a
+        surrogate spec's ``transcription``): :meth:`describe` without the model (files keep it in a
+        block of their own) and without the basis when it is the default Appendix A one (so the
+        files written before there was a choice of basis, and those written since, read the same).
+        :func:`compare_records` compares it with another transcription's, naming the fields."""
+        basis = self.basis.describe()
+        return {**({} if basis == make_basis(None).describe() else {"basis": basis}), **self._fields()}
+
+    def _fields(self) -> dict[str, Any]:
+        return jsonable(
+            {
+                "N_a": self.n_active_modes,
+                "N_p": self.n_passive_modes,
+                "n_variables": self.n_variables,
+                "n_constraints": self.n_constraints,
+                "quadrature": describe_options(self.quadrature),
+                "constraints": self.constraint_kind,
+                "power": describe_options(self.power),
+                "effort_rate": describe_options(self.effort_rate),
+                "joint_limits": {self.model.coordinates[i]: list(b) for i, b in sorted(self.joint_limits.items())},
+                "dtype": str(self.dtype).removeprefix("torch."),
+            }
+        )
+
+    @classmethod
+    def from_record(cls, model: LagrangianModel, record: Mapping[str, Any], **options: Any) -> Transcription:
+        """The transcription a record describes (:meth:`describe` or :meth:`record`; a record without
+        ``basis`` is an Appendix A one).
+
+        Args:
+            model: the model (a file's ``model`` block rebuilt by :func:`torch_effort.models.from_record`,
+                or your own); where the record has a ``model``, its class and coordinates must match.
+            record: ``N_a``, ``N_p``, ``quadrature``, ``constraints``, ``power``, ``effort_rate``,
+                ``joint_limits``, ``dtype`` and optionally ``basis``, ``model``.
+            options: passed on to :class:`Transcription` (``device``, ``max_memory``).
+
+        Returns:
+            The transcription; its :meth:`record` equals ``record`` (every field compared).
+
+        Raises:
+            ValueError: a quadrature, power or effort rate that cannot be rebuilt from its record (a
+                callable one: build the transcription yourself), a model of another class or
+                coordinates, or a rebuilt transcription whose record differs (naming the fields).
+        """
+        want = record.get("model")
+        if want is not None:
+            here = model.describe()
+            for key in ("class", "coordinates"):
+                if want.get(key) != here[key]:
+                    raise ValueError(f"model.{key}: the record has {want.get(key)!r}, the model has {here[key]!r}")
+        tr = cls(
+            model,
+            record["N_a"],
+            record["N_p"],
+            quadrature=_quadrature_from(record["quadrature"]),
+            constraints=record["constraints"],
+            power=_power_from(record["power"]),
+            effort_rate=_rate_from(record["effort_rate"]),
+            joint_limits={k: tuple(v) for k, v in dict(record.get("joint_limits") or {}).items()} or None,
+            dtype=getattr(torch, record.get("dtype", "float64")),
+            basis=make_basis(record.get("basis")),
+            **options,
+        )
+        diff = compare_records(record, tr.describe(), saved_name="the record", current_name="the rebuilt one")
+        if diff:
+            raise ValueError("record: the rebuilt transcription differs: " + "; ".join(diff))
+        return tr
 
     # ---- set-up ----------------------------------------------------------------------------
     def _check_functions(self) -> None:

@@ -185,9 +185,8 @@ class CasadiTranscription:
         boundary = ca.reshape(p[: 4 * D], D, 4).T  # (4, D): p is row-major (c, d)
         T = p[4 * D]
         coords = []  # coordinate d uses K_d modes at offset off_d of x
-        for d0, d1, K, sl in tr._groups:
-            for j, d in enumerate(range(d0, d1)):
-                coords.append((d, K, sl.start + j * K))
+        for d, block in enumerate(tr.layout.blocks):
+            coords.append((d, block.modes, block.start))
 
         def numpy(t: torch.Tensor) -> np.ndarray:
             return t.detach().double().cpu().numpy()
