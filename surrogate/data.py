@@ -95,24 +95,8 @@ class SurrogateData:
             A :class:`~torch_effort.ProblemBatch` for :attr:`transcription`'s model.
         """
         x = self.table_inputs if index is None else self.table_inputs[index]
-        col = {name: x[:, j] for j, name in enumerate(self.manifest["columns"])}
-        model = self.transcription.model
-        coords = model.coordinates
-
-        def group(g: str) -> torch.Tensor:
-            return torch.stack([col[f"{g}.{q}"] for q in coords], dim=1)
-
-        return te.ProblemBatch(
-            model,
-            group("start"),
-            group("end"),
-            group("start_velocity"),
-            group("end_velocity"),
-            col["t0"],
-            col["t1"],
-            {p: col[f"parameters.{p}"] for p in self.varying_parameters},
-            dtype=self.transcription.dtype,
-        )
+        tr = self.transcription
+        return te.ProblemBatch.from_columns(tr.model, self.manifest["columns"], x, dtype=tr.dtype)
 
     def split(self, validation_fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A seeded random split into training and validation rows.

@@ -453,23 +453,7 @@ def _problems_from_inputs(model, input_names: Sequence[str], inputs: torch.Tenso
     """The float64 :class:`~torch_effort.ProblemBatch` whose surrogate inputs are ``inputs`` (t0 = 0)."""
     import torch_effort as te
 
-    x = inputs.to(torch.float64)
-    where = {name: j for j, name in enumerate(input_names)}
-
-    def group(name: str) -> torch.Tensor:
-        return torch.stack([x[:, where[f"{name}.{q}"]] for q in model.coordinates], dim=1)
-
-    parameters = {name[len("parameters.") :]: x[:, j] for name, j in where.items() if name.startswith("parameters.")}
-    return te.ProblemBatch(
-        model,
-        group("start"),
-        group("end"),
-        group("start_velocity"),
-        group("end_velocity"),
-        t0=0.0,
-        t1=x[:, where["duration"]],
-        parameters=parameters,
-    )
+    return te.ProblemBatch.from_columns(model, input_names, inputs.to(torch.float64))
 
 
 def verify_export(

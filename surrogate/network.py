@@ -28,6 +28,7 @@ import torch
 
 import torch_effort as te
 from torch_effort.io import write_json
+from torch_effort.problem import BOUNDARY_GROUPS, column_names, parse_column
 
 __all__ = [
     "FORMAT",
@@ -44,7 +45,7 @@ __all__ = [
 FORMAT = "torch-effort-surrogate"
 FORMAT_VERSION = 1
 _VERSION = "0.1.0"  # the surrogate package's version (surrogate.__version__)
-INPUT_GROUPS = ("start", "end", "start_velocity", "end_velocity")
+INPUT_GROUPS = tuple(BOUNDARY_GROUPS)
 """The per-coordinate input groups, in layout order; each has one column per coordinate (Q order)."""
 
 _REQUIRED = (
@@ -80,8 +81,7 @@ def input_names_for(coordinates: Sequence[str], varying_parameters: Sequence[str
     Returns:
         ``4 D + 1 + P`` names.
     """
-    names = [f"{g}.{q}" for g in INPUT_GROUPS for q in coordinates]
-    return names + ["duration"] + [f"parameters.{p}" for p in varying_parameters]
+    return column_names(coordinates, varying_parameters, times=("duration",))
 
 
 def problem_inputs(problems: te.ProblemBatch, input_names: Sequence[str], dtype: torch.dtype = torch.float32):
@@ -99,33 +99,9 @@ def problem_inputs(problems: te.ProblemBatch, input_names: Sequence[str], dtype:
     Raises:
         ValueError: a name that is not an input of ``problems`` (unknown group, coordinate or parameter).
     """
-    model = problems.model
-    index = {q: j for j, q in enumerate(model.coordinates)}
-    groups = {
-        "start": problems.start_position,
-        "end": problems.end_position,
-        "start_velocity": problems.start_velocity,
-        "end_velocity": problems.end_velocity,
-    }
-    scalars = {"duration": problems.duration, "t0": problems.t0, "t1": problems.t1}
-    columns = []
     for name in input_names:
-        group, _, rest = name.partition(".")
-        if name in scalars:
-            columns.append(scalars[name])
-        elif group in groups and rest in index:
-            columns.append(groups[group][:, index[rest]])
-        elif group == "parameters" and rest in problems.parameters:
-            columns.append(problems.parameters[rest])
-        else:
-            raise ValueError(
-                f"input_names: {name!r} is not an input of a {type(model).__name__} problem "
-                f"(coordinates {list(model.coordinates)}, parameters {list(problems.parameters)})"
-            )
-    B = problems.batch_size
-    if not columns:
-        return torch.zeros(B, 0, dtype=dtype)
-    return torch.stack([c.reshape(B) for c in columns], dim=1).to(dtype)
+        parse_column(problems.model, name, "input_names")
+    return problems.columns(list(input_names)).to(dtype)
 
 
 def check_spec(spec: Mapping[str, Any]) -> None:

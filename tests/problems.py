@@ -68,3 +68,29 @@ def monkey_handstand(t1=MONKEY_T1, dtype=torch.float64, model=None) -> te.Proble
     end = zeros.clone()
     end[:, 0] = math.pi
     return te.ProblemBatch(model, zeros, end, t0=0.0, t1=t1.reshape(-1) if t1.ndim else t1, dtype=dtype)
+
+
+def toy2_distribution(model=None):
+    """The tests' toy-2 family: every boundary value, t1, m and k within +-0.2 of the paper's."""
+    model = model or te.models.SpringMasses()
+
+    def around(values):
+        return {n: te.sampling.Uniform.around(v, 0.2) for n, v in zip(model.coordinates, values)}
+
+    return te.ProblemDistribution(
+        model,
+        start=around(TOY2_START),
+        end=around(TOY2_END),
+        start_velocity=around(TOY2_START_VELOCITY),
+        end_velocity=around(TOY2_END_VELOCITY),
+        t1=te.sampling.Uniform.around(TOY2_T1, 0.2),
+        parameters={"m": te.sampling.Uniform.around(1.0, 0.2), "k": te.sampling.Uniform.around(1.0, 0.2)},
+    )
+
+
+def assert_same_problems(a: te.ProblemBatch, b: te.ProblemBatch):
+    for name in ("start_position", "end_position", "start_velocity", "end_velocity", "t0", "t1"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    assert a.parameters.keys() == b.parameters.keys()
+    for k in a.parameters:
+        assert torch.equal(a.parameters[k], b.parameters[k]), k

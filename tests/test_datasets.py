@@ -18,7 +18,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
-from test_sampling import toy2_distribution
+from problems import toy2_distribution
 
 import torch_effort as te
 from torch_effort import datasets
@@ -140,7 +140,7 @@ GENERATOR = textwrap.dedent(
     """
     import sys
     import torch_effort as te
-    from test_sampling import toy2_distribution
+    from problems import toy2_distribution
     distribution = toy2_distribution()
     transcription = te.Transcription(distribution.model, {n_a})
     te.datasets.generate(sys.argv[1], transcription, distribution, shard_size=8, n_shards={n_shards}, seed=11)

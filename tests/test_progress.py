@@ -9,7 +9,7 @@ import math
 
 import pytest
 import torch
-from test_sampling import toy2_distribution
+from problems import toy2_distribution
 
 import torch_effort as te
 from torch_effort.datasets import generate, summary_table

@@ -5,36 +5,10 @@ import math
 
 import pytest
 import torch
-from problems import TOY2_END, TOY2_END_VELOCITY, TOY2_START, TOY2_START_VELOCITY, TOY2_T1, toy2_family
+from problems import assert_same_problems, toy2_distribution, toy2_family
 
 import torch_effort as te
-from torch_effort.sampling import Fixed, Normal, ProblemDistribution, Uniform, shard_seed
-
-
-def toy2_distribution(model=None):
-    """The tests' toy-2 family: every boundary value, t1, m and k within +-0.2 of the paper's."""
-    model = model or te.models.SpringMasses()
-
-    def around(values):
-        return {n: Uniform.around(v, 0.2) for n, v in zip(model.coordinates, values)}
-
-    return ProblemDistribution(
-        model,
-        start=around(TOY2_START),
-        end=around(TOY2_END),
-        start_velocity=around(TOY2_START_VELOCITY),
-        end_velocity=around(TOY2_END_VELOCITY),
-        t1=Uniform.around(TOY2_T1, 0.2),
-        parameters={"m": Uniform.around(1.0, 0.2), "k": Uniform.around(1.0, 0.2)},
-    )
-
-
-def assert_same_problems(a: te.ProblemBatch, b: te.ProblemBatch):
-    for name in ("start_position", "end_position", "start_velocity", "end_velocity", "t0", "t1"):
-        assert torch.equal(getattr(a, name), getattr(b, name)), name
-    assert a.parameters.keys() == b.parameters.keys()
-    for k in a.parameters:
-        assert torch.equal(a.parameters[k], b.parameters[k]), k
+from torch_effort.sampling import Fixed, Normal, ProblemDistribution, shard_seed
 
 
 def test_sample_keeps_the_toy2_family_draws():

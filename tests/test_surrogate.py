@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_sampling import toy2_distribution
+from problems import toy2_distribution
 
 import torch_effort as te
 from surrogate.data import load_dataset

@@ -31,6 +31,7 @@ from hydra.utils import instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort.problem import check_names
 from torch_effort.sampling import ProblemDistribution, Uniform
 
 __all__ = [
@@ -575,38 +576,23 @@ def _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, para
         ("end_velocity", end_velocity, False),
     ):
         values = _mapping(f"problem.{label}", values)
-        unknown = sorted(set(values) - set(model.coordinates))
-        if unknown:
-            raise ValueError(f"problem.{label}: unknown coordinates {unknown}; expected names from {model.coordinates}")
-        missing = [n for n in model.coordinates if n not in values]
-        if required and missing:
-            raise ValueError(f"problem.{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+        check_names(model, f"problem.{label}", values, required=required)
         for n in model.coordinates:
             columns[f"{label}.{n}"] = _column(f"problem.{label}.{n}", values.get(n, 0.0))
     columns["t0"] = _column("problem.t0", t0)
     columns["t1"] = _column("problem.t1", t1)
-    for n, v in _mapping("problem.parameters", parameters).items():
+    values = _mapping("problem.parameters", parameters)
+    check_names(model, "problem.parameters", values, kind="parameters")
+    for n, v in values.items():
         columns[f"parameters.{n}"] = _column(f"problem.parameters.{n}", v)
     return columns
 
 
 def _assemble(model, columns: dict[str, torch.Tensor], dtype, device) -> te.ProblemBatch:
-    def named(label):
-        return {n: columns[f"{label}.{n}"] for n in model.coordinates}
-
-    params = {k.split(".", 1)[1]: v for k, v in columns.items() if k.startswith("parameters.")}
-    return te.ProblemBatch.from_named(
-        model,
-        start=named("start"),
-        end=named("end"),
-        start_velocity=named("start_velocity"),
-        end_velocity=named("end_velocity"),
-        t0=columns["t0"],
-        t1=columns["t1"],
-        parameters=params,
-        dtype=dtype,
-        device=device,
-    )
+    """The problems of ``(B,)`` columns by name (:meth:`~torch_effort.ProblemBatch.from_columns`)."""
+    names = list(columns)
+    matrix = torch.stack([columns[n] for n in names], dim=1)
+    return te.ProblemBatch.from_columns(model, names, matrix, dtype=dtype, device=device)
 
 
 def named_problems(

@@ -42,11 +42,11 @@ except ImportError:  # pragma: no cover
     fcntl = None
 
 from torch_effort.io import jsonable, write_atomic, write_json
-from torch_effort.problem import ProblemBatch
+from torch_effort.problem import ProblemBatch, column_names
 from torch_effort.progress import GenerationProgress, format_duration
 from torch_effort.result import Solution, Status
 from torch_effort.sampling import ProblemDistribution, shard_seed
-from torch_effort.search import MultiStart, cat_solutions
+from torch_effort.search import MultiStart
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
 
@@ -190,10 +190,9 @@ def start_options_of(strategy: str, options: Mapping[str, Any] | None = None) ->
 # ---- start strategies ------------------------------------------------------------------------------
 def _input_matrix(problems: ProblemBatch) -> torch.Tensor:
     """``(B, F)`` float64 inputs of each problem: boundary values and velocities, t0, t1, parameters."""
-    parts = [problems.start_position, problems.end_position, problems.start_velocity, problems.end_velocity]
-    parts += [problems.t0[:, None], problems.t1[:, None]]
-    parts += [v[:, None] for v in problems.parameters.values()]
-    return torch.cat([p.to("cpu", torch.float64) for p in parts], dim=1)
+    model = problems.model
+    names = column_names(model.coordinates, list(model.parameters), times=("t0", "t1"))
+    return problems.columns(names).to("cpu", torch.float64)
 
 
 def neighbour_tree(inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -323,13 +322,7 @@ def solve_shard(
                     sol, rows = sol[keep.nonzero().squeeze(1).to(x.device)], rows[keep]
         x[rows.to(x.device)] = sol.coefficients
         pieces.append((sol, rows))
-    flat = pieces[0][0]
-    for piece, _ in pieces[1:]:
-        flat = cat_solutions(flat, piece)
-    order = torch.argsort(torch.cat([r for _, r in pieces]))
-    flat = flat[order.to(flat.coefficients.device)]
-    flat.wall_time = sum(p.wall_time for p, _ in pieces)
-    flat.data = None
+    flat = Solution.cat([piece for piece, _ in pieces], order=[rows for _, rows in pieces])
     return flat, labels, start_from
 
 
@@ -362,11 +355,9 @@ def _first_difference(saved: Any, current: Any, path: str = "") -> str | None:
 
 # ---- one shard as a table --------------------------------------------------------------------------
 def _input_columns(distribution: ProblemDistribution) -> list[str]:
-    names = distribution.model.coordinates
-    cols = [f"{group}.{n}" for group in ("start", "end", "start_velocity", "end_velocity") for n in names]
-    cols += ["t0", "t1", "duration"]
-    cols += [f"parameters.{p}" for p in distribution.model.parameters if p in distribution.parameters]
-    return cols
+    """A shard's input columns: every problem column, the parameters only where the distribution varies them."""
+    model = distribution.model
+    return column_names(model.coordinates, [p for p in model.parameters if p in distribution.parameters])
 
 
 def shard_table(
@@ -405,22 +396,10 @@ def shard_table(
         "sample": pa.array(np.arange(B, dtype=np.int64) + index * B),
         "shard": pa.array(np.full(B, index, dtype=np.int32)),
     }
-    names = distribution.model.coordinates
-    for group, t in (
-        ("start", pb.start_position),
-        ("end", pb.end_position),
-        ("start_velocity", pb.start_velocity),
-        ("end_velocity", pb.end_velocity),
-    ):
-        values = f64(t)
-        for j, n in enumerate(names):
-            columns[f"{group}.{n}"] = pa.array(values[:, j])
-    columns["t0"] = pa.array(f64(pb.t0))
-    columns["t1"] = pa.array(f64(pb.t1))
-    columns["duration"] = pa.array(f64(pb.duration))
-    for p in distribution.model.parameters:
-        if p in distribution.parameters:
-            columns[f"parameters.{p}"] = pa.array(f64(pb.parameters[p]).reshape(B))
+    names = _input_columns(distribution)
+    inputs = f64(pb.columns(names))
+    for j, name in enumerate(names):
+        columns[name] = pa.array(inputs[:, j])
     columns["coefficients"] = matrix(solution.coefficients)
     columns["multipliers"] = matrix(solution.multipliers)
     codes = solution.status.detach().cpu().tolist()

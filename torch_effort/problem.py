@@ -1,15 +1,105 @@
-"""Boundary-value problems: a batch of start/end postures and velocities, durations and parameters."""
+"""Boundary-value problems: a batch of start/end postures and velocities, durations and parameters.
+
+Every input of a problem has a column name (:data:`COLUMNS`), one vocabulary for every file and
+wing: ``start.<q>``, ``end.<q>``, ``start_velocity.<q>``, ``end_velocity.<q>`` (``<q>`` a coordinate),
+``t0``, ``t1``, ``duration`` (``t1 - t0``) and ``parameters.<p>`` (``<p>`` a model parameter).
+:meth:`ProblemBatch.column`, :meth:`~ProblemBatch.with_column`, :meth:`~ProblemBatch.columns` and
+:meth:`ProblemBatch.from_columns` read and write a batch by them; :func:`parse_column` is the one
+place a column name is checked, and :func:`check_names` the one place names given by group (a
+mapping of coordinate or parameter names) are.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import torch
 
 from torch_effort.model import LagrangianModel
 
-__all__ = ["ProblemBatch"]
+__all__ = ["ProblemBatch", "COLUMNS", "BOUNDARY_GROUPS", "column_names", "parse_column", "check_names"]
+
+COLUMNS = (
+    "duration",
+    "t0",
+    "t1",
+    "parameters.<name>",
+    "start.<q>",
+    "end.<q>",
+    "start_velocity.<q>",
+    "end_velocity.<q>",
+)
+"""The column names of a problem's inputs (``<name>``: a model parameter, ``<q>``: a coordinate)."""
+
+BOUNDARY_GROUPS = {
+    "start": "start_position",
+    "end": "end_position",
+    "start_velocity": "start_velocity",
+    "end_velocity": "end_velocity",
+}
+"""The per-coordinate column groups, in layout order, and the :class:`ProblemBatch` field of each."""
+
+
+def column_names(
+    coordinates: Sequence[str], parameters: Sequence[str] = (), times: Sequence[str] = ("t0", "t1", "duration")
+) -> list[str]:
+    """The columns of problems in the library's order: every group of :data:`BOUNDARY_GROUPS` with one
+    column per coordinate (``Q`` order), then ``times``, then ``parameters.<p>`` for ``parameters``.
+
+    A dataset shard's input columns are ``column_names(model.coordinates, varying)``, a surrogate's
+    inputs ``column_names(model.coordinates, varying, times=("duration",))``.
+
+    Returns:
+        ``4 D + len(times) + len(parameters)`` names.
+    """
+    names = [f"{group}.{q}" for group in BOUNDARY_GROUPS for q in coordinates]
+    return names + list(times) + [f"parameters.{p}" for p in parameters]
+
+
+def parse_column(model: LagrangianModel, name: str, label: str = "column") -> tuple[str, str | None]:
+    """The one validator of column names: ``(kind, item)`` of ``name`` for ``model``: ``("duration",
+    None)``, ``("t0", None)``, ``("t1", None)``, ``("parameters", p)`` or ``(group, q)`` for a group of
+    :data:`BOUNDARY_GROUPS` and a coordinate ``q``.
+
+    Raises:
+        ValueError: naming ``label``, the name given and what is expected.
+    """
+    if name in ("duration", "t0", "t1"):
+        return name, None
+    group, _, item = str(name).partition(".")
+    if group == "parameters" and item in model.parameters:
+        return group, item
+    if group in BOUNDARY_GROUPS and item in model.coordinates:
+        return group, item
+    raise ValueError(
+        f"{label}: {name!r} is not an input of a {type(model).__name__} problem; expected one of {list(COLUMNS)} "
+        f"with a parameter of {sorted(model.parameters)} or a coordinate of {list(model.coordinates)}"
+    )
+
+
+def check_names(
+    model: LagrangianModel, label: str, names, *, kind: str = "coordinates", required: bool = False
+) -> None:
+    """The one validator of names given by group: every name of ``names`` is a coordinate (``kind=
+    "coordinates"``) or a parameter (``"parameters"``) of ``model``; with ``required``, every coordinate
+    is among them.
+
+    Raises:
+        ValueError: ``"<label>: unknown coordinates [...]; the model has [...]"``, ``"<label>: missing
+            coordinates [...]"`` or ``"<label>: unknown names [...]; the model has [...]"``.
+    """
+    if kind == "parameters":
+        unknown = sorted(set(names) - set(model.parameters))
+        if unknown:
+            raise ValueError(f"{label}: unknown names {unknown}; the model has {sorted(model.parameters)}")
+        return
+    unknown = sorted(set(names) - set(model.coordinates))
+    if unknown:
+        raise ValueError(f"{label}: unknown coordinates {unknown}; the model has {list(model.coordinates)}")
+    missing = [n for n in model.coordinates if n not in set(names)]
+    if required and missing:
+        raise ValueError(f"{label}: missing coordinates {missing} (every coordinate needs a value)")
 
 
 def _tensor(name: str, value, dtype, device) -> torch.Tensor:
@@ -81,12 +171,7 @@ class ProblemBatch:
     def __post_init__(self) -> None:
         D = self.model.n_coordinates
         dt = self.dtype
-        unknown = set(self.parameters) - set(self.model.parameters)
-        if unknown:
-            raise ValueError(
-                f"parameters: unknown names {sorted(unknown)} for {type(self.model).__name__}; "
-                f"expected {sorted(self.model.parameters)}"
-            )
+        check_names(self.model, "parameters", self.parameters, kind="parameters")
         x0 = _tensor("start_position", self.start_position, dt, self.device)
         dev = x0.device
         self.device = dev
@@ -152,12 +237,7 @@ class ProblemBatch:
         columns = {}
         for label, (values, required) in labelled.items():
             values = dict(values or {})
-            unknown = set(values) - set(model.coordinates)
-            if unknown:
-                raise ValueError(f"{label}: unknown coordinates {sorted(unknown)}; expected {model.coordinates}")
-            missing = [n for n in model.coordinates if n not in values]
-            if required and missing:
-                raise ValueError(f"{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+            check_names(model, label, values, required=required)
             columns[label] = [torch.as_tensor(values.get(n, 0.0), dtype=dtype).reshape(-1) for n in model.coordinates]
         # one batch size for every field: the longest given value, scalars broadcast
         sizes = {c.numel() for cols in columns.values() for c in cols}
@@ -179,6 +259,152 @@ class ProblemBatch:
             stack("start_velocity"),
             stack("end_velocity"),
             **kwargs,
+        )
+
+    # ---- the column layout -------------------------------------------------------------------
+    def column(self, name: str) -> torch.Tensor:
+        """``(B,)`` values of the input column ``name`` (:data:`COLUMNS`) of each problem.
+
+        Raises:
+            ValueError: an unknown column name (:func:`parse_column`).
+        """
+        kind, item = parse_column(self.model, name)
+        if kind == "duration":
+            return self.duration
+        if kind in ("t0", "t1"):
+            return getattr(self, kind)
+        if kind == "parameters":
+            return self.parameters[item]
+        return getattr(self, BOUNDARY_GROUPS[kind])[:, self.model.coordinates.index(item)]
+
+    def columns(self, names: Sequence[str]) -> torch.Tensor:
+        """``(B, F)`` the input columns ``names`` side by side, in the batch's dtype and device.
+
+        Raises:
+            ValueError: an unknown column name, naming it.
+        """
+        B = self.batch_size
+        if not len(names):
+            return torch.zeros(B, 0, dtype=self.dtype, device=self.device)
+        return torch.stack([self.column(name).reshape(B) for name in names], dim=1)
+
+    def with_column(self, name: str, values: torch.Tensor | float) -> ProblemBatch:
+        """The problems with the input column ``name`` set to ``values`` (a number or ``(B,)``);
+        everything else unchanged. Elements whose value equals their own keep their field bit for bit
+        (so ``t1`` is not recomputed as ``t0 + duration`` where the duration is unchanged); setting
+        ``duration`` moves ``t1``.
+
+        Raises:
+            ValueError: an unknown column name, or values the problem rejects (e.g. ``t1 <= t0``).
+        """
+        kind, item = parse_column(self.model, name)
+        current = self.column(name)
+        v = torch.as_tensor(values, dtype=current.dtype, device=current.device).expand_as(current)
+        same = v == current
+        if kind == "duration":
+            return replace(self, t1=torch.where(same, self.t1, self.t0 + v))
+        if kind in ("t0", "t1"):
+            return replace(self, **{kind: torch.where(same, current, v)})
+        if kind == "parameters":
+            return replace(self, parameters={**self.parameters, item: torch.where(same, current, v)})
+        attr = BOUNDARY_GROUPS[kind]
+        block = getattr(self, attr).clone()
+        block[:, self.model.coordinates.index(item)] = torch.where(same, current, v)
+        return replace(self, **{attr: block})
+
+    @classmethod
+    def from_columns(
+        cls,
+        model: LagrangianModel,
+        names: Sequence[str],
+        matrix: torch.Tensor,
+        *,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+    ) -> ProblemBatch:
+        """The problems whose input columns ``names`` are the columns of ``matrix``: what
+        :meth:`columns` reads, written back.
+
+        Every ``start.<q>`` and ``end.<q>`` must be given; missing velocities are 0, a missing ``t0``
+        is 0, ``t1`` is the ``t1`` column or else ``t0 + duration`` (one of them must be given), and
+        missing parameters keep the model's values.
+
+        Args:
+            model: the problems' model.
+            names: ``F`` column names (:data:`COLUMNS`), each at most once.
+            matrix: ``(B, F)`` values.
+            dtype, device: of the batch.
+
+        Raises:
+            ValueError: an unknown or repeated name, a missing start or end column, neither ``t1`` nor
+                ``duration``, a matrix of another width, and what :class:`ProblemBatch` rejects.
+        """
+        names = list(names)
+        x = torch.as_tensor(matrix)
+        if x.ndim != 2 or x.shape[1] != len(names):
+            raise ValueError(f"matrix: expected shape (B, {len(names)}) for {len(names)} names, got {tuple(x.shape)}")
+        where: dict[str, int] = {}
+        for j, name in enumerate(names):
+            parse_column(model, name, "names")
+            if name in where:
+                raise ValueError(f"names: {name!r} is given twice")
+            where[name] = j
+        missing = [f"{g}.{q}" for g in ("start", "end") for q in model.coordinates if f"{g}.{q}" not in where]
+        if missing:
+            raise ValueError(f"names: missing columns {missing} (every start and end position is needed)")
+        if "t1" not in where and "duration" not in where:
+            raise ValueError("names: expected a t1 or a duration column, got neither")
+        x = x.to(dtype=dtype, device=device)
+        B = x.shape[0]
+
+        def col(name: str, default: float = 0.0) -> torch.Tensor:
+            return x[:, where[name]] if name in where else torch.full((B,), default, dtype=dtype, device=x.device)
+
+        def group(g: str) -> torch.Tensor:
+            return torch.stack([col(f"{g}.{q}") for q in model.coordinates], dim=1)
+
+        t0 = col("t0")
+        t1 = x[:, where["t1"]] if "t1" in where else t0 + x[:, where["duration"]]
+        parameters = {p: x[:, where[f"parameters.{p}"]] for p in model.parameters if f"parameters.{p}" in where}
+        return cls(
+            model,
+            group("start"),
+            group("end"),
+            group("start_velocity"),
+            group("end_velocity"),
+            t0,
+            t1,
+            parameters,
+            dtype=dtype,
+            device=x.device,
+        )
+
+    @classmethod
+    def cat(cls, batches: Sequence[ProblemBatch]) -> ProblemBatch:
+        """The problems of ``batches`` one after another (their model, dtype and device: the first's).
+
+        Raises:
+            ValueError: no batches, or batches of models that differ in anything but parameter values.
+        """
+        if not len(batches):
+            raise ValueError("batches: expected at least one ProblemBatch, got none")
+        first = batches[0]
+        for i, b in enumerate(batches[1:], 1):
+            difference = first.model.difference(b.model)
+            if difference is not None:
+                raise ValueError(f"batches[{i}]: a problem of another model than batches[0]'s ({difference})")
+        opts = {"dtype": first.dtype, "device": first.device}
+
+        def joined(attr: str) -> torch.Tensor:
+            return torch.cat([getattr(b, attr).to(**opts) for b in batches])
+
+        return cls(
+            first.model,
+            *(joined(attr) for attr in BOUNDARY_GROUPS.values()),
+            joined("t0"),
+            joined("t1"),
+            {k: torch.cat([b.parameters[k].to(**opts) for b in batches]) for k in first.parameters},
+            **opts,
         )
 
     # ---- batch helpers ---------------------------------------------------------------------

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import torch
@@ -51,6 +52,29 @@ _MESSAGES = {
         "the model's mass matrix (the kinetic energy's velocity Hessian) is not positive definite along this "
         "element's motion: the model is not physical there"
     ),
+}
+
+
+def _join_data(values, pieces):
+    if any(v is None for v in values):
+        return None
+    return type(values[0]).cat(values)
+
+
+def _join_notes(values, pieces):
+    if all(v is None for v in values):
+        return None
+    return [note for v, p in zip(values, pieces) for note in (v if v is not None else [""] * p.batch_size)]
+
+
+# how Solution.cat joins each field that is not a batched tensor
+_JOIN = {
+    "transcription": lambda values, pieces: values[0],
+    "problems": lambda values, pieces: ProblemBatch.cat(values),
+    "wall_time": lambda values, pieces: sum(values),
+    "data": _join_data,
+    "reasons": lambda values, pieces: {k: v for r in values for k, v in r.items()},
+    "warm_start_notes": _join_notes,
 }
 
 
@@ -281,6 +305,68 @@ class Solution:
         lines.append(f"converged {n_ok}/{self.batch_size}: {status_counts(self.status.tolist())}")
         lines.append(f"wall time {self.wall_time:.2f} s for the batch")
         return "\n".join(lines)
+
+    @classmethod
+    def cat(cls, pieces: Sequence[Solution], order: Sequence[torch.Tensor] | None = None) -> Solution:
+        """The rows of ``pieces`` (solutions of one transcription) as one :class:`Solution`.
+
+        Every dataclass field is joined by its rule, so that none is dropped: batched tensors are
+        concatenated (an optional one, ``feasibility_tolerance`` or ``warm_started``, only when every
+        piece has it, else ``None``), ``problems`` by :meth:`ProblemBatch.cat`, ``data`` by
+        :meth:`ProblemData.cat <torch_effort.transcription.ProblemData.cat>` (``None`` unless every
+        piece has it), ``warm_start_notes`` joined with ``""`` for the rows of pieces without notes,
+        ``reasons`` merged, ``wall_time`` summed. A field of another kind without a rule is an error
+        (a new field must say how it joins).
+
+        Args:
+            pieces: the solutions, at least one.
+            order: ``None`` (the rows of the pieces one after another), or one 1-D index tensor per
+                piece: the rows of the result that piece ``i``'s rows become (together a permutation
+                of ``0 .. N-1``), e.g. the problems each piece solved.
+
+        Returns:
+            The joined solution (``N`` rows, the pieces' rows in total).
+
+        Raises:
+            ValueError: no pieces, pieces of different transcriptions, an ``order`` that is not one
+                index per row forming a permutation.
+            TypeError: a field with no rule to join it.
+        """
+        pieces = list(pieces)
+        if not pieces:
+            raise ValueError("pieces: expected at least one Solution, got none")
+        first = pieces[0]
+        for i, p in enumerate(pieces[1:], 1):
+            if (
+                p.transcription is not first.transcription
+                and p.transcription.describe() != first.transcription.describe()
+            ):
+                raise ValueError(f"pieces[{i}]: a solution of another transcription than pieces[0]'s")
+        joined = {}
+        for f in fields(cls):
+            values = [getattr(p, f.name) for p in pieces]
+            rule = _JOIN.get(f.name)
+            if rule is not None:
+                joined[f.name] = rule(values, pieces)
+            elif all(isinstance(v, torch.Tensor) for v in values):
+                joined[f.name] = torch.cat(values)
+            elif all(v is None or isinstance(v, torch.Tensor) for v in values):
+                joined[f.name] = None  # an optional batched tensor some piece lacks
+            else:
+                kinds = sorted({type(v).__name__ for v in values})
+                raise TypeError(f"Solution.cat: no rule to join field {f.name!r} of type {kinds}")
+        out = cls(**joined)
+        if order is None:
+            return out
+        positions = torch.cat([torch.as_tensor(o, dtype=torch.long).reshape(-1).cpu() for o in order])
+        if len(order) != len(pieces) or positions.numel() != out.batch_size:
+            raise ValueError(f"order: expected one index per row of each of the {len(pieces)} pieces")
+        if not torch.equal(torch.sort(positions).values, torch.arange(out.batch_size)):
+            raise ValueError(f"order: expected a permutation of 0..{out.batch_size - 1}, got {positions.tolist()[:20]}")
+        wall = out.wall_time
+        out = out[torch.argsort(positions)]
+        out.wall_time = wall
+        return out
 
     def __getitem__(self, index) -> Solution:
         """The sub-batch ``index`` (int, slice or index tensor)."""

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from torch_effort.model import LagrangianModel
-from torch_effort.problem import ProblemBatch
+from torch_effort.problem import BOUNDARY_GROUPS, ProblemBatch, check_names
 
 __all__ = ["Fixed", "Uniform", "Normal", "ProblemDistribution", "as_spec", "shard_seed"]
 
@@ -167,7 +167,7 @@ def shard_seed(seed: int, shard: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(shard)]).generate_state(1, dtype=np.uint64)[0] >> 1)
 
 
-_GROUPS = ("start", "end", "start_velocity", "end_velocity")
+_GROUPS = tuple(BOUNDARY_GROUPS)
 
 
 @dataclass(frozen=True)
@@ -212,17 +212,10 @@ class ProblemDistribution:
                 given = {}
             if not isinstance(given, Mapping):
                 raise ValueError(f"{group}: expected a mapping of coordinate names to values, got {given!r}")
-            unknown = sorted(set(given) - set(names))
-            if unknown:
-                raise ValueError(f"{group}: unknown coordinates {unknown}; the model has {names}")
-            missing = [n for n in names if n not in given]
-            if group in ("start", "end") and missing:
-                raise ValueError(f"{group}: missing coordinates {missing} (every coordinate needs a value)")
+            check_names(self.model, group, given, required=group in ("start", "end"))
             specs = {n: as_spec(f"{group}[{n!r}]", given.get(n, 0.0)) for n in names}
             object.__setattr__(self, group, specs)
-        unknown = sorted(set(self.parameters or {}) - set(self.model.parameters))
-        if unknown:
-            raise ValueError(f"parameters: unknown names {unknown}; the model has {sorted(self.model.parameters)}")
+        check_names(self.model, "parameters", self.parameters or {}, kind="parameters")
         params = {n: as_spec(f"parameters[{n!r}]", v) for n, v in (self.parameters or {}).items()}
         object.__setattr__(self, "parameters", params)
         object.__setattr__(self, "t0", as_spec("t0", self.t0))

@@ -46,12 +46,12 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import torch
 
-from torch_effort.problem import ProblemBatch
+from torch_effort.problem import COLUMNS, ProblemBatch, column_names, parse_column
 from torch_effort.result import Solution, SolveInterrupted, Status
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
@@ -76,73 +76,31 @@ __all__ = [
     "FIELDS",
 ]
 
-FIELDS = ("duration", "t0", "t1", "parameters.<name>", "start.<q>", "end.<q>", "start_velocity.<q>", "end_velocity.<q>")
-"""The inputs a :class:`Continuation` can follow (``<name>``: a model parameter, ``<q>``: a coordinate)."""
+FIELDS = COLUMNS
+"""The inputs a :class:`Continuation` can follow: a problem's columns (:data:`torch_effort.problem.COLUMNS`;
+``<name>``: a model parameter, ``<q>``: a coordinate)."""
 
 log = logging.getLogger(__name__)
 
-_BOUNDARY = {
-    "start": "start_position",
-    "end": "end_position",
-    "start_velocity": "start_velocity",
-    "end_velocity": "end_velocity",
-}
-
 
 # ---- the inputs a continuation follows ----------------------------------------------------------
-def _parse_field(model, name: str) -> tuple[str, Any]:
-    """``(kind, detail)`` of a field name, or a ValueError naming ``field``."""
-    if name in ("duration", "t0", "t1"):
-        return name, None
-    group, _, item = str(name).partition(".")
-    if group == "parameters" and item in model.parameters:
-        return "parameters", item
-    if group in _BOUNDARY and item in model.coordinates:
-        return group, model.coordinates.index(item)
-    raise ValueError(
-        f"field: expected one of {list(FIELDS)} with a parameter of {sorted(model.parameters)} or a coordinate of "
-        f"{list(model.coordinates)}, got {name!r}"
-    )
-
-
 def field_values(problems: ProblemBatch, name: str) -> torch.Tensor:
-    """``(B,)`` values of the input ``name`` (see :data:`FIELDS`) of each problem.
+    """``(B,)`` values of the input ``name`` of each problem: :meth:`ProblemBatch.column` (the older name).
 
     Raises:
         ValueError: an unknown field name.
     """
-    kind, detail = _parse_field(problems.model, name)
-    if kind == "duration":
-        return problems.duration
-    if kind in ("t0", "t1"):
-        return getattr(problems, kind)
-    if kind == "parameters":
-        return problems.parameters[detail]
-    return getattr(problems, _BOUNDARY[kind])[:, detail]
+    return problems.column(name)
 
 
 def with_field(problems: ProblemBatch, name: str, values: torch.Tensor | float) -> ProblemBatch:
-    """The problems with the input ``name`` set to ``values`` (a number or ``(B,)``); everything else
-    unchanged. Elements whose value equals their own keep their field bit for bit (so a continuation's
-    last step solves exactly the given problems, e.g. ``t1`` is not recomputed as ``t0 + duration``).
+    """The problems with the input ``name`` set to ``values``: :meth:`ProblemBatch.with_column` (the
+    older name).
 
     Raises:
         ValueError: an unknown field name, or values the problem rejects (e.g. ``t1 <= t0``).
     """
-    kind, detail = _parse_field(problems.model, name)
-    current = field_values(problems, name)
-    v = torch.as_tensor(values, dtype=current.dtype, device=current.device).expand_as(current)
-    same = v == current
-    if kind == "duration":
-        return replace(problems, t1=torch.where(same, problems.t1, problems.t0 + v))
-    if kind in ("t0", "t1"):
-        return replace(problems, **{kind: torch.where(same, current, v)})
-    if kind == "parameters":
-        return replace(problems, parameters={**problems.parameters, detail: torch.where(same, current, v)})
-    attr = _BOUNDARY[kind]
-    block = getattr(problems, attr).clone()
-    block[:, detail] = torch.where(same, current, v)
-    return replace(problems, **{attr: block})
+    return problems.with_column(name, values)
 
 
 # ---- random starts ----------------------------------------------------------------------------------
@@ -656,9 +614,9 @@ def _solve_starts(
 def _problem_key(problems: ProblemBatch) -> torch.Tensor:
     """``(B, F)`` float64 on the CPU: everything that makes each problem what it is (boundary values
     and velocities, t0, t1, parameters); equal rows are the same problem."""
-    parts = [problems.start_position, problems.end_position, problems.start_velocity, problems.end_velocity]
-    parts += [problems.t0[:, None], problems.t1[:, None]] + [v[:, None] for v in problems.parameters.values()]
-    return torch.cat([p.to("cpu", torch.float64) for p in parts], dim=1)
+    model = problems.model
+    names = column_names(model.coordinates, list(model.parameters), times=("t0", "t1"))
+    return problems.columns(names).to("cpu", torch.float64)
 
 
 def _check_problems(transcription, problems) -> None:
@@ -911,7 +869,8 @@ class Continuation:
         stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
-        target = field_values(problems, self.field)
+        parse_column(problems.model, self.field, "field")
+        target = problems.column(self.field)
         if not bool(torch.isfinite(target).all()):
             bad = (~torch.isfinite(target)).nonzero().squeeze(1).tolist()
             raise ValueError(f"problems: {self.field} is not finite at elements {bad[:10]}: no path reaches it")
@@ -930,7 +889,7 @@ class Continuation:
         replicas = problems if S == 1 else problems.repeat_interleave(S)
         start_rows = start_values.repeat(B)
         try:
-            at_start = with_field(replicas, self.field, start_rows.to(target))
+            at_start = replicas.with_column(self.field, start_rows.to(target))
         except ValueError as e:
             raise ValueError(f"start: {self.field} = {self.start} is not a valid problem ({e})") from None
         if starts is not None:
@@ -952,7 +911,7 @@ class Continuation:
         x = first.candidates(K)[inverse.to(first.solution.coefficients.device)].reshape(P, tr.n_variables).clone()
         owner = torch.arange(B).repeat_interleave(S * K)
         paths = problems if S * K == 1 else problems.repeat_interleave(S * K)
-        goal = field_values(paths, self.field).to(torch.float64).cpu()
+        goal = paths.column(self.field).to(torch.float64).cpu()
         # a path starts only from a minimum its first solve found
         found = torch.tensor([m.shape[0] > 0 for m in first.minima], dtype=torch.bool)
         started = found[inverse].repeat_interleave(K)
@@ -980,7 +939,7 @@ class Continuation:
                 near, j = dist.min(dim=1)
                 nxt = torch.where(torch.isfinite(near), schedule[j], g)
             proposal = torch.where((nxt - c).abs() <= h[idx], nxt, c + direction * h[idx])
-            sub = with_field(paths.take(idx.to(paths.device)), self.field, proposal.to(target))
+            sub = paths.take(idx.to(paths.device)).with_column(self.field, proposal.to(target))
             sol = _guarded_solve(tr, sub, stop, solver, callback, initial=x[idx.to(x.device)])
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             ok = sol.converged.cpu()
@@ -1041,11 +1000,7 @@ class Continuation:
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             pieces.append((sol, rest_idx))
             cut[rest_idx] |= (sol.status == Status.INTERRUPTED).cpu()
-        flat = pieces[0][0]
-        for piece, _ in pieces[1:]:
-            flat = cat_solutions(flat, piece)
-        order = torch.argsort(torch.cat([p for _, p in pieces]))
-        flat = flat[order.to(flat.coefficients.device)]
+        flat = Solution.cat([piece for piece, _ in pieces], order=[rows for _, rows in pieces])
         minima = _Minima(B, self.tolerance)
         minima.add(flat, owner)
         counts = _counts(flat, owner, B)
@@ -1138,7 +1093,7 @@ class BasinHopping:
             minima.add(flat, owner)
             total += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
             # the incumbent and this round's rows: keep the lower (a converged one beats a failed one)
-            both = cat_solutions(best, flat)
+            both = Solution.cat([best, flat])
             rows = _best_rows(both, torch.cat([torch.arange(B), owner]), B)
             best = both[rows]
         result = _finish(
@@ -1160,53 +1115,8 @@ class BasinHopping:
 
 
 def cat_solutions(a: Solution, b: Solution) -> Solution:
-    """The rows of ``a`` then those of ``b`` (same transcription) as one :class:`Solution`."""
-    pa, pb = a.problems, b.problems
-    problems = ProblemBatch(
-        pa.model,
-        torch.cat([pa.start_position, pb.start_position]),
-        torch.cat([pa.end_position, pb.end_position]),
-        torch.cat([pa.start_velocity, pb.start_velocity]),
-        torch.cat([pa.end_velocity, pb.end_velocity]),
-        torch.cat([pa.t0, pb.t0]),
-        torch.cat([pa.t1, pb.t1]),
-        {k: torch.cat([v, pb.parameters[k]]) for k, v in pa.parameters.items()},
-        dtype=pa.dtype,
-        device=pa.device,
-    )
-    names = (
-        "coefficients",
-        "multipliers",
-        "effort",
-        "effort_converged",
-        "constraint_violation",
-        "stationarity",
-        "iterations",
-        "status",
-        "penalty",
-        "reduced_hessian_min_eigenvalue",
-    )
-    tensors = {k: torch.cat([getattr(a, k), getattr(b, k)]) for k in names}
-    tol = None
-    if a.feasibility_tolerance is not None and b.feasibility_tolerance is not None:
-        tol = torch.cat([a.feasibility_tolerance, b.feasibility_tolerance])
-    # which elements started warm: known for the rows of both only when both solves record it
-    warm = notes = None
-    if a.warm_started is not None and b.warm_started is not None:
-        warm = torch.cat([a.warm_started, b.warm_started])
-    if a.warm_start_notes is not None or b.warm_start_notes is not None:
-        notes = (a.warm_start_notes or [""] * a.batch_size) + (b.warm_start_notes or [""] * b.batch_size)
-    return Solution(
-        a.transcription,
-        problems,
-        **tensors,
-        wall_time=a.wall_time + b.wall_time,
-        data=None,
-        reasons={**a.reasons, **b.reasons},
-        feasibility_tolerance=tol,
-        warm_started=warm,
-        warm_start_notes=notes,
-    )
+    """The rows of ``a`` then those of ``b``: ``Solution.cat([a, b])`` (the older name)."""
+    return Solution.cat([a, b])
 
 
 @dataclass(frozen=True)
@@ -1244,9 +1154,7 @@ class Then:
                 _guarded_search(self.second, transcription, problems, a.candidates(self.keep), stop, solver, callback)
             )
         # the lower of the two per problem (the second usually is, but never report worse than the first)
-        both = a.solution
-        for r in results[1:]:
-            both = cat_solutions(both, r.solution)
+        both = Solution.cat([r.solution for r in results])
         solution = both[_best_rows(both, torch.arange(B).repeat(len(results)), B)]
         wall = time.perf_counter() - clock
         solution.wall_time = wall

@@ -24,8 +24,8 @@ the basis matrices (a few large matrix products, no dense autograd Jacobians).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -409,6 +409,19 @@ class ProblemData:
             {k: v[index] for k, v in self.parameters.items()},
             self.base_effort[index],
             self.base_constraint[index],
+        )
+
+    @classmethod
+    def cat(cls, parts: Sequence[ProblemData]) -> ProblemData:
+        """The rows of ``parts`` one after another (each field concatenated on dimension 0)."""
+        if len(parts) == 1:
+            return parts[0]
+        joined = {f.name: [getattr(p, f.name) for p in parts] for f in fields(cls)}
+        return cls(
+            **{
+                k: ({n: torch.cat([v[n] for v in vs]) for n in vs[0]} if isinstance(vs[0], dict) else torch.cat(vs))
+                for k, vs in joined.items()
+            }
         )
 
     @property
