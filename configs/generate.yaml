@@ -1,5 +1,5 @@
 # Solution datasets: python -m torch_effort.generate +dataset=<name> [output=folder] [key=value ...]
-# The model, transcription and solver groups are the main entry point's (configs/config.yaml);
+# The model, transcription, solver and search groups are the main entry point's (configs/config.yaml);
 # a dataset file (configs/dataset/) sets the distribution and may override them. Schema:
 # GenerateConfig in torch_effort/config.py. See docs/datasets.md.
 defaults:
@@ -7,6 +7,7 @@ defaults:
   - model: spring_masses
   - transcription: default
   - solver: default
+  - search: zero
   - _self_
 
 name: ???                 # set by the dataset file
@@ -14,8 +15,10 @@ output: datasets/${name}  # the dataset's folder: a re-run resumes it; another c
 shard_size: 16            # problems per shard (one batched solve, one Parquet file)
 n_shards: 4               # shards to have; a re-run with more extends the dataset
 seed: 0                   # shard i depends only on (seed, i)
-start_strategy: zero      # zero | best_of_k | continuation (docs/search.md, torch_effort.datasets.solve_shard)
-start_options: null       # the strategy's options, e.g. {k: 8, scale: 1.0} (null: its defaults)
+# how each shard's problems start: the search group (configs/search/: zero, multi_start,
+# neighbour_continuation, continuation, basin_hopping; docs/search.md), e.g. search=multi_start search.k=8
+start_strategy: null      # the older spelling (zero | best_of_k | continuation), still read: not with a search
+start_options: null       # ... and its options, e.g. {k: 8, scale: 1.0} (null: its defaults)
 # which shards this job does (several jobs may write one folder at once; docs/cluster.md):
 shards: null              # null: all 0..n_shards-1; "start:stop" a slice (-m shards=0:8,8:16)
 part: 0                   # ... split into `parts` contiguous blocks, of which this job does block `part`

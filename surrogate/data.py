@@ -14,10 +14,8 @@ training can measure a prediction's effort and constraint violation.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -225,14 +223,15 @@ def generate_anchored(
     *,
     anchor_description: str = "",
 ) -> dict[str, Any]:
-    """A solution dataset (the format of :func:`torch_effort.datasets.generate`) whose every problem
-    starts from the coefficients ``anchor`` (and least-squares multipliers), so that the solves stay on
-    the branch of minima the anchor lies on instead of landing where a zero start falls.
+    """A solution dataset whose every problem starts from the coefficients ``anchor`` (and
+    least-squares multipliers), so that the solves stay on the branch of minima the anchor lies on
+    instead of landing where a zero start falls: ``te.datasets.generate(..., warm_start=
+    te.warm_start.AnchorWarmStart(anchor, anchor_description))``.
 
     Shard ``i`` is ``distribution.shard(i, shard_size, seed)`` as in ``generate``; the manifest's
     ``config.start_strategy`` is ``"anchor"`` and ``config.anchor`` records the anchor (its
-    coefficients and ``anchor_description``). Written atomically shard by shard; a re-run rewrites
-    the folder (no resume).
+    ``description`` and ``coefficients``). Resumable as every dataset (a re-run with the same anchor
+    skips the shards written).
 
     Returns:
         The manifest.
@@ -240,45 +239,13 @@ def generate_anchored(
     Raises:
         ValueError: an anchor of the wrong shape, bad sizes (as ``generate``).
     """
-    from collections import Counter
-    from pathlib import Path
-
-    from torch_effort import datasets as tds
-    from torch_effort.io import write_atomic, write_json
-
     anchor = torch.as_tensor(anchor, dtype=transcription.dtype).reshape(-1)
     if anchor.numel() != transcription.n_variables:
         raise ValueError(f"anchor: expected {transcription.n_variables} coefficients, got {anchor.numel()}")
-    solver = solver if solver is not None else te.Solver.for_dtype(transcription.dtype)
-    config = tds.dataset_config(transcription, distribution, shard_size, seed, solver, "zero")
-    config["start_strategy"] = "anchor"
-    config["anchor"] = {"description": anchor_description, "coefficients": anchor.tolist()}
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    done: dict[int, dict[str, Any]] = {}
-    columns = tds._input_columns(distribution)
-    for i in range(n_shards):
-        t = time.perf_counter()
-        problems = distribution.shard(i, shard_size, seed, dtype=transcription.dtype, device=transcription.device)
-        initial = anchor.to(transcription.device).expand(problems.batch_size, -1)
-        solution = te.solve(transcription, problems, initial=initial, solver=solver, throw=False)
-        data = tds._parquet_bytes(tds.shard_table(solution, distribution, i, "anchor"))
-        write_atomic(folder / tds.shard_name(i), data)
-        counts = Counter(te.Status(int(c)).name for c in solution.status.tolist())
-        done[i] = {
-            "index": i,
-            "file": tds.shard_name(i),
-            "rows": solution.batch_size,
-            "sha256": hashlib.sha256(data).hexdigest(),
-            "bytes": len(data),
-            "status_counts": {st.name: counts[st.name] for st in te.Status if counts[st.name]},
-            "solve_wall_time_s": solution.wall_time,
-            "wall_time_s": time.perf_counter() - t,
-        }
-        manifest = tds._manifest(config, n_shards, done, columns, time.perf_counter() - start, i == n_shards - 1)
-        write_json(folder / tds.MANIFEST, manifest)
-    return manifest
+    warm = te.warm_start.AnchorWarmStart(anchor, anchor_description)
+    return te.datasets.generate(
+        folder, transcription, distribution, shard_size, n_shards, seed, solver, warm_start=warm
+    )
 
 
 def distribution_centre(distribution: te.ProblemDistribution, dtype: torch.dtype = torch.float64) -> te.ProblemBatch:

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
+import torch_effort as te
 from torch_effort import datasets
 from torch_effort.cli import CONFIG_PATH
 from torch_effort.config import build_generation
@@ -115,7 +116,7 @@ def test_slices_written_one_after_the_other_equal_serial(built, serial, tmp_path
     with pytest.warns(UserWarning, match="shard-00002.parquet does not have the sha256"):
         generate(*args(built, tmp_path), shards="2:3")
     assert shard_bytes(tmp_path) == shard_bytes(serial) and entries(tmp_path) == entries(serial)
-    monkeypatch.setattr(datasets, "solve", lambda *a, **k: pytest.fail("solved, but every shard is listed"))
+    monkeypatch.setattr(te.Solver, "solve", lambda *a, **k: pytest.fail("solved, but every shard is listed"))
     assert generate(*args(built, tmp_path))["complete"]
 
 
@@ -224,8 +225,8 @@ def test_the_shard_cost_script_measures_a_shard(tmp_path):
 def test_without_flock_a_warning_and_the_same_dataset(built, serial, tmp_path, monkeypatch):
     """A file system without flock (here: no fcntl): one warning, the manifest written through a
     private temporary name (no shared one for unlocked writers to clash on), the same dataset."""
-    monkeypatch.setattr(datasets, "fcntl", None)
-    monkeypatch.setattr(datasets, "_warned_no_lock", False)
+    monkeypatch.setattr(datasets.generation, "fcntl", None)
+    monkeypatch.setattr(datasets.generation, "_warned_no_lock", False)
     with pytest.warns(UserWarning, match=r"_manifest.lock: cannot lock it \(no fcntl on this platform\)") as caught:
         manifest = generate(*args(built, tmp_path))
     assert len(caught) == 1 and manifest["complete"]
@@ -234,7 +235,7 @@ def test_without_flock_a_warning_and_the_same_dataset(built, serial, tmp_path, m
 
 
 def test_an_empty_part_solves_nothing_and_a_range_past_n_shards_is_refused(built, tmp_path, monkeypatch):
-    monkeypatch.setattr(datasets, "solve", lambda *a, **k: pytest.fail("solved, but the part is empty"))
+    monkeypatch.setattr(te.Solver, "solve", lambda *a, **k: pytest.fail("solved, but the part is empty"))
     manifest = generate(*args(built, tmp_path), shards=shard_range(None, 4, part=5, parts=6))
     assert manifest["shards"] == [] and not manifest["complete"]
     with pytest.raises(ValueError, match=r"shards: expected 0 <= start < stop <= n_shards = 4, got range\(0, 9\)"):

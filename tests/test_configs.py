@@ -427,7 +427,11 @@ def test_generate_keeps_its_output_folder_option():
 
 # ---- the search group (torch_effort.search) -----------------------------------------------------
 def test_search_group_builds_its_strategies():
-    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "zero"]
+    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "neighbour_continuation", "zero"]
+    run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root.k=2"]))
+    assert run.search == te.search.NeighbourContinuation(root=te.MultiStart(k=2))
+    run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root=null"]))
+    assert run.search == te.search.NeighbourContinuation(root=None)
     run = build_run(compose_config(SMALL))
     assert isinstance(run.search, te.SingleStart)  # the default: one solve from zero
     run = build_run(compose_config([*SMALL, "search=multi_start", "search.k=5", "search.scale=0.5"]))

@@ -22,7 +22,7 @@ from problems import toy2_distribution
 
 import torch_effort as te
 from torch_effort import datasets
-from torch_effort.datasets import MANIFEST, SolutionDataset, generate, read_manifest, shard_name
+from torch_effort.datasets import MANIFEST, SolutionDataset, generate, generation, read_manifest, shard_name
 
 REPO = Path(__file__).resolve().parents[1]
 N_A = 4
@@ -40,6 +40,11 @@ def shard_bytes(folder: Path) -> dict[str, bytes]:
 
 def no_solve(*args, **kwargs):
     raise AssertionError("solved, but nothing should have been")
+
+
+def forbid_solves(monkeypatch):
+    """Every solve (of any strategy) raises: the code under test must not solve."""
+    monkeypatch.setattr(te.Solver, "solve", no_solve)
 
 
 def test_shards_read_back_as_a_direct_solve(toy2, tmp_path):
@@ -111,17 +116,18 @@ def test_resume_skips_complete_shards_and_extends(toy2, tmp_path, monkeypatch):
     tr, dist = toy2
     generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=1)
     before = shard_bytes(tmp_path)
-    monkeypatch.setattr(datasets, "solve", no_solve)
+    forbid_solves(monkeypatch)
     manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=1)
     assert manifest["complete"] and shard_bytes(tmp_path) == before
     monkeypatch.undo()
     solved = []
+    real = te.Solver.solve
 
-    def counting_solve(transcription, problems, **kwargs):
+    def counting_solve(self, transcription, problems, *args, **kwargs):
         solved.append(problems.batch_size)
-        return te.solve(transcription, problems, **kwargs)
+        return real(self, transcription, problems, *args, **kwargs)
 
-    monkeypatch.setattr(datasets, "solve", counting_solve)
+    monkeypatch.setattr(te.Solver, "solve", counting_solve)
     manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=1)  # one more shard: only it is solved
     assert solved == [4] and manifest["complete"] and manifest["rows"] == 12
     assert {k: v for k, v in shard_bytes(tmp_path).items() if k in before} == before
@@ -139,18 +145,26 @@ def test_deterministic_parquet(toy2, tmp_path):
 GENERATOR = textwrap.dedent(
     """
     import sys
+    import torch
     import torch_effort as te
     from problems import toy2_distribution
     distribution = toy2_distribution()
     transcription = te.Transcription(distribution.model, {n_a})
-    te.datasets.generate(sys.argv[1], transcription, distribution, shard_size=8, n_shards={n_shards}, seed=11)
+    start = {start}
+    te.datasets.generate(sys.argv[1], transcription, distribution, shard_size=8, n_shards={n_shards}, seed=11, **start)
     """
 )
+# the starts a killed generation is resumed with (the older names' are tested per shard below)
+STARTS = {
+    "zero": "{}",
+    "strategy": "dict(search=te.search.NeighbourContinuation(root=te.MultiStart(k=1, scale=0.3)))",
+    "warm_start": "dict(warm_start=te.warm_start.AnchorWarmStart(0.01 * torch.ones(transcription.n_variables)))",
+}
 
 
-def run_generator(folder: Path, n_shards: int, kill_after_first_shard: bool = False) -> None:
+def run_generator(folder: Path, n_shards: int, kill_after_first_shard: bool = False, start: str = "zero") -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests")]), OMP_NUM_THREADS="1")
-    script = GENERATOR.format(n_a=N_A + 2, n_shards=n_shards)
+    script = GENERATOR.format(n_a=N_A + 2, n_shards=n_shards, start=STARTS[start])
     proc = subprocess.Popen([sys.executable, "-c", script, str(folder)], env=env, stderr=subprocess.PIPE, text=True)
     if not kill_after_first_shard:
         _, err = proc.communicate(timeout=300)
@@ -171,18 +185,21 @@ def run_generator(folder: Path, n_shards: int, kill_after_first_shard: bool = Fa
     assert proc.returncode == -signal.SIGKILL, "the generator ended before it was killed"
 
 
-def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path):
+@pytest.mark.slow
+@pytest.mark.parametrize("start", list(STARTS))
+def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path, start):
     n_shards = 6
     killed, clean = tmp_path / "killed", tmp_path / "clean"
-    run_generator(killed, n_shards, kill_after_first_shard=True)
+    run_generator(killed, n_shards, kill_after_first_shard=True, start=start)
     listed = read_manifest(killed)["shards"]
     assert 1 <= len(listed) < n_shards and not read_manifest(killed)["complete"]
     # what a kill at another moment leaves: a half-written temporary, a renamed shard not yet in the manifest
     (killed / f".{shard_name(n_shards - 2)}.tmp").write_bytes(b"PAR1 half a shard")
     (killed / shard_name(n_shards - 1)).write_bytes(b"PAR1 a shard the manifest does not list")
-    run_generator(killed, n_shards)
-    run_generator(clean, n_shards)
+    run_generator(killed, n_shards, start=start)
+    run_generator(clean, n_shards, start=start)
     assert read_manifest(killed)["complete"] and len(shard_bytes(clean)) == n_shards
+    assert read_manifest(killed)["config"] == read_manifest(clean)["config"]
     assert shard_bytes(killed) == shard_bytes(clean)
     assert sorted(p.name for p in killed.iterdir()) == sorted(p.name for p in clean.iterdir())
     assert [s["sha256"] for s in read_manifest(killed)["shards"]] == [
@@ -236,7 +253,7 @@ def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, chan
         kwargs["solver"] = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=7)
     else:
         kwargs.update(change)
-    monkeypatch.setattr(datasets, "solve", no_solve)
+    forbid_solves(monkeypatch)
     with pytest.raises(ValueError, match="holds a dataset made with another config: " + re.escape(field)):
         generate(tmp_path, tr, dist, **kwargs)
     assert shard_bytes(tmp_path) == before
@@ -262,7 +279,7 @@ def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, chan
 )
 def test_bad_input_names_the_field_before_any_solve(toy2, tmp_path, monkeypatch, kwargs, message):
     tr, dist = toy2
-    monkeypatch.setattr(datasets, "solve", no_solve)
+    forbid_solves(monkeypatch)
     args = {"shard_size": 4, "n_shards": 1, "seed": 0, **kwargs}
     with pytest.raises(ValueError, match=message):
         generate(tmp_path / "out", tr, dist, **args)
@@ -280,7 +297,7 @@ def test_a_distribution_of_another_model_is_refused(toy2, tmp_path):
 
 def test_an_unwritable_folder_is_an_error_before_solving(toy2, tmp_path, monkeypatch):
     tr, dist = toy2
-    monkeypatch.setattr(datasets, "solve", no_solve)
+    forbid_solves(monkeypatch)
     (tmp_path / "a_file").write_text("not a folder")
     with pytest.raises(OSError, match="a_file/data'?: cannot write a dataset there"):
         generate(tmp_path / "a_file" / "data", tr, dist, shard_size=4, n_shards=1, seed=0)
@@ -369,14 +386,14 @@ def test_a_failed_write_keeps_the_shards_before_it(toy2, tmp_path, monkeypatch):
     import errno
 
     tr, dist = toy2
-    real = datasets.write_atomic
+    real = generation.write_atomic
 
     def full_disk(path, data):
         if Path(path).name == shard_name(1):
             raise OSError(errno.ENOSPC, "No space left on device")
         real(path, data)
 
-    monkeypatch.setattr(datasets, "write_atomic", full_disk)
+    monkeypatch.setattr(generation, "write_atomic", full_disk)
     with pytest.raises(OSError, match="shard-00001.parquet: could not be written \\(No space left on device\\)"):
         generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=0)
     manifest = read_manifest(tmp_path)
@@ -441,11 +458,118 @@ def test_neighbour_tree_is_a_spanning_tree_grown_from_the_centre():
 
 
 def test_the_monkey_handstand_family_defaults_to_the_smoothest_start_strategy():
+    """The search group chooses a dataset's start; the manifest records it as the older name did."""
+    from torch_effort.config import build_generation
+    from torch_effort.datasets.starts import start_record
+
     cfg = compose_generate(["+dataset=monkey_handstand"])
-    assert cfg.start_strategy == "continuation" and dict(cfg.start_options) == {"root": "best_of_k", "k": 3}
-    assert datasets.start_options_of(cfg.start_strategy, dict(cfg.start_options)) == {
-        "root": "best_of_k",
-        "k": 3,
-        "scale": 1.0,
-        "decay": 1.0,
-    }
+    assert cfg.search.kind == "neighbour_continuation" and dict(cfg.search.root) == {"kind": "multi_start", "k": 3}
+    built = build_generation(cfg)
+    assert built.search == te.search.NeighbourContinuation(root=te.MultiStart(k=3))
+    older = {"root": "best_of_k", "k": 3, "scale": 1.0, "decay": 1.0}
+    assert datasets.start_options_of("continuation", {"root": "best_of_k", "k": 3}) == older
+    assert start_record(**built.start()) == {"start_strategy": "continuation", "start_options": older}
+
+
+@pytest.mark.parametrize(
+    "overrides, record",
+    [
+        (["search=multi_start", "search.k=3"], {"start_strategy": "best_of_k", "start_options": {"k": 3}}),
+        (
+            ["start_strategy=best_of_k", "start_options={k:3}"],
+            {"start_strategy": "best_of_k", "start_options": {"k": 3}},
+        ),
+        (["search=neighbour_continuation", "search.root=null"], {"start_strategy": "continuation"}),
+        (["search=continuation", "search.start=1.5"], {"start_strategy": "search"}),
+        ([], {"start_strategy": "zero"}),
+    ],
+)
+def test_the_search_group_and_the_older_spelling_choose_the_start(overrides, record):
+    from torch_effort.config import build_generation
+    from torch_effort.datasets.starts import start_record
+
+    written = start_record(**build_generation(compose_generate(["+dataset=toy2", *overrides])).start())
+    assert written["start_strategy"] == record["start_strategy"]
+    for key, value in record.get("start_options", {}).items():
+        assert written["start_options"][key] == value
+    if record["start_strategy"] == "search":
+        assert written["search"]["kind"] == "continuation" and written["search"]["start"] == 1.5
+
+
+def test_both_spellings_of_the_start_are_refused_naming_the_new_one():
+    from torch_effort.config import build_generation
+
+    cfg = compose_generate(["+dataset=monkey_handstand", "start_strategy=zero"])
+    with pytest.raises(ValueError, match="start_strategy=zero: the older spelling of search=; .* search=zero for zero"):
+        build_generation(cfg)
+
+
+# ---- strategy objects and warm starts (issue 18, item 3) -------------------------------------------
+@pytest.mark.parametrize(
+    "older, options, strategy",
+    [
+        ("best_of_k", {"k": 2, "scale": 0.5}, te.MultiStart(k=2, scale=0.5, seed=99)),
+        ("continuation", {"k": 2, "scale": 0.5}, te.search.NeighbourContinuation(root=te.MultiStart(k=2, scale=0.5))),
+        ("continuation", {"root": "zero"}, te.search.NeighbourContinuation(root=None)),
+        ("zero", None, te.SingleStart()),
+    ],
+)
+def test_a_strategy_object_writes_what_its_older_name_wrote(toy2, tmp_path, monkeypatch, older, options, strategy):
+    """Byte for byte: a folder the older spelling made is the one the strategy object makes, and resumes
+    under it without a solve (the object's own seed is replaced by the shard's)."""
+    tr, dist = toy2
+    by_name = generate(tmp_path / "name", tr, dist, 4, 2, 7, start_strategy=older, start_options=options)
+    by_object = generate(tmp_path / "object", tr, dist, 4, 2, 7, search=strategy)
+    assert shard_bytes(tmp_path / "name") == shard_bytes(tmp_path / "object")
+    assert by_name["config"] == by_object["config"] and by_name["config"]["start_strategy"] == older
+    forbid_solves(monkeypatch)
+    assert generate(tmp_path / "name", tr, dist, 4, 2, 7, search=strategy)["complete"]
+    with pytest.raises(ValueError, match="not both"):
+        generate(tmp_path / "name", tr, dist, 4, 2, 7, search=strategy, start_strategy="best_of_k")
+
+
+def test_another_strategy_is_recorded_by_its_description_and_depends_only_on_the_shard(toy2, tmp_path):
+    tr, dist = toy2
+    strategy = te.Then(te.MultiStart(k=1, seed=5), te.BasinHopping(rounds=1, k=1, scale=0.1, seed=6))
+    manifest = generate(tmp_path / "a", tr, dist, 3, 2, 1, search=strategy)
+    config = manifest["config"]
+    assert config["start_strategy"] == "search" and config["search"]["kind"] == "then"
+    assert "seed" not in config["search"]["first"] and "seed" not in config["search"]["second"]  # seeds: per shard
+    assert "start_options" not in config
+    generate(tmp_path / "b", tr, dist, 3, 1, 1, search=strategy)
+    assert shard_bytes(tmp_path / "b") == {shard_name(0): shard_bytes(tmp_path / "a")[shard_name(0)]}
+    table = pq.read_table(tmp_path / "a" / shard_name(1))
+    assert set(table.column("start_strategy").to_pylist()) == {"search"}
+    assert set(table.column("start").to_pylist()) == {"then"}
+    # the rows are the strategy's search of the shard, seeded by the shard's seed
+    problems = dist.shard(1, 3, seed=1)
+    again = te.search.reseeded(strategy, te.sampling.shard_seed(1, 1)).search(tr, problems, throw=False)
+    assert torch.equal(torch.tensor(table.column("effort").to_pylist(), dtype=torch.float64), again.solution.effort)
+
+
+def test_an_anchor_warm_start_starts_every_problem_from_it(toy2, tmp_path):
+    tr, dist = toy2
+    anchor = te.solve(tr, dist.shard(0, 1, seed=9)).coefficients[0]
+    warm = te.warm_start.AnchorWarmStart(anchor, "one solved problem")
+    manifest = generate(tmp_path, tr, dist, 4, 2, 3, warm_start=warm)
+    config = manifest["config"]
+    assert config["start_strategy"] == "anchor" and config["anchor"]["description"] == "one solved problem"
+    assert config["anchor"]["coefficients"] == anchor.tolist() and list(config)[-2:] == ["start_strategy", "anchor"]
+    table = pq.read_table(tmp_path / shard_name(1))
+    assert set(table.column("start").to_pylist()) == {"anchor"} and set(table.column("start_from").to_pylist()) == {-1}
+    direct = te.solve(tr, dist.shard(1, 4, seed=3), initial=anchor.expand(4, -1), throw=False)
+    assert torch.equal(torch.tensor(table.column("effort").to_pylist(), dtype=torch.float64), direct.effort)
+    # with a strategy, the warm start's proposal is one of its starts
+    multi = generate(tmp_path / "multi", tr, dist, 4, 1, 3, search=te.MultiStart(k=1), warm_start=warm)
+    assert multi["config"]["start_strategy"] == "best_of_k" and multi["config"]["warm_start"]["kind"] == "anchor"
+    starts = set(pq.read_table(tmp_path / "multi" / shard_name(0)).column("start").to_pylist())
+    assert starts <= {"zero", "warm", "random:1"}
+
+
+def test_a_warm_start_the_manifest_cannot_record_is_refused_before_any_solve(toy2, tmp_path, monkeypatch):
+    tr, dist = toy2
+    forbid_solves(monkeypatch)
+    previous = te.SolutionWarmStart(None)
+    with pytest.raises(ValueError, match=r"warm_start: expected a warm start with describe\(\)"):
+        generate(tmp_path / "out", tr, dist, 4, 1, 0, warm_start=previous)
+    assert not (tmp_path / "out").exists()

@@ -408,3 +408,41 @@ def test_cat_solutions_keeps_the_warm_start_record():
     both = cat_solutions(cold, warm)
     assert both.warm_started.tolist() == [False, False, True, True]
     assert len(both.warm_start_notes) == 4 and both.warm_start_notes[2:] == ["", ""]
+
+
+# ---- warm starts along a tree through the problems (issue 18, item 3) ------------------------------
+def test_neighbour_continuation_warm_starts_each_problem_from_its_parent():
+    from problems import toy2_family
+
+    tr = te.Transcription(te.models.SpringMasses(), 4)
+    problems = toy2_family(7, seed=2)
+    strategy = te.search.NeighbourContinuation(root=te.MultiStart(k=2, scale=0.3, seed=4))
+    found = strategy.search(tr, problems)
+    paths = [p.path for p in found.report.problems]
+    parent, depth = te.search.neighbour_tree(te.search._problem_key(problems))
+    roots = [b for b, p in enumerate(paths) if p["parent"] < 0 and p["start"] != "zero-fallback"]
+    assert roots == [int((depth == 0).nonzero())] and paths[roots[0]]["start"] in ("zero", "random:1", "random:2")
+    for b, p in enumerate(paths):
+        if p["start"] == "neighbour":  # the row is the solve of its problem from its parent's solution
+            assert p["parent"] == int(parent[b])
+            again = te.solve(tr, problems.take(torch.tensor([b])), initial=found.solution.coefficients[[p["parent"]]])
+            # alone, not in the level's batch: equal up to the rounding of batched products
+            assert again.effort.item() == pytest.approx(found.solution.effort[b].item(), rel=1e-12)
+            assert float((again.coefficients - found.solution.coefficients[[b]]).abs().max()) <= 1e-8
+    assert found.report.strategy == {"kind": "neighbour_continuation", "root": strategy.root.describe()}
+    assert found.report.solves == 1 + int(depth.max()) and len(found.report.stages) == 1
+    # a cold root: one te.solve from zero (zero multipliers, as te.solve starts)
+    cold = te.search.NeighbourContinuation(root=None).search(tr, problems)
+    root = int((depth == 0).nonzero())
+    direct = te.solve(tr, problems.take(torch.tensor([root])))
+    assert cold.solution.effort[root].item() == pytest.approx(direct.effort.item(), rel=1e-12)
+    assert cold.report.problems[root].path == {"reached": True, "start": "zero", "parent": -1}
+
+
+def test_reseeded_sets_every_seed_of_a_composed_strategy():
+    strategy = te.Then(te.MultiStart(seed=1), te.BasinHopping(seed=2, first=te.MultiStart(seed=3)))
+    seeded = te.search.reseeded(strategy, 9)
+    assert (seeded.first.seed, seeded.second.seed, seeded.second.first.seed) == (9, 9, 9)
+    tree = te.search.reseeded(te.search.NeighbourContinuation(), 5)
+    assert tree.root.seed == 5 and te.search.reseeded(te.search.NeighbourContinuation(root=None), 5).root is None
+    assert te.search.reseeded(te.Continuation(), 3) == te.Continuation()  # nothing seeded: unchanged

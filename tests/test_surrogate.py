@@ -93,6 +93,25 @@ def test_load_dataset_layout_matches_problem_inputs(tiny_dataset):
         load_dataset(tiny_dataset, transcription=other)
 
 
+def test_an_anchored_dataset_is_one_generate_call_with_the_heldout_files_format(tmp_path):
+    """``generate_anchored`` is ``te.datasets.generate(..., warm_start=AnchorWarmStart(...))``: its
+    manifest has the fields of the checked-in anchored dataset, and every row starts from the anchor."""
+    from surrogate.data import generate_anchored
+
+    distribution = toy2_distribution()
+    tr = te.Transcription(distribution.model, 3)
+    anchor = te.solve(tr, distribution.shard(0, 1, seed=5)).coefficients[0]
+    manifest = generate_anchored(tmp_path / "a", tr, distribution, 4, 2, 1, anchor, anchor_description="centre")
+    heldout = json.loads((MONKEY_HELDOUT / "_manifest.json").read_text())
+    assert list(manifest["config"]) == list(heldout["config"]) and list(manifest) == list(heldout)
+    assert manifest["config"]["start_strategy"] == "anchor" and manifest["config"]["anchor"]["description"] == "centre"
+    data = load_dataset(tmp_path / "a", converged_only=False)
+    direct = te.solve(tr, data.problems(torch.arange(4)), initial=anchor.expand(4, -1), throw=False)
+    assert torch.equal(data.coefficients[:4], direct.coefficients)
+    with pytest.raises(ValueError, match="anchor: expected 33 coefficients, got 2"):
+        generate_anchored(tmp_path / "b", tr, distribution, 4, 1, 1, anchor[:2])
+
+
 # ---- training -----------------------------------------------------------------------------------
 def test_train_seeded_early_stopping_figures_and_files(tiny_dataset, tmp_path):
     data = load_dataset(tiny_dataset)

@@ -7,6 +7,7 @@ evaluate the motion at any time.
 """
 
 from torch_effort import datasets, models, motion, sampling, search, warm_start
+from torch_effort._version import __version__ as __version__
 from torch_effort.effort import (
     ActivePower,
     BreakingStrength,
@@ -51,8 +52,6 @@ from torch_effort.solvers import (
 from torch_effort.transcription import Transcription
 from torch_effort.verification import Tolerances, VerificationReport, verify
 from torch_effort.warm_start import SolutionWarmStart, WarmStart, WarmStarter
-
-__version__ = "0.1.0"
 
 __all__ = [
     "models",

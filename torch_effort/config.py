@@ -379,6 +379,16 @@ class BasinHoppingConfig(SearchConfig):
     first: Any = None
 
 
+@dataclass
+class NeighbourContinuationConfig(SearchConfig):
+    """:class:`torch_effort.search.NeighbourContinuation`: warm starts along a nearest-neighbour tree
+    through the problems; ``root``: the search of the tree's root as ``{kind: multi_start, k: 8, ...}``
+    (null: one solve from zero, as ``te.solve``)."""
+
+    kind: str = "neighbour_continuation"
+    root: Any = None
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -445,9 +455,13 @@ class GenerateConfig:
         name: the dataset's name (set by the ``dataset`` file; the default output folder).
         output: the dataset's folder (re-running into it resumes; another config there is refused).
         distribution: the problems (:class:`DistributionConfig`).
-        shard_size, n_shards, seed, start_strategy, start_options: as
-            :func:`torch_effort.datasets.generate` (``start_options``: ``{k: 8, scale: 1.0, ...}``,
-            see :data:`torch_effort.datasets.START_OPTIONS`; null: the strategy's defaults).
+        shard_size, n_shards, seed: as :func:`torch_effort.datasets.generate`.
+        search: the ``search`` group (:class:`SearchConfig`, as the main entry point's): how each
+            shard's problems start (``zero``: one solve from zero; ``multi_start``,
+            ``neighbour_continuation``, ``continuation``, ``basin_hopping``).
+        start_strategy, start_options: the older spelling of ``search`` (``zero``, ``best_of_k``,
+            ``continuation`` and ``{k: 8, scale: 1.0, ...}``, :data:`torch_effort.datasets.START_OPTIONS`),
+            still read; not together with a ``search`` other than ``zero``.
         shards, part, parts: the shards this job does (:func:`torch_effort.datasets.shard_range`):
             ``shards`` null (all) or ``"start:stop"``, split into ``parts`` blocks of which this job
             does block ``part`` (a multirun: ``-m part=range(4) parts=4`` or ``-m shards=0:8,8:16``).
@@ -466,7 +480,7 @@ class GenerateConfig:
     shard_size: int = 16
     n_shards: int = 4
     seed: int = 0
-    start_strategy: str = "zero"
+    start_strategy: str | None = None
     shards: str | None = None
     part: int = 0
     parts: int = 1
@@ -474,6 +488,7 @@ class GenerateConfig:
     ray_address: str | None = None
     progress: str = "auto"
     start_options: Any = None
+    search: Any = None
 
 
 _SCHEMAS = {
@@ -490,6 +505,7 @@ _SCHEMAS = {
     ("search", "multi_start_schema"): MultiStartConfig,
     ("search", "continuation_schema"): ContinuationConfig,
     ("search", "basin_hopping_schema"): BasinHoppingConfig,
+    ("search", "neighbour_continuation_schema"): NeighbourContinuationConfig,
 }
 
 
@@ -879,18 +895,19 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
-_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping")
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation")
 
 
 def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
     """A :mod:`torch_effort.search` strategy from plain options (the ``search`` group).
 
     Args:
-        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation`` or
-            ``basin_hopping``.
+        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation``,
+            ``basin_hopping`` or ``neighbour_continuation``.
         effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
         options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
-            :class:`BasinHoppingConfig`); ``first`` a nested ``{kind: ..., ...}`` (null: ``zero``),
+            :class:`BasinHoppingConfig`, :class:`NeighbourContinuationConfig`); ``first`` a nested
+            ``{kind: ..., ...}`` (null: ``zero``), ``root`` one too (null: a solve from zero),
             ``max_step`` null for unbounded, ``schedule`` a list or null.
 
     Raises:
@@ -905,6 +922,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         "multi_start": search.MultiStart,
         "continuation": search.Continuation,
         "basin_hopping": search.BasinHopping,
+        "neighbour_continuation": search.NeighbourContinuation,
     }
     if kind not in classes:
         raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
@@ -913,6 +931,9 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
     if "first" in options:
         first = options.pop("first")
         options["first"] = build_search(**dict(first)) if first else search.SingleStart(tolerance)
+    if "root" in options:
+        root = options.pop("root")
+        options["root"] = build_search(**dict(root)) if root else None
     if options.get("max_step", 0.0) is None:
         options["max_step"] = math.inf
     if "schedule" in options:
@@ -1032,19 +1053,40 @@ class Generation:
     distribution: ProblemDistribution
     transcription: te.Transcription
     solver: te.Solver
+    search: Any = None  # the search group's strategy; None: one solve from zero
+    start_strategy: str | None = None  # the older spelling, when the config uses it
+    start_options: dict[str, Any] | None = None
+
+    def start(self) -> dict[str, Any]:
+        """The start keywords of :func:`torch_effort.datasets.generate` (``search=`` or the older spelling)."""
+        if self.start_strategy is not None or self.start_options is not None:
+            return {"start_strategy": self.start_strategy or "zero", "start_options": self.start_options}
+        return {"search": self.search}
 
 
 def build_generation(cfg: DictConfig) -> Generation:
-    """Instantiate ``cfg.model``, ``cfg.distribution``, ``cfg.transcription`` and ``cfg.solver`` of a
-    config composed from ``configs/generate.yaml``.
+    """Instantiate ``cfg.model``, ``cfg.distribution``, ``cfg.transcription``, ``cfg.solver`` and
+    ``cfg.search`` of a config composed from ``configs/generate.yaml``.
 
     Raises:
-        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        ValueError: a key the schemas do not know (see :func:`check_keys`); the older
+            ``start_strategy``/``start_options`` together with a ``search`` other than ``zero``.
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
+    from torch_effort.search import SingleStart
+
     model, transcription, solver, _, _ = _build_common(cfg)
     distribution = instantiate(cfg.distribution, model=model, _convert_="all")
-    return Generation(model, distribution, transcription, solver)
+    search = instantiate(cfg.search, _convert_="all") if cfg.get("search") is not None else None
+    strategy = cfg.get("start_strategy")
+    options = dict(cfg.start_options) if cfg.get("start_options") is not None else None
+    if (strategy is not None or options is not None) and search is not None and not isinstance(search, SingleStart):
+        raise ValueError(
+            f"start_strategy={strategy}: the older spelling of search=; give one of them (search={cfg.search.kind} is "
+            "set): search=zero for zero, search=multi_start for best_of_k, search=neighbour_continuation for "
+            "continuation (docs/datasets.md)"
+        )
+    return Generation(model, distribution, transcription, solver, search, strategy, options)
 
 
 # ---- output plan (what a run writes; checked before the solve) ------------------------------------

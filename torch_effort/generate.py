@@ -92,12 +92,7 @@ def task(cfg: DictConfig) -> None:
     with intra_op_threads(threads), _StopOnSignal() as stop:
         if not len(shards):
             log.warning("part %d of %d: no shards to do (more parts than shards)", cfg.part, cfg.parts)
-        common = dict(
-            start_strategy=cfg.start_strategy,
-            start_options=dict(cfg.start_options) if cfg.get("start_options") else None,
-            shards=shards,
-            interrupt=stop.event,
-        )
+        common = dict(**built.start(), shards=shards, interrupt=stop.event)
         if cfg.engine == "ray":
             manifest = generate_ray(*args, **common, progress=report, address=cfg.ray_address)
         else:

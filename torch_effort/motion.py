@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torch_effort._version import __version__
 from torch_effort.io import json_number, jsonable, write_atomic
 from torch_effort.result import Solution, Status
 
@@ -754,8 +755,6 @@ def _quaternions(angle: np.ndarray) -> np.ndarray:
 
 
 def _version() -> str:
-    from torch_effort import __version__
-
     return __version__
 
 

@@ -13,7 +13,9 @@ single solve ends in whichever one its start leads to. The strategies here compo
   solve from the last converged coefficients, batched over problems, with step control: a failed
   step is retried shorter, successes lengthen the step, and a path whose step falls below
   ``min_step`` gives up;
-* :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far.
+* :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far;
+* :class:`NeighbourContinuation`: warm starts along a nearest-neighbour tree through the problems
+  themselves (a dataset's shard stays on one branch of minima).
 
 Every strategy has one method, ``search(transcription, problems, starts=None, *, solver=None,
 throw=True, interrupt=None, callback=None) -> SearchResult``, and strategies compose through fields rather than flags: a
@@ -68,7 +70,11 @@ __all__ = [
     "Continuation",
     "BasinHopping",
     "Then",
+    "NeighbourContinuation",
     "SearchInterrupted",
+    "neighbour_tree",
+    "start_labels",
+    "reseeded",
     "random_starts",
     "cat_solutions",
     "field_values",
@@ -211,7 +217,8 @@ class ProblemSearch:
         converged: of which converged.
         minima: the distinct minima found, lowest effort first.
         path: for a continuation, ``{"reached": bool, "value": the last value solved, "step": the last
-            step}``; else ``None``.
+            step}``; for a neighbour continuation ``{"reached": True, "start": label, "parent": index}``;
+            else ``None``.
         interrupted: the search of this problem was stopped by an interrupt before it finished (its
             best so far is returned; ``status`` is ``INTERRUPTED`` when nothing had converged yet).
     """
@@ -1184,3 +1191,183 @@ class Then:
         if len(results) == 1:  # second never ran
             cut[:] = True
         return _end(_mark_interrupted(result, cut), stop, throw)
+
+
+# ---- warm starts along a tree through the problems ----------------------------------------------------
+def neighbour_tree(inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A nearest-neighbour tree through the rows of ``inputs`` (a minimum spanning tree, Prim's, grown
+    from the row nearest the mean), in inputs standardised per column (constant columns dropped).
+
+    Args:
+        inputs: ``(B, F)`` one row per problem.
+
+    Returns:
+        ``(parent, depth)``, each ``(B,)`` int64: every row's neighbour in the tree towards the root
+        (``-1`` for the root) and its distance in edges from the root.
+    """
+    X = inputs.to(torch.float64)
+    B = X.shape[0]
+    parent = torch.full((B,), -1, dtype=torch.long)
+    depth = torch.zeros(B, dtype=torch.long)
+    if B == 0:
+        return parent, depth
+    spread = X.std(dim=0) if B > 1 else torch.zeros(X.shape[1], dtype=X.dtype)
+    keep = spread > 0
+    Z = (X[:, keep] - X[:, keep].mean(dim=0)) / spread[keep] if bool(keep.any()) else X.new_zeros(B, 1)
+    D = torch.cdist(Z, Z)
+    root = int(Z.norm(dim=1).argmin())
+    in_tree = torch.zeros(B, dtype=torch.bool)
+    in_tree[root] = True
+    best, via = D[root].clone(), torch.full((B,), root, dtype=torch.long)
+    for _ in range(B - 1):  # Prim's algorithm: B - 1 vector steps of length B (book-keeping, not a solve)
+        j = int(torch.where(in_tree, torch.inf, best).argmin())
+        in_tree[j] = True
+        parent[j], depth[j] = via[j], depth[via[j]] + 1
+        closer = D[j] < best
+        best, via = torch.where(closer, D[j], best), torch.where(closer, j, via)
+    return parent, depth
+
+
+@dataclass(frozen=True)
+class NeighbourContinuation:
+    """Warm starts along a nearest-neighbour tree through the problems themselves (not along one
+    input, as :class:`Continuation`): :func:`neighbour_tree` through the problems' inputs (boundary
+    values and velocities, ``t0``, ``t1``, parameters), its root solved by ``root``, then each level
+    of the tree in one batch, every problem warm-started from its parent's coefficients; a problem
+    whose warm start does not converge is solved again from zero (one batch per level), and its
+    children start from that. Neighbouring problems so tend to stay on one branch of minima (the
+    start strategy of a dataset a surrogate learns from; ``docs/search.md``).
+
+    Each problem's :attr:`ProblemSearch.path` is ``{"reached": True, "start": label, "parent":
+    index}`` (every path ends at its own problem): the start that produced it (the root's label from
+    ``root``, :func:`start_labels`; ``"neighbour"``; ``"zero-fallback"``) and the problem (its index
+    in the batch) whose solution was its warm start (``-1``: none).
+
+    Attributes:
+        root: the strategy that solves the root, or ``None``: one solve from zero, as ``te.solve``
+            (zero coefficients and multipliers).
+        tolerance: how minima are told apart in the report.
+    """
+
+    root: Any = dataclasses.field(default_factory=lambda: MultiStart(k=8))
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "neighbour_continuation", "root": None if self.root is None else self.root.describe()}
+
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``root`` for the root's row (the others
+        start from their parent). Interrupted, each level left is evaluated where it starts (a solve
+        with the interrupt set takes no step)."""
+        _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        given = None if starts is None else _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device)
+        parent, depth = neighbour_tree(_problem_key(problems))
+        labels = [""] * B
+        start_from = torch.full((B,), -1, dtype=torch.long)
+        x = torch.zeros(B, tr.n_variables, dtype=tr.dtype, device=tr.device)
+        pieces: list[tuple[Solution, torch.Tensor]] = []
+        stages, solves, n_starts = [], 0, 0
+        for level in range(int(depth.max()) + 1 if B else 0):
+            rows = (depth == level).nonzero().squeeze(1)
+            dev = rows.to(x.device)
+            if level == 0:
+                sol, root_labels, report = self._solve_root(tr, problems.take(dev), given, rows, stop, solver)
+                if report is None:
+                    solves, n_starts = solves + 1, n_starts + rows.numel()
+                else:
+                    solves, n_starts = solves + report.solves, n_starts + report.starts
+                    stages.append(report)
+                for r, label in zip(rows.tolist(), root_labels):
+                    labels[r] = label
+            else:
+                sol = _guarded_solve(tr, problems.take(dev), stop, solver, None, initial=x[parent[rows].to(x.device)])
+                solves, n_starts = solves + 1, n_starts + sol.batch_size
+                for r in rows.tolist():
+                    labels[r], start_from[r] = "neighbour", int(parent[r])
+                book = (labels, start_from, pieces)
+                sol, rows, retried = self._fall_back(tr, problems, sol, rows, x, book, stop, solver)
+                solves, n_starts = solves + bool(retried), n_starts + retried
+            x[rows.to(x.device)] = sol.coefficients
+            pieces.append((sol, rows))
+        flat = Solution.cat([piece for piece, _ in pieces], order=[r for _, r in pieces])
+        owner = torch.arange(B)
+        minima = _Minima(B, self.tolerance)
+        minima.add(flat, owner)
+        result = _finish(
+            self, tr, flat, owner, minima, B, _counts(flat, owner, B), solves, n_starts, clock, False, stages=stages
+        )
+        for b, p in enumerate(result.report.problems):
+            p.path = {"reached": True, "start": labels[b], "parent": int(start_from[b])}
+        result.origin = None
+        return _end(_mark_interrupted(result, _rows_interrupted(flat, owner, B)), stop, throw)
+
+    def _solve_root(self, tr, root_problems, given, rows, stop, solver):
+        """The root's solution, its start labels and the root strategy's report (``None``: a cold solve)."""
+        if self.root is None:
+            sol = _guarded_solve(tr, root_problems, stop, solver, None)
+            return sol, ["zero"] * rows.numel(), None
+        starts = None if given is None else given[rows.to(given.device)]
+        found = _guarded_search(self.root, tr, root_problems, starts, stop, solver, None)
+        return found.solution, start_labels(self.root, found, 0 if starts is None else starts.shape[1]), found.report
+
+    @staticmethod
+    def _fall_back(tr, problems, sol, rows, x, book, stop, solver):
+        """Solve the rows whose warm start failed again from zero; keep those that converge (in
+        ``pieces``, their labels ``zero-fallback``); return the level's other rows and how many were
+        solved again."""
+        labels, start_from, pieces = book
+        failed = (~sol.converged).nonzero().squeeze(1).cpu()
+        if not failed.numel():
+            return sol, rows, 0
+        retry = _guarded_solve(tr, problems.take(rows[failed].to(x.device)), stop, solver, None)
+        better = retry.converged.cpu()
+        if not bool(better.any()):
+            return sol, rows, failed.numel()
+        keep = torch.ones(rows.numel(), dtype=torch.bool)
+        keep[failed[better]] = False
+        pieces.append((retry[better.nonzero().squeeze(1).to(x.device)], rows[failed[better]]))
+        for r in rows[failed[better]].tolist():
+            labels[r], start_from[r] = "zero-fallback", -1
+        x[rows[failed[better]].to(x.device)] = retry.coefficients[better.to(x.device)]
+        return sol[keep.nonzero().squeeze(1).to(x.device)], rows[keep], failed.numel()
+
+
+def start_labels(strategy: Any, result: SearchResult, n_given: int = 0) -> list[str]:
+    """Per problem, the start that produced the element ``strategy`` returned in ``result``: for a
+    :class:`MultiStart`, ``"zero"``, ``"warm"`` (one of the ``n_given`` starts the caller gave) or
+    ``"random:<j>"`` (``j = 1..k``); for a :class:`SingleStart`, ``"zero"`` or ``"warm"``; for a
+    :class:`NeighbourContinuation`, its path's ``start``; for any other strategy its kind
+    (``describe()["kind"]``).
+    """
+    B = len(result.report.problems)
+    if isinstance(strategy, MultiStart) and result.origin is not None:
+        zero = int(strategy.zero)
+        return [
+            "zero" if j < zero else "warm" if j < zero + n_given else f"random:{j - zero - n_given + 1}"
+            for j in result.origin.tolist()
+        ]
+    if isinstance(strategy, SingleStart):
+        return ["warm" if n_given else "zero"] * B
+    if isinstance(strategy, NeighbourContinuation):
+        return [p.path["start"] for p in result.report.problems]
+    return [strategy.describe()["kind"]] * B
+
+
+def reseeded(strategy: Any, seed: int) -> Any:
+    """``strategy`` with every ``seed`` field, its own and its composed strategies' (``first``,
+    ``second``, ``root``), set to ``seed`` (a dataset seeds shard ``i`` with ``shard_seed(seed, i)``)."""
+    if strategy is None or not dataclasses.is_dataclass(strategy):
+        return strategy
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(strategy):
+        value = getattr(strategy, f.name)
+        if f.name == "seed":
+            changes["seed"] = int(seed)
+        elif f.name in ("first", "second", "root") and value is not None:
+            changes[f.name] = reseeded(value, seed)
+    return dataclasses.replace(strategy, **changes)

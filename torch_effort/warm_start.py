@@ -7,8 +7,11 @@ per element, whether to use them (``used``) and, where not, why (``reasons``). T
 exactly as a cold solve would (zero coefficients, zero multipliers); the
 :class:`~torch_effort.Solution` records which in ``warm_started``.
 
-The library defines the protocol and :class:`SolutionWarmStart` (start from a previous solution);
-the surrogates in the top-level ``surrogate`` package (ONNX or torch) follow the same protocol.
+The library defines the protocol, :class:`SolutionWarmStart` (start from a previous solution) and
+:class:`AnchorWarmStart` (every element from the same coefficients); the surrogates in the top-level
+``surrogate`` package (ONNX or torch) follow the same protocol. A warm start a dataset uses
+(``te.datasets.generate(..., warm_start=...)``) also has ``describe() -> {"kind": ..., ...}``, which
+its manifest records.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from torch_effort.result import Solution
     from torch_effort.transcription import Transcription
 
-__all__ = ["WarmStart", "WarmStarter", "SolutionWarmStart", "resolve_warm_start"]
+__all__ = ["WarmStart", "WarmStarter", "SolutionWarmStart", "AnchorWarmStart", "resolve_warm_start"]
 
 
 @dataclass
@@ -73,6 +76,40 @@ class SolutionWarmStart:
         used = s.converged.clone() if self.only_converged else torch.ones(s.batch_size, dtype=torch.bool)
         reasons = ["" if u else "the previous solve did not converge" for u in used.tolist()]
         return WarmStart(s.coefficients, s.multipliers, used, reasons)
+
+
+class AnchorWarmStart:
+    """Start every element from the same coefficients, an anchor (with least-squares multipliers at
+    it), so that the solves stay on the branch of minima the anchor lies on instead of landing where
+    a zero start falls (a dataset of one branch: ``surrogate.data.generate_anchored``).
+
+    Args:
+        coefficients: ``(n,)`` the anchor (e.g. a solution's ``coefficients[0]``).
+        description: where the anchor comes from (recorded by :meth:`describe`).
+
+    Raises:
+        ValueError: non-finite coefficients; at call time, a transcription with another ``n``.
+    """
+
+    kind = "anchor"
+
+    def __init__(self, coefficients, description: str = "") -> None:
+        self.coefficients = torch.as_tensor(coefficients, dtype=torch.float64).detach().reshape(-1).cpu()
+        if not bool(torch.isfinite(self.coefficients).all()):
+            raise ValueError("coefficients: expected finite values")
+        self.description = str(description)
+
+    def __call__(self, transcription: Transcription, problems: ProblemBatch) -> WarmStart:
+        n, B = transcription.n_variables, problems.batch_size
+        if self.coefficients.numel() != n:
+            raise ValueError(f"anchor: expected {n} coefficients, got {self.coefficients.numel()}")
+        x = self.coefficients.to(dtype=transcription.dtype, device=transcription.device)
+        used = torch.ones(B, dtype=torch.bool, device=transcription.device)
+        return WarmStart(x.expand(B, n), None, used, [""] * B)
+
+    def describe(self) -> dict:
+        """``{"kind": "anchor", "description": ..., "coefficients": [...]}`` (a manifest's ``config.anchor``)."""
+        return {"kind": self.kind, "description": self.description, "coefficients": self.coefficients.tolist()}
 
 
 def resolve_warm_start(

@@ -5,14 +5,16 @@
 #   python -m torch_effort.generate +dataset=monkey_handstand
 defaults:
   - override /model: lazy_monkey
+  - override /search: neighbour_continuation
 
 name: monkey_handstand
 shard_size: 16
 n_shards: 4
 # one branch of minima (docs/search.md, scripts/dataset_smoothness.py, 2 shards of 12): continuation
-# jump fraction 0.33, mean effort 4.37; best_of_k (k = 3) 1.00, 5.05; zero 0.67, 36.6
-start_strategy: continuation
-start_options: {root: best_of_k, k: 3}
+# jump fraction 0.33, mean effort 4.37; best_of_k (k = 3) 1.00, 5.05; zero 0.67, 36.6. The manifest
+# records it as before: start_strategy continuation, start_options {root: best_of_k, k: 3, ...}
+search:
+  root: {kind: multi_start, k: 3}
 transcription:
   n_active_modes: 12
   n_passive_modes: 120
