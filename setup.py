@@ -4,7 +4,7 @@
 from the checkout or from an sdist, which carries ``configs/`` through ``MANIFEST.in``) gets a copy,
 so that ``python -m torch_effort`` and ``python -m torch_effort.generate`` run from any folder after
 ``pip install .``. The entry points read the checkout's ``configs/`` when there is one (an editable
-install, ``PYTHONPATH=.``), else this copy (``torch_effort.cli.config_path``). Everything else is in
+install, ``PYTHONPATH=.``), else this copy (``torch_effort.entry.config_path``). Everything else is in
 ``pyproject.toml``.
 """
 

@@ -290,8 +290,8 @@ def main() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from torch_effort.cli import CONFIG_PATH
     from torch_effort.config import build_generation, register_configs
+    from torch_effort.entry import CONFIG_PATH
 
     log = logging.getLogger("surrogate.data")
     durations: list[float] = []

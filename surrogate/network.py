@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 import torch_effort as te
+from torch_effort._version import __version__
 from torch_effort.io import write_json
 from torch_effort.problem import BOUNDARY_GROUPS, column_names, parse_column
 
@@ -44,7 +45,7 @@ __all__ = [
 
 FORMAT = "torch-effort-surrogate"
 FORMAT_VERSION = 1
-_VERSION = "0.1.0"  # the surrogate package's version (surrogate.__version__)
+_VERSION = __version__  # the surrogate package's version (surrogate.__version__): the distribution's
 INPUT_GROUPS = tuple(BOUNDARY_GROUPS)
 """The per-coordinate input groups, in layout order; each has one column per coordinate (Q order)."""
 
@@ -422,5 +423,5 @@ def make_spec(
         "hidden": [int(h) for h in hidden],
         "activation": activation,
         "predicts_multipliers": bool(predicts_multipliers),
-        "version": {"surrogate": _VERSION, "torch_effort": te.__version__, "torch": torch.__version__},
+        "version": {"surrogate": _VERSION, "torch_effort": __version__, "torch": torch.__version__},
     }

@@ -390,7 +390,7 @@ def main() -> None:
     """``python -m surrogate.train surrogate=<name> [data=<folder>] [output=<stem>] [training.<key>=...]``."""
     import hydra
 
-    from torch_effort.cli import CONFIG_PATH
+    from torch_effort.entry import CONFIG_PATH
 
     hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="surrogate_train")(run_config)()
 

@@ -46,6 +46,7 @@ from omegaconf import DictConfig, OmegaConf
 import torch_effort as te
 from torch_effort._linalg import intra_op_threads
 from torch_effort.config import MOTION_FORMATS, OutputPlan, Run, build_output, build_run, choice_name, register_configs
+from torch_effort.entry import CONFIG_PATH, EXIT_SIGNAL, StopOnSignal, config_path
 from torch_effort.io import describe_options as _describe
 from torch_effort.io import json_number as _number
 from torch_effort.io import jsonable as _jsonable
@@ -70,26 +71,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-def config_path() -> str:
-    """The Hydra config folder of the entry points, found from this file (so they run from any folder):
-    the checkout's top-level ``configs/`` when this package sits in a source checkout (editable
-    install, ``PYTHONPATH``), else the copy a wheel ships as ``torch_effort/_configs`` (``setup.py``)."""
-    package = Path(__file__).resolve().parent
-    checkout = package.parent / "configs"
-    if (checkout / "config.yaml").is_file() and (package.parent / "pyproject.toml").is_file():
-        return str(checkout)
-    return str(package / "_configs")
-
-
-CONFIG_PATH = config_path()
-"""The folder :func:`config_path` found."""
-
 register_configs()
 
 EXIT_FAILURES = 3
 """Exit code of a run in which some element did not converge (unless ``allow_failures=true``)."""
-EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
-"""Exit codes of a run stopped by a signal: ``128 + signal number``, as a shell reports it."""
 
 # top-level keys that change what is printed or the exit code, not what a job computes and saves:
 # a resumed job compares its config with the saved one without them
@@ -526,36 +511,6 @@ def _save_coefficients(path: Path, built: Run, solution: te.Solution) -> None:
     tmp.replace(path)
 
 
-class _StopOnSignal:
-    """While active (in the main thread), the first SIGINT or SIGTERM sets :attr:`event` and is
-    remembered in :attr:`signum`; a second one exits at once with its code. The handlers in place
-    before are restored on exit."""
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.signum: int | None = None
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> _StopOnSignal:
-        if threading.current_thread() is threading.main_thread():
-            for signum in EXIT_SIGNAL:
-                self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-
-    def _handle(self, signum: int, frame) -> None:
-        if self.event.is_set():
-            raise SystemExit(EXIT_SIGNAL[signal.Signals(signum)])
-        self.signum = signum
-        self.event.set()
-        log.warning(
-            "%s: stopping at the next iteration and saving (send it again to stop at once)", signal.Signals(signum).name
-        )
-
-
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def task(cfg: DictConfig) -> float | None:
     """One Hydra job: solve the composed config into Hydra's output directory.
@@ -569,7 +524,7 @@ def task(cfg: DictConfig) -> float | None:
         so a sweeper can minimise it.
     """
     output_dir = HydraConfig.get().runtime.output_dir
-    with _StopOnSignal() as stop:
+    with StopOnSignal(log) as stop:
         results, _ = _job(cfg, output_dir, stop.event)
     if stop.signum is not None:
         code = EXIT_SIGNAL[signal.Signals(stop.signum)]

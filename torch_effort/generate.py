@@ -34,9 +34,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from torch_effort._linalg import intra_op_threads
-from torch_effort.cli import CONFIG_PATH, EXIT_SIGNAL, _StopOnSignal
 from torch_effort.config import build_generation, register_configs
 from torch_effort.datasets import generate, generate_ray, shard_range, summary_table
+from torch_effort.entry import CONFIG_PATH, EXIT_SIGNAL, StopOnSignal
 from torch_effort.progress import GenerationProgress, resolve_mode
 from torch_effort.result import Status
 
@@ -89,7 +89,7 @@ def task(cfg: DictConfig) -> None:
     args = (output, tr, built.distribution, cfg.shard_size, cfg.n_shards, cfg.seed, built.solver)
     report = GenerationProgress(mode, logger=log)
     threads = built.solver.threads if tr.device.type == "cpu" else None
-    with intra_op_threads(threads), _StopOnSignal() as stop:
+    with intra_op_threads(threads), StopOnSignal(log) as stop:
         if not len(shards):
             log.warning("part %d of %d: no shards to do (more parts than shards)", cfg.part, cfg.parts)
         common = dict(**built.start(), shards=shards, interrupt=stop.event)

@@ -26,7 +26,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from torch_effort.baselines import BaselineResult
+from torch_effort.baselines.result import BaselineResult
 from torch_effort.effort import ActivePower, FullPower, PaperPower, PowerSquared, WeightedPower
 from torch_effort.model import LagrangianModel
 from torch_effort.models import FreeMass, HangingChain, LazyMonkey, SpringMasses

@@ -14,7 +14,7 @@ import time
 import numpy as np
 import torch
 
-from torch_effort.baselines import BaselineResult
+from torch_effort.baselines.result import BaselineResult
 from torch_effort.problem import ProblemBatch
 from torch_effort.transcription import Transcription
 

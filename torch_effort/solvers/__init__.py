@@ -23,7 +23,7 @@ import torch
 from torch_effort.solvers.augmented_lagrangian import AugmentedLagrangianSQP
 from torch_effort.solvers.filter_sqp import FilterSQP
 from torch_effort.solvers.line_search import BacktrackingLineSearch
-from torch_effort.solvers.loop import IterationState, Progress, Solver, solve
+from torch_effort.solvers.loop import IterationState, Progress, Solver, default_method, solve
 from torch_effort.solvers.multipliers import MethodOfMultipliers
 from torch_effort.solvers.primal_dual import PrimalDualNewton
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem, Step
@@ -63,12 +63,6 @@ METHODS = {
     "multipliers": MethodOfMultipliers,
     "newton": MethodOfMultipliers,
 }
-
-
-def default_method() -> Method:
-    """The method :class:`Solver` uses unless told otherwise: :class:`AugmentedLagrangianSQP`
-    (on the benchmark's lazy-monkey family from zero it converges most often; docs/benchmarks.md)."""
-    return AugmentedLagrangianSQP()
 
 
 def make_method(name: str) -> Method:

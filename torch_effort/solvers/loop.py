@@ -23,6 +23,7 @@ from torch_effort._batch import selects_all
 from torch_effort._linalg import intra_op_threads, reduced_hessian_min_eigenvalue
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, SolveInterrupted, Status
+from torch_effort.solvers.augmented_lagrangian import AugmentedLagrangianSQP
 from torch_effort.solvers.line_search import rounding_level
 from torch_effort.solvers.state import BatchState, Limits, Method, Problem
 from torch_effort.solvers.steps import jacobian_qr, least_squares_multipliers
@@ -135,10 +136,10 @@ def _callback_takes_progress(callback: Callable) -> bool:
     )
 
 
-def _default_method():
-    from torch_effort.solvers import default_method
-
-    return default_method()
+def default_method() -> Method:
+    """The method :class:`Solver` uses unless told otherwise: :class:`AugmentedLagrangianSQP`
+    (on the benchmark's lazy-monkey family from zero it converges most often; docs/benchmarks.md)."""
+    return AugmentedLagrangianSQP()
 
 
 @dataclass(frozen=True)
@@ -184,7 +185,7 @@ class Solver:
             ``None``: no limit.
     """
 
-    method: Method = field(default_factory=_default_method)
+    method: Method = field(default_factory=default_method)
     constraint_tolerance: float = 1e-10
     stationarity_tolerance: float = 1e-8
     max_iterations: int = 1000
