@@ -113,8 +113,23 @@ CASES = {
         toy2_outlier_family,
         "toy 2 with 1 in 100 elements at T = 0.05 (effort ~1e23)",
     ),
+    # the mapped Chebyshev basis (docs/basis.md): N_a = 12, N_p = 4 N_a, dense |A_p| ~1e-12 on toy 2
+    "toy2_chebyshev": (
+        te.models.SpringMasses,
+        12,
+        48,
+        catalogue.toy2_family,
+        "toy model 2 as `toy2`, on the mapped Chebyshev basis",
+        "chebyshev",
+    ),
 }
-QUICK_MODES = {"toy2": (3, 30), "monkey": (3, 30), "chain": (3, 30), "toy2_outliers": (3, 30)}
+QUICK_MODES = {
+    "toy2": (3, 30),
+    "monkey": (3, 30),
+    "chain": (3, 30),
+    "toy2_outliers": (3, 30),
+    "toy2_chebyshev": (3, 12),
+}
 
 
 # ---- measurement helpers -------------------------------------------------------------------------
@@ -640,13 +655,14 @@ def build_ipopt(tr, problems, mode: str, log) -> tuple[object | None, dict]:
 
 
 def run_case(name: str, args, log) -> dict:
-    model_factory, Na, Np, family, description = CASES[name]
+    model_factory, Na, Np, family, description, *rest = CASES[name]
+    basis = rest[0] if rest else "appendix_a"
     if args.quick:
         Na, Np = QUICK_MODES[name]
     model = model_factory()
     quadrature = te.Simpson(2 * Na) if args.quadrature == "simpson" else None
     try:
-        tr = te.Transcription(model, Na, Np, power=args.power, quadrature=quadrature)
+        tr = te.Transcription(model, Na, Np, power=args.power, quadrature=quadrature, basis=basis)
     except ValueError as err:  # e.g. power="paper" for a model without a paper expression
         log(f"\n== {name}: skipped ({err})")
         return {"skipped": str(err)}
@@ -658,6 +674,7 @@ def run_case(name: str, args, log) -> dict:
         "model": type(model).__name__,
         "n_active_modes": Na,
         "n_passive_modes": Np,
+        "basis": tr.basis.name,
         "n_variables": tr.n_variables,
         "n_constraints": tr.n_constraints,
         "quadrature": repr(tr.quadrature),

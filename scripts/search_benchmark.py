@@ -93,7 +93,8 @@ def handstand(model_name: str, n_passive_modes: int = 120):
 def pad_passive(x: torch.Tensor, transcription: te.Transcription, n_passive_modes: int) -> torch.Tensor:
     """``(B, n)`` coefficients of ``transcription`` as ``(B, n')`` ones at ``n_passive_modes >=
     N_p`` passive modes describing the same motion: each passive coordinate's block padded with zero
-    coefficients for the new modes (the basis functions ``sin(pi s) sin(k pi s)`` do not depend on N_p).
+    coefficients for the new modes (in either basis a mode's function depends on its number only: Appendix
+    A's ``sin(pi s) sin(k pi s)``, the Chebyshev basis's ``(1 - z^2) (T_k(z) - beta_k)``).
 
     Raises:
         ValueError: ``n_passive_modes < N_p``.
@@ -155,7 +156,7 @@ def threshold(args: argparse.Namespace) -> dict:
         if n_p not in transcriptions:
             try:
                 transcriptions[n_p] = te.Transcription(
-                    model, n_active_modes=args.n_active, n_passive_modes=n_p, power="paper"
+                    model, n_active_modes=args.n_active, n_passive_modes=n_p, power="paper", basis=args.basis
                 )
             except ValueError as e:  # over the memory estimate's limit
                 print(f"  N_p = {n_p}: {e}")
@@ -172,6 +173,7 @@ def threshold(args: argparse.Namespace) -> dict:
             "T": T,
             "N_p": n_p,
             "N_a": args.n_active,
+            "basis": args.basis,
             "status": sol.statuses()[0].name,
             "iterations": int(sol.iterations[0]),
             "effort": float(sol.effort[0]),
@@ -225,6 +227,7 @@ def threshold(args: argparse.Namespace) -> dict:
         "t_min": args.t_min,
         "min_step": args.min_step,
         "N_a": args.n_active,
+        "basis": args.basis,
         "N_p_start": args.np,
         "N_p_max": args.np_max,
         "shortest_verified_T": None if best is None else best[0],
@@ -271,6 +274,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--np", type=int, default=120, help="--threshold: first N_p")
     parser.add_argument("--np-max", type=int, default=960, help="--threshold: largest N_p")
     parser.add_argument("--n-active", type=int, default=12, help="--threshold: N_a")
+    parser.add_argument("--basis", default="appendix_a", choices=["appendix_a", "chebyshev"], help="--threshold: basis")
     parser.add_argument("--budget", type=float, default=280.0, help="--threshold: wall seconds")
     args = parser.parse_args(argv)
     args.cases = args.cases.split(",")

@@ -217,6 +217,21 @@ def test_transcription_options():
     assert tr.quadrature == te.GaussLegendre(17)
 
 
+def test_transcription_basis_option():
+    """transcription.basis picks the basis; its defaults follow (N_p, the rule); nodes without a kind
+    take the basis's own Gauss-Legendre family."""
+    tr = build_run(compose_config(["transcription.basis=chebyshev", "transcription.n_active_modes=3"])).transcription
+    assert isinstance(tr.basis, te.Chebyshev)
+    assert tr.n_passive_modes == 12 and tr.quadrature == te.MappedGaussLegendre(36)
+    cfg = compose_config(["transcription.basis=chebyshev", "transcription.quadrature.nodes=40", *SMALL])
+    assert build_run(cfg).transcription.quadrature == te.MappedGaussLegendre(40)
+    cfg = compose_config(
+        ["transcription.quadrature.kind=mapped_gauss_legendre", "transcription.quadrature.nodes=40", *SMALL]
+    )
+    tr = build_run(cfg).transcription
+    assert isinstance(tr.basis, te.AppendixA) and tr.quadrature == te.MappedGaussLegendre(40)
+
+
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -229,6 +244,7 @@ def test_transcription_options():
         ["transcription.power=ful"],  # unknown choice
         ["transcription.quadrature.kind=simpsons"],
         ["transcription.constraints=colocation"],
+        ["transcription.basis=chebychev"],
         ["solver.dtype=float16"],
         ["transcription.n_active_modes=ten"],  # wrong type
         ["model=spring_mass"],  # unknown group option
