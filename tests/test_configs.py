@@ -503,3 +503,14 @@ def test_a_search_run_writes_its_report_and_csv(tmp_path):
         assert row["status"] == problem["status"] == record["status"]
         assert float(row["effort"]) == record["effort"] and int(row["distinct_minima"]) == problem["distinct_minima"]
         assert float(row["t1"]) == record["t1"] and row["path_reached"] == ""
+
+
+def test_continuation_verification_option():
+    from torch_effort.config import build_search
+
+    assert build_search(kind="continuation").verification is None
+    assert build_search(kind="continuation", verification={}).verification == te.Tolerances()
+    got = build_search(kind="continuation", verification={"dense_residual": 1e-6}).verification
+    assert got == te.Tolerances(dense_residual=1e-6)
+    cfg = compose_config(["+experiment=handstand_threshold"])
+    assert build_run(cfg).search.verification == te.Tolerances()

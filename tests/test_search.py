@@ -446,3 +446,26 @@ def test_reseeded_sets_every_seed_of_a_composed_strategy():
     tree = te.search.reseeded(te.search.NeighbourContinuation(), 5)
     assert tree.root.seed == 5 and te.search.reseeded(te.search.NeighbourContinuation(root=None), 5).root is None
     assert te.search.reseeded(te.Continuation(), 3) == te.Continuation()  # nothing seeded: unchanged
+
+
+def test_a_continuation_accepting_on_verification_stops_where_the_physics_fails_between_the_nodes():
+    """verification=Tolerances(...): a converged step that te.verify fails is a failed step. Toy 2 at
+    N_a = 4, N_p = 40 converges everywhere but leaves A_p ~1e-2 between its nodes: with loose
+    tolerances every path arrives, with a strict dense-residual tolerance none leaves its start."""
+    import problems as P
+
+    problems = P.toy2_family(2)
+    tr = te.Transcription(problems.model, 4, 40)
+    loose = te.Tolerances(deviation=1.0, end_state=1.0, dense_residual=1.0)
+    strict = te.Tolerances(dense_residual=1e-12)
+    reports = {}
+    for name, tolerances in (("none", None), ("loose", loose), ("strict", strict)):
+        strategy = te.Continuation(field="duration", start=1.5, step=0.25, min_step=0.2, verification=tolerances)
+        reports[name] = strategy.search(tr, problems, throw=False).report.to_dict()
+    assert all(p["path"]["reached"] for p in reports["none"]["problems"])
+    assert all(p["path"]["reached"] for p in reports["loose"]["problems"])
+    assert not any(p["path"]["reached"] for p in reports["strict"]["problems"])
+    assert reports["strict"]["steps"][0]["unverified"] == 2 and reports["loose"]["steps"][0]["unverified"] == 0
+    assert reports["strict"]["strategy"]["verification"]["dense_residual"] == 1e-12
+    with pytest.raises(ValueError, match="verification"):
+        te.Continuation(verification={"dense_residual": 1e-3})

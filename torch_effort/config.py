@@ -372,6 +372,9 @@ class ContinuationConfig(SearchConfig):
     first: Any = None
     keep: int = 1
     max_rounds: int = 200
+    # null: a step succeeds when it converges; {deviation, end_state, dense_residual} (te.Tolerances
+    # fields, {} for the defaults): only when te.verify passes too
+    verification: Any = None
 
 
 @dataclass
@@ -958,6 +961,8 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         options["max_step"] = math.inf
     if "schedule" in options:
         options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    if options.get("verification") is not None:
+        options["verification"] = te.Tolerances(**{k: float(v) for k, v in dict(options["verification"]).items()})
     for name in ("start", "step"):
         if isinstance(options.get(name), (list, tuple)):
             options[name] = tuple(options[name])

@@ -785,6 +785,11 @@ class Continuation:
         keep: distinct minima of ``first`` per problem to continue, ``>= 1``.
         max_rounds: rounds of steps at most, ``>= 1``; paths still going then give up.
         tolerance: how minima are told apart in the report.
+        verification: ``None`` (default): a step succeeds when its solve converges. A
+            :class:`~torch_effort.verification.Tolerances`: it succeeds only when it converges *and*
+            :func:`~torch_effort.verify` passes under those tolerances (obeys Newton between the nodes
+            too), so that a path stops where the transcription stops resolving the motion: a feasibility
+            threshold measured by verified motions, not by convergence at the nodes.
 
     Raises:
         ValueError: a non-positive or non-finite ``step``/``min_step``, ``min_step > step``, a
@@ -805,8 +810,14 @@ class Continuation:
     keep: int = 1
     max_rounds: int = 200
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+    verification: Any = None
 
     def __post_init__(self) -> None:
+        from torch_effort.verification import Tolerances
+
+        if self.verification is not None and not isinstance(self.verification, Tolerances):
+            raise ValueError(f"verification: expected None or a te.Tolerances, got {self.verification!r}")
+
         def number(name, value, finite=True):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
                 raise ValueError(f"{name}: expected a number, got {value!r}")
@@ -843,6 +854,16 @@ class Continuation:
     def _starts(self) -> tuple[float, ...]:
         return tuple(self.start) if isinstance(self.start, Sequence) else (self.start,)
 
+    def _unverified(self, solution: Solution, converged: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` bool: converged rows that fail :func:`~torch_effort.verify` under :attr:`verification`."""
+        from torch_effort.verification import verify
+
+        rows = converged.nonzero().squeeze(1)
+        report = verify(solution[rows], tolerances=self.verification)
+        out = torch.zeros_like(converged)
+        out[rows] = ~report.passed.cpu()
+        return out
+
     def _steps(self) -> tuple[float, ...]:
         return tuple(self.step) if isinstance(self.step, Sequence) else (self.step,)
 
@@ -861,6 +882,7 @@ class Continuation:
             "keep": self.keep,
             "max_rounds": self.max_rounds,
             "first": self.first.describe(),
+            "verification": None if self.verification is None else dataclasses.asdict(self.verification),
         }
 
     def search(
@@ -950,6 +972,10 @@ class Continuation:
             sol = _guarded_solve(tr, sub, stop, solver, callback, initial=x[idx.to(x.device)])
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             ok = sol.converged.cpu()
+            unverified = torch.zeros_like(ok)
+            if self.verification is not None and bool(ok.any()):
+                unverified = self._unverified(sol, ok)
+                ok &= ~unverified
             # a solve an interrupt stopped is neither a success nor a failure: the path stays where it was
             halted = (sol.status == Status.INTERRUPTED).cpu()
             failed = ~ok & ~halted
@@ -987,6 +1013,7 @@ class Continuation:
                     "failed": int(failed.sum()),
                     "interrupted": int(halted.sum()),
                     "gave_up": int(ended.numel()),
+                    "unverified": int(unverified.sum()),
                     "steps": [float(v) for v in taken[:8]],
                 }
             )

@@ -5,9 +5,11 @@
 # step control: the paths to T under the threshold shrink their step until it falls below min_step,
 # and the shortest T they reached (search.csv: path_value) brackets the threshold from above.
 # N_a = 12, N_p = 120, the paper's power, the converged Gauss-Legendre rule.
-# Its test of success is convergence at the collocation nodes, which is not feasibility: it reports
-# CONVERGED down to T = 3.4, below the bound, and every one of those rows fails the verification
-# (verify: true below). The threshold with verification as the test, raising N_p as T shrinks, is
+# A step succeeds only when its solve converges *and* te.verify passes (search.verification: {}, the
+# default tolerances): convergence at the collocation nodes alone is not feasibility (with it, the
+# paths reported CONVERGED down to T = 3.4, below the bound, and every such row failed the
+# verification). At a fixed N_p the paths stop where N_p stops resolving the motion (docs/search.md:
+# T = 8 needs N_p = 240): the threshold with N_p raised as T shrinks is
 # `python scripts/search_benchmark.py --threshold` (docs/search.md, "The verified threshold search").
 #   python -m torch_effort +experiment=handstand_threshold
 defaults:
@@ -35,6 +37,7 @@ search:
   min_step: 0.002
   first: {kind: multi_start, k: 4}
   max_rounds: 200
+  verification: {}  # accept a step on te.verify (default tolerances), not on convergence alone
 
 allow_failures: true  # the durations below the bound cannot converge
 verify: true          # check every solution against Newton between the nodes (docs/verification.md)

@@ -17,3 +17,5 @@ schedule: null      # values every path passes through, e.g. [30, 40, 50]
 first: null         # the search at `start`, e.g. {kind: multi_start, k: 8} (null: one solve from zero)
 keep: 1             # distinct minima of `first` continued per problem
 max_rounds: 200
+verification: null  # null: a step succeeds when it converges; {} (te.Tolerances' defaults) or
+                    # {dense_residual: 1e-6, ...}: only when te.verify passes too (docs/search.md)
