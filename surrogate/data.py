@@ -14,10 +14,8 @@ training can measure a prediction's effort and constraint violation.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -26,8 +24,8 @@ import torch
 
 import torch_effort as te
 from surrogate.network import input_names_for
-from torch_effort.datasets import SolutionDataset, _first_difference, _transcription_record
-from torch_effort.io import jsonable
+from torch_effort.datasets import SolutionDataset
+from torch_effort.transcription import compare_records
 
 __all__ = [
     "SurrogateData",
@@ -40,71 +38,15 @@ __all__ = [
 
 
 def model_from_record(record: Mapping[str, Any]) -> te.LagrangianModel:
-    """A built-in model from a manifest's ``config.model`` block (``class``, ``parameters``).
-
-    Raises:
-        ValueError: a class that is not a built-in model, or parameters it does not take.
-    """
-    classes = {cls.__name__: cls for cls in te.models.MODELS.values()}
-    name = record.get("class")
-    if name not in classes:
-        raise ValueError(f"model.class: expected one of the built-in models {sorted(classes)}, got {name!r}")
-    try:
-        return classes[name](**dict(record.get("parameters") or {}))
-    except TypeError as e:
-        raise ValueError(f"model.parameters: {name} does not take {record.get('parameters')!r} ({e})") from None
-
-
-_POWERS = {"FullPower": "full", "ActivePower": "active", "PaperPower": "paper"}
+    """A built-in model from a manifest's ``config.model`` block: :func:`torch_effort.models.from_record`
+    (the older name)."""
+    return te.models.from_record(record)
 
 
 def transcription_from_record(model: te.LagrangianModel, record: Mapping[str, Any]) -> te.Transcription:
-    """The :class:`~torch_effort.Transcription` a manifest's ``config.transcription`` record describes.
-
-    Args:
-        model: the dataset's model (:func:`model_from_record`).
-        record: ``N_a``, ``N_p``, ``quadrature``, ``constraints``, ``power``, ``effort_rate``,
-            ``joint_limits``, ``dtype``.
-
-    Returns:
-        The transcription; its own record equals ``record``.
-
-    Raises:
-        ValueError: a quadrature, power or effort rate that cannot be rebuilt from its record (pass the
-            transcription yourself), or a rebuilt transcription whose record differs (naming the field).
-    """
-    quad = dict(record["quadrature"])
-    kind = quad.pop("kind")
-    if kind not in ("GaussLegendre", "Simpson"):
-        raise ValueError(f"transcription.quadrature.kind: expected GaussLegendre or Simpson, got {kind!r}")
-    quadrature = getattr(te, kind)(**quad)
-    power_kind = record["power"]["kind"]
-    if power_kind not in _POWERS:
-        raise ValueError(f"transcription.power.kind: expected one of {sorted(_POWERS)}, got {power_kind!r}")
-    rate = dict(record["effort_rate"])
-    rate_kind = rate.pop("kind")
-    if rate_kind == "PowerSquared":
-        effort_rate = te.PowerSquared()
-    elif rate_kind == "PowerPolynomial":
-        coefficients = rate.get("coefficients", {})
-        effort_rate = te.PowerPolynomial({int(k): float(v) for k, v in dict(coefficients).items()})
-    else:
-        raise ValueError(f"transcription.effort_rate.kind: expected PowerSquared or PowerPolynomial, got {rate_kind!r}")
-    tr = te.Transcription(
-        model,
-        record["N_a"],
-        record["N_p"],
-        quadrature=quadrature,
-        constraints=record["constraints"],
-        power=_POWERS[power_kind],
-        effort_rate=effort_rate,
-        joint_limits={k: tuple(v) for k, v in dict(record.get("joint_limits") or {}).items()} or None,
-        dtype=getattr(torch, record.get("dtype", "float64")),
-    )
-    diff = _first_difference(jsonable(dict(record)), jsonable(_transcription_record(tr)))
-    if diff is not None:
-        raise ValueError(f"transcription: the rebuilt transcription differs from the record at {diff}")
-    return tr
+    """The transcription a manifest's ``config.transcription`` record describes:
+    :meth:`torch_effort.Transcription.from_record` (the older name)."""
+    return te.Transcription.from_record(model, record)
 
 
 @dataclass
@@ -151,24 +93,8 @@ class SurrogateData:
             A :class:`~torch_effort.ProblemBatch` for :attr:`transcription`'s model.
         """
         x = self.table_inputs if index is None else self.table_inputs[index]
-        col = {name: x[:, j] for j, name in enumerate(self.manifest["columns"])}
-        model = self.transcription.model
-        coords = model.coordinates
-
-        def group(g: str) -> torch.Tensor:
-            return torch.stack([col[f"{g}.{q}"] for q in coords], dim=1)
-
-        return te.ProblemBatch(
-            model,
-            group("start"),
-            group("end"),
-            group("start_velocity"),
-            group("end_velocity"),
-            col["t0"],
-            col["t1"],
-            {p: col[f"parameters.{p}"] for p in self.varying_parameters},
-            dtype=self.transcription.dtype,
-        )
+        tr = self.transcription
+        return te.ProblemBatch.from_columns(tr.model, self.manifest["columns"], x, dtype=tr.dtype)
 
     def split(self, validation_fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A seeded random split into training and validation rows.
@@ -215,11 +141,11 @@ def load_dataset(
     ds = SolutionDataset(folder, converged_only=converged_only)
     config = ds.manifest["config"]
     if transcription is None:
-        transcription = transcription_from_record(model_from_record(config["model"]), config["transcription"])
+        transcription = te.Transcription.from_record(te.models.from_record(config["model"]), config["transcription"])
     else:
-        diff = _first_difference(jsonable(config["transcription"]), jsonable(_transcription_record(transcription)))
-        if diff is not None:
-            raise ValueError(f"transcription: not the dataset's transcription, it differs at {diff}")
+        diff = compare_records(config["transcription"], transcription.record(), saved_name="the dataset")
+        if diff:
+            raise ValueError(f"transcription: not the dataset's transcription, it differs at {diff[0]}")
         model, want = transcription.model, config["model"]
         if type(model).__name__ != want["class"] or list(model.coordinates) != want["coordinates"]:
             raise ValueError(
@@ -297,14 +223,15 @@ def generate_anchored(
     *,
     anchor_description: str = "",
 ) -> dict[str, Any]:
-    """A solution dataset (the format of :func:`torch_effort.datasets.generate`) whose every problem
-    starts from the coefficients ``anchor`` (and least-squares multipliers), so that the solves stay on
-    the branch of minima the anchor lies on instead of landing where a zero start falls.
+    """A solution dataset whose every problem starts from the coefficients ``anchor`` (and
+    least-squares multipliers), so that the solves stay on the branch of minima the anchor lies on
+    instead of landing where a zero start falls: ``te.datasets.generate(..., warm_start=
+    te.warm_start.AnchorWarmStart(anchor, anchor_description))``.
 
     Shard ``i`` is ``distribution.shard(i, shard_size, seed)`` as in ``generate``; the manifest's
     ``config.start_strategy`` is ``"anchor"`` and ``config.anchor`` records the anchor (its
-    coefficients and ``anchor_description``). Written atomically shard by shard; a re-run rewrites
-    the folder (no resume).
+    ``description`` and ``coefficients``). Resumable as every dataset (a re-run with the same anchor
+    skips the shards written).
 
     Returns:
         The manifest.
@@ -312,45 +239,13 @@ def generate_anchored(
     Raises:
         ValueError: an anchor of the wrong shape, bad sizes (as ``generate``).
     """
-    from collections import Counter
-    from pathlib import Path
-
-    from torch_effort import datasets as tds
-    from torch_effort.io import write_atomic, write_json
-
     anchor = torch.as_tensor(anchor, dtype=transcription.dtype).reshape(-1)
     if anchor.numel() != transcription.n_variables:
         raise ValueError(f"anchor: expected {transcription.n_variables} coefficients, got {anchor.numel()}")
-    solver = solver if solver is not None else te.Solver.for_dtype(transcription.dtype)
-    config = tds.dataset_config(transcription, distribution, shard_size, seed, solver, "zero")
-    config["start_strategy"] = "anchor"
-    config["anchor"] = {"description": anchor_description, "coefficients": anchor.tolist()}
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    done: dict[int, dict[str, Any]] = {}
-    columns = tds._input_columns(distribution)
-    for i in range(n_shards):
-        t = time.perf_counter()
-        problems = distribution.shard(i, shard_size, seed, dtype=transcription.dtype, device=transcription.device)
-        initial = anchor.to(transcription.device).expand(problems.batch_size, -1)
-        solution = te.solve(transcription, problems, initial=initial, solver=solver, throw=False)
-        data = tds._parquet_bytes(tds.shard_table(solution, distribution, i, "anchor"))
-        write_atomic(folder / tds.shard_name(i), data)
-        counts = Counter(te.Status(int(c)).name for c in solution.status.tolist())
-        done[i] = {
-            "index": i,
-            "file": tds.shard_name(i),
-            "rows": solution.batch_size,
-            "sha256": hashlib.sha256(data).hexdigest(),
-            "bytes": len(data),
-            "status_counts": {st.name: counts[st.name] for st in te.Status if counts[st.name]},
-            "solve_wall_time_s": solution.wall_time,
-            "wall_time_s": time.perf_counter() - t,
-        }
-        manifest = tds._manifest(config, n_shards, done, columns, time.perf_counter() - start, i == n_shards - 1)
-        write_json(folder / tds.MANIFEST, manifest)
-    return manifest
+    warm = te.warm_start.AnchorWarmStart(anchor, anchor_description)
+    return te.datasets.generate(
+        folder, transcription, distribution, shard_size, n_shards, seed, solver, warm_start=warm
+    )
 
 
 def distribution_centre(distribution: te.ProblemDistribution, dtype: torch.dtype = torch.float64) -> te.ProblemBatch:
@@ -395,8 +290,8 @@ def main() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from torch_effort.cli import CONFIG_PATH
     from torch_effort.config import build_generation, register_configs
+    from torch_effort.entry import CONFIG_PATH
 
     log = logging.getLogger("surrogate.data")
     durations: list[float] = []

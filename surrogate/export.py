@@ -494,23 +494,7 @@ def _problems_from_inputs(model, input_names: Sequence[str], inputs: torch.Tenso
     """The float64 :class:`~torch_effort.ProblemBatch` whose surrogate inputs are ``inputs`` (t0 = 0)."""
     import torch_effort as te
 
-    x = inputs.to(torch.float64)
-    where = {name: j for j, name in enumerate(input_names)}
-
-    def group(name: str) -> torch.Tensor:
-        return torch.stack([x[:, where[f"{name}.{q}"]] for q in model.coordinates], dim=1)
-
-    parameters = {name[len("parameters.") :]: x[:, j] for name, j in where.items() if name.startswith("parameters.")}
-    return te.ProblemBatch(
-        model,
-        group("start"),
-        group("end"),
-        group("start_velocity"),
-        group("end_velocity"),
-        t0=0.0,
-        t1=x[:, where["duration"]],
-        parameters=parameters,
-    )
+    return te.ProblemBatch.from_columns(model, input_names, inputs.to(torch.float64))
 
 
 def verify_export(
@@ -534,7 +518,7 @@ def verify_export(
         network: the exported network (its float32 copy is the torch reference).
         coefficient_path, pose_path: the files of :func:`export_onnx` and :func:`export_pose_onnx`.
         transcription: the surrogate's transcription; default rebuilt from the spec
-            (``surrogate.data.transcription_from_record``, built-in models only).
+            (:meth:`torch_effort.Transcription.from_record`, built-in models only).
         batch, frames: problems and frames per problem.
         seed: of the draws.
 
@@ -550,15 +534,14 @@ def verify_export(
     import numpy as np
     import onnxruntime as ort
 
-    from surrogate.data import model_from_record, transcription_from_record
-
     spec = _spec_of(network)
     ranges = spec.get("training_ranges")
     if not ranges:
         raise ValueError("network.spec.training_ranges: absent (set by training); inputs are drawn within them")
     if transcription is None:
-        model = model_from_record(spec["model"])
-        transcription = transcription_from_record(model, spec["transcription"])
+        import torch_effort as te
+
+        transcription = te.Transcription.from_record(te.models.from_record(spec["model"]), spec["transcription"])
     module = copy.deepcopy(network).to(torch.float32).eval()
     g = torch.Generator().manual_seed(seed)
     low = torch.tensor(ranges["min"], dtype=torch.float64)

@@ -217,6 +217,21 @@ def test_transcription_options():
     assert tr.quadrature == te.GaussLegendre(17)
 
 
+def test_transcription_basis_option():
+    """transcription.basis picks the basis; its defaults follow (N_p, the rule); nodes without a kind
+    take the basis's own Gauss-Legendre family."""
+    tr = build_run(compose_config(["transcription.basis=chebyshev", "transcription.n_active_modes=3"])).transcription
+    assert isinstance(tr.basis, te.Chebyshev)
+    assert tr.n_passive_modes == 12 and tr.quadrature == te.MappedGaussLegendre(36)
+    cfg = compose_config(["transcription.basis=chebyshev", "transcription.quadrature.nodes=40", *SMALL])
+    assert build_run(cfg).transcription.quadrature == te.MappedGaussLegendre(40)
+    cfg = compose_config(
+        ["transcription.quadrature.kind=mapped_gauss_legendre", "transcription.quadrature.nodes=40", *SMALL]
+    )
+    tr = build_run(cfg).transcription
+    assert isinstance(tr.basis, te.AppendixA) and tr.quadrature == te.MappedGaussLegendre(40)
+
+
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -229,6 +244,7 @@ def test_transcription_options():
         ["transcription.power=ful"],  # unknown choice
         ["transcription.quadrature.kind=simpsons"],
         ["transcription.constraints=colocation"],
+        ["transcription.basis=chebychev"],
         ["solver.dtype=float16"],
         ["transcription.n_active_modes=ten"],  # wrong type
         ["model=spring_mass"],  # unknown group option
@@ -435,7 +451,11 @@ def test_generate_keeps_its_output_folder_option():
 
 # ---- the search group (torch_effort.search) -----------------------------------------------------
 def test_search_group_builds_its_strategies():
-    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "zero"]
+    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "neighbour_continuation", "zero"]
+    run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root.k=2"]))
+    assert run.search == te.search.NeighbourContinuation(root=te.MultiStart(k=2))
+    run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root=null"]))
+    assert run.search == te.search.NeighbourContinuation(root=None)
     run = build_run(compose_config(SMALL))
     assert isinstance(run.search, te.SingleStart)  # the default: one solve from zero
     run = build_run(compose_config([*SMALL, "search=multi_start", "search.k=5", "search.scale=0.5"]))
@@ -491,3 +511,14 @@ def test_a_search_run_writes_its_report_and_csv(tmp_path):
         assert row["status"] == problem["status"] == record["status"]
         assert float(row["effort"]) == record["effort"] and int(row["distinct_minima"]) == problem["distinct_minima"]
         assert float(row["t1"]) == record["t1"] and row["path_reached"] == ""
+
+
+def test_continuation_verification_option():
+    from torch_effort.config import build_search
+
+    assert build_search(kind="continuation").verification is None
+    assert build_search(kind="continuation", verification={}).verification == te.Tolerances()
+    got = build_search(kind="continuation", verification={"dense_residual": 1e-6}).verification
+    assert got == te.Tolerances(dense_residual=1e-6)
+    cfg = compose_config(["+experiment=handstand_threshold"])
+    assert build_run(cfg).search.verification == te.Tolerances()

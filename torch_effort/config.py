@@ -34,6 +34,8 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
 from torch_effort._device import check_device
+from torch_effort.basis import make_basis
+from torch_effort.problem import check_names
 from torch_effort.sampling import ProblemDistribution, Uniform
 
 __all__ = [
@@ -96,7 +98,13 @@ class DType(enum.Enum):
 
 class QuadratureKind(enum.Enum):
     gauss_legendre = "gauss_legendre"
+    mapped_gauss_legendre = "mapped_gauss_legendre"
     simpson = "simpson"
+
+
+class BasisKind(enum.Enum):
+    appendix_a = "appendix_a"
+    chebyshev = "chebyshev"
 
 
 class Constraints(enum.Enum):
@@ -205,10 +213,11 @@ class RandomProblemsConfig(NamedProblemsConfig):
 # ---- transcription group --------------------------------------------------------------------------
 @dataclass
 class QuadratureConfig:
-    """``gauss_legendre`` with ``nodes`` (null: the converged default ``2 (N_p + 2)``) or ``simpson``
-    with ``intervals`` (null: ``2 N_a``, the paper's code)."""
+    """``gauss_legendre`` (in ``s``) or ``mapped_gauss_legendre`` (in the angle variable of the
+    Chebyshev basis) with ``nodes``, or ``simpson`` with ``intervals`` (null: ``2 N_a``, the paper's
+    code). A null kind or null nodes: the basis's default rule."""
 
-    kind: QuadratureKind = QuadratureKind.gauss_legendre
+    kind: QuadratureKind | None = None
     nodes: int | None = None
     intervals: int | None = None
 
@@ -228,6 +237,7 @@ class TranscriptionConfig:
     _target_: str = "torch_effort.config.build_transcription"
     n_active_modes: int = MISSING
     n_passive_modes: int | None = None
+    basis: BasisKind = BasisKind.appendix_a
     quadrature: QuadratureConfig = field(default_factory=QuadratureConfig)
     constraints: Constraints = Constraints.collocation
     power: PowerKind = PowerKind.full
@@ -370,6 +380,9 @@ class ContinuationConfig(SearchConfig):
     first: Any = None
     keep: int = 1
     max_rounds: int = 200
+    # null: a step succeeds when it converges; {deviation, end_state, dense_residual} (te.Tolerances
+    # fields, {} for the defaults): only when te.verify passes too
+    verification: Any = None
 
 
 @dataclass
@@ -384,6 +397,16 @@ class BasinHoppingConfig(SearchConfig):
     decay: float = 1.0
     seed: int = 0
     first: Any = None
+
+
+@dataclass
+class NeighbourContinuationConfig(SearchConfig):
+    """:class:`torch_effort.search.NeighbourContinuation`: warm starts along a nearest-neighbour tree
+    through the problems; ``root``: the search of the tree's root as ``{kind: multi_start, k: 8, ...}``
+    (null: one solve from zero, as ``te.solve``)."""
+
+    kind: str = "neighbour_continuation"
+    root: Any = None
 
 
 # ---- top level ------------------------------------------------------------------------------------
@@ -452,9 +475,13 @@ class GenerateConfig:
         name: the dataset's name (set by the ``dataset`` file; the default output folder).
         output: the dataset's folder (re-running into it resumes; another config there is refused).
         distribution: the problems (:class:`DistributionConfig`).
-        shard_size, n_shards, seed, start_strategy, start_options: as
-            :func:`torch_effort.datasets.generate` (``start_options``: ``{k: 8, scale: 1.0, ...}``,
-            see :data:`torch_effort.datasets.START_OPTIONS`; null: the strategy's defaults).
+        shard_size, n_shards, seed: as :func:`torch_effort.datasets.generate`.
+        search: the ``search`` group (:class:`SearchConfig`, as the main entry point's): how each
+            shard's problems start (``zero``: one solve from zero; ``multi_start``,
+            ``neighbour_continuation``, ``continuation``, ``basin_hopping``).
+        start_strategy, start_options: the older spelling of ``search`` (``zero``, ``best_of_k``,
+            ``continuation`` and ``{k: 8, scale: 1.0, ...}``, :data:`torch_effort.datasets.START_OPTIONS`),
+            still read; not together with a ``search`` other than ``zero``.
         shards, part, parts: the shards this job does (:func:`torch_effort.datasets.shard_range`):
             ``shards`` null (all) or ``"start:stop"``, split into ``parts`` blocks of which this job
             does block ``part`` (a multirun: ``-m part=range(4) parts=4`` or ``-m shards=0:8,8:16``).
@@ -473,7 +500,7 @@ class GenerateConfig:
     shard_size: int = 16
     n_shards: int = 4
     seed: int = 0
-    start_strategy: str = "zero"
+    start_strategy: str | None = None
     shards: str | None = None
     part: int = 0
     parts: int = 1
@@ -481,6 +508,7 @@ class GenerateConfig:
     ray_address: str | None = None
     progress: str = "auto"
     start_options: Any = None
+    search: Any = None
 
 
 _SCHEMAS = {
@@ -497,6 +525,7 @@ _SCHEMAS = {
     ("search", "multi_start_schema"): MultiStartConfig,
     ("search", "continuation_schema"): ContinuationConfig,
     ("search", "basin_hopping_schema"): BasinHoppingConfig,
+    ("search", "neighbour_continuation_schema"): NeighbourContinuationConfig,
 }
 
 
@@ -617,38 +646,23 @@ def _named_columns(model, start, end, start_velocity, end_velocity, t0, t1, para
         ("end_velocity", end_velocity, False),
     ):
         values = _mapping(f"problem.{label}", values)
-        unknown = sorted(set(values) - set(model.coordinates))
-        if unknown:
-            raise ValueError(f"problem.{label}: unknown coordinates {unknown}; expected names from {model.coordinates}")
-        missing = [n for n in model.coordinates if n not in values]
-        if required and missing:
-            raise ValueError(f"problem.{label}: missing coordinates {missing}; expected all of {model.coordinates}")
+        check_names(model, f"problem.{label}", values, required=required)
         for n in model.coordinates:
             columns[f"{label}.{n}"] = _column(f"problem.{label}.{n}", values.get(n, 0.0))
     columns["t0"] = _column("problem.t0", t0)
     columns["t1"] = _column("problem.t1", t1)
-    for n, v in _mapping("problem.parameters", parameters).items():
+    values = _mapping("problem.parameters", parameters)
+    check_names(model, "problem.parameters", values, kind="parameters")
+    for n, v in values.items():
         columns[f"parameters.{n}"] = _column(f"problem.parameters.{n}", v)
     return columns
 
 
 def _assemble(model, columns: dict[str, torch.Tensor], dtype, device) -> te.ProblemBatch:
-    def named(label):
-        return {n: columns[f"{label}.{n}"] for n in model.coordinates}
-
-    params = {k.split(".", 1)[1]: v for k, v in columns.items() if k.startswith("parameters.")}
-    return te.ProblemBatch.from_named(
-        model,
-        start=named("start"),
-        end=named("end"),
-        start_velocity=named("start_velocity"),
-        end_velocity=named("end_velocity"),
-        t0=columns["t0"],
-        t1=columns["t1"],
-        parameters=params,
-        dtype=dtype,
-        device=device,
-    )
+    """The problems of ``(B,)`` columns by name (:meth:`~torch_effort.ProblemBatch.from_columns`)."""
+    names = list(columns)
+    matrix = torch.stack([columns[n] for n in names], dim=1)
+    return te.ProblemBatch.from_columns(model, names, matrix, dtype=dtype, device=device)
 
 
 def named_problems(
@@ -787,6 +801,7 @@ def build_transcription(
     power: str | PowerKind = "full",
     effort_rate: Mapping[str, Any] | None = None,
     joint_limits: Mapping[str, Sequence[float]] | None = None,
+    basis: str | BasisKind = "appendix_a",
     *,
     dtype: torch.dtype = torch.float64,
     device: str | torch.device | None = None,
@@ -795,13 +810,16 @@ def build_transcription(
 
     Args:
         model: the model.
-        n_active_modes, n_passive_modes: ``N_a``, ``N_p`` (``None``: ``10 N_a``).
-        quadrature: ``{"kind": "gauss_legendre", "nodes": n | None}`` (``None``: the default rule) or
-            ``{"kind": "simpson", "intervals": k | None}`` (``None``: ``2 N_a``, the paper's code).
+        n_active_modes, n_passive_modes: ``N_a``, ``N_p`` (``None``: the basis's default, ``10 N_a``
+            for Appendix A).
+        quadrature: ``{"kind": "gauss_legendre" | "mapped_gauss_legendre", "nodes": n | None}``
+            (``None``: the basis's default rule; a null kind too) or ``{"kind": "simpson",
+            "intervals": k | None}`` (``None``: ``2 N_a``, the paper's code).
         constraints: ``"collocation"`` or ``"fourier"``.
         power: ``"full"``, ``"active"`` or ``"paper"``.
         effort_rate: ``{"kind": "p2"}`` or ``{"kind": "polynomial", "coefficients": {n: c_n}}``.
         joint_limits: ``{active coordinate: [lower, upper]}``.
+        basis: ``"appendix_a"`` or ``"chebyshev"`` (:mod:`torch_effort.basis`).
         dtype, device: of the transcription.
 
     Raises:
@@ -809,20 +827,26 @@ def build_transcription(
             :class:`~torch_effort.Transcription` rejects.
     """
     quadrature = dict(quadrature or {})
-    kind = choice_name(quadrature.get("kind", "gauss_legendre"))
+    kind = quadrature.get("kind")
+    kind = None if kind is None else choice_name(kind)
     nodes, intervals = quadrature.get("nodes"), quadrature.get("intervals")
-    if kind == "gauss_legendre":
+    if kind in (None, "gauss_legendre", "mapped_gauss_legendre"):
         if intervals is not None:
-            raise ValueError(
-                f"quadrature.intervals: applies to kind simpson only, got {intervals!r} with gauss_legendre"
-            )
-        rule = None if nodes is None else te.GaussLegendre(int(nodes))
+            raise ValueError(f"quadrature.intervals: applies to kind simpson only, got {intervals!r} with {kind}")
+        if nodes is None:
+            rule = None
+        elif kind is None:  # the basis's own Gauss-Legendre family
+            rule = make_basis(choice_name(basis)).rule(int(nodes))
+        else:
+            rule = (te.GaussLegendre if kind == "gauss_legendre" else te.MappedGaussLegendre)(int(nodes))
     elif kind == "simpson":
         if nodes is not None:
             raise ValueError(f"quadrature.nodes: applies to kind gauss_legendre only, got {nodes!r} with simpson")
         rule = te.Simpson(2 * int(n_active_modes) if intervals is None else int(intervals))
     else:
-        raise ValueError(f"quadrature.kind: expected 'gauss_legendre' or 'simpson', got {kind!r}")
+        raise ValueError(
+            f"quadrature.kind: expected 'gauss_legendre', 'mapped_gauss_legendre' or 'simpson', got {kind!r}"
+        )
 
     effort_rate = dict(effort_rate or {})
     rate_kind = choice_name(effort_rate.get("kind", "p2"))
@@ -857,6 +881,7 @@ def build_transcription(
         joint_limits=limits or None,
         dtype=dtype,
         device=device,
+        basis=choice_name(basis),
     )
 
 
@@ -935,18 +960,19 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
-_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping")
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation")
 
 
 def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
     """A :mod:`torch_effort.search` strategy from plain options (the ``search`` group).
 
     Args:
-        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation`` or
-            ``basin_hopping``.
+        kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation``,
+            ``basin_hopping`` or ``neighbour_continuation``.
         effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
         options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
-            :class:`BasinHoppingConfig`); ``first`` a nested ``{kind: ..., ...}`` (null: ``zero``),
+            :class:`BasinHoppingConfig`, :class:`NeighbourContinuationConfig`); ``first`` a nested
+            ``{kind: ..., ...}`` (null: ``zero``), ``root`` one too (null: a solve from zero),
             ``max_step`` null for unbounded, ``schedule`` a list or null.
 
     Raises:
@@ -961,6 +987,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         "multi_start": search.MultiStart,
         "continuation": search.Continuation,
         "basin_hopping": search.BasinHopping,
+        "neighbour_continuation": search.NeighbourContinuation,
     }
     if kind not in classes:
         raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
@@ -969,10 +996,15 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
     if "first" in options:
         first = options.pop("first")
         options["first"] = build_search(**dict(first)) if first else search.SingleStart(tolerance)
+    if "root" in options:
+        root = options.pop("root")
+        options["root"] = build_search(**dict(root)) if root else None
     if options.get("max_step", 0.0) is None:
         options["max_step"] = math.inf
     if "schedule" in options:
         options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    if options.get("verification") is not None:
+        options["verification"] = te.Tolerances(**{k: float(v) for k, v in dict(options["verification"]).items()})
     for name in ("start", "step"):
         if isinstance(options.get(name), (list, tuple)):
             options[name] = tuple(options[name])
@@ -1127,19 +1159,40 @@ class Generation:
     distribution: ProblemDistribution
     transcription: te.Transcription
     solver: te.Solver
+    search: Any = None  # the search group's strategy; None: one solve from zero
+    start_strategy: str | None = None  # the older spelling, when the config uses it
+    start_options: dict[str, Any] | None = None
+
+    def start(self) -> dict[str, Any]:
+        """The start keywords of :func:`torch_effort.datasets.generate` (``search=`` or the older spelling)."""
+        if self.start_strategy is not None or self.start_options is not None:
+            return {"start_strategy": self.start_strategy or "zero", "start_options": self.start_options}
+        return {"search": self.search}
 
 
 def build_generation(cfg: DictConfig) -> Generation:
-    """Instantiate ``cfg.model``, ``cfg.distribution``, ``cfg.transcription`` and ``cfg.solver`` of a
-    config composed from ``configs/generate.yaml``.
+    """Instantiate ``cfg.model``, ``cfg.distribution``, ``cfg.transcription``, ``cfg.solver`` and
+    ``cfg.search`` of a config composed from ``configs/generate.yaml``.
 
     Raises:
-        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        ValueError: a key the schemas do not know (see :func:`check_keys`); the older
+            ``start_strategy``/``start_options`` together with a ``search`` other than ``zero``.
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
+    from torch_effort.search import SingleStart
+
     model, transcription, solver, _, _ = _build_common(cfg)
     distribution = instantiate(cfg.distribution, model=model, _convert_="all")
-    return Generation(model, distribution, transcription, solver)
+    search = instantiate(cfg.search, _convert_="all") if cfg.get("search") is not None else None
+    strategy = cfg.get("start_strategy")
+    options = dict(cfg.start_options) if cfg.get("start_options") is not None else None
+    if (strategy is not None or options is not None) and search is not None and not isinstance(search, SingleStart):
+        raise ValueError(
+            f"start_strategy={strategy}: the older spelling of search=; give one of them (search={cfg.search.kind} is "
+            "set): search=zero for zero, search=multi_start for best_of_k, search=neighbour_continuation for "
+            "continuation (docs/datasets.md)"
+        )
+    return Generation(model, distribution, transcription, solver, search, strategy, options)
 
 
 # ---- output plan (what a run writes; checked before the solve) ------------------------------------

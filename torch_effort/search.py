@@ -13,7 +13,9 @@ single solve ends in whichever one its start leads to. The strategies here compo
   solve from the last converged coefficients, batched over problems, with step control: a failed
   step is retried shorter, successes lengthen the step, and a path whose step falls below
   ``min_step`` gives up;
-* :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far.
+* :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far;
+* :class:`NeighbourContinuation`: warm starts along a nearest-neighbour tree through the problems
+  themselves (a dataset's shard stays on one branch of minima).
 
 Every strategy has one method, ``search(transcription, problems, starts=None, *, solver=None,
 throw=True, interrupt=None, callback=None) -> SearchResult``, and strategies compose through fields rather than flags: a
@@ -46,12 +48,12 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import torch
 
-from torch_effort.problem import ProblemBatch
+from torch_effort.problem import COLUMNS, ProblemBatch, column_names, parse_column
 from torch_effort.result import Solution, SolveInterrupted, Status
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
@@ -68,7 +70,11 @@ __all__ = [
     "Continuation",
     "BasinHopping",
     "Then",
+    "NeighbourContinuation",
     "SearchInterrupted",
+    "neighbour_tree",
+    "start_labels",
+    "reseeded",
     "random_starts",
     "cat_solutions",
     "field_values",
@@ -76,85 +82,34 @@ __all__ = [
     "FIELDS",
 ]
 
-FIELDS = ("duration", "t0", "t1", "parameters.<name>", "start.<q>", "end.<q>", "start_velocity.<q>", "end_velocity.<q>")
-"""The inputs a :class:`Continuation` can follow (``<name>``: a model parameter, ``<q>``: a coordinate)."""
+FIELDS = COLUMNS
+"""The inputs a :class:`Continuation` can follow: a problem's columns (:data:`torch_effort.problem.COLUMNS`;
+``<name>``: a model parameter, ``<q>``: a coordinate)."""
 
 log = logging.getLogger(__name__)
 
-_BOUNDARY = {
-    "start": "start_position",
-    "end": "end_position",
-    "start_velocity": "start_velocity",
-    "end_velocity": "end_velocity",
-}
-
 
 # ---- the inputs a continuation follows ----------------------------------------------------------
-def _parse_field(model, name: str) -> tuple[str, Any]:
-    """``(kind, detail)`` of a field name, or a ValueError naming ``field``."""
-    if name in ("duration", "t0", "t1"):
-        return name, None
-    group, _, item = str(name).partition(".")
-    if group == "parameters" and item in model.parameters:
-        return "parameters", item
-    if group in _BOUNDARY and item in model.coordinates:
-        return group, model.coordinates.index(item)
-    raise ValueError(
-        f"field: expected one of {list(FIELDS)} with a parameter of {sorted(model.parameters)} or a coordinate of "
-        f"{list(model.coordinates)}, got {name!r}"
-    )
-
-
 def field_values(problems: ProblemBatch, name: str) -> torch.Tensor:
-    """``(B,)`` values of the input ``name`` (see :data:`FIELDS`) of each problem.
+    """``(B,)`` values of the input ``name`` of each problem: :meth:`ProblemBatch.column` (the older name).
 
     Raises:
         ValueError: an unknown field name.
     """
-    kind, detail = _parse_field(problems.model, name)
-    if kind == "duration":
-        return problems.duration
-    if kind in ("t0", "t1"):
-        return getattr(problems, kind)
-    if kind == "parameters":
-        return problems.parameters[detail]
-    return getattr(problems, _BOUNDARY[kind])[:, detail]
+    return problems.column(name)
 
 
 def with_field(problems: ProblemBatch, name: str, values: torch.Tensor | float) -> ProblemBatch:
-    """The problems with the input ``name`` set to ``values`` (a number or ``(B,)``); everything else
-    unchanged. Elements whose value equals their own keep their field bit for bit (so a continuation's
-    last step solves exactly the given problems, e.g. ``t1`` is not recomputed as ``t0 + duration``).
+    """The problems with the input ``name`` set to ``values``: :meth:`ProblemBatch.with_column` (the
+    older name).
 
     Raises:
         ValueError: an unknown field name, or values the problem rejects (e.g. ``t1 <= t0``).
     """
-    kind, detail = _parse_field(problems.model, name)
-    current = field_values(problems, name)
-    v = torch.as_tensor(values, dtype=current.dtype, device=current.device).expand_as(current)
-    same = v == current
-    if kind == "duration":
-        return replace(problems, t1=torch.where(same, problems.t1, problems.t0 + v))
-    if kind in ("t0", "t1"):
-        return replace(problems, **{kind: torch.where(same, current, v)})
-    if kind == "parameters":
-        return replace(problems, parameters={**problems.parameters, detail: torch.where(same, current, v)})
-    attr = _BOUNDARY[kind]
-    block = getattr(problems, attr).clone()
-    block[:, detail] = torch.where(same, current, v)
-    return replace(problems, **{attr: block})
+    return problems.with_column(name, values)
 
 
 # ---- random starts ----------------------------------------------------------------------------------
-def _mode_numbers(transcription: Transcription) -> torch.Tensor:
-    """``(n,)`` the mode number ``k`` of every coefficient (``1..N_p`` per passive coordinate, then
-    ``1..N_a`` per active one; the coefficient layout of :mod:`torch_effort.transcription`)."""
-    tr = transcription
-    parts = [torch.arange(1, tr.n_passive_modes + 1)] * tr.model.n_passive
-    parts += [torch.arange(1, tr.n_active_modes + 1)] * tr.model.n_active
-    return torch.cat(parts).to(torch.float64) if parts else torch.zeros(0, dtype=torch.float64)
-
-
 def _check_scale(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -198,7 +153,7 @@ def random_starts(
     seed = _check_int("seed", seed, 0)
     n = transcription.n_variables
     g = torch.Generator().manual_seed(seed)
-    amplitude = scale / _mode_numbers(transcription) ** decay
+    amplitude = scale / transcription.layout.mode_numbers() ** decay
     x = torch.randn(batch_size, k, n, generator=g, dtype=torch.float64) * amplitude
     return x.to(dtype=transcription.dtype, device=transcription.device)
 
@@ -262,7 +217,8 @@ class ProblemSearch:
         converged: of which converged.
         minima: the distinct minima found, lowest effort first.
         path: for a continuation, ``{"reached": bool, "value": the last value solved, "step": the last
-            step}``; else ``None``.
+            step}``; for a neighbour continuation ``{"reached": True, "start": label, "parent": index}``;
+            else ``None``.
         interrupted: the search of this problem was stopped by an interrupt before it finished (its
             best so far is returned; ``status`` is ``INTERRUPTED`` when nothing had converged yet).
     """
@@ -665,9 +621,9 @@ def _solve_starts(
 def _problem_key(problems: ProblemBatch) -> torch.Tensor:
     """``(B, F)`` float64 on the CPU: everything that makes each problem what it is (boundary values
     and velocities, t0, t1, parameters); equal rows are the same problem."""
-    parts = [problems.start_position, problems.end_position, problems.start_velocity, problems.end_velocity]
-    parts += [problems.t0[:, None], problems.t1[:, None]] + [v[:, None] for v in problems.parameters.values()]
-    return torch.cat([p.to("cpu", torch.float64) for p in parts], dim=1)
+    model = problems.model
+    names = column_names(model.coordinates, list(model.parameters), times=("t0", "t1"))
+    return problems.columns(names).to("cpu", torch.float64)
 
 
 def _check_problems(transcription, problems) -> None:
@@ -829,6 +785,11 @@ class Continuation:
         keep: distinct minima of ``first`` per problem to continue, ``>= 1``.
         max_rounds: rounds of steps at most, ``>= 1``; paths still going then give up.
         tolerance: how minima are told apart in the report.
+        verification: ``None`` (default): a step succeeds when its solve converges. A
+            :class:`~torch_effort.verification.Tolerances`: it succeeds only when it converges *and*
+            :func:`~torch_effort.verify` passes under those tolerances (obeys Newton between the nodes
+            too), so that a path stops where the transcription stops resolving the motion: a feasibility
+            threshold measured by verified motions, not by convergence at the nodes.
 
     Raises:
         ValueError: a non-positive or non-finite ``step``/``min_step``, ``min_step > step``, a
@@ -849,8 +810,14 @@ class Continuation:
     keep: int = 1
     max_rounds: int = 200
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+    verification: Any = None
 
     def __post_init__(self) -> None:
+        from torch_effort.verification import Tolerances
+
+        if self.verification is not None and not isinstance(self.verification, Tolerances):
+            raise ValueError(f"verification: expected None or a te.Tolerances, got {self.verification!r}")
+
         def number(name, value, finite=True):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
                 raise ValueError(f"{name}: expected a number, got {value!r}")
@@ -887,6 +854,16 @@ class Continuation:
     def _starts(self) -> tuple[float, ...]:
         return tuple(self.start) if isinstance(self.start, Sequence) else (self.start,)
 
+    def _unverified(self, solution: Solution, converged: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` bool: converged rows that fail :func:`~torch_effort.verify` under :attr:`verification`."""
+        from torch_effort.verification import verify
+
+        rows = converged.nonzero().squeeze(1)
+        report = verify(solution[rows], tolerances=self.verification)
+        out = torch.zeros_like(converged)
+        out[rows] = ~report.passed.cpu()
+        return out
+
     def _steps(self) -> tuple[float, ...]:
         return tuple(self.step) if isinstance(self.step, Sequence) else (self.step,)
 
@@ -905,6 +882,7 @@ class Continuation:
             "keep": self.keep,
             "max_rounds": self.max_rounds,
             "first": self.first.describe(),
+            "verification": None if self.verification is None else dataclasses.asdict(self.verification),
         }
 
     def search(
@@ -920,7 +898,8 @@ class Continuation:
         stop = _Stop(interrupt)
         clock = time.perf_counter()
         tr, B = transcription, problems.batch_size
-        target = field_values(problems, self.field)
+        parse_column(problems.model, self.field, "field")
+        target = problems.column(self.field)
         if not bool(torch.isfinite(target).all()):
             bad = (~torch.isfinite(target)).nonzero().squeeze(1).tolist()
             raise ValueError(f"problems: {self.field} is not finite at elements {bad[:10]}: no path reaches it")
@@ -939,7 +918,7 @@ class Continuation:
         replicas = problems if S == 1 else problems.repeat_interleave(S)
         start_rows = start_values.repeat(B)
         try:
-            at_start = with_field(replicas, self.field, start_rows.to(target))
+            at_start = replicas.with_column(self.field, start_rows.to(target))
         except ValueError as e:
             raise ValueError(f"start: {self.field} = {self.start} is not a valid problem ({e})") from None
         if starts is not None:
@@ -961,7 +940,7 @@ class Continuation:
         x = first.candidates(K)[inverse.to(first.solution.coefficients.device)].reshape(P, tr.n_variables).clone()
         owner = torch.arange(B).repeat_interleave(S * K)
         paths = problems if S * K == 1 else problems.repeat_interleave(S * K)
-        goal = field_values(paths, self.field).to(torch.float64).cpu()
+        goal = paths.column(self.field).to(torch.float64).cpu()
         # a path starts only from a minimum its first solve found
         found = torch.tensor([m.shape[0] > 0 for m in first.minima], dtype=torch.bool)
         started = found[inverse].repeat_interleave(K)
@@ -989,10 +968,14 @@ class Continuation:
                 near, j = dist.min(dim=1)
                 nxt = torch.where(torch.isfinite(near), schedule[j], g)
             proposal = torch.where((nxt - c).abs() <= h[idx], nxt, c + direction * h[idx])
-            sub = with_field(paths.take(idx.to(paths.device)), self.field, proposal.to(target))
+            sub = paths.take(idx.to(paths.device)).with_column(self.field, proposal.to(target))
             sol = _guarded_solve(tr, sub, stop, solver, callback, initial=x[idx.to(x.device)])
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             ok = sol.converged.cpu()
+            unverified = torch.zeros_like(ok)
+            if self.verification is not None and bool(ok.any()):
+                unverified = self._unverified(sol, ok)
+                ok &= ~unverified
             # a solve an interrupt stopped is neither a success nor a failure: the path stays where it was
             halted = (sol.status == Status.INTERRUPTED).cpu()
             failed = ~ok & ~halted
@@ -1030,6 +1013,7 @@ class Continuation:
                     "failed": int(failed.sum()),
                     "interrupted": int(halted.sum()),
                     "gave_up": int(ended.numel()),
+                    "unverified": int(unverified.sum()),
                     "steps": [float(v) for v in taken[:8]],
                 }
             )
@@ -1050,11 +1034,7 @@ class Continuation:
             solves, n_starts = solves + 1, n_starts + sol.batch_size
             pieces.append((sol, rest_idx))
             cut[rest_idx] |= (sol.status == Status.INTERRUPTED).cpu()
-        flat = pieces[0][0]
-        for piece, _ in pieces[1:]:
-            flat = cat_solutions(flat, piece)
-        order = torch.argsort(torch.cat([p for _, p in pieces]))
-        flat = flat[order.to(flat.coefficients.device)]
+        flat = Solution.cat([piece for piece, _ in pieces], order=[rows for _, rows in pieces])
         minima = _Minima(B, self.tolerance)
         minima.add(flat, owner)
         counts = _counts(flat, owner, B)
@@ -1147,7 +1127,7 @@ class BasinHopping:
             minima.add(flat, owner)
             total += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
             # the incumbent and this round's rows: keep the lower (a converged one beats a failed one)
-            both = cat_solutions(best, flat)
+            both = Solution.cat([best, flat])
             rows = _best_rows(both, torch.cat([torch.arange(B), owner]), B)
             best = both[rows]
         result = _finish(
@@ -1169,53 +1149,8 @@ class BasinHopping:
 
 
 def cat_solutions(a: Solution, b: Solution) -> Solution:
-    """The rows of ``a`` then those of ``b`` (same transcription) as one :class:`Solution`."""
-    pa, pb = a.problems, b.problems
-    problems = ProblemBatch(
-        pa.model,
-        torch.cat([pa.start_position, pb.start_position]),
-        torch.cat([pa.end_position, pb.end_position]),
-        torch.cat([pa.start_velocity, pb.start_velocity]),
-        torch.cat([pa.end_velocity, pb.end_velocity]),
-        torch.cat([pa.t0, pb.t0]),
-        torch.cat([pa.t1, pb.t1]),
-        {k: torch.cat([v, pb.parameters[k]]) for k, v in pa.parameters.items()},
-        dtype=pa.dtype,
-        device=pa.device,
-    )
-    names = (
-        "coefficients",
-        "multipliers",
-        "effort",
-        "effort_converged",
-        "constraint_violation",
-        "stationarity",
-        "iterations",
-        "status",
-        "penalty",
-        "reduced_hessian_min_eigenvalue",
-    )
-    tensors = {k: torch.cat([getattr(a, k), getattr(b, k)]) for k in names}
-    tol = None
-    if a.feasibility_tolerance is not None and b.feasibility_tolerance is not None:
-        tol = torch.cat([a.feasibility_tolerance, b.feasibility_tolerance])
-    # which elements started warm: known for the rows of both only when both solves record it
-    warm = notes = None
-    if a.warm_started is not None and b.warm_started is not None:
-        warm = torch.cat([a.warm_started, b.warm_started])
-    if a.warm_start_notes is not None or b.warm_start_notes is not None:
-        notes = (a.warm_start_notes or [""] * a.batch_size) + (b.warm_start_notes or [""] * b.batch_size)
-    return Solution(
-        a.transcription,
-        problems,
-        **tensors,
-        wall_time=a.wall_time + b.wall_time,
-        data=None,
-        reasons={**a.reasons, **b.reasons},
-        feasibility_tolerance=tol,
-        warm_started=warm,
-        warm_start_notes=notes,
-    )
+    """The rows of ``a`` then those of ``b``: ``Solution.cat([a, b])`` (the older name)."""
+    return Solution.cat([a, b])
 
 
 @dataclass(frozen=True)
@@ -1253,9 +1188,7 @@ class Then:
                 _guarded_search(self.second, transcription, problems, a.candidates(self.keep), stop, solver, callback)
             )
         # the lower of the two per problem (the second usually is, but never report worse than the first)
-        both = a.solution
-        for r in results[1:]:
-            both = cat_solutions(both, r.solution)
+        both = Solution.cat([r.solution for r in results])
         solution = both[_best_rows(both, torch.arange(B).repeat(len(results)), B)]
         wall = time.perf_counter() - clock
         solution.wall_time = wall
@@ -1285,3 +1218,183 @@ class Then:
         if len(results) == 1:  # second never ran
             cut[:] = True
         return _end(_mark_interrupted(result, cut), stop, throw)
+
+
+# ---- warm starts along a tree through the problems ----------------------------------------------------
+def neighbour_tree(inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A nearest-neighbour tree through the rows of ``inputs`` (a minimum spanning tree, Prim's, grown
+    from the row nearest the mean), in inputs standardised per column (constant columns dropped).
+
+    Args:
+        inputs: ``(B, F)`` one row per problem.
+
+    Returns:
+        ``(parent, depth)``, each ``(B,)`` int64: every row's neighbour in the tree towards the root
+        (``-1`` for the root) and its distance in edges from the root.
+    """
+    X = inputs.to(torch.float64)
+    B = X.shape[0]
+    parent = torch.full((B,), -1, dtype=torch.long)
+    depth = torch.zeros(B, dtype=torch.long)
+    if B == 0:
+        return parent, depth
+    spread = X.std(dim=0) if B > 1 else torch.zeros(X.shape[1], dtype=X.dtype)
+    keep = spread > 0
+    Z = (X[:, keep] - X[:, keep].mean(dim=0)) / spread[keep] if bool(keep.any()) else X.new_zeros(B, 1)
+    D = torch.cdist(Z, Z)
+    root = int(Z.norm(dim=1).argmin())
+    in_tree = torch.zeros(B, dtype=torch.bool)
+    in_tree[root] = True
+    best, via = D[root].clone(), torch.full((B,), root, dtype=torch.long)
+    for _ in range(B - 1):  # Prim's algorithm: B - 1 vector steps of length B (book-keeping, not a solve)
+        j = int(torch.where(in_tree, torch.inf, best).argmin())
+        in_tree[j] = True
+        parent[j], depth[j] = via[j], depth[via[j]] + 1
+        closer = D[j] < best
+        best, via = torch.where(closer, D[j], best), torch.where(closer, j, via)
+    return parent, depth
+
+
+@dataclass(frozen=True)
+class NeighbourContinuation:
+    """Warm starts along a nearest-neighbour tree through the problems themselves (not along one
+    input, as :class:`Continuation`): :func:`neighbour_tree` through the problems' inputs (boundary
+    values and velocities, ``t0``, ``t1``, parameters), its root solved by ``root``, then each level
+    of the tree in one batch, every problem warm-started from its parent's coefficients; a problem
+    whose warm start does not converge is solved again from zero (one batch per level), and its
+    children start from that. Neighbouring problems so tend to stay on one branch of minima (the
+    start strategy of a dataset a surrogate learns from; ``docs/search.md``).
+
+    Each problem's :attr:`ProblemSearch.path` is ``{"reached": True, "start": label, "parent":
+    index}`` (every path ends at its own problem): the start that produced it (the root's label from
+    ``root``, :func:`start_labels`; ``"neighbour"``; ``"zero-fallback"``) and the problem (its index
+    in the batch) whose solution was its warm start (``-1``: none).
+
+    Attributes:
+        root: the strategy that solves the root, or ``None``: one solve from zero, as ``te.solve``
+            (zero coefficients and multipliers).
+        tolerance: how minima are told apart in the report.
+    """
+
+    root: Any = dataclasses.field(default_factory=lambda: MultiStart(k=8))
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "neighbour_continuation", "root": None if self.root is None else self.root.describe()}
+
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``root`` for the root's row (the others
+        start from their parent). Interrupted, each level left is evaluated where it starts (a solve
+        with the interrupt set takes no step)."""
+        _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        given = None if starts is None else _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device)
+        parent, depth = neighbour_tree(_problem_key(problems))
+        labels = [""] * B
+        start_from = torch.full((B,), -1, dtype=torch.long)
+        x = torch.zeros(B, tr.n_variables, dtype=tr.dtype, device=tr.device)
+        pieces: list[tuple[Solution, torch.Tensor]] = []
+        stages, solves, n_starts = [], 0, 0
+        for level in range(int(depth.max()) + 1 if B else 0):
+            rows = (depth == level).nonzero().squeeze(1)
+            dev = rows.to(x.device)
+            if level == 0:
+                sol, root_labels, report = self._solve_root(tr, problems.take(dev), given, rows, stop, solver)
+                if report is None:
+                    solves, n_starts = solves + 1, n_starts + rows.numel()
+                else:
+                    solves, n_starts = solves + report.solves, n_starts + report.starts
+                    stages.append(report)
+                for r, label in zip(rows.tolist(), root_labels):
+                    labels[r] = label
+            else:
+                sol = _guarded_solve(tr, problems.take(dev), stop, solver, None, initial=x[parent[rows].to(x.device)])
+                solves, n_starts = solves + 1, n_starts + sol.batch_size
+                for r in rows.tolist():
+                    labels[r], start_from[r] = "neighbour", int(parent[r])
+                book = (labels, start_from, pieces)
+                sol, rows, retried = self._fall_back(tr, problems, sol, rows, x, book, stop, solver)
+                solves, n_starts = solves + bool(retried), n_starts + retried
+            x[rows.to(x.device)] = sol.coefficients
+            pieces.append((sol, rows))
+        flat = Solution.cat([piece for piece, _ in pieces], order=[r for _, r in pieces])
+        owner = torch.arange(B)
+        minima = _Minima(B, self.tolerance)
+        minima.add(flat, owner)
+        result = _finish(
+            self, tr, flat, owner, minima, B, _counts(flat, owner, B), solves, n_starts, clock, False, stages=stages
+        )
+        for b, p in enumerate(result.report.problems):
+            p.path = {"reached": True, "start": labels[b], "parent": int(start_from[b])}
+        result.origin = None
+        return _end(_mark_interrupted(result, _rows_interrupted(flat, owner, B)), stop, throw)
+
+    def _solve_root(self, tr, root_problems, given, rows, stop, solver):
+        """The root's solution, its start labels and the root strategy's report (``None``: a cold solve)."""
+        if self.root is None:
+            sol = _guarded_solve(tr, root_problems, stop, solver, None)
+            return sol, ["zero"] * rows.numel(), None
+        starts = None if given is None else given[rows.to(given.device)]
+        found = _guarded_search(self.root, tr, root_problems, starts, stop, solver, None)
+        return found.solution, start_labels(self.root, found, 0 if starts is None else starts.shape[1]), found.report
+
+    @staticmethod
+    def _fall_back(tr, problems, sol, rows, x, book, stop, solver):
+        """Solve the rows whose warm start failed again from zero; keep those that converge (in
+        ``pieces``, their labels ``zero-fallback``); return the level's other rows and how many were
+        solved again."""
+        labels, start_from, pieces = book
+        failed = (~sol.converged).nonzero().squeeze(1).cpu()
+        if not failed.numel():
+            return sol, rows, 0
+        retry = _guarded_solve(tr, problems.take(rows[failed].to(x.device)), stop, solver, None)
+        better = retry.converged.cpu()
+        if not bool(better.any()):
+            return sol, rows, failed.numel()
+        keep = torch.ones(rows.numel(), dtype=torch.bool)
+        keep[failed[better]] = False
+        pieces.append((retry[better.nonzero().squeeze(1).to(x.device)], rows[failed[better]]))
+        for r in rows[failed[better]].tolist():
+            labels[r], start_from[r] = "zero-fallback", -1
+        x[rows[failed[better]].to(x.device)] = retry.coefficients[better.to(x.device)]
+        return sol[keep.nonzero().squeeze(1).to(x.device)], rows[keep], failed.numel()
+
+
+def start_labels(strategy: Any, result: SearchResult, n_given: int = 0) -> list[str]:
+    """Per problem, the start that produced the element ``strategy`` returned in ``result``: for a
+    :class:`MultiStart`, ``"zero"``, ``"warm"`` (one of the ``n_given`` starts the caller gave) or
+    ``"random:<j>"`` (``j = 1..k``); for a :class:`SingleStart`, ``"zero"`` or ``"warm"``; for a
+    :class:`NeighbourContinuation`, its path's ``start``; for any other strategy its kind
+    (``describe()["kind"]``).
+    """
+    B = len(result.report.problems)
+    if isinstance(strategy, MultiStart) and result.origin is not None:
+        zero = int(strategy.zero)
+        return [
+            "zero" if j < zero else "warm" if j < zero + n_given else f"random:{j - zero - n_given + 1}"
+            for j in result.origin.tolist()
+        ]
+    if isinstance(strategy, SingleStart):
+        return ["warm" if n_given else "zero"] * B
+    if isinstance(strategy, NeighbourContinuation):
+        return [p.path["start"] for p in result.report.problems]
+    return [strategy.describe()["kind"]] * B
+
+
+def reseeded(strategy: Any, seed: int) -> Any:
+    """``strategy`` with every ``seed`` field, its own and its composed strategies' (``first``,
+    ``second``, ``root``), set to ``seed`` (a dataset seeds shard ``i`` with ``shard_seed(seed, i)``)."""
+    if strategy is None or not dataclasses.is_dataclass(strategy):
+        return strategy
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(strategy):
+        value = getattr(strategy, f.name)
+        if f.name == "seed":
+            changes["seed"] = int(seed)
+        elif f.name in ("first", "second", "root") and value is not None:
+            changes[f.name] = reseeded(value, seed)
+    return dataclasses.replace(strategy, **changes)

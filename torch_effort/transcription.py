@@ -24,8 +24,9 @@ the basis matrices (a few large matrix products, no dense autograd Jacobians).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import torch
@@ -33,13 +34,35 @@ from torch.func import grad_and_value, jacrev, vmap
 
 from torch_effort._batch import selects_all
 from torch_effort._device import check_device
-from torch_effort.basis import boundary_coefficients, boundary_matrices, mode_matrices
-from torch_effort.effort import EffortRate, Power, PowerSquared, make_power
+from torch_effort.basis import Basis, make_basis
+from torch_effort.effort import (
+    ActivePower,
+    BreakingStrength,
+    EffortRate,
+    FullPower,
+    PaperPower,
+    Power,
+    PowerPolynomial,
+    PowerSquared,
+    WeightedPower,
+    make_power,
+)
+from torch_effort.io import ABSENT, describe_options, jsonable, record_differences
 from torch_effort.model import LagrangianModel, check_transformable
 from torch_effort.problem import ProblemBatch
-from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, Quadrature, converged_quadrature, default_quadrature
+from torch_effort.quadrature import _EIGEN_LIMIT, GaussLegendre, MappedGaussLegendre, Quadrature, Simpson
 
-__all__ = ["Transcription", "ProblemData", "Derivatives", "SizeEstimate", "estimate_size", "DEFAULT_MAX_MEMORY"]
+__all__ = [
+    "Transcription",
+    "Layout",
+    "CoordinateBlock",
+    "compare_records",
+    "ProblemData",
+    "Derivatives",
+    "SizeEstimate",
+    "estimate_size",
+    "DEFAULT_MAX_MEMORY",
+]
 
 # Node-batched passes are split into chunks of at most this many nodes (memory bound). Smaller
 # chunks (2^14) were 1.13-1.15x faster on one thread but up to 1.45x slower on two threads of this
@@ -104,6 +127,7 @@ def estimate_size(
     quadrature: Quadrature,
     constraints: str = "collocation",
     dtype: torch.dtype = torch.float64,
+    basis: Basis | str | None = None,
 ) -> SizeEstimate:
     """Memory and work of a transcription, before building it; the formulas follow what
     :class:`Transcription` builds and a solve passes through.
@@ -121,7 +145,7 @@ def estimate_size(
     Nf = (n_passive_modes + 2) if Dp else 0  # constraint functions
     Nc = 0 if not Dp else (Nf if constraints == "collocation" else Ne)
     n, m = Dp * n_passive_modes + Da * n_active_modes, Dp * Nf
-    fine = converged_quadrature(n_passive_modes, n_active_modes).n_nodes
+    fine = make_basis(basis).converged_quadrature(n_passive_modes, n_active_modes).n_nodes
     # Held: mode matrices (N, 3, K) of the effort and constraint nodes and their concatenation, the
     # converged rule's (cached at the end of the first solve), cached basis products; the second
     # products table ("effort+constraint") only for a model whose passive forces are not linear in the
@@ -134,7 +158,7 @@ def estimate_size(
     # companion matrix and eigvalsh workspace (16 n^2 bytes) for a rule of at most 1000 nodes (larger
     # ones come from the O(n) recurrence), a rule's mode matrices being formed (about 6 N K
     # temporaries), or a products table being formed (float64, 3 temporaries of its size).
-    gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []
+    gauss = [Ne] if isinstance(quadrature, GaussLegendre) else []  # rules from numpy's eigenvalue problem
     eigen = [N for N in gauss + [fine] if N <= _EIGEN_LIMIT]
     phases = [16 * N * N for N in eigen] + [6 * K * fine * item] + [24 * size for size in tables]
     total_tables = held + max(phases) + _RUNTIME_MEMORY
@@ -148,6 +172,222 @@ def estimate_size(
     return SizeEstimate(int(total_tables), int(per_element), float(setup), float(iteration))
 
 
+# ---- the coefficient layout and the record of a transcription -----------------------------------
+@dataclass(frozen=True)
+class CoordinateBlock:
+    """One coordinate's coefficients in the coefficient vector ``x`` (:class:`Layout`).
+
+    Attributes:
+        name: the coordinate's name.
+        passive: a passive coordinate (``N_p`` modes) or an active one (``N_a``).
+        modes: its number of coefficients.
+        start: the index of its first coefficient in ``x``.
+    """
+
+    name: str
+    passive: bool
+    modes: int
+    start: int
+
+    @property
+    def stop(self) -> int:
+        """One past the index of its last coefficient."""
+        return self.start + self.modes
+
+    @property
+    def slice(self) -> slice:
+        """``x[:, block.slice]`` are its coefficients, mode 1 first."""
+        return slice(self.start, self.stop)
+
+    @property
+    def kind(self) -> str:
+        """``"passive"`` or ``"active"``."""
+        return "passive" if self.passive else "active"
+
+    @property
+    def mode_numbers(self) -> range:
+        """The mode number ``k`` of each of its coefficients: ``1 .. modes``."""
+        return range(1, self.modes + 1)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The coefficient layout (the documented contract of the module docstring): coordinate-major in
+    ``Q`` order, every passive coordinate's ``N_p`` coefficients, then every active one's ``N_a``;
+    multipliers ``(m,)`` node-major, ``m = D_p (N_p + 2)``.
+
+    It depends only on the coordinate names and the mode counts, so a file's record rebuilds it
+    (``Layout(passive, active, N_p, N_a)``) without building a transcription.
+
+    Args:
+        passive, active: the coordinate names.
+        n_passive_modes, n_active_modes: ``N_p`` and ``N_a``.
+    """
+
+    passive: tuple[str, ...]
+    active: tuple[str, ...]
+    n_passive_modes: int
+    n_active_modes: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "passive", tuple(self.passive))
+        object.__setattr__(self, "active", tuple(self.active))
+        object.__setattr__(self, "n_passive_modes", int(self.n_passive_modes))
+        object.__setattr__(self, "n_active_modes", int(self.n_active_modes))
+
+    @property
+    def blocks(self) -> tuple[CoordinateBlock, ...]:
+        """One :class:`CoordinateBlock` per coordinate, in ``Q`` order."""
+        out, start = [], 0
+        groups = ((self.passive, True, self.n_passive_modes), (self.active, False, self.n_active_modes))
+        for names, passive, modes in groups:
+            for name in names:
+                out.append(CoordinateBlock(name, passive, modes, start))
+                start += modes
+        return tuple(out)
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        return self.passive + self.active
+
+    @property
+    def n_variables(self) -> int:
+        """``n = D_p N_p + D_a N_a``."""
+        return len(self.passive) * self.n_passive_modes + len(self.active) * self.n_active_modes
+
+    @property
+    def n_constraints(self) -> int:
+        """``m = D_p (N_p + 2)`` (constraint functions per passive coordinate: ``N_p + 2``)."""
+        return len(self.passive) * (self.n_passive_modes + 2) if self.passive else 0
+
+    def block(self, name: str) -> CoordinateBlock:
+        """The block of coordinate ``name``.
+
+        Raises:
+            ValueError: an unknown name.
+        """
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise ValueError(f"coordinate: expected one of {list(self.coordinates)}, got {name!r}")
+
+    def mode_numbers(self, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+        """``(n,)`` the mode number ``k`` of every coefficient (``1..N_p`` per passive coordinate, then
+        ``1..N_a`` per active one), on the CPU."""
+        numbers = [k for b in self.blocks for k in b.mode_numbers]
+        return torch.tensor(numbers, dtype=dtype) if numbers else torch.zeros(0, dtype=dtype)
+
+    @property
+    def groups(self) -> list[tuple[int, int, int, slice]]:
+        """Coordinates sharing a mode count: ``(first coordinate, last + 1, modes, slice of x)``,
+        the passive group first (absent when ``D_p = 0``); the transcription contracts per group."""
+        Dp, Da = len(self.passive), len(self.active)
+        n_p = Dp * self.n_passive_modes
+        out = [(0, Dp, self.n_passive_modes, slice(0, n_p))] if Dp else []
+        out.append((Dp, Dp + Da, self.n_active_modes, slice(n_p, self.n_variables)))
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """The record files carry (a dataset manifest's ``config.layout``): ``n``, ``m``, ``N_a``,
+        ``N_p``, ``order`` (in words), ``passive``, ``active`` and ``blocks`` (``{"coordinate",
+        "start", "stop"}`` each)."""
+        return {
+            "n": self.n_variables,
+            "m": self.n_constraints,
+            "N_a": self.n_active_modes,
+            "N_p": self.n_passive_modes,
+            "order": "passive coordinates first, each its N_p coefficients, then the active ones, each its N_a",
+            "passive": list(self.passive),
+            "active": list(self.active),
+            "blocks": [{"coordinate": b.name, "start": b.start, "stop": b.stop} for b in self.blocks],
+        }
+
+
+def _normalised(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A transcription record with its basis by name (absent: Appendix A, as in every file written
+    before the basis was recorded) and JSON values, so that records compare field by field."""
+    out = jsonable(dict(record))
+    basis = out.get("basis")
+    if basis is None:
+        out["basis"] = make_basis(None).name
+    elif isinstance(basis, dict) and set(basis) == {"name"}:  # a basis with no options: by its name
+        out["basis"] = basis["name"]
+    return out
+
+
+def compare_records(
+    saved: Mapping[str, Any],
+    current: Mapping[str, Any],
+    *,
+    saved_name: str = "file",
+    current_name: str = "transcription",
+    ignore: tuple[str, ...] = (),
+) -> list[str]:
+    """The fields where two transcription records differ, each in words: ``"basis: file has
+    'appendix_a', transcription has 'chebyshev'"``, ``"quadrature.nodes: file has 88, transcription
+    has 204"``.
+
+    A record without ``basis`` is an Appendix A one (every file written before the basis was
+    recorded); a record without ``model`` is not compared on it (files keep the model in a block of
+    their own).
+
+    Args:
+        saved: the record a file carries (:meth:`Transcription.record` or :meth:`Transcription.describe`).
+        current: the record of the transcription at hand.
+        saved_name, current_name: what to call each side in the messages.
+        ignore: top-level fields not compared (e.g. ``("dtype",)``).
+
+    Returns:
+        One line per differing field, in the saved record's order; empty when they agree.
+    """
+    a, b = _normalised(saved), _normalised(current)
+    for key in ignore:
+        a.pop(key, None), b.pop(key, None)
+    if "model" not in a or "model" not in b:
+        a.pop("model", None), b.pop("model", None)
+    order = ["basis"] + [k for k in a if k != "basis"]
+    a = {k: a[k] for k in order if k in a}
+    lines = []
+    for path, x, y in record_differences(a, b):
+        shown = [v if v == ABSENT else repr(v) for v in (x, y)]
+        lines.append(f"{path}: {saved_name} has {shown[0]}, {current_name} has {shown[1]}")
+    return lines
+
+
+_POWERS = {FullPower.__name__: "full", ActivePower.__name__: "active", PaperPower.__name__: "paper"}
+
+
+def _quadrature_from(record: Mapping[str, Any]) -> Quadrature:
+    options = dict(record)
+    kind = options.pop("kind", None)
+    rules = {"GaussLegendre": GaussLegendre, "MappedGaussLegendre": MappedGaussLegendre, "Simpson": Simpson}
+    if kind not in rules:
+        raise ValueError(f"quadrature.kind: expected one of {sorted(rules)}, got {kind!r}")
+    return rules[kind](**options)
+
+
+def _power_from(record: Mapping[str, Any]) -> str | Power:
+    kind = record.get("kind")
+    if kind in _POWERS:
+        return _POWERS[kind]
+    if kind == WeightedPower.__name__:
+        return WeightedPower(record["weights"])
+    names = sorted([*_POWERS, WeightedPower.__name__])
+    raise ValueError(f"power.kind: expected one of {names} (pass the transcription yourself), got {kind!r}")
+
+
+def _rate_from(record: Mapping[str, Any]) -> EffortRate:
+    kind = record.get("kind")
+    if kind == PowerSquared.__name__:
+        return PowerSquared()
+    if kind == PowerPolynomial.__name__:
+        return PowerPolynomial({int(k): float(v) for k, v in dict(record.get("coefficients", {})).items()})
+    if kind == BreakingStrength.__name__ and not record.get("base"):  # base {}: the default P^2
+        return BreakingStrength(tuple(record["strengths"]), record.get("exponent", 1.0))
+    names = [PowerSquared.__name__, PowerPolynomial.__name__, BreakingStrength.__name__]
+    raise ValueError(f"effort_rate.kind: expected one of {names} (pass the transcription yourself), got {kind!r}")
+
+
 @dataclass
 class ProblemData:
     """Per-element data the transcription needs, all with leading dimension ``B``."""
@@ -158,6 +398,9 @@ class ProblemData:
     parameters: dict[str, torch.Tensor]  # name -> (B,)
     base_effort: torch.Tensor  # (B, Ne, 3, D) boundary part at effort nodes, s-units
     base_constraint: torch.Tensor  # (B, Nc, 3, D)
+    # (B, Nc, D_p) subtracted from A_p at the collocation nodes: at a node flagged by the basis
+    # (Basis.collocation_matrices) A_p at zero acceleration amplitude, else 0; None: no flagged node
+    constraint_offset: torch.Tensor | None = None
 
     def take(self, index: torch.Tensor) -> ProblemData:
         """The rows ``index`` (the object itself when ``index`` selects every row in order)."""
@@ -170,7 +413,22 @@ class ProblemData:
             {k: v[index] for k, v in self.parameters.items()},
             self.base_effort[index],
             self.base_constraint[index],
+            None if self.constraint_offset is None else self.constraint_offset[index],
         )
+
+    @classmethod
+    def cat(cls, parts: Sequence[ProblemData]) -> ProblemData:
+        """The rows of ``parts`` one after another (each field concatenated on dimension 0)."""
+        if len(parts) == 1:
+            return parts[0]
+        joined = {f.name: [getattr(p, f.name) for p in parts] for f in fields(cls)}
+
+        def join(vs):
+            if isinstance(vs[0], dict):
+                return {n: torch.cat([v[n] for v in vs]) for n in vs[0]}
+            return None if vs[0] is None else torch.cat(vs)  # constraint_offset: None for every part or none
+
+        return cls(**{k: join(vs) for k, vs in joined.items()})
 
     @property
     def batch_size(self) -> int:
@@ -220,6 +478,9 @@ class Transcription:
             tables and quadrature set-up plus one element's solve) exceeds it. Default
             :data:`DEFAULT_MAX_MEMORY` (4 GiB); ``None`` for no limit. A batch needs about
             ``per_element`` more per element solved at once (:attr:`size`).
+        basis: the trajectory basis (:mod:`torch_effort.basis`): ``"appendix_a"`` (default, the paper's
+            Eq. A1) or a :class:`~torch_effort.basis.Basis`. It also sets the defaults of ``N_p``, the
+            quadrature, the collocation times and the converged rule that scores every solution.
 
     The model's functions (energies, friction), the power and the effort rate are evaluated once here on
     a sample state under the ``torch.func`` transforms the derivatives use, so that a Python ``if`` on a
@@ -252,13 +513,15 @@ class Transcription:
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
         max_memory: float | None = DEFAULT_MAX_MEMORY,
+        basis: Basis | str | None = None,
     ) -> None:
         if not isinstance(model, LagrangianModel):
             raise ValueError(f"model: expected a LagrangianModel, got {type(model).__name__}")
         if int(n_active_modes) != n_active_modes or n_active_modes < 1:
             raise ValueError(f"n_active_modes: expected an integer >= 1, got {n_active_modes!r}")
+        self.basis = make_basis(basis)
         if n_passive_modes is None:
-            n_passive_modes = 10 * int(n_active_modes)
+            n_passive_modes = self.basis.default_passive_modes(int(n_active_modes))
         if int(n_passive_modes) != n_passive_modes or (model.n_passive and n_passive_modes < n_active_modes):
             raise ValueError(
                 f"n_passive_modes: expected an integer >= n_active_modes = {n_active_modes}, got {n_passive_modes!r}"
@@ -271,11 +534,15 @@ class Transcription:
         self.n_active_modes = int(n_active_modes)
         self.n_passive_modes = int(n_passive_modes)
         self.quadrature = (
-            quadrature if quadrature is not None else default_quadrature(self.n_passive_modes, self.n_active_modes)
+            quadrature
+            if quadrature is not None
+            else self.basis.default_quadrature(self.n_passive_modes, self.n_active_modes)
         )
         if not isinstance(self.quadrature, Quadrature):
             raise ValueError(f"quadrature: expected a Quadrature, got {self.quadrature!r}")
-        self.size = estimate_size(model, self.n_active_modes, self.n_passive_modes, self.quadrature, constraints, dtype)
+        self.size = estimate_size(
+            model, self.n_active_modes, self.n_passive_modes, self.quadrature, constraints, dtype, self.basis
+        )
         if max_memory is not None and self.size.total() > max_memory:
             raise ValueError(
                 f"Transcription(n_active_modes={self.n_active_modes}, n_passive_modes={self.n_passive_modes}): "
@@ -299,14 +566,92 @@ class Transcription:
         self.n_variables = Dp * self.n_passive_modes + Da * self.n_active_modes
         self.n_constraint_functions = (self.n_passive_modes + 2) if Dp else 0
         self.n_constraints = Dp * self.n_constraint_functions
+        self.layout = Layout(model.passive, model.active, self.n_passive_modes, self.n_active_modes)
         # groups of coordinates sharing a mode count: (first coord, last coord, modes, x slice)
-        groups = []
-        if Dp:
-            groups.append((0, Dp, self.n_passive_modes, slice(0, Dp * self.n_passive_modes)))
-        groups.append((Dp, Dp + Da, self.n_active_modes, slice(Dp * self.n_passive_modes, self.n_variables)))
-        self._groups = groups
+        self._groups = self.layout.groups
         self._build_nodes()
         self._check_functions()
+
+    # ---- what the transcription is (the records files carry) --------------------------------
+    def describe(self) -> dict[str, Any]:
+        """Everything that makes the transcription what it is, JSON-ready.
+
+        Returns:
+            ``{"model": model.describe(), "basis": basis.describe(), "N_a", "N_p", "n_variables",
+            "n_constraints", "quadrature", "constraints", "power", "effort_rate", "joint_limits",
+            "dtype"}``; :meth:`from_record` rebuilds the transcription from it (for a built-in model
+            with built-in power, rate and quadrature).
+        """
+        return {"model": self.model.describe(), "basis": self.basis.describe(), **self._fields()}
+
+    def record(self) -> dict[str, Any]:
+        """The transcription block files carry (a dataset manifest's ``config.transcription``, a
+        surrogate spec's ``transcription``): :meth:`describe` without the model (files keep it in a
+        block of their own) and without the basis when it is the default Appendix A one (so the
+        files written before there was a choice of basis, and those written since, read the same).
+        :func:`compare_records` compares it with another transcription's, naming the fields."""
+        basis = self.basis.describe()
+        return {**({} if basis == make_basis(None).describe() else {"basis": basis}), **self._fields()}
+
+    def _fields(self) -> dict[str, Any]:
+        return jsonable(
+            {
+                "N_a": self.n_active_modes,
+                "N_p": self.n_passive_modes,
+                "n_variables": self.n_variables,
+                "n_constraints": self.n_constraints,
+                "quadrature": describe_options(self.quadrature),
+                "constraints": self.constraint_kind,
+                "power": describe_options(self.power),
+                "effort_rate": describe_options(self.effort_rate),
+                "joint_limits": {self.model.coordinates[i]: list(b) for i, b in sorted(self.joint_limits.items())},
+                "dtype": str(self.dtype).removeprefix("torch."),
+            }
+        )
+
+    @classmethod
+    def from_record(cls, model: LagrangianModel, record: Mapping[str, Any], **options: Any) -> Transcription:
+        """The transcription a record describes (:meth:`describe` or :meth:`record`; a record without
+        ``basis`` is an Appendix A one).
+
+        Args:
+            model: the model (a file's ``model`` block rebuilt by :func:`torch_effort.models.from_record`,
+                or your own); where the record has a ``model``, its class and coordinates must match.
+            record: ``N_a``, ``N_p``, ``quadrature``, ``constraints``, ``power``, ``effort_rate``,
+                ``joint_limits``, ``dtype`` and optionally ``basis``, ``model``.
+            options: passed on to :class:`Transcription` (``device``, ``max_memory``).
+
+        Returns:
+            The transcription; its :meth:`record` equals ``record`` (every field compared).
+
+        Raises:
+            ValueError: a quadrature, power or effort rate that cannot be rebuilt from its record (a
+                callable one: build the transcription yourself), a model of another class or
+                coordinates, or a rebuilt transcription whose record differs (naming the fields).
+        """
+        want = record.get("model")
+        if want is not None:
+            here = model.describe()
+            for key in ("class", "coordinates"):
+                if want.get(key) != here[key]:
+                    raise ValueError(f"model.{key}: the record has {want.get(key)!r}, the model has {here[key]!r}")
+        tr = cls(
+            model,
+            record["N_a"],
+            record["N_p"],
+            quadrature=_quadrature_from(record["quadrature"]),
+            constraints=record["constraints"],
+            power=_power_from(record["power"]),
+            effort_rate=_rate_from(record["effort_rate"]),
+            joint_limits={k: tuple(v) for k, v in dict(record.get("joint_limits") or {}).items()} or None,
+            dtype=getattr(torch, record.get("dtype", "float64")),
+            basis=make_basis(record.get("basis")),
+            **options,
+        )
+        diff = compare_records(record, tr.describe(), saved_name="the record", current_name="the rebuilt one")
+        if diff:
+            raise ValueError("record: the rebuilt transcription differs: " + "; ".join(diff))
+        return tr
 
     # ---- set-up ----------------------------------------------------------------------------
     def _check_functions(self) -> None:
@@ -338,20 +683,25 @@ class Transcription:
         s_e, w_e = self.quadrature.nodes_and_weights()
         self.effort_nodes = self._tensor(s_e)
         self.effort_weights = self._tensor(w_e)
-        self.phi_effort = mode_matrices(self.effort_nodes, K)
-        self.psi_effort = boundary_matrices(self.effort_nodes)
+        self.phi_effort = self.basis.mode_matrices(self.effort_nodes, K)
+        self.psi_effort = self.basis.boundary_matrices(self.effort_nodes)
         if self.n_passive == 0:
             s_c = np.zeros(0)
             self.constraint_matrix = None
         elif self.constraint_kind == "collocation":
-            s_c = np.linspace(0.0, 1.0, self.n_constraint_functions)
+            s_c = self.basis.collocation_nodes(self.n_constraint_functions)
             self.constraint_matrix = None
         else:
             s_c = s_e
             self.constraint_matrix = self._fourier_matrix(s_e, w_e)
         self.constraint_nodes = self._tensor(s_c)
-        self.phi_constraint = mode_matrices(self.constraint_nodes, K)
-        self.psi_constraint = boundary_matrices(self.constraint_nodes)
+        if self.constraint_kind == "collocation" and self.n_passive:
+            phi, psi, flags = self.basis.collocation_matrices(self.constraint_nodes, K)
+        else:
+            phi = self.basis.mode_matrices(self.constraint_nodes, K)
+            psi = self.basis.boundary_matrices(self.constraint_nodes)
+            flags = torch.zeros(self.constraint_nodes.shape[0], dtype=torch.bool, device=self.device)
+        self.phi_constraint, self.psi_constraint, self.amplitude_nodes = phi, psi, flags
         self._phi_all = torch.cat([self.phi_effort, self.phi_constraint], dim=0)
 
     def _fourier_matrix(self, s, w) -> torch.Tensor:
@@ -424,11 +774,25 @@ class Transcription:
         self._check_boundary_mass(problems)
         x0, x1, v0, v1 = self._boundary_to_solver(problems)
         T = problems.duration
-        boundary = boundary_coefficients(x0, x1, v0, v1, T)
+        boundary = self.basis.boundary_coefficients(x0, x1, v0, v1, T)
         scales = torch.stack([torch.ones_like(T), 1 / T, 1 / T**2], dim=1)
         base_e = torch.einsum("jrc,bcd->bjrd", self.psi_effort, boundary)
         base_c = torch.einsum("jrc,bcd->bjrd", self.psi_constraint, boundary)
-        return ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+        data = ProblemData(T, scales, boundary, dict(problems.parameters), base_e, base_c)
+        if bool(self.amplitude_nodes.any()):
+            data.constraint_offset = self._constraint_offset(data)
+        return data
+
+    def _constraint_offset(self, data: ProblemData) -> torch.Tensor:
+        """``(B, Nc, D_p)``: ``A_p`` at the flagged collocation nodes with the acceleration amplitude set
+        to zero (every mode has zero value and velocity there, so this is fixed by the boundary data);
+        subtracted, it leaves ``M_p(Q_end) a``, linear in the coefficients."""
+        flags = self.amplitude_nodes
+        Y = data.base_constraint[:, flags] * data.scales[:, None, :, None]
+        Y = torch.cat([Y[:, :, :2], torch.zeros_like(Y[:, :, 2:])], dim=2)
+        offset = data.base_constraint.new_zeros(data.batch_size, flags.shape[0], self.n_passive)
+        offset[:, flags] = self._map_nodes(self._node_passive_force, Y, data.parameters)
+        return offset
 
     def _check_boundary_mass(self, problems: ProblemBatch) -> None:
         """The mass matrix at every finite element's start and end state, in one batched check."""
@@ -509,14 +873,14 @@ class Transcription:
         """
         K = max(self.n_passive_modes, self.n_active_modes)
         if s.ndim == 1:  # shared times: one set of basis matrices for the whole batch
-            base = torch.einsum("jrc,bcd->bjrd", boundary_matrices(s), data.boundary)
-            return self._states(x, base, mode_matrices(s, K), data.scales)
+            base = torch.einsum("jrc,bcd->bjrd", self.basis.boundary_matrices(s), data.boundary)
+            return self._states(x, base, self.basis.mode_matrices(s, K), data.scales)
         B = x.shape[0]
         if s.ndim != 2 or s.shape[0] != B:
             raise ValueError(f"s: expected shape (N,) or ({B}, N), got {tuple(s.shape)}")
         N, flat = s.shape[1], s.reshape(-1)
-        psi = boundary_matrices(flat).reshape(B, N, 3, 4)
-        phi = mode_matrices(flat, K).reshape(B, N, 3, K)
+        psi = self.basis.boundary_matrices(flat).reshape(B, N, 3, -1)
+        phi = self.basis.mode_matrices(flat, K).reshape(B, N, 3, K)
         base = torch.einsum("bjrc,bcd->bjrd", psi, data.boundary)
         groups = zip(self._groups, self.split(x))
         parts = [torch.einsum("bjrk,bdk->bjrd", phi[..., :modes], c) for (_, _, modes, _), c in groups]
@@ -608,12 +972,12 @@ class Transcription:
             s_np, w_np = quadrature.nodes_and_weights()
             s = self._tensor(s_np)
             K = max(self.n_passive_modes, self.n_active_modes)
-            cache[quadrature] = (s, self._tensor(w_np), mode_matrices(s, K), boundary_matrices(s))
+            cache[quadrature] = (s, self._tensor(w_np), self.basis.mode_matrices(s, K), self.basis.boundary_matrices(s))
         return cache[quadrature]
 
     def converged_effort(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
         """``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule."""
-        return self.effort(data, x, converged_quadrature(self.n_passive_modes, self.n_active_modes))
+        return self.effort(data, x, self.basis.converged_quadrature(self.n_passive_modes, self.n_active_modes))
 
     def constraints(self, data: ProblemData, x: torch.Tensor) -> torch.Tensor:
         """``(B, m)`` constraint values (see module docstring for the layout)."""
@@ -622,6 +986,8 @@ class Transcription:
             return x.new_zeros(B, 0)
         Y = self._states(x, data.base_constraint, self.phi_constraint, data.scales)
         a = self._map_nodes(self._node_passive_force, Y, data.parameters)  # (B, Nc, Dp)
+        if data.constraint_offset is not None:
+            a = a - data.constraint_offset
         if self.constraint_matrix is not None:
             a = torch.einsum("ci,bip->bcp", self.constraint_matrix, a)
         return a.reshape(B, -1)
@@ -669,6 +1035,8 @@ class Transcription:
         a, ja, ha = self._map_nodes(
             self._node_force_derivatives, Yc, data.parameters, factors=(None, jac_factor, hess_factor)
         )
+        if data.constraint_offset is not None:
+            a = a - data.constraint_offset
         phi = self.phi_constraint
         Ja = torch.cat(
             [
@@ -772,6 +1140,49 @@ class Transcription:
         return self._assemble("effort+constraint", self._phi_all, torch.cat([H, hc], dim=1))
 
     # ---- evaluation at arbitrary times -------------------------------------------------------
+    def fit(self, data: ProblemData, s: torch.Tensor, position: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """Coefficients whose motion is closest to given positions and velocities, in least squares.
+
+        For moving a motion between transcriptions (another basis or other mode counts): sample the old
+        solution (``Solution.evaluate``) on a grid inside ``(0, 1)`` and fit. Each coordinate is fitted
+        on its own, positions and ``T``-scaled velocities weighted alike, in solver coordinates (a
+        joint-limited coordinate's map is undone first).
+
+        Args:
+            data: this transcription's problem data (:meth:`prepare`), ``B`` rows.
+            s: ``(N,)`` normalised times, shared by every element.
+            position, velocity: ``(B, N, D)`` model-coordinate positions and velocities at ``s``.
+
+        Returns:
+            ``(B, n)`` coefficients.
+
+        Raises:
+            ValueError: shapes that do not match.
+        """
+        B, D = data.batch_size, self.n_coordinates
+        if s.ndim != 1 or position.shape != (B, s.shape[0], D) or velocity.shape != position.shape:
+            raise ValueError(
+                f"fit: expected s (N,) and position, velocity ({B}, N, {D}), got {tuple(s.shape)}, "
+                f"{tuple(position.shape)}, {tuple(velocity.shape)}"
+            )
+        X, Xd = position.clone(), velocity.clone()
+        for i, (lo, hi) in self.joint_limits.items():  # alpha = lo + span cos^2 x
+            span = hi - lo
+            x = torch.arccos(torch.sqrt(((position[..., i] - lo) / span).clamp(0.0, 1.0)))
+            X[..., i] = x
+            Xd[..., i] = velocity[..., i] / (-span * torch.sin(2 * x))
+        K = max(self.n_passive_modes, self.n_active_modes)
+        phi = self.basis.mode_matrices(s, K)[:, :2]  # (N, 2, K): value and s-derivative
+        base = torch.einsum("jrc,bcd->bjrd", self.basis.boundary_matrices(s)[:, :2], data.boundary)
+        target = torch.stack([X, Xd * data.duration[:, None, None]], dim=2) - base  # (B, N, 2, D), s units
+        out = []
+        for d0, d1, modes, _ in self._groups:
+            A = phi[..., :modes].reshape(-1, modes)  # (2N, K)
+            rhs = target[..., d0:d1].reshape(B, -1, d1 - d0)  # (B, 2N, d)
+            coef = torch.linalg.lstsq(A.expand(B, *A.shape), rhs).solution  # (B, K, d)
+            out.append(coef.transpose(1, 2).reshape(B, -1))
+        return torch.cat(out, dim=1)
+
     def evaluate(self, data: ProblemData, x: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
         """Model quantities at normalised times (:meth:`states_at`, then the node physics).
 

@@ -26,7 +26,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from torch_effort.baselines import BaselineResult
+from torch_effort.baselines.result import BaselineResult
 from torch_effort.effort import ActivePower, FullPower, PaperPower, PowerSquared, WeightedPower
 from torch_effort.model import LagrangianModel
 from torch_effort.models import FreeMass, HangingChain, LazyMonkey, SpringMasses
@@ -185,9 +185,8 @@ class CasadiTranscription:
         boundary = ca.reshape(p[: 4 * D], D, 4).T  # (4, D): p is row-major (c, d)
         T = p[4 * D]
         coords = []  # coordinate d uses K_d modes at offset off_d of x
-        for d0, d1, K, sl in tr._groups:
-            for j, d in enumerate(range(d0, d1)):
-                coords.append((d, K, sl.start + j * K))
+        for d, block in enumerate(tr.layout.blocks):
+            coords.append((d, block.modes, block.start))
 
         def numpy(t: torch.Tensor) -> np.ndarray:
             return t.detach().double().cpu().numpy()
@@ -213,6 +212,10 @@ class CasadiTranscription:
             Qc = states(numpy(tr.phi_constraint), numpy(tr.psi_constraint))
             Ac, _ = self.node.map(Nc)(Qc[0], Qc[1], Qc[2], ca.repmat(p, 1, Nc))
             Ap = Ac[:Dp, :]  # (Dp, Nc)
+            flags = numpy(tr.amplitude_nodes.double())
+            if flags.any():  # Transcription's constraint_offset: A_p there without its amplitude part
+                A0, _ = self.node.map(Nc)(Qc[0], Qc[1], ca.DM.zeros(D, Nc), ca.repmat(p, 1, Nc))
+                Ap = Ap - A0[:Dp, :] * ca.repmat(ca.DM(flags).T, Dp, 1)
             if tr.constraint_matrix is not None:
                 Ap = ca.mtimes(Ap, ca.DM(numpy(tr.constraint_matrix)).T)  # (Dp, n_functions)
             C = ca.vec(Ap)  # node-major: index i * Dp + p, as Transcription.constraints
