@@ -24,6 +24,50 @@ def _float64_default():
     torch.set_default_dtype(before)
 
 
+# ---- the toy-2 vocabulary: one name per thing, shared by every test file ---------------------------
+@pytest.fixture(scope="session")
+def toy2_model():
+    """Toy model 2 (section XII, ``SpringMasses``) at the paper's ``m = k = 1``."""
+    import torch_effort as te
+
+    return te.models.SpringMasses()
+
+
+@pytest.fixture(scope="session")
+def toy2_distribution():
+    """The tests' toy-2 family (``problems.toy2_distribution``): every boundary value, t1, m and k
+    within +-0.2 of the paper's."""
+    import problems
+
+    return problems.toy2_distribution()
+
+
+@pytest.fixture(scope="session")
+def toy2_transcription(toy2_model):
+    """The paper's toy-2 transcription: ``N_a = 10``, ``N_p = 100``."""
+    import torch_effort as te
+
+    return te.Transcription(toy2_model, 10, 100)
+
+
+@pytest.fixture(scope="session")
+def toy2_small_transcription(toy2_model):
+    """A quick toy-2 transcription: ``N_a = 4``, ``N_p = 40`` (datasets, progress, interrupts)."""
+    import torch_effort as te
+
+    return te.Transcription(toy2_model, 4)
+
+
+@pytest.fixture(scope="session")
+def toy2_paper_solution(toy2_transcription):
+    """The paper's toy-2 problem (Fig. 3, ``problems.toy2_problem``) solved at ``N_a = 10``, ``N_p = 100``."""
+    import problems
+
+    import torch_effort as te
+
+    return te.solve(toy2_transcription, problems.toy2_problem())
+
+
 @pytest.fixture(scope="session")
 def monkey_handstand_solutions():
     """The hand-stand (N_a = 12, N_p = 120, Eq. 69 power) solved from zero once per test session,

@@ -69,6 +69,7 @@ def ipopt_solvers(transcriptions):
     return {key: IpoptBaseline(tr) for key, tr in transcriptions.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key,power,quadrature,reference,tolerance", REFERENCES, ids=IDS)
 def test_ipopt_reproduces_reference(ipopt_solvers, ours, key, power, quadrature, reference, tolerance):
     res = ipopt_solvers[key].solve(toy2_problem())
@@ -137,6 +138,7 @@ def test_ipopt_import_error_is_clear(monkeypatch):
         ipopt.import_casadi()
 
 
+@pytest.mark.slow
 def test_benchmark_quick_writes_json(tmp_path):
     out = tmp_path / "bench.json"
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -157,6 +159,7 @@ def test_benchmark_quick_writes_json(tmp_path):
     assert "wall s" in proc.stdout  # the printed table
 
 
+@pytest.mark.slow
 def test_gpu_benchmark_runs_on_cpu(tmp_path):
     """The prepared accelerator script, run on the CPU with tiny sizes (it needs only torch and numpy)."""
     out = tmp_path / "gpu.json"

@@ -10,11 +10,6 @@ import torch_effort as te
 
 
 @pytest.fixture(scope="module")
-def toy2_transcription():
-    return te.Transcription(te.models.SpringMasses(), 10, 100)
-
-
-@pytest.fixture(scope="module")
 def poisoned_batch():
     """256 perturbed toy-2 problems; element 17 poisoned with a NaN boundary value."""
     clean = P.toy2_family(256, seed=1)
@@ -39,6 +34,7 @@ def poisoned_solutions(toy2_transcription, poisoned_batch):
     return te.solve(toy2_transcription, clean, throw=False), te.solve(toy2_transcription, bad, throw=False)
 
 
+@pytest.mark.slow
 def test_poisoned_element_gets_nonfinite_status(poisoned_solutions):
     clean_sol, bad_sol = poisoned_solutions
     statuses = bad_sol.statuses()
@@ -48,6 +44,7 @@ def test_poisoned_element_gets_nonfinite_status(poisoned_solutions):
     assert "NONFINITE_INPUT" in bad_sol.failure_message()
 
 
+@pytest.mark.slow
 def test_poison_leaves_the_others_identical(poisoned_solutions):
     clean_sol, bad_sol = poisoned_solutions
     keep = torch.tensor([i for i in range(256) if i != 17])
@@ -56,6 +53,7 @@ def test_poison_leaves_the_others_identical(poisoned_solutions):
     assert torch.equal(bad_sol.iterations[keep], clean_sol.iterations[keep])
 
 
+@pytest.mark.slow
 def test_batch_equals_single_solves(toy2_transcription, poisoned_batch, poisoned_solutions):
     """The batch's efforts match single solves (<= 1e-9 relative); a spread of 12 elements is re-solved
     alone (the other 243 are covered by the clean-vs-poisoned comparison above)."""
@@ -68,6 +66,7 @@ def test_batch_equals_single_solves(toy2_transcription, poisoned_batch, poisoned
         assert abs(float(single.effort[0] / bad_sol.effort[i]) - 1) <= 1e-9, i
 
 
+@pytest.mark.slow
 def test_infeasible_element_in_a_batch():
     """A hand-stand in T = 3 (impossible) next to a feasible swing: only the first fails."""
     model = te.models.LazyMonkey()

@@ -139,6 +139,7 @@ def test_verify_with_the_real_module(tmp_path):
     assert isinstance(results["verification"], dict) and "verification" in load_results(tmp_path)
 
 
+@pytest.mark.slow
 def test_python_dash_m_from_another_directory(tmp_path):
     # the real entry point, started away from the repository (configs found from the package file)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
@@ -168,6 +169,7 @@ def test_python_dash_m_from_another_directory(tmp_path):
     assert not (tmp_path / "outputs").exists()
 
 
+@pytest.mark.slow
 def test_solver_threads_option(tmp_path):
     """``solver.threads`` reaches the solver (default 1) and is checked."""
     assert build_solver_threads([]) == 1
@@ -198,6 +200,7 @@ def cli(tmp_path, *overrides):
 FAILING = ["solver.max_iterations=1", "transcription.n_active_modes=4"]  # one SQP step cannot solve it
 
 
+@pytest.mark.slow
 def test_exit_code_3_when_elements_fail_and_a_multirun_goes_on(tmp_path):
     code, output = cli(tmp_path, "-m", "transcription.n_active_modes=4", "solver.max_iterations=1,1000",
                        f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
@@ -208,6 +211,7 @@ def test_exit_code_3_when_elements_fail_and_a_multirun_goes_on(tmp_path):
     assert load_results(tmp_path / "sweep" / "1")["problems"][0]["status"] == "CONVERGED"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides, want, text",
     [
@@ -243,6 +247,7 @@ def test_summary_table_keeps_its_columns(tmp_path):
     assert lines[8] == "converged 5/5: CONVERGED 5"
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_is_saved_incomplete_and_resume_redoes_it(tmp_path, caplog):
     caplog.set_level("INFO", logger="torch_effort.cli")
     overrides = ["transcription.n_active_modes=2", "problem=toy2_random", "problem.batch_size=3"]

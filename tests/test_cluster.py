@@ -104,6 +104,7 @@ def test_a_bad_shard_range_names_the_option(shards, part, parts, message):
         shard_range(shards, 10, part, parts)
 
 
+@pytest.mark.slow
 def test_slices_written_one_after_the_other_equal_serial(built, serial, tmp_path, monkeypatch):
     """Two jobs' slices into one folder: the same shards and manifest as one serial run; a job checks
     and redoes only its own slice (a damaged shard of the other slice is left to that job)."""
@@ -120,6 +121,7 @@ def test_slices_written_one_after_the_other_equal_serial(built, serial, tmp_path
     assert generate(*args(built, tmp_path))["complete"]
 
 
+@pytest.mark.slow
 def test_the_manifest_is_updated_under_the_lock(built, serial, tmp_path):
     """While another process holds the manifest's lock, a generation waits before writing it."""
     generate(*args(built, tmp_path), shards="0:1")
@@ -139,6 +141,7 @@ def test_the_manifest_is_updated_under_the_lock(built, serial, tmp_path):
 
 
 # ---- Ray -------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_ray_tasks_equal_serial(built, serial, tmp_path):
     """``generate_ray`` on a local Ray instance (2 CPUs): one task per shard, the same bytes."""
     import ray
@@ -168,6 +171,7 @@ def multirun(tmp_path: Path, *words: str) -> str:
     return out.stdout + out.stderr
 
 
+@pytest.mark.slow
 def test_a_joblib_multirun_of_parts_equals_serial(serial, tmp_path):
     """Two local processes at once (``hydra/launcher=joblib``), each a half, into one relative folder."""
     log = multirun(tmp_path, "output=ds", "parts=2", "part=range(2)", "hydra/launcher=joblib")
@@ -177,6 +181,7 @@ def test_a_joblib_multirun_of_parts_equals_serial(serial, tmp_path):
     assert shard_bytes(folder) == shard_bytes(serial) and entries(folder) == entries(serial)
 
 
+@pytest.mark.slow
 def test_a_submitit_local_multirun_of_slices_equals_serial(serial, tmp_path):
     """``hydra/launcher=submitit_local`` (what ``submitit_slurm`` runs on a cluster), two slices."""
     multirun(tmp_path, f"output={tmp_path / 'ds'}", "shards=0:2,2:4", "hydra/launcher=submitit_local")
@@ -185,6 +190,7 @@ def test_a_submitit_local_multirun_of_slices_equals_serial(serial, tmp_path):
     assert shard_bytes(folder) == shard_bytes(serial) and entries(folder) == entries(serial)
 
 
+@pytest.mark.slow
 def test_a_ray_launcher_multirun_of_parts_equals_serial(serial, tmp_path):
     """``hydra/launcher=ray`` (hydra-ray-launcher): each job a Ray task on a local instance it starts."""
     words = ["output=ds", "parts=2", "part=range(2)", "hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2"]
@@ -195,6 +201,7 @@ def test_a_ray_launcher_multirun_of_parts_equals_serial(serial, tmp_path):
 
 
 # ---- other readers -----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_hugging_face_datasets_reads_a_dataset(serial, tmp_path):
     hf = __import__("datasets")  # Hugging Face's, not torch_effort.datasets
     data = hf.load_dataset(
@@ -208,6 +215,7 @@ def test_hugging_face_datasets_reads_a_dataset(serial, tmp_path):
     assert data["status"] == ["CONVERGED"] * 16
 
 
+@pytest.mark.slow
 def test_the_shard_cost_script_measures_a_shard(tmp_path):
     """scripts/shard_cost.py (docs/cluster.md's recipe for 10^6 samples) at 4 problems."""
     import importlib.util

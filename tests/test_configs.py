@@ -390,6 +390,7 @@ def test_solver_time_limit_option():
 
 
 # ---- the outputs group (issue 12) --------------------------------------------------------------------
+@pytest.mark.slow
 def test_output_group_choices_and_types():
     assert group_choices("outputs") == ["all", "default", "minimal"]
     cfg = compose_config()
@@ -426,6 +427,7 @@ def test_generate_keeps_its_output_folder_option():
 
 
 # ---- the search group (torch_effort.search) -----------------------------------------------------
+@pytest.mark.slow
 def test_search_group_builds_its_strategies():
     assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "neighbour_continuation", "zero"]
     run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root.k=2"]))

@@ -18,7 +18,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
-from problems import toy2_distribution
 
 import torch_effort as te
 from torch_effort import datasets
@@ -28,10 +27,10 @@ REPO = Path(__file__).resolve().parents[1]
 N_A = 4
 
 
-@pytest.fixture(scope="module")
-def toy2():
-    distribution = toy2_distribution()
-    return te.Transcription(distribution.model, N_A), distribution
+@pytest.fixture
+def toy2_generation(toy2_small_transcription, toy2_distribution):
+    """``(transcription, distribution)``: conftest's quick toy-2 transcription (``N_a = 4``) and family."""
+    return toy2_small_transcription, toy2_distribution
 
 
 def shard_bytes(folder: Path) -> dict[str, bytes]:
@@ -47,8 +46,8 @@ def forbid_solves(monkeypatch):
     monkeypatch.setattr(te.Solver, "solve", no_solve)
 
 
-def test_shards_read_back_as_a_direct_solve(toy2, tmp_path):
-    tr, dist = toy2
+def test_shards_read_back_as_a_direct_solve(toy2_generation, tmp_path):
+    tr, dist = toy2_generation
     manifest = generate(tmp_path, tr, dist, shard_size=6, n_shards=2, seed=3)
     assert manifest["complete"] and manifest["rows"] == 12 and manifest["n_shards"] == 2
     assert sum(manifest["totals"].values()) == 12
@@ -103,8 +102,8 @@ def test_shards_read_back_as_a_direct_solve(toy2, tmp_path):
     assert len(converged) == manifest["totals"].get("CONVERGED", 0)
 
 
-def test_a_failed_sample_is_kept_with_its_status(toy2, tmp_path):
-    tr, dist = toy2
+def test_a_failed_sample_is_kept_with_its_status(toy2_generation, tmp_path):
+    tr, dist = toy2_generation
     solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=2)
     manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=1, seed=0, solver=solver)
     assert manifest["rows"] == 4 and manifest["totals"] == {"MAX_ITERATIONS": 4}
@@ -112,8 +111,8 @@ def test_a_failed_sample_is_kept_with_its_status(toy2, tmp_path):
     assert SolutionDataset(tmp_path).status.tolist() == [int(te.Status.MAX_ITERATIONS)] * 4
 
 
-def test_resume_skips_complete_shards_and_extends(toy2, tmp_path, monkeypatch):
-    tr, dist = toy2
+def test_resume_skips_complete_shards_and_extends(toy2_generation, tmp_path, monkeypatch):
+    tr, dist = toy2_generation
     generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=1)
     before = shard_bytes(tmp_path)
     forbid_solves(monkeypatch)
@@ -133,9 +132,9 @@ def test_resume_skips_complete_shards_and_extends(toy2, tmp_path, monkeypatch):
     assert {k: v for k, v in shard_bytes(tmp_path).items() if k in before} == before
 
 
-def test_deterministic_parquet(toy2, tmp_path):
+def test_deterministic_parquet(toy2_generation, tmp_path):
     """The same shard written in two folders gives the same bytes (no timestamps in the file)."""
-    tr, dist = toy2
+    tr, dist = toy2_generation
     for name in ("a", "b"):
         generate(tmp_path / name, tr, dist, shard_size=4, n_shards=1, seed=5)
     assert shard_bytes(tmp_path / "a") == shard_bytes(tmp_path / "b")
@@ -208,8 +207,8 @@ def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path, start):
 
 
 @pytest.mark.parametrize("damage", ["truncate", "edit", "delete"])
-def test_a_damaged_shard_is_regenerated_with_a_warning(toy2, tmp_path, damage):
-    tr, dist = toy2
+def test_a_damaged_shard_is_regenerated_with_a_warning(toy2_generation, tmp_path, damage):
+    tr, dist = toy2_generation
     generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=2)
     before = shard_bytes(tmp_path)
     path = tmp_path / shard_name(1)
@@ -238,8 +237,8 @@ def test_a_damaged_shard_is_regenerated_with_a_warning(toy2, tmp_path, damage):
         ({"max_iterations": 7}, "solver.max_iterations (there 1000, here 7)"),
     ],
 )
-def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, change, field):
-    tr, dist = toy2
+def test_a_folder_of_another_config_is_refused(toy2_generation, tmp_path, monkeypatch, change, field):
+    tr, dist = toy2_generation
     generate(tmp_path, tr, dist, shard_size=4, n_shards=1, seed=2)
     before = shard_bytes(tmp_path)
     kwargs = dict(shard_size=4, n_shards=1, seed=2)
@@ -259,7 +258,23 @@ def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, chan
     assert shard_bytes(tmp_path) == before
     # the solver's thread count does not change what is computed: the same config
     threads = dataclasses.replace(te.Solver.for_dtype(torch.float64), threads=2)
-    assert generate(tmp_path, *toy2, shard_size=4, n_shards=1, seed=2, solver=threads)["complete"]
+    assert generate(tmp_path, *toy2_generation, shard_size=4, n_shards=1, seed=2, solver=threads)["complete"]
+
+
+def test_a_folder_of_another_basis_is_refused_by_name(toy2_generation, tmp_path, monkeypatch):
+    """A transcription block without a basis (every file before bases were recorded) is an Appendix A one."""
+    from torch_effort.basis import AppendixA
+
+    class RenamedBasis(AppendixA):
+        name = "renamed_for_test"
+
+    tr, dist = toy2_generation
+    generate(tmp_path, tr, dist, shard_size=4, n_shards=1, seed=2)
+    assert "basis" not in read_manifest(tmp_path)["config"]["transcription"]
+    other = te.Transcription(tr.model, tr.n_active_modes, basis=RenamedBasis())
+    forbid_solves(monkeypatch)
+    with pytest.raises(ValueError, match=r"another config: transcription.basis \(there 'appendix_a', here 'renamed"):
+        generate(tmp_path, other, dist, shard_size=4, n_shards=1, seed=2)
 
 
 @pytest.mark.parametrize(
@@ -277,8 +292,8 @@ def test_a_folder_of_another_config_is_refused(toy2, tmp_path, monkeypatch, chan
         ({"start_strategy": "best_of_k", "start_options": {"k": -1}}, "k: expected an integer >= 0, got -1"),
     ],
 )
-def test_bad_input_names_the_field_before_any_solve(toy2, tmp_path, monkeypatch, kwargs, message):
-    tr, dist = toy2
+def test_bad_input_names_the_field_before_any_solve(toy2_generation, tmp_path, monkeypatch, kwargs, message):
+    tr, dist = toy2_generation
     forbid_solves(monkeypatch)
     args = {"shard_size": 4, "n_shards": 1, "seed": 0, **kwargs}
     with pytest.raises(ValueError, match=message):
@@ -286,8 +301,8 @@ def test_bad_input_names_the_field_before_any_solve(toy2, tmp_path, monkeypatch,
     assert not (tmp_path / "out").exists()
 
 
-def test_a_distribution_of_another_model_is_refused(toy2, tmp_path):
-    tr, _ = toy2
+def test_a_distribution_of_another_model_is_refused(toy2_generation, tmp_path):
+    tr, _ = toy2_generation
     monkey = te.ProblemDistribution(
         te.models.LazyMonkey(), start={"q": 0.0, "alpha": 0.0}, end={"q": 3.14, "alpha": 0.0}, t1=60.0
     )
@@ -295,16 +310,16 @@ def test_a_distribution_of_another_model_is_refused(toy2, tmp_path):
         generate(tmp_path, tr, monkey, shard_size=4, n_shards=1, seed=0)
 
 
-def test_an_unwritable_folder_is_an_error_before_solving(toy2, tmp_path, monkeypatch):
-    tr, dist = toy2
+def test_an_unwritable_folder_is_an_error_before_solving(toy2_generation, tmp_path, monkeypatch):
+    tr, dist = toy2_generation
     forbid_solves(monkeypatch)
     (tmp_path / "a_file").write_text("not a folder")
     with pytest.raises(OSError, match="a_file/data'?: cannot write a dataset there"):
         generate(tmp_path / "a_file" / "data", tr, dist, shard_size=4, n_shards=1, seed=0)
 
 
-def test_an_interrupt_stops_without_writing_the_shard_in_flight(toy2, tmp_path):
-    tr, dist = toy2
+def test_an_interrupt_stops_without_writing_the_shard_in_flight(toy2_generation, tmp_path):
+    tr, dist = toy2_generation
     stop = threading.Event()
     stop.set()
     manifest = generate(tmp_path, tr, dist, shard_size=4, n_shards=2, seed=0, interrupt=stop)
@@ -326,8 +341,9 @@ def compose_generate(overrides=()):
 SMALL = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4"]
 
 
+@pytest.mark.slow
 def test_the_entry_point_writes_what_the_library_writes(tmp_path):
-    """``python -m torch_effort.generate +dataset=toy2`` (a process, as documented) and
+    """``python -m torch_effort.generate +dataset=toy2_generation`` (a process, as documented) and
     ``datasets.generate`` of the same composed config give the same shards."""
     from torch_effort.config import build_generation
 
@@ -381,11 +397,11 @@ def test_a_bad_dataset_config_names_the_field(override, message):
         build_generation(cfg)
 
 
-def test_a_failed_write_keeps_the_shards_before_it(toy2, tmp_path, monkeypatch):
+def test_a_failed_write_keeps_the_shards_before_it(toy2_generation, tmp_path, monkeypatch):
     """Disk full while writing shard 1: an OSError naming it; shard 0 intact and listed; a re-run finishes."""
     import errno
 
-    tr, dist = toy2
+    tr, dist = toy2_generation
     real = generation.write_atomic
 
     def full_disk(path, data):
@@ -402,6 +418,7 @@ def test_a_failed_write_keeps_the_shards_before_it(toy2, tmp_path, monkeypatch):
     assert generate(tmp_path, tr, dist, shard_size=4, n_shards=3, seed=0)["complete"]
 
 
+@pytest.mark.slow
 def test_the_throughput_benchmark_runs(tmp_path):
     """scripts/dataset_benchmark.py (issue 10, item 8) at its smallest: both paths solve the same shards."""
     import importlib.util
@@ -418,9 +435,10 @@ def test_the_throughput_benchmark_runs(tmp_path):
 
 
 # ---- start strategies (issue 10, item 5) ----------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["best_of_k", "continuation"])
-def test_start_strategies_are_deterministic_per_shard_and_record_their_starts(toy2, tmp_path, strategy):
-    tr, dist = toy2
+def test_start_strategies_are_deterministic_per_shard_and_record_their_starts(toy2_generation, tmp_path, strategy):
+    tr, dist = toy2_generation
     options = {"k": 2, "scale": 0.5}
     manifest = generate(tmp_path / "a", tr, dist, 5, 2, 4, start_strategy=strategy, start_options=options)
     assert manifest["config"]["start_strategy"] == strategy
@@ -505,6 +523,7 @@ def test_both_spellings_of_the_start_are_refused_naming_the_new_one():
 
 
 # ---- strategy objects and warm starts (issue 18, item 3) -------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "older, options, strategy",
     [
@@ -514,10 +533,12 @@ def test_both_spellings_of_the_start_are_refused_naming_the_new_one():
         ("zero", None, te.SingleStart()),
     ],
 )
-def test_a_strategy_object_writes_what_its_older_name_wrote(toy2, tmp_path, monkeypatch, older, options, strategy):
+def test_a_strategy_object_writes_what_its_older_name_wrote(
+    toy2_generation, tmp_path, monkeypatch, older, options, strategy
+):
     """Byte for byte: a folder the older spelling made is the one the strategy object makes, and resumes
     under it without a solve (the object's own seed is replaced by the shard's)."""
-    tr, dist = toy2
+    tr, dist = toy2_generation
     by_name = generate(tmp_path / "name", tr, dist, 4, 2, 7, start_strategy=older, start_options=options)
     by_object = generate(tmp_path / "object", tr, dist, 4, 2, 7, search=strategy)
     assert shard_bytes(tmp_path / "name") == shard_bytes(tmp_path / "object")
@@ -528,8 +549,9 @@ def test_a_strategy_object_writes_what_its_older_name_wrote(toy2, tmp_path, monk
         generate(tmp_path / "name", tr, dist, 4, 2, 7, search=strategy, start_strategy="best_of_k")
 
 
-def test_another_strategy_is_recorded_by_its_description_and_depends_only_on_the_shard(toy2, tmp_path):
-    tr, dist = toy2
+@pytest.mark.slow
+def test_another_strategy_is_recorded_by_its_description_and_depends_only_on_the_shard(toy2_generation, tmp_path):
+    tr, dist = toy2_generation
     strategy = te.Then(te.MultiStart(k=1, seed=5), te.BasinHopping(rounds=1, k=1, scale=0.1, seed=6))
     manifest = generate(tmp_path / "a", tr, dist, 3, 2, 1, search=strategy)
     config = manifest["config"]
@@ -547,8 +569,9 @@ def test_another_strategy_is_recorded_by_its_description_and_depends_only_on_the
     assert torch.equal(torch.tensor(table.column("effort").to_pylist(), dtype=torch.float64), again.solution.effort)
 
 
-def test_an_anchor_warm_start_starts_every_problem_from_it(toy2, tmp_path):
-    tr, dist = toy2
+@pytest.mark.slow
+def test_an_anchor_warm_start_starts_every_problem_from_it(toy2_generation, tmp_path):
+    tr, dist = toy2_generation
     anchor = te.solve(tr, dist.shard(0, 1, seed=9)).coefficients[0]
     warm = te.warm_start.AnchorWarmStart(anchor, "one solved problem")
     manifest = generate(tmp_path, tr, dist, 4, 2, 3, warm_start=warm)
@@ -566,8 +589,8 @@ def test_an_anchor_warm_start_starts_every_problem_from_it(toy2, tmp_path):
     assert starts <= {"zero", "warm", "random:1"}
 
 
-def test_a_warm_start_the_manifest_cannot_record_is_refused_before_any_solve(toy2, tmp_path, monkeypatch):
-    tr, dist = toy2
+def test_a_warm_start_the_manifest_cannot_record_is_refused_before_any_solve(toy2_generation, tmp_path, monkeypatch):
+    tr, dist = toy2_generation
     forbid_solves(monkeypatch)
     previous = te.SolutionWarmStart(None)
     with pytest.raises(ValueError, match=r"warm_start: expected a warm start with describe\(\)"):

@@ -34,12 +34,20 @@ LONG = {
 }
 
 
+# a block that starts a process (a Python script, a run of an entry point) takes seconds to a minute:
+# marked slow (the quick loop, ``pytest -m "not slow"``, keeps the trees and the engine snippets)
+RUNS = re.compile(r"-m (torch_effort|surrogate\.(train|data))\b|scripts/install\.sh")
+
+
 def _blocks():
     for path in DOCS:
         text = path.read_text()
         for m in FENCE.finditer(text):
             line = text[: m.start()].count("\n") + 1
-            yield pytest.param(path, m.group(1), m.group(2), id=f"{path.name}:{line}")
+            lang, body = m.group(1), m.group(2)
+            slow = lang in ("python", "yaml") or (lang == "bash" and RUNS.search(body) is not None)
+            marks = (pytest.mark.slow,) if slow else ()
+            yield pytest.param(path, lang, body, id=f"{path.name}:{line}", marks=marks)
 
 
 def _commands(body: str) -> list[str]:

@@ -93,6 +93,7 @@ def _count_prepare(monkeypatch, transcription):
     return calls
 
 
+@pytest.mark.slow
 def test_verify_reuses_the_solution_data(family, monkeypatch):
     """verify and its pieces use Solution.data; a solution without data is prepared once."""
     calls = _count_prepare(monkeypatch, family.transcription)

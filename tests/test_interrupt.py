@@ -23,12 +23,14 @@ TORCH_JIT_WARNING = "`torch.jit.script` is deprecated"
 pytestmark = pytest.mark.filterwarnings(f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning")
 
 
-def toy2(n_active_modes=4):
+def _toy2_transcription(n_active_modes=4):
+    """A toy-2 transcription (quick: ``N_a = 4`` by default)."""
     return te.Transcription(te.models.SpringMasses(), n_active_modes)
 
 
+@pytest.mark.slow
 def test_an_interrupt_request_stops_at_the_next_iteration():
-    tr, pb = toy2(), toy2_family(16, seed=1)
+    tr, pb = _toy2_transcription(), toy2_family(16, seed=1)
     full = te.solve(tr, pb, throw=False)
     iterations = full.iterations.tolist()
     assert bool(full.converged.all()) and min(iterations) < max(iterations)  # a mix, to stop in between
@@ -66,7 +68,7 @@ def test_an_interrupt_request_stops_at_the_next_iteration():
 def test_a_keyboard_interrupt_keeps_the_batch():
     # Ctrl-C (in a notebook, or a script) inside an iteration: that iteration is discarded, the
     # batch is returned on SolveInterrupted (a KeyboardInterrupt, so a script still stops)
-    tr, pb = toy2(), toy2_family(8, seed=2)
+    tr, pb = _toy2_transcription(), toy2_family(8, seed=2)
     calls = []
     real = tr.derivatives
 
@@ -90,7 +92,7 @@ def test_a_keyboard_interrupt_keeps_the_batch():
 
 
 def test_time_limit():
-    tr, pb = toy2(), toy2_family(8, seed=2)
+    tr, pb = _toy2_transcription(), toy2_family(8, seed=2)
     clock = {"now": 0.0}
     solver = te.Solver(time_limit=10.0)
     with pytest.MonkeyPatch.context() as mp:
@@ -110,7 +112,7 @@ def test_time_limit_is_checked(value):
 
 
 def test_interrupt_and_callback_are_checked():
-    tr, pb = toy2(2), toy2_family(1)
+    tr, pb = _toy2_transcription(2), toy2_family(1)
     with pytest.raises(ValueError, match="interrupt: expected an object with is_set.. .e.g. a threading.Event., got"):
         te.solve(tr, pb, interrupt=True)
     with pytest.raises(ValueError, match="callback: expected a callable"):
@@ -194,6 +196,7 @@ def check_interrupted(directory: Path) -> None:
     assert saved["coefficients"][0].tolist() == results["problems"][0]["coefficients"]
 
 
+@pytest.mark.slow
 def test_sigint_saves_the_batch_and_exits_130(tmp_path, start):
     out = tmp_path / "out"
     job = start(*SLOW_BATCH, f"hydra.run.dir={out}")
@@ -205,6 +208,7 @@ def test_sigint_saves_the_batch_and_exits_130(tmp_path, start):
     assert "stopped by SIGINT" in job.output and "Traceback" not in job.output
 
 
+@pytest.mark.slow
 def test_sigterm_ends_a_multirun_and_resume_redoes_only_unfinished_jobs(tmp_path, start):
     # three jobs, the middle one slow: SIGTERM during it saves it and ends the sweep
     sweep = tmp_path / "sweep"
@@ -229,6 +233,7 @@ def test_sigterm_ends_a_multirun_and_resume_redoes_only_unfinished_jobs(tmp_path
         assert all(p["status"] == "CONVERGED" for p in results["problems"])
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_search_and_saves_its_best_so_far(tmp_path, start):
     # a continuation over the spring constant k: every round is a solve, and the signal reaches the one running
     out = tmp_path / "out"

@@ -133,6 +133,7 @@ def gltf_world(read):
 
 
 # ---- CSV ----------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_csv_holds_evaluate_exactly(handstand, tmp_path):
     path = motion.write_motion(handstand, tmp_path / "handstand.csv", "csv")
     table = motion.read_csv(path)
@@ -222,6 +223,7 @@ def test_gltf_angles_times_and_metadata_of_the_handstand(handstand, tmp_path):
     assert extras["coordinates"] == ["q", "alpha"] and set(extras["joints"]) == {"hands", "hips"}
 
 
+@pytest.mark.slow
 def test_gltf_of_the_chain_reads_back_as_its_angles(chain_swing, tmp_path):
     needs("pygltflib")
     read = motion.read_gltf(motion.write_gltf(chain_swing, tmp_path / "chain.gltf", fps=20.0, time_range=(0.5, 2.5)))

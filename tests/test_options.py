@@ -12,21 +12,21 @@ from torch_effort._linalg import lapack_threads
 
 
 @pytest.fixture(scope="module")
-def toy2():
-    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+def toy2_family_solved(toy2_transcription):
+    """``(transcription, 8 toy-2 problems, their cold solve)`` at the paper's ``N_a = 10``."""
     pb = P.toy2_family(8, seed=3)
-    return tr, pb, te.solve(tr, pb)
+    return toy2_transcription, pb, te.solve(toy2_transcription, pb)
 
 
-def test_warm_start_from_the_solution_stops_at_once(toy2):
-    tr, pb, cold = toy2
+def test_warm_start_from_the_solution_stops_at_once(toy2_family_solved):
+    tr, pb, cold = toy2_family_solved
     warm = te.solve(tr, pb, initial=cold.coefficients, multipliers=cold.multipliers)
     assert int(warm.iterations.max()) <= 1
     torch.testing.assert_close(warm.effort, cold.effort, rtol=1e-12, atol=0)
 
 
-def test_warm_start_from_a_perturbed_solution_matches_the_cold_solve(toy2):
-    tr, pb, cold = toy2
+def test_warm_start_from_a_perturbed_solution_matches_the_cold_solve(toy2_family_solved):
+    tr, pb, cold = toy2_family_solved
     g = torch.Generator().manual_seed(0)
     # a smooth error, as a surrogate's would be: mode k perturbed by 1e-2 / k^2
     k = torch.cat([torch.arange(1, 101), torch.arange(1, 11)]).to(torch.float64)
@@ -36,8 +36,8 @@ def test_warm_start_from_a_perturbed_solution_matches_the_cold_solve(toy2):
     assert float(warm.iterations.float().mean()) < float(cold.iterations.float().mean())
 
 
-def test_many_starts_per_problem_are_one_batch(toy2):
-    tr, pb, cold = toy2
+def test_many_starts_per_problem_are_one_batch(toy2_family_solved):
+    tr, pb, cold = toy2_family_solved
     S = 3
     many = pb.repeat_interleave(S)
     g = torch.Generator().manual_seed(1)
@@ -48,6 +48,7 @@ def test_many_starts_per_problem_are_one_batch(toy2):
     torch.testing.assert_close(sol.effort.reshape(-1, S), cold.effort[:, None].expand(-1, S), rtol=1e-9, atol=0)
 
 
+@pytest.mark.slow
 def test_joint_limits_keep_the_joint_inside_and_satisfy_physics():
     model = te.models.LazyMonkey()
     pb = te.ProblemBatch(model, [0.0, 0.3], [0.8, -0.3], t1=12.0)
@@ -79,6 +80,7 @@ def test_float32_solves_with_its_own_tolerances():
     assert abs(float(sol32.effort[0]) / float(sol64.effort[0]) - 1) <= 1e-4
 
 
+@pytest.mark.slow
 def test_fourier_constraints_solve_toy2():
     col = te.solve(te.Transcription(te.models.SpringMasses(), 10, 100), P.toy2_problem())
     four = te.solve(te.Transcription(te.models.SpringMasses(), 10, 100, constraints="fourier"), P.toy2_problem())
@@ -143,6 +145,7 @@ def test_threads_option_is_checked(threads):
         te.Solver(threads=threads)
 
 
+@pytest.mark.slow
 def test_batched_factorisations_do_not_hang_with_two_threads():
     """oneMKL was seen to hang in batched LU with 2 threads; the solver's linear algebra must finish."""
     code = (
@@ -161,6 +164,7 @@ def test_batched_factorisations_do_not_hang_with_two_threads():
     assert "oneMKL ERROR" not in out.stderr
 
 
+@pytest.mark.slow
 def test_every_method_reaches_the_toy2_optimum():
     """Every method in ``te.METHODS`` reaches the toy-2 reference optimum (a single minimum); the SQP
     steps (FilterSQP) take the fewest iterations."""

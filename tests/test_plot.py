@@ -48,7 +48,8 @@ def swing():
 
 
 @pytest.fixture(scope="module")
-def toy2():
+def toy2_tiny_solution():
+    """A toy-2 solution at ``N_a = 2`` (a model without geometry, for the figures)."""
     model = te.models.SpringMasses()
     return te.solve(te.Transcription(model, 2), te.ProblemBatch(model, [0.8, 0.0], [0.3, 2.2], t1=2.0))
 
@@ -59,6 +60,7 @@ def pixels(path: Path) -> np.ndarray:
 
 
 # ---- figures ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_solution_png_draws_the_solution_and_the_failed_element(swing, tmp_path):
     fig = plot_solution(swing, tmp_path / "s.png", elements=[0, 1], n_times=50)
     rgb = pixels(tmp_path / "s.png")
@@ -99,7 +101,7 @@ def test_svg_parses_and_keeps_its_text(swing, tmp_path):
     assert "NONFINITE_INPUT" in text and "no finite values" in text
 
 
-def test_sweep_plot_from_points_and_from_a_solution(toy2, tmp_path):
+def test_sweep_plot_from_points_and_from_a_solution(toy2_tiny_solution, tmp_path):
     points = [(2.0, 5.8, "CONVERGED"), (1.0, 40.0, te.Status.CONVERGED), (2.0, 5.5, 0), (3.0, float("nan"), "STALLED")]
     fig = plot_sweep(points, tmp_path / "sweep.png")
     (ax,) = fig.axes
@@ -109,8 +111,10 @@ def test_sweep_plot_from_points_and_from_a_solution(toy2, tmp_path):
     labels = ax.get_legend_handles_labels()[1]
     assert "converged (3)" in labels and "failed: STALLED (1)" in labels
     assert pixels(tmp_path / "sweep.png").shape == (420, 640, 3)
-    assert sweep_points(toy2) == [(2.0, float(toy2.effort_converged[0]), te.Status.CONVERGED)]
-    fig = plot_sweep({"a": toy2, "b": points}, log=True)
+    assert sweep_points(toy2_tiny_solution) == [
+        (2.0, float(toy2_tiny_solution.effort_converged[0]), te.Status.CONVERGED)
+    ]
+    fig = plot_sweep({"a": toy2_tiny_solution, "b": points}, log=True)
     assert fig.axes[0].get_yscale() == "log"
 
 
@@ -165,11 +169,11 @@ def test_bad_input_is_an_error_naming_it(swing, tmp_path, monkeypatch, call, mes
     assert not list(tmp_path.iterdir())  # nothing written
 
 
-def test_an_animation_of_a_model_without_geometry_names_the_option(toy2, tmp_path):
+def test_an_animation_of_a_model_without_geometry_names_the_option(toy2_tiny_solution, tmp_path):
     with pytest.raises(ValueError, match="animation: model SpringMasses has no geometry"):
-        animate(toy2, tmp_path / "a.gif")
+        animate(toy2_tiny_solution, tmp_path / "a.gif")
     with pytest.raises(ValueError, match="animation: model SpringMasses has no geometry"):
-        animation_frames(toy2)
+        animation_frames(toy2_tiny_solution)
 
 
 def test_missing_matplotlib_names_the_extra(swing, monkeypatch):
@@ -272,6 +276,7 @@ def compose_config(overrides=()):
         return compose(config_name="config", overrides=list(overrides))
 
 
+@pytest.mark.slow
 def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     small = ["outputs.animation.duration=0.5", "outputs.animation.size=64", "outputs.plot.n_times=20"]
     results = run(compose_config([*MONKEY, "outputs=all", "outputs.motion.formats=[]", *small]), tmp_path)
@@ -285,6 +290,7 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
+@pytest.mark.slow
 def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
     overrides = ["transcription.n_active_modes=2", "problem.t1=[1.5,2.0,2.5]", "outputs.plot.n_times=20"]
     results = run(compose_config(overrides), tmp_path)
@@ -298,6 +304,7 @@ def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
     assert not is_duration_sweep(random)  # other boundary values differ too: not one problem's sweep
 
 
+@pytest.mark.slow
 def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a relative run directory, as Hydra may give
     results = run(compose_config(["transcription.n_active_modes=2", "outputs.plot.n_times=20"]), "a")
@@ -376,6 +383,7 @@ def test_cli_motion_files_call_write_motion(tmp_path, monkeypatch):
         run(compose_config(["transcription.n_active_modes=2", "outputs=all"]), tmp_path / "toy2")
 
 
+@pytest.mark.slow
 def test_a_duration_sweep_gathers_its_jobs(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     sweep = tmp_path / "sweep"

@@ -9,7 +9,6 @@ import math
 
 import pytest
 import torch
-from problems import toy2_distribution
 
 import torch_effort as te
 from torch_effort.datasets import generate, summary_table
@@ -17,14 +16,13 @@ from torch_effort.progress import GenerationProgress, SolveProgress, format_dura
 
 
 @pytest.fixture(scope="module")
-def toy2():
-    distribution = toy2_distribution()
-    tr = te.Transcription(distribution.model, 4)
-    return tr, distribution, distribution.shard(0, 12, 0)
+def toy2_shard(toy2_small_transcription, toy2_distribution):
+    """``(transcription, distribution, 12 of its problems)``: conftest's quick toy-2 transcription and family."""
+    return toy2_small_transcription, toy2_distribution, toy2_distribution.shard(0, 12, 0)
 
 
-def test_the_callback_gets_the_solves_progress(toy2):
-    tr, _, pb = toy2
+def test_the_callback_gets_the_solves_progress(toy2_shard):
+    tr, _, pb = toy2_shard
     seen: list[te.Progress] = []
     sol = te.solve(tr, pb, throw=False, callback=seen.append)
     assert [p.iteration for p in seen] == list(range(1, len(seen) + 1))
@@ -40,16 +38,16 @@ def test_the_callback_gets_the_solves_progress(toy2):
     assert seen[0].running == 12 and seen[0].worst_violation == float(start.constraint_violation.max()) > 1e-3
 
 
-def test_an_old_two_argument_callback_gets_passes_and_status(toy2):
-    tr, _, pb = toy2
+def test_an_old_two_argument_callback_gets_passes_and_status(toy2_shard):
+    tr, _, pb = toy2_shard
     calls = []
     te.solve(tr, pb, callback=lambda passes, status: calls.append((passes, status.clone())))
     assert [c[0] for c in calls] == list(range(1, len(calls) + 1))
     assert torch.equal(calls[-1][1], torch.full((12,), int(te.Status.CONVERGED)))
 
 
-def test_a_callback_of_three_arguments_is_refused(toy2):
-    tr, _, pb = toy2
+def test_a_callback_of_three_arguments_is_refused(toy2_shard):
+    tr, _, pb = toy2_shard
     with pytest.raises(ValueError, match=r"callback: expected a callable callback\(progress\)"):
         te.solve(tr, pb, callback=lambda a, b, c: None)
 
@@ -67,8 +65,8 @@ def test_auto_is_a_bar_on_a_terminal_and_log_lines_elsewhere():
         resolve_mode("fancy")
 
 
-def test_the_solve_bar_counts_the_elements(toy2):
-    tr, _, pb = toy2
+def test_the_solve_bar_counts_the_elements(toy2_shard):
+    tr, _, pb = toy2_shard
     stream = Terminal()
     with SolveProgress("auto", stream=stream) as progress:
         te.solve(tr, pb, callback=progress)
@@ -76,8 +74,8 @@ def test_the_solve_bar_counts_the_elements(toy2):
     assert "solve: 100%" in text and "12/12" in text and "converged 12, failed 0" in text
 
 
-def test_solve_log_lines_come_every_so_often(toy2, caplog):
-    tr, _, pb = toy2
+def test_solve_log_lines_come_every_so_often(toy2_shard, caplog):
+    tr, _, pb = toy2_shard
     logger = logging.getLogger("test_progress")
     with caplog.at_level(logging.INFO, logger="test_progress"):
         te.solve(tr, pb, callback=SolveProgress("log", logger=logger, every=3600))
@@ -88,8 +86,8 @@ def test_solve_log_lines_come_every_so_often(toy2, caplog):
     assert len(caplog.records) == 1
 
 
-def test_generation_bar_and_log_lines(toy2, tmp_path, caplog):
-    tr, dist, _ = toy2
+def test_generation_bar_and_log_lines(toy2_shard, tmp_path, caplog):
+    tr, dist, _ = toy2_shard
     stream = Terminal()
     report = GenerationProgress("bar", stream=stream)
     manifest = generate(tmp_path / "bar", tr, dist, 4, 3, 0, progress=report)
@@ -107,8 +105,8 @@ def test_generation_bar_and_log_lines(toy2, tmp_path, caplog):
     assert manifest["complete"]
 
 
-def test_the_summary_table(toy2, tmp_path):
-    tr, dist, _ = toy2
+def test_the_summary_table(toy2_shard, tmp_path):
+    tr, dist, _ = toy2_shard
     report = GenerationProgress("none")
     manifest = generate(tmp_path, tr, dist, 4, 2, 0, progress=report)
     disk = sum(s["bytes"] for s in manifest["shards"])

@@ -70,6 +70,7 @@ def test_best_of_k_finds_the_grid_global_minimum(transcription, global_minimum):
     json.dumps(result.report.to_dict())  # JSON-able as it is
 
 
+@pytest.mark.slow
 def test_multi_start_is_never_worse_than_its_starts_solved_alone(transcription):
     problems = _swing_up([8.0, 12.0])
     strategy = te.MultiStart(k=5, scale=3.0, seed=3)
@@ -411,6 +412,7 @@ def test_cat_solutions_keeps_the_warm_start_record():
 
 
 # ---- warm starts along a tree through the problems (issue 18, item 3) ------------------------------
+@pytest.mark.slow
 def test_neighbour_continuation_warm_starts_each_problem_from_its_parent():
     from problems import toy2_family
 

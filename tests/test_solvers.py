@@ -42,6 +42,7 @@ FLOAT32_FAMILIES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FLOAT32_FAMILIES))
 def test_float32_family_converges_to_the_float64_optimum(name):
     """Every element of each family converges in float32 to the float64 optimum (measured relative
@@ -90,6 +91,7 @@ def test_least_squares_residual_is_accurate_in_float32():
 
 
 # ---- hopeless and badly scaled elements --------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["augmented-lagrangian", "filter-sqp"])
 def test_a_few_extreme_elements_cost_little_and_change_nothing_else(method):
     """Elements with T = 0.05 (feasible, effort ~1e23) in a toy-2 batch: they end within a few
@@ -115,6 +117,7 @@ def test_a_few_extreme_elements_cost_little_and_change_nothing_else(method):
     assert float(mixed.effort[bad].min()) > 1e20
 
 
+@pytest.mark.slow
 def test_chunked_iterations_give_the_unchunked_results():
     """A batch taken in chunks of 5 (the last chunk short, chunks shrinking as elements finish) ends
     with the statuses, iterations and optima of the batch taken whole."""
@@ -129,6 +132,7 @@ def test_chunked_iterations_give_the_unchunked_results():
     torch.testing.assert_close(chunked.effort, whole.effort, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_scaled_model_converges_to_the_same_motion():
     """m = k = 1e8 gives the same motion as m = k = 1 with forces 1e8 larger: the constraint values
     then carry rounding of ~1e-8, far above the absolute 1e-10 tolerance, which the loop raises to the
@@ -144,6 +148,7 @@ def test_scaled_model_converges_to_the_same_motion():
     torch.testing.assert_close(large.effort / small.effort, torch.full_like(small.effort, 1e16), rtol=1e-8, atol=0)
 
 
+@pytest.mark.slow
 def test_an_unreachable_stationarity_tolerance_stalls_early_and_says_why():
     """With a stationarity tolerance no float64 computation can meet, a feasible element makes no
     progress beyond rounding; it ends STALLED after ``stall_after`` such iterations instead of running
@@ -175,6 +180,7 @@ def test_infeasible_message_names_the_method_trigger(method, words):
         assert "the penalty reached its limit" not in reason
 
 
+@pytest.mark.slow
 def test_infeasible_handstand_reason_under_the_default_method():
     """T = 3 is below the proven bound 2 sqrt(pi) ~ 3.545: no motion exists; the failure message
     carries the default method's own reason."""

@@ -210,6 +210,7 @@ def test_train_config_composes_and_runs(tiny_dataset, tmp_path):
 
 
 # ---- the warm-start seam ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_seam_used_elements_start_warm_the_others_exactly_cold(toy2_heldout):
     tr, problems, cold = toy2_heldout
     used = torch.arange(problems.batch_size) % 3 == 0
@@ -374,6 +375,7 @@ def test_network_spec_and_weights_bad_input(toy2_net, tmp_path):
 
 
 # ---- surrogate warm starts: the lazy monkey's hand-stand family ---------------------------------
+@pytest.mark.slow
 def test_monkey_warm_start_reaches_the_generators_minimum():
     data = load_dataset(MONKEY_HELDOUT, converged_only=False)
     tr = data.transcription

@@ -72,7 +72,9 @@ def _toy2_limits():
     tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits={"alpha": (-1.0, 3.0)})
     train = P.toy2_family(16, seed=4)
     g = torch.Generator().manual_seed(5)
-    coefficients = 0.3 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / _mode_numbers(tr) ** 2
+    coefficients = (
+        0.3 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / tr.layout.mode_numbers() ** 2
+    )
     multipliers = torch.randn(16, tr.n_constraints, generator=g, dtype=torch.float64)
     spec = make_spec(tr, ["m", "k"])
     inputs = problem_inputs(train, spec["input_names"])
@@ -86,7 +88,7 @@ def _monkey():
     tr = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
     g = torch.Generator().manual_seed(6)
     train = P.monkey_handstand(55 + 10 * torch.rand(16, generator=g, dtype=torch.float64))
-    coefficients = 0.5 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / _mode_numbers(tr)
+    coefficients = 0.5 * torch.randn(16, tr.n_variables, generator=g, dtype=torch.float64) / tr.layout.mode_numbers()
     spec = make_spec(tr, [])
     net = _network(tr, [], problem_inputs(train, spec["input_names"]), coefficients, seed=2)
     return tr, net, P.monkey_handstand(torch.tensor([55.5, 60.0, 64.5], dtype=torch.float64))
@@ -96,24 +98,20 @@ BUILDERS = {"toy2": _toy2, "toy2_limits": _toy2_limits, "monkey": _monkey}
 
 
 @pytest.fixture(scope="module")
-def toy2():
+def toy2_surrogate():
+    """``(transcription, network, held-out problems)`` of :func:`_toy2`."""
     return _toy2()
 
 
 @pytest.fixture(scope="module")
-def toy2_limits():
+def toy2_limits_surrogate():
+    """``(transcription, network, held-out problems)`` of :func:`_toy2_limits`."""
     return _toy2_limits()
 
 
 @pytest.fixture(scope="module")
 def monkey():
     return _monkey()
-
-
-def _mode_numbers(tr: te.Transcription) -> torch.Tensor:
-    """``(n,)`` the mode number k of every coefficient in the transcription's layout."""
-    counts = [tr.n_passive_modes] * tr.n_passive + [tr.n_active_modes] * tr.n_active
-    return torch.cat([torch.arange(1, K + 1, dtype=torch.float64) for K in counts])
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +132,11 @@ def exported(tmp_path_factory):
     return export
 
 
-@pytest.fixture(scope="module", params=["toy2", "toy2_limits", "monkey"])
+@pytest.fixture(scope="module", params=["toy2", "toy2_limits", pytest.param("monkey", marks=pytest.mark.slow)])
 def case(request, exported):
     """A surrogate, its two graphs exported at opset 15, and held-out inputs and frame times."""
-    tr, net, held_out = request.getfixturevalue(request.param)
+    fixture = {"toy2": "toy2_surrogate", "toy2_limits": "toy2_limits_surrogate"}.get(request.param, request.param)
+    tr, net, held_out = request.getfixturevalue(fixture)
     return _make_case(tr, net, held_out, exported(request.param, net))
 
 
@@ -216,11 +215,12 @@ def _max_error(a, b) -> float:
 
 
 # ---- the files --------------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("opset", [15, 17])
-def test_files_follow_the_engine_rules(toy2, exported, opset):
+def test_files_follow_the_engine_rules(toy2_surrogate, exported, opset):
     """float32, batch axis, one file, the opset asked for, IR <= 9, allowed operators only, metadata
     and sidecar equal to the spec, the full checker passes."""
-    _, net, _ = toy2
+    _, net, _ = toy2_surrogate
     graphs = exported("toy2", net, opset)
     # one file each, plus its sidecar: no external .data file
     assert sorted(p.name for p in graphs[0].path.parent.iterdir()) == [
@@ -280,18 +280,20 @@ def test_files_follow_the_engine_rules(toy2, exported, opset):
         assert len(data) < 1 << 20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("opset", [15, 17])
-def test_both_opsets_run(toy2, exported, opset):
+def test_both_opsets_run(toy2_surrogate, exported, opset):
     """The files of either opset give the torch modules' numbers under onnxruntime and under tract."""
-    case = _make_case(*toy2, exported("toy2", toy2[1], opset))
+    case = _make_case(*toy2_surrogate, exported("toy2", toy2_surrogate[1], opset))
     want = _torch_outputs(case)
     assert max(_max_error(g, w) for g, w in zip(_onnxruntime_outputs(case), want)) <= TOLERANCE
     tract = pytest.importorskip("tract")
     assert max(_max_error(g, w) for g, w in zip(_tract_outputs(tract, case), want)) <= TOLERANCE
 
 
-def test_predicted_multipliers_are_a_second_output(toy2_limits, exported):
-    _, net, held_out = toy2_limits
+@pytest.mark.slow
+def test_predicted_multipliers_are_a_second_output(toy2_limits_surrogate, exported):
+    _, net, held_out = toy2_limits_surrogate
     graph, _ = exported("toy2_limits", net)
     x = problem_inputs(held_out, net.spec["input_names"])
     session = _session(graph.path)
@@ -304,6 +306,7 @@ def test_predicted_multipliers_are_a_second_output(toy2_limits, exported):
 
 
 # ---- the numbers ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_onnxruntime_equals_torch(case):
     """Both graphs under onnxruntime equal the float32 torch modules, for the held-out batch and for
     batch 1 with one frame (dynamic axes)."""
@@ -404,12 +407,12 @@ def test_node_program_equals_python(case, tmp_path, runtime):
     assert _max_error(got[1], reference[0]) <= TOLERANCE
 
 
-def test_node_program_names_a_missing_input(toy2, exported, tmp_path):
+def test_node_program_names_a_missing_input(toy2_surrogate, exported, tmp_path):
     """A problem without one of the inputs is refused, naming it and the layout (no silent zero)."""
     node = shutil.which("node")
     if node is None:
         pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
-    _, net, _ = toy2
+    _, net, _ = toy2_surrogate
     graphs = exported("toy2", net)
     problem = {name: 1.0 for name in net.spec["input_names"] if name != "parameters.k"}
     (tmp_path / "request.json").write_text(json.dumps({"problems": [problem], "times": [[0.0, 1.0]]}))
@@ -446,8 +449,8 @@ def _run_javascript(node: str, runtime: str, case, folder: Path):
 
 
 # ---- refusals ---------------------------------------------------------------------------------------
-def test_refusals(toy2, tmp_path):
-    _, net, _ = toy2
+def test_refusals(toy2_surrogate, tmp_path):
+    _, net, _ = toy2_surrogate
     with pytest.raises(ValueError, match=r"network.spec: expected a dict"):
         export_onnx(torch.nn.Linear(3, 2), tmp_path / "a.onnx")
     for opset in (14, 18, "15", True):
@@ -466,7 +469,8 @@ def test_refusals(toy2, tmp_path):
     assert not list(tmp_path.iterdir())  # nothing written by a refused export
 
 
-def test_an_operator_outside_the_allow_list_is_refused(toy2, tmp_path):
+@pytest.mark.slow
+def test_an_operator_outside_the_allow_list_is_refused(toy2_surrogate, tmp_path):
     """A network whose graph needs an operator Unity's GPUPixel backend lacks (here Einsum, from a
     batched diagonal product written as einsum) is not written."""
 
@@ -480,15 +484,15 @@ def test_an_operator_outside_the_allow_list_is_refused(toy2, tmp_path):
             c = self.network(inputs)
             return torch.einsum("bn,kn,bn->bn", c, self.weight, c)
 
-    _, net, _ = toy2
+    _, net, _ = toy2_surrogate
     with pytest.raises(RuntimeError, match=r"operators \['Einsum'\] outside ALLOWED_OPERATORS"):
         export_onnx(Einsum(net), tmp_path / "e.onnx")
     assert not (tmp_path / "e.onnx").exists()
 
 
-def test_pose_layout_reads_the_spec(toy2_limits):
+def test_pose_layout_reads_the_spec(toy2_limits_surrogate):
     """The layout the pose graph reads from a spec: coordinates, modes, input columns, limits."""
-    _, net, _ = toy2_limits
+    _, net, _ = toy2_limits_surrogate
     layout = pose_layout(net.spec)
     assert layout["coordinates"] == ["q", "alpha"] and layout["modes"] == [60, 6]
     assert layout["columns"]["start"] == [0, 1] and layout["columns"]["end_velocity"] == [6, 7]
@@ -500,6 +504,7 @@ def test_pose_layout_reads_the_spec(toy2_limits):
 ARTIFACTS = REPO / "surrogate" / "artifacts"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["toy2", "monkey_handstand"])
 def test_checked_in_surrogates(name, tmp_path):
     """The trained surrogates shipped in surrogate/artifacts: their ONNX file follows the engine rules
@@ -519,10 +524,11 @@ def test_checked_in_surrogates(name, tmp_path):
 
 
 # ---- the command line and its verification ---------------------------------------------------------
-def test_command_line_writes_and_verifies(toy2, tmp_path, capsys):
+@pytest.mark.slow
+def test_command_line_writes_and_verifies(toy2_surrogate, tmp_path, capsys):
     """``python -m surrogate.export STEM --verify`` from a saved surrogate, at opset 16: both files, and
     every engine within 1e-5 of torch and torch_effort."""
-    tr, net, _ = toy2
+    tr, net, _ = toy2_surrogate
     net.save(tmp_path / "toy2")
     assert main([str(tmp_path / "toy2.json"), "--output", str(tmp_path / "out"), "--opset", "16", "--verify"]) == 0
     printed = capsys.readouterr().out

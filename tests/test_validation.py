@@ -8,39 +8,34 @@ import torch
 import torch_effort as te
 
 
-@pytest.fixture
-def toy2():
-    return te.models.SpringMasses()
-
-
-def test_wrong_shapes(toy2):
+def test_wrong_shapes(toy2_model):
     shapes = r"\(2,\) or \(1, 2\) or \(3, 2\)"
     with pytest.raises(ValueError, match=rf"start_position: expected shape {shapes}, got \(3, 3\)"):
-        te.ProblemBatch(toy2, torch.zeros(3, 3), torch.zeros(3, 2))
+        te.ProblemBatch(toy2_model, torch.zeros(3, 3), torch.zeros(3, 2))
     with pytest.raises(ValueError, match=r"end_position: expected shape \(2,\) or \(1, 2\), got \(3,\)"):
-        te.ProblemBatch(toy2, torch.zeros(2), torch.zeros(3))
+        te.ProblemBatch(toy2_model, torch.zeros(2), torch.zeros(3))
     with pytest.raises(ValueError, match=r"batch sizes disagree.*\(2: end_position; 3: start_position\)"):
-        te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(2, 2))
+        te.ProblemBatch(toy2_model, torch.zeros(3, 2), torch.zeros(2, 2))
     with pytest.raises(ValueError, match=r"batch sizes disagree.*\(2: t1; 3: start_position, end_position\)"):
-        te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(2))
+        te.ProblemBatch(toy2_model, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(2))
     with pytest.raises(ValueError, match=r"batch sizes disagree.*4: parameters\['m'\]"):
-        te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), parameters={"m": torch.ones(4)})
+        te.ProblemBatch(toy2_model, torch.zeros(3, 2), torch.zeros(3, 2), parameters={"m": torch.ones(4)})
     with pytest.raises(ValueError, match=r"t1: expected a scalar or shape \(3,\), got \(3, 1\)"):
-        te.ProblemBatch(toy2, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(3, 1))
+        te.ProblemBatch(toy2_model, torch.zeros(3, 2), torch.zeros(3, 2), t1=torch.ones(3, 1))
 
 
-def test_non_numeric_values_name_the_argument(toy2):
+def test_non_numeric_values_name_the_argument(toy2_model):
     with pytest.raises(ValueError, match=r"t1: expected a number, a sequence of numbers or a tensor, got 'abc'"):
-        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], t1="abc")
+        te.ProblemBatch(toy2_model, [0.0, 0.0], [1.0, 1.0], t1="abc")
     with pytest.raises(ValueError, match=r"start_velocity: expected a number.*got \[0.0, 'x'\]"):
-        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], start_velocity=[0.0, "x"])
+        te.ProblemBatch(toy2_model, [0.0, 0.0], [1.0, 1.0], start_velocity=[0.0, "x"])
     with pytest.raises(ValueError, match=r"parameters\['k'\]: expected a number"):
-        te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0], parameters={"k": "stiff"})
+        te.ProblemBatch(toy2_model, [0.0, 0.0], [1.0, 1.0], parameters={"k": "stiff"})
 
 
-def test_single_postures_broadcast_along_batched_durations_and_parameters(toy2):
+def test_single_postures_broadcast_along_batched_durations_and_parameters(toy2_model):
     """The README's form: a (D,) start and end with a (B,) duration is B problems (issue 9)."""
-    pb = te.ProblemBatch(toy2, [0.0, 0.0], [math.pi, 0.0], t0=0.0, t1=torch.tensor([58.0, 60.0, 62.0]))
+    pb = te.ProblemBatch(toy2_model, [0.0, 0.0], [math.pi, 0.0], t0=0.0, t1=torch.tensor([58.0, 60.0, 62.0]))
     assert pb.batch_size == 3
     assert pb.start_position.shape == pb.end_position.shape == pb.start_velocity.shape == (3, 2)
     torch.testing.assert_close(pb.end_position[:, 0], torch.full((3,), math.pi, dtype=torch.float64))
@@ -50,51 +45,51 @@ def test_single_postures_broadcast_along_batched_durations_and_parameters(toy2):
     pb.end_position[0, 0] = 1.0
     assert float(pb.end_position[1, 0]) == pytest.approx(math.pi)
     # a (B,) parameter alone sets B; a (1, D) row broadcasts like a (D,) one
-    pb = te.ProblemBatch(toy2, torch.zeros(1, 2), [1.0, 1.0], parameters={"k": torch.tensor([1.0, 2.0])}, t1=2.0)
+    pb = te.ProblemBatch(toy2_model, torch.zeros(1, 2), [1.0, 1.0], parameters={"k": torch.tensor([1.0, 2.0])}, t1=2.0)
     assert pb.batch_size == 2 and pb.t1.tolist() == [2.0, 2.0]
     # nothing batched: a batch of one
-    assert te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0]).batch_size == 1
+    assert te.ProblemBatch(toy2_model, [0.0, 0.0], [1.0, 1.0]).batch_size == 1
 
 
-def test_times_must_increase(toy2):
+def test_times_must_increase(toy2_model):
     with pytest.raises(ValueError, match=r"t1: expected t1 > t0 .* t0=1.0, t1=1.0 at element 1"):
-        te.ProblemBatch(toy2, torch.zeros(2, 2), torch.zeros(2, 2), t0=1.0, t1=torch.tensor([2.0, 1.0]))
+        te.ProblemBatch(toy2_model, torch.zeros(2, 2), torch.zeros(2, 2), t0=1.0, t1=torch.tensor([2.0, 1.0]))
 
 
-def test_unknown_names(toy2):
+def test_unknown_names(toy2_model):
     with pytest.raises(ValueError, match=r"parameters: unknown names \['mass'\]"):
-        te.ProblemBatch(toy2, torch.zeros(1, 2), torch.zeros(1, 2), parameters={"mass": 1.0})
+        te.ProblemBatch(toy2_model, torch.zeros(1, 2), torch.zeros(1, 2), parameters={"mass": 1.0})
     with pytest.raises(ValueError, match=r"start: unknown coordinates \['beta'\]"):
-        te.ProblemBatch.from_named(toy2, start={"q": 0, "alpha": 0, "beta": 1}, end={"q": 0, "alpha": 1})
+        te.ProblemBatch.from_named(toy2_model, start={"q": 0, "alpha": 0, "beta": 1}, end={"q": 0, "alpha": 1})
     with pytest.raises(ValueError, match=r"end: missing coordinates \['alpha'\]"):
-        te.ProblemBatch.from_named(toy2, start={"q": 0, "alpha": 0}, end={"q": 0})
+        te.ProblemBatch.from_named(toy2_model, start={"q": 0, "alpha": 0}, end={"q": 0})
     with pytest.raises(ValueError, match=r"joint_limits\[|unknown coordinate 'beta'"):
-        te.Transcription(toy2, 2, 4, joint_limits={"beta": (0, 1)})
+        te.Transcription(toy2_model, 2, 4, joint_limits={"beta": (0, 1)})
 
 
-def test_mode_counts(toy2):
+def test_mode_counts(toy2_model):
     with pytest.raises(ValueError, match="n_active_modes: expected an integer >= 1, got 0"):
-        te.Transcription(toy2, 0)
+        te.Transcription(toy2_model, 0)
     with pytest.raises(ValueError, match="n_passive_modes: expected an integer >= n_active_modes = 5, got 3"):
-        te.Transcription(toy2, 5, 3)
+        te.Transcription(toy2_model, 5, 3)
     with pytest.raises(ValueError, match="constraints: expected 'collocation' or 'fourier', got 'delta'"):
-        te.Transcription(toy2, 2, 4, constraints="delta")
+        te.Transcription(toy2_model, 2, 4, constraints="delta")
     with pytest.raises(ValueError, match="power: expected one of"):
-        te.Transcription(toy2, 2, 4, power="kinetic")
+        te.Transcription(toy2_model, 2, 4, power="kinetic")
     with pytest.raises(ValueError, match="Simpson.intervals: expected an even integer >= 2, got 5"):
         te.Simpson(5)
 
 
-def test_nonfinite_input_is_a_value_error_by_default(toy2):
-    pb = te.ProblemBatch(toy2, [[0.0, 0.0], [math.nan, 0.0]], [[1.0, 1.0], [1.0, 1.0]])
-    tr = te.Transcription(toy2, 2, 4)
+def test_nonfinite_input_is_a_value_error_by_default(toy2_model):
+    pb = te.ProblemBatch(toy2_model, [[0.0, 0.0], [math.nan, 0.0]], [[1.0, 1.0], [1.0, 1.0]])
+    tr = te.Transcription(toy2_model, 2, 4)
     with pytest.raises(ValueError, match=r"problems: expected finite .* elements \[1\]"):
         te.solve(tr, pb)
 
 
-def test_warm_start_shape_is_checked(toy2):
-    pb = te.ProblemBatch(toy2, [0.0, 0.0], [1.0, 1.0])
-    tr = te.Transcription(toy2, 2, 4)
+def test_warm_start_shape_is_checked(toy2_model):
+    pb = te.ProblemBatch(toy2_model, [0.0, 0.0], [1.0, 1.0])
+    tr = te.Transcription(toy2_model, 2, 4)
     with pytest.raises(ValueError, match=r"initial: expected shape \(1, 6\), got \(1, 9\)"):
         te.solve(tr, pb, initial=torch.zeros(1, 9))
     with pytest.raises(ValueError, match=r"multipliers: expected shape \(1, 6\), got \(6,\)"):
@@ -116,12 +111,14 @@ def test_joint_limit_boundary_values_must_be_inside():
         te.Transcription(model, 3, 6, joint_limits={"alpha": (1.0, 0.0)})
 
 
-def test_from_named_broadcasts_scalars(toy2):
+def test_from_named_broadcasts_scalars(toy2_model):
     pb = te.ProblemBatch.from_named(
-        toy2, start={"q": [0.0, 0.1, 0.2], "alpha": 0.0}, end={"q": 1.0, "alpha": 1.0}, t1=2.0
+        toy2_model, start={"q": [0.0, 0.1, 0.2], "alpha": 0.0}, end={"q": 1.0, "alpha": 1.0}, t1=2.0
     )
     assert pb.start_position.shape == (3, 2)
     torch.testing.assert_close(pb.start_position[:, 0], torch.tensor([0.0, 0.1, 0.2], dtype=torch.float64))
     torch.testing.assert_close(pb.end_velocity, torch.zeros(3, 2, dtype=torch.float64))
     with pytest.raises(ValueError, match="share one batch size"):
-        te.ProblemBatch.from_named(toy2, start={"q": [0.0, 0.1], "alpha": [0.0, 0.1, 0.2]}, end={"q": 1, "alpha": 1})
+        te.ProblemBatch.from_named(
+            toy2_model, start={"q": [0.0, 0.1], "alpha": [0.0, 0.1, 0.2]}, end={"q": 1, "alpha": 1}
+        )

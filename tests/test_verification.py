@@ -27,15 +27,8 @@ from torch_effort.verification import (
 
 
 @pytest.fixture(scope="module")
-def toy2_solution():
-    """Toy 2 with the paper's boundary conditions (Fig. 3), N_a = 10, N_p = 100."""
-    pb = problems.toy2_problem()
-    return te.solve(te.Transcription(pb.model, 10, 100), pb)
-
-
-@pytest.fixture(scope="module")
-def toy2_report(toy2_solution):
-    return verify(toy2_solution)
+def toy2_report(toy2_paper_solution):
+    return verify(toy2_paper_solution)
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +60,7 @@ def monkey_simpson_report(monkey_handstand_solutions):
 
 
 # ---- toy 2: the reference figures -----------------------------------------------------------------
+@pytest.mark.slow
 def test_toy2_resimulates_within_tolerance(toy2_report):
     r = toy2_report
     assert r.all_passed
@@ -86,10 +80,11 @@ def test_toy2_dense_residual_exceeds_node_violation(toy2_report):
     assert float(r.dense_residual[0]) > 1e6 * float(r.node_violation[0])
 
 
-def test_resimulation_is_not_limited_by_the_integrator(toy2_solution):
+@pytest.mark.slow
+def test_resimulation_is_not_limited_by_the_integrator(toy2_paper_solution):
     """Tightening rtol by 100x changes the deviation by far less than the deviation itself."""
-    loose = resimulate_passive(toy2_solution, rtol=1e-8, atol=1e-10)
-    tight = resimulate_passive(toy2_solution, rtol=1e-10, atol=1e-12)
+    loose = resimulate_passive(toy2_paper_solution, rtol=1e-8, atol=1e-10)
+    tight = resimulate_passive(toy2_paper_solution, rtol=1e-10, atol=1e-12)
     assert abs(float(loose.deviation[0]) - float(tight.deviation[0])) < 1e-7
     assert tight.ode_steps > loose.ode_steps
 
@@ -134,6 +129,7 @@ def test_passive_acceleration_solves_lagrange(model, limits):
 
 
 # ---- batches, failures and the report ------------------------------------------------------------
+@pytest.mark.slow
 def test_batch_equals_single_elements(family_solution, family_report):
     batch = family_report
     assert batch.all_passed
@@ -144,8 +140,9 @@ def test_batch_equals_single_elements(family_solution, family_report):
             assert abs(float(getattr(single, name)[0]) - float(getattr(batch, name)[i])) < 1e-8, name
 
 
-def test_perturbed_coefficients_fail(toy2_solution, toy2_report):
-    bad = dataclasses.replace(toy2_solution, coefficients=toy2_solution.coefficients + 1e-3)
+@pytest.mark.slow
+def test_perturbed_coefficients_fail(toy2_paper_solution, toy2_report):
+    bad = dataclasses.replace(toy2_paper_solution, coefficients=toy2_paper_solution.coefficients + 1e-3)
     report = verify(bad)
     assert not report.all_passed
     # a 1e-3 shift of the 100th passive mode alone moves q_ddot by ~ (100 pi / 2)^2 1e-3 = 25
@@ -157,6 +154,7 @@ def test_perturbed_coefficients_fail(toy2_solution, toy2_report):
     assert "dense |A_p|" in report.format_table().splitlines()[2]
 
 
+@pytest.mark.slow
 def test_nonfinite_element_fails_alone(family_solution, family_report):
     x = family_solution.coefficients.clone()
     x[1, 3] = math.nan
@@ -195,16 +193,16 @@ def test_free_mass_has_nothing_to_resimulate():
     assert float(report.deviation[0]) == 0.0 and float(report.dense_residual[0]) == 0.0
 
 
-def test_bad_arguments_are_errors(toy2_solution):
+def test_bad_arguments_are_errors(toy2_paper_solution):
     with pytest.raises(ValueError, match="window"):
-        verify(toy2_solution, window=0.0)
+        verify(toy2_paper_solution, window=0.0)
     with pytest.raises(ValueError, match="points_per_interval"):
-        resimulate_passive(toy2_solution, points_per_interval=0)
+        resimulate_passive(toy2_paper_solution, points_per_interval=0)
 
 
-def test_dense_grid_contains_the_nodes(toy2_solution):
+def test_dense_grid_contains_the_nodes(toy2_paper_solution):
     """With one point per interval the dense grid is exactly the collocation nodes."""
-    assert float(dense_residual(toy2_solution, points_per_interval=1)[0]) < 1e-9
+    assert float(dense_residual(toy2_paper_solution, points_per_interval=1)[0]) < 1e-9
 
 
 # ---- the lazy monkey -----------------------------------------------------------------------------
@@ -216,6 +214,7 @@ def monkey_swing():
     return te.solve(te.Transcription(model, 8, 40), pb)
 
 
+@pytest.mark.slow
 def test_monkey_swing_resimulates_to_the_integrator_tolerance(monkey_swing):
     """At rest at both ends the basis' boundary jerk is the physical one (both vanish), so there is no
     boundary layer: measured dense |A_p| 7.1e-8, re-simulation 4.8e-11 (whole; velocity 4.8e-10, end
@@ -229,6 +228,7 @@ def test_monkey_swing_resimulates_to_the_integrator_tolerance(monkey_swing):
 
 
 # ---- the monkey hand-stand -----------------------------------------------------------------------
+@pytest.mark.slow
 def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
     """The hand-stand ends in an unstable equilibrium: re-simulated over 60 time units the passive angle
     ends far from pi (measured 4.73 rad on the solver's 6.856 optimum), restarted every 5 it stays
@@ -239,6 +239,7 @@ def test_monkey_handstand_whole_horizon_diverges_windows_do_not(monkey_report):
     assert float(r.deviation[0]) > 1e3 * float(r.windowed_deviation[0])
 
 
+@pytest.mark.slow
 def test_monkey_handstand_fails_for_want_of_passive_modes(monkey_solution, monkey_report):
     """N_p = 120 under-resolves the passive angle, and verify says so.
 
@@ -268,6 +269,7 @@ def test_monkey_handstand_fails_for_want_of_passive_modes(monkey_solution, monke
     assert float(windowed.end_state_error[0]) < 0.2 * Tolerances().end_state
 
 
+@pytest.mark.slow
 def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson_report):
     """Simpson(24) (the paper's code) samples the effort at 25 points over 60 time units; the optimum it
     finds is exact at the 122 nodes but not between them (measured 4.8 on the solver's current
@@ -278,6 +280,7 @@ def test_monkey_simpson24_solution_violates_physics_between_nodes(monkey_simpson
     assert not r.all_passed
 
 
+@pytest.mark.slow
 def test_shorter_windows_track_closer(monkey_solution, monkey_report):
     """Restarting every time unit tracks closer than every five (measured on the 6.856 optimum: 8.2e-5
     with windows of 1, 2.24e-4 with windows of 5)."""

@@ -1,4 +1,4 @@
-"""The paper's reference tasks: efforts the solver must reach (issue 2, item 7)."""
+"""The paper's reference tasks: the efforts the solver must reach (issue 2, item 7)."""
 
 import problems as P
 import pytest
@@ -39,6 +39,7 @@ def monkey_solutions(monkey_handstand_solutions):
     return monkey_handstand_solutions
 
 
+@pytest.mark.slow
 def test_monkey_handstand_from_zero_simpson24(monkey_solutions):
     sol = monkey_solutions["simpson24"]
     assert sol.status.tolist() == [te.Status.CONVERGED]
@@ -48,6 +49,7 @@ def test_monkey_handstand_from_zero_simpson24(monkey_solutions):
     assert float(sol.effort_converged[0]) > 2 * float(sol.effort[0])
 
 
+@pytest.mark.slow
 def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
     sol = monkey_solutions["gauss"]
     assert sol.status.tolist() == [te.Status.CONVERGED]
@@ -61,6 +63,7 @@ def test_monkey_handstand_from_zero_converged_quadrature(monkey_solutions):
     torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
 
 
+@pytest.mark.slow
 def test_default_method_reaches_the_augmented_lagrangian_handstand(monkey_solutions):
     """The default method (AugmentedLagrangianSQP) from zero reaches the same minimum as the
     PrimalDualNewton path (6.8560692), in fewer iterations (measured 37 against 55)."""
@@ -71,6 +74,7 @@ def test_default_method_reaches_the_augmented_lagrangian_handstand(monkey_soluti
     assert float(default.reduced_hessian_min_eigenvalue[0]) > 0
 
 
+@pytest.mark.slow
 def test_filter_sqp_finds_a_lower_handstand(monkey_solutions):
     """FilterSQP's path reaches a lower local minimum than the augmented-Lagrangian paths (6.856)
     and IPOPT from zero (6.8195): measured 5.195169, a minimum (positive reduced Hessian), and one the
@@ -86,6 +90,7 @@ def test_filter_sqp_finds_a_lower_handstand(monkey_solutions):
     torch.testing.assert_close(out["position"][0, -1], torch.tensor([torch.pi, 0.0], dtype=torch.float64))
 
 
+@pytest.mark.slow
 def test_handstand_too_short_has_no_solution():
     """|dq| <= T^2/4 bounds the swing: no hand-stand exists for T < 2 sqrt(pi) ~ 3.54."""
     tr = te.Transcription(te.models.LazyMonkey(), 6, 60, power="paper")

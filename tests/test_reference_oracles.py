@@ -1,4 +1,6 @@
-"""The differential form of least effort (section VIII) against the variational solver (issue 3, items 4-5)."""
+"""The test oracles of ``torch_effort/reference/`` (the differential form of least effort, section VIII;
+the toy-2 ODE; the general least-effort system; shooting) against the variational solver (issue 3,
+items 4-5), and the fence that keeps the library from importing them."""
 
 from __future__ import annotations
 
@@ -43,6 +45,7 @@ print(sorted(m for m in sys.modules if m.startswith("torch_effort.reference")))
 """
 
 
+@pytest.mark.slow
 def test_library_does_not_import_the_reference_package():
     """``torch_effort.reference`` holds test oracles: no library module imports it (a fresh interpreter)."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this checkout's package, not an installed one
@@ -95,6 +98,7 @@ def toy2_fits(toy2_fine):
 
 
 # ---- item 4: toy 2 --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_corrected_first_integral_fits_the_variational_solution(toy2_fits):
     """Measured: corrected form 1.83e-5, printed Eq. 59 1.77e-3 (max |dq|, |dalpha| over [0, 2])."""
     corrected, printed = toy2_fits
@@ -107,6 +111,7 @@ def test_corrected_first_integral_fits_the_variational_solution(toy2_fits):
     assert Pdd == pytest.approx(1.67, abs=0.1) and C == pytest.approx(-0.877, abs=0.05)
 
 
+@pytest.mark.slow
 def test_fitted_ode_has_the_variational_effort(toy2_fits, toy2_fine):
     corrected, _ = toy2_fits
     effort = float(corrected.trajectory[-1, 0, 8])  # accumulated int P^2 dt
@@ -114,6 +119,7 @@ def test_fitted_ode_has_the_variational_effort(toy2_fits, toy2_fine):
     assert effort == pytest.approx(float(toy2_fine.effort_converged[0]), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_toy2_multiplier_matches_the_solver_multipliers(toy2_fits, toy2_fine):
     """Lambda from the alpha equation along the fitted ODE against the solver's multipliers / node spacing."""
     corrected, _ = toy2_fits
@@ -155,6 +161,7 @@ def _toy2_general_state(z4):
     return torch.stack(cols, dim=1)
 
 
+@pytest.mark.slow
 def test_general_system_reproduces_the_toy2_ode():
     """Eq. 29 + Eq. 10 by autograd, from the same initial data as the item-4 ODE (no fitting)."""
     z4 = torch.tensor([[0.8, -1.0, 0.0, 1.5, 0.0898, -0.532, 1.669, -0.877, 0.0]], dtype=torch.float64)
@@ -185,6 +192,7 @@ def test_autograd_and_functorch_equations_agree(power):
     assert (fast - reference).abs().max().item() < 1e-10 * (1 + reference.abs().max().item())
 
 
+@pytest.mark.slow
 def test_general_system_on_toy1_follows_the_closed_form():
     """No passive coordinate: Eq. 29 alone is the 4th-order Eq. 39; from the closed form's jet at t = 1.0
     it follows the arch (v ~ sqrt near the ends, so stay in the interior)."""
