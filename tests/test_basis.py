@@ -107,6 +107,7 @@ def test_chebyshev_boundary_conditions_hold_for_any_coefficients():
         assert torch.isnan(Y[:, :, 2]).all()
 
 
+@pytest.mark.slow
 def test_chebyshev_mode_and_boundary_derivatives_match_autograd():
     basis = te.Chebyshev()
     s = torch.linspace(0.01, 0.99, 15, dtype=torch.float64)
@@ -167,6 +168,7 @@ def test_chebyshev_converges_exponentially_on_toy1():
     assert rate < -2.5
 
 
+@pytest.mark.slow
 def test_chebyshev_motion_obeys_newton_between_the_nodes_and_verifies():
     """Toy 2 with the paper's moving boundary values: the dense residual on the mapped grid falls
     exponentially with N_p and te.verify (integrating in the angle variable) passes; Appendix A at

@@ -37,6 +37,8 @@ def assert_same_solution(a: te.Solution, b: te.Solution, wall_time: float) -> No
                 u, v = getattr(x, g.name), getattr(y, g.name)
                 if isinstance(u, dict):
                     assert u.keys() == v.keys() and all(torch.equal(u[k], v[k]) for k in u), g.name
+                elif u is None or v is None:  # an optional field (the constraint offset)
+                    assert u is None and v is None, g.name
                 else:
                     assert torch.equal(u, v), g.name
         elif f.name == "wall_time":
