@@ -6,7 +6,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import tomllib
+import pytest
 
 import torch_effort as te
 from torch_effort import _version
@@ -28,6 +28,7 @@ def _imports(path: Path):
 
 
 def test_one_version():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+ (the package supports 3.10)
     assert te.__version__ == _version.__version__
     pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
     assert "version" not in pyproject["project"] and "version" in pyproject["project"]["dynamic"]
