@@ -421,6 +421,7 @@ class ProblemData:
         if len(parts) == 1:
             return parts[0]
         joined = {f.name: [getattr(p, f.name) for p in parts] for f in fields(cls)}
+
         def join(vs):
             if isinstance(vs[0], dict):
                 return {n: torch.cat([v[n] for v in vs]) for n in vs[0]}
