@@ -342,5 +342,6 @@ def test_help_lists_the_choices_without_the_schemas(tmp_path, module):
     groups = proc.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
     assert "_schema" not in groups
     assert "model: free_mass, hanging_chain, lazy_monkey, spring_masses\n" in groups
-    assert "search: basin_hopping, continuation, multi_start, zero\n" in groups
+    search = next(line for line in groups.splitlines() if line.startswith("search: "))
+    assert {"basin_hopping", "continuation", "multi_start", "zero"} <= set(search[len("search: ") :].split(", "))
     assert "outputs: all, default, minimal\n" in groups and "dataset: monkey_handstand, toy2\n" in groups

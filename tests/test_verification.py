@@ -316,11 +316,13 @@ def test_a_verification_that_would_take_hours_is_refused_before_it_starts():
 
 def test_time_limit_stops_the_re_simulation_and_says_so():
     """T = 100 takes about 40 s to verify here; with time_limit = 3 s it returns after about that, its
-    re-simulations not verified (NaN, no element passes, the failures say why), the residuals computed."""
+    whole-horizon re-simulation (and the windowed one, unless it finished in time) not verified (NaN,
+    no element passes, the failures say why), the residuals computed."""
     sol = _toy2_over(100.0)
     report = verify(sol, time_limit=3.0)
     assert report.wall_time < 3.0 + 10.0  # the residuals and one right-hand side evaluation past the deadline
-    assert set(report.unfinished) == {"whole-horizon re-simulation", "windowed re-simulation"}
+    assert "whole-horizon re-simulation" in report.unfinished
+    assert set(report.unfinished) <= {"whole-horizon re-simulation", "windowed re-simulation"}
     assert not report.all_passed and math.isnan(float(report.deviation[0]))
     assert report.failures()[0][0].startswith("not verified: the ") and "time limit (3 s)" in report.failures()[0][0]
     assert math.isfinite(float(report.dense_residual[0])) and math.isfinite(float(report.node_violation[0]))

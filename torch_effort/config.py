@@ -1397,7 +1397,7 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     if not (isinstance(enabled, bool) or enabled == "auto"):
         raise ValueError(f"outputs.plot.enabled: expected true, false or auto, got {enabled!r}")
     plot_formats = formats if enabled else ()
-    sweep_formats = formats if plot.get("sweep", True) and enabled else ()
+    sweep_formats = formats if plot.get("sweep", True) else ()  # a multirun's figure: not the jobs' own
     elements = plot.get("elements")
     if elements is not None:
         elements = tuple(
@@ -1448,7 +1448,7 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     # auto (the default outputs): what the installed packages allow; OutputPlan.notes says the rest
     skipped = []
     figure_why = missing("matplotlib") if enabled == "auto" and (plot_formats or sweep_formats) else None
-    if figure_why:
+    if figure_why:  # the multirun's figure too: it needs the same packages
         skipped += [(f"solution.{f}", figure_why) for f in plot_formats]
         plot_formats, sweep_formats = (), ()
     animation_modules = {"gif": ("matplotlib", "PIL"), "mp4": ("matplotlib", "imageio", "imageio_ffmpeg")}
