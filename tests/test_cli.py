@@ -318,6 +318,7 @@ def test_verification_block_keeps_nan_and_infinity_apart():
         (["solver.device=cuda:0"], "solver.device: 'cuda:0' needs a CUDA"),
     ],
 )
+@pytest.mark.slow
 def test_a_config_that_cannot_run_is_one_error(tmp_path, overrides, text):
     """``problem=explicit`` without a start was a 25-line traceback ending in omegaconf's
     MissingMandatoryValue; ``solver.device=cuda`` on a machine without CUDA an AssertionError from a

@@ -290,6 +290,7 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
+@pytest.mark.slow
 def test_the_default_outputs_without_the_plot_extra_write_the_rest_and_say_so(tmp_path, monkeypatch, caplog):
     """The base install (no matplotlib, pillow, imageio): the default run writes its results and says in
     one line that the figure and the animation need the plot extra (it once failed before the solve).

@@ -598,6 +598,7 @@ def test_exports_from_two_checkouts_are_byte_identical_and_name_no_path(tmp_path
         assert b"pkg.torch.onnx" not in data and b"namespace" not in data, name
 
 
+@pytest.mark.slow
 def test_the_command_line_writes_beside_the_stem_only_when_asked_and_never_replaces_a_file(
     toy2, tmp_path, capsys, monkeypatch
 ):

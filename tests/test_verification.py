@@ -297,6 +297,7 @@ def _toy2_over(T: float) -> te.Solution:
     return te.solve(te.Transcription(te.models.SpringMasses(), 10, 100), pb, throw=False)
 
 
+@pytest.mark.slow
 def test_a_verification_that_would_take_hours_is_refused_before_it_starts():
     """Toy 2 over T = 1e6: verify's work grows with T (1 s at T = 2, 131 s at T = 1000; about 36 h
     here) and it did not return. Now its probes estimate the time within seconds and it is refused,
