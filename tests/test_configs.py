@@ -427,7 +427,15 @@ def test_generate_keeps_its_output_folder_option():
 
 # ---- the search group (torch_effort.search) -----------------------------------------------------
 def test_search_group_builds_its_strategies():
-    assert group_choices("search") == ["basin_hopping", "continuation", "multi_start", "neighbour_continuation", "zero"]
+    assert group_choices("search") == [
+        "basin_hopping",
+        "continuation",
+        "labels",
+        "multi_start",
+        "neighbour_continuation",
+        "then",
+        "zero",
+    ]
     run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root.k=2"]))
     assert run.search == te.search.NeighbourContinuation(root=te.MultiStart(k=2))
     run = build_run(compose_config([*SMALL, "search=neighbour_continuation", "search.root=null"]))
@@ -443,6 +451,53 @@ def test_search_group_builds_its_strategies():
     assert run.search.start == (1.5, 1.8) and run.search.first == te.MultiStart(k=3) and run.search.max_step == math.inf
     run = build_run(compose_config([*SMALL, "search=basin_hopping", "search.effort_tolerance=1e-4"]))
     assert isinstance(run.search, te.BasinHopping) and run.search.tolerance.effort == 1e-4
+    run = build_run(compose_config([*SMALL, "search=labels", "search.second.k=6"]))
+    assert run.search == te.Then(te.search.NeighbourContinuation(root=te.MultiStart(k=4)), te.MultiStart(k=6), keep=1)
+    run = build_run(compose_config([*SMALL, "search=then"]))
+    assert isinstance(run.search.first, te.Continuation) and run.search.second == te.BasinHopping(rounds=2, k=8)
+
+
+def test_a_then_search_without_its_second_stage_is_refused():
+    with pytest.raises((ValueError, InstantiationException), match="search.second: kind 'then' needs a nested"):
+        build_run(compose_config([*SMALL, "search=then", "search.second=null"]))
+
+
+FAMILIES = {
+    # name: (model class, coordinates, N_a, N_p, joint limits)
+    "monkey_posture": ("LazyMonkey", ["q", "alpha"], 12, 120, {"alpha": [-2.5, 2.5]}),
+    "toy2_wide": ("SpringMasses", ["q", "alpha"], 10, 100, {}),
+    "gymnast": ("HangingChain", ["theta1", "phi2", "phi3"], 10, 100, {}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_family_datasets_compose_with_the_label_search(name):
+    """The issue-22 families: their ranges as documented, the label search, draws inside the joint limits."""
+    from torch_effort.config import build_generation
+
+    model_class, coordinates, n_active, n_passive, limits = FAMILIES[name]
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_configs"):
+        cfg = compose(config_name="generate", overrides=[f"+dataset={name}"])
+    built = build_generation(cfg)
+    tr = built.transcription
+    assert type(tr.model).__name__ == model_class and list(tr.model.coordinates) == coordinates
+    record = tr.record()
+    assert (record["N_a"], record["N_p"], record["joint_limits"]) == (n_active, n_passive, limits)
+    assert "basis" not in record  # generated on the default Appendix A basis
+    assert isinstance(built.search, te.Then) and isinstance(built.search.first, te.search.NeighbourContinuation)
+    assert isinstance(built.search.second, te.MultiStart) and built.search.second.zero
+    problems = built.distribution.sample(512, seed=3)
+    for q, (lo, hi) in limits.items():  # boundary values strictly inside the joint's range
+        for group in ("start", "end"):
+            values = problems.column(f"{group}.{q}")
+            assert float(values.min()) > lo and float(values.max()) < hi
+    duration = problems.column("duration")
+    low, high = {"monkey_posture": (20, 60), "toy2_wide": (1, 4), "gymnast": (20, 40)}[name]
+    assert low <= float(duration.min()) < low + 1 and high - 1 < float(duration.max()) <= high
+    if name == "monkey_posture":
+        assert float(problems.column("end.q").abs().max()) > 3.0  # end q over [-pi, pi]
+        assert float(problems.column("start_velocity.alpha").abs().max()) > 0.15
+        assert float(problems.column("end_velocity.q").abs().max()) == 0.0
 
 
 @pytest.mark.parametrize(

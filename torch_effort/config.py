@@ -57,6 +57,7 @@ __all__ = [
     "DistributionConfig",
     "GenerateConfig",
     "SearchConfig",
+    "ThenConfig",
     "MultiStartConfig",
     "ContinuationConfig",
     "BasinHoppingConfig",
@@ -398,6 +399,17 @@ class NeighbourContinuationConfig(SearchConfig):
     root: Any = None
 
 
+@dataclass
+class ThenConfig(SearchConfig):
+    """:class:`torch_effort.Then`: ``second`` started from the ``keep`` lowest minima ``first`` found per
+    problem, the lower of the two kept; ``first`` and ``second`` nested ``{kind: ..., ...}``."""
+
+    kind: str = "then"
+    first: Any = None
+    second: Any = None
+    keep: int = 1
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -515,6 +527,7 @@ _SCHEMAS = {
     ("search", "continuation_schema"): ContinuationConfig,
     ("search", "basin_hopping_schema"): BasinHoppingConfig,
     ("search", "neighbour_continuation_schema"): NeighbourContinuationConfig,
+    ("search", "then_schema"): ThenConfig,
 }
 
 
@@ -915,7 +928,7 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
-_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation")
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation", "then")
 
 
 def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
@@ -943,11 +956,17 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         "continuation": search.Continuation,
         "basin_hopping": search.BasinHopping,
         "neighbour_continuation": search.NeighbourContinuation,
+        "then": search.Then,
     }
     if kind not in classes:
         raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
     cls = classes[kind]
     options = dict(options)
+    if kind == "then":
+        for name in ("first", "second"):
+            if not options.get(name):
+                raise ValueError(f"search.{name}: kind 'then' needs a nested strategy {{kind: ..., ...}}, got None")
+        options["second"] = build_search(**dict(options.pop("second")))
     if "first" in options:
         first = options.pop("first")
         options["first"] = build_search(**dict(first)) if first else search.SingleStart(tolerance)
@@ -965,6 +984,8 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
     unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"search: unknown options {unknown} for kind {kind!r}; expected names from {sorted(known)}")
+    if kind == "then":  # Then has no tolerance of its own: its stages' tolerances tell minima apart
+        return cls(**options)
     return cls(**options, tolerance=tolerance)
 
 
