@@ -14,11 +14,19 @@ transcription record (as :mod:`torch_effort.datasets` writes it in a manifest), 
 and the validation figures. :meth:`SurrogateNetwork.save` writes ``<stem>.json`` (the spec) and
 ``<stem>.pt`` (the tensors only, read back with ``torch.load(weights_only=True)``; no code is
 pickled).
+
+Several hypotheses (``spec["hypotheses"] = K > 1``, with ``spec["predicts_effort"]``): the head gives
+``K`` coefficient vectors and a value head ``K`` predicted efforts (:meth:`SurrogateNetwork.hypotheses`);
+``forward`` returns the hypothesis with the lowest predicted effort (:func:`select_lowest`, plain
+arithmetic: ``Sub``, ``Mul``, ``Clip``, ``MatMul``, no ``ArgMin``). Such a spec has ``format_version``
+2; a single-hypothesis network without a value head is today's format, version 1, unchanged
+(:mod:`surrogate.hypotheses` trains and warm-starts with several).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -34,6 +42,9 @@ from torch_effort.problem import BOUNDARY_GROUPS, column_names, parse_column
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "FORMAT_VERSIONS",
+    "select_lowest",
+    "log_effort_to_effort",
     "INPUT_GROUPS",
     "SurrogateNetwork",
     "input_names_for",
@@ -45,6 +56,14 @@ __all__ = [
 
 FORMAT = "torch-effort-surrogate"
 FORMAT_VERSION = 1
+"""The version of a single-hypothesis spec without a value head (the files written before issue 22)."""
+FORMAT_VERSIONS = (1, 2)
+"""Versions :func:`check_spec` reads: 2 is a spec with ``hypotheses`` and ``predicts_effort``."""
+EFFORT_SQUARINGS = 6
+"""The predicted effort is ``exp(l)`` of the value head's ``l = log F``, computed as a degree-8 Taylor
+polynomial of ``exp((l - c) / 2^6)`` squared 6 times (``Mul``/``Add`` only; the ONNX allow-list has no
+``Exp``), with ``l`` clipped to the training range widened by :data:`EFFORT_MARGIN`."""
+EFFORT_MARGIN = 2.0
 _VERSION = __version__  # the surrogate package's version (surrogate.__version__): the distribution's
 INPUT_GROUPS = tuple(BOUNDARY_GROUPS)
 """The per-coordinate input groups, in layout order; each has one column per coordinate (Q order)."""
@@ -114,8 +133,26 @@ def check_spec(spec: Mapping[str, Any]) -> None:
     missing = [k for k in _REQUIRED if k not in spec]
     if missing:
         raise ValueError(f"spec: missing fields {missing}")
-    if spec["format_version"] != FORMAT_VERSION:
-        raise ValueError(f"spec.format_version: expected {FORMAT_VERSION}, got {spec['format_version']!r}")
+    if spec["format_version"] not in FORMAT_VERSIONS:
+        versions = list(FORMAT_VERSIONS)
+        raise ValueError(f"spec.format_version: expected one of {versions}, got {spec['format_version']!r}")
+    K, value = spec.get("hypotheses", 1), spec.get("predicts_effort", False)
+    if isinstance(K, bool) or not isinstance(K, int) or K < 1:
+        raise ValueError(f"spec.hypotheses: expected an integer >= 1, got {K!r}")
+    if not isinstance(value, bool):
+        raise ValueError(f"spec.predicts_effort: expected true or false, got {value!r}")
+    want = 1 if (K == 1 and not value) else 2
+    if spec["format_version"] != want:
+        raise ValueError(
+            f"spec.format_version: expected {want} for hypotheses={K}, predicts_effort={value}, "
+            f"got {spec['format_version']!r}"
+        )
+    if K > 1 and not value:
+        raise ValueError(
+            f"spec.predicts_effort: {K} hypotheses need a value head (predicts_effort: true) to choose one"
+        )
+    if K > 1 and spec["predicts_multipliers"]:
+        raise ValueError(f"spec.predicts_multipliers: not with {K} hypotheses (multipliers are single-hypothesis)")
     if spec["activation"] not in _ACTIVATIONS:
         raise ValueError(f"spec.activation: expected one of {sorted(_ACTIVATIONS)}, got {spec['activation']!r}")
     for key in ("n_variables", "n_constraints", "N_a", "N_p"):
@@ -128,6 +165,61 @@ def check_spec(spec: Mapping[str, Any]) -> None:
 
 
 _ACTIVATIONS = {"tanh": torch.nn.Tanh, "sigmoid": torch.nn.Sigmoid}
+
+
+def select_lowest(values: torch.Tensor, items: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The item with the lowest value per row, by arithmetic an engine runs on any backend.
+
+    Hypothesis ``k`` wins when every ``j < k`` has a strictly higher value and every ``j > k`` a value
+    at least as high (the first lowest, as ``argmin``): ``m_kj = clip((v_j - v_k) 1e30, 0, 1)`` for
+    ``j < k`` and ``1 - clip((v_k - v_j) 1e30, 0, 1)`` for ``j > k``, and ``w_k = clip(sum_j m_kj -
+    (K - 2), 0, 1)`` (``m_kk = 0``). For values that differ by more than ``1e-30`` the weights are
+    exactly one-hot, so the result is the winning item itself, not a blend.
+
+    Args:
+        values: ``(B, K)``.
+        items: ``(B, K, n)``.
+
+    Returns:
+        ``(B, n)`` the winning items and ``(B, K)`` the one-hot weights.
+    """
+    K = values.shape[-1]
+    if K == 1:
+        return items[:, 0], torch.ones_like(values)
+    difference = values.unsqueeze(1) - values.unsqueeze(2)  # [b, k, j] = v_j - v_k
+    above = torch.clamp(difference * 1e30, 0.0, 1.0)  # v_j > v_k
+    not_below = 1.0 - torch.clamp(-difference * 1e30, 0.0, 1.0)  # v_j >= v_k
+    index = torch.arange(K)
+    lower = (index[None, :] < index[:, None]).to(values.dtype)  # [k, j]: j < k
+    upper = (index[None, :] > index[:, None]).to(values.dtype)  # j > k
+    agree = above * lower + not_below * upper  # (B, K, K), 0 on the diagonal
+    weights = torch.clamp(agree @ torch.ones(K, 1, dtype=values.dtype) - (K - 2), 0.0, 1.0)  # (B, K, 1)
+    chosen = (weights.transpose(1, 2) @ items).squeeze(1)  # (B, 1, K) @ (B, K, n)
+    return chosen, weights.squeeze(2)
+
+
+def log_effort_to_effort(log_effort: torch.Tensor, low: float, high: float) -> torch.Tensor:
+    """``exp(clip(l, low, high))`` by ``Mul``/``Add`` only (:data:`EFFORT_SQUARINGS`).
+
+    With ``|l - c| / 2^6 <= 0.5`` (``c`` the middle of ``[low, high]``, a range of up to 64 in
+    ``log F``) the degree-8 Taylor polynomial is within 3e-9 relative of ``exp`` before the squarings,
+    which leave float32's own rounding (about 64 ulp) as the error.
+
+    Args:
+        log_effort: any shape.
+        low, high: the clip range (the training range of ``log F`` widened by :data:`EFFORT_MARGIN`).
+
+    Returns:
+        Tensor of the same shape.
+    """
+    centre = 0.5 * (low + high)
+    r = (torch.clamp(log_effort, low, high) - centre) * (1.0 / 2**EFFORT_SQUARINGS)
+    p = torch.ones_like(r)
+    for degree in range(8, 0, -1):  # Horner: 1 + r (1 + r/2 (1 + r/3 (...)))
+        p = 1.0 + r * p * (1.0 / degree)
+    for _ in range(EFFORT_SQUARINGS):
+        p = p * p
+    return p * math.exp(centre)
 
 
 class SurrogateNetwork(torch.nn.Module):
@@ -157,12 +249,20 @@ class SurrogateNetwork(torch.nn.Module):
         self.spec: dict[str, Any] = json.loads(json.dumps(spec))  # a JSON-able copy
         n_in = len(self.spec["input_names"])
         n_out = self.spec["n_variables"]
+        K = self.n_hypotheses
         widths = [n_in, *self.spec["hidden"]]
         layers: list[torch.nn.Module] = []
         for a, b in zip(widths[:-1], widths[1:]):
             layers += [torch.nn.Linear(a, b, dtype=dtype), _ACTIVATIONS[self.spec["activation"]]()]
         self.body = torch.nn.Sequential(*layers)
-        self.head = torch.nn.Linear(widths[-1], n_out, dtype=dtype)
+        self.head = torch.nn.Linear(widths[-1], K * n_out, dtype=dtype)  # hypothesis k: columns k n .. k n + n - 1
+        self.effort_head: torch.nn.Linear | None = None
+        if self.predicts_effort:
+            self.effort_head = torch.nn.Linear(widths[-1], K, dtype=dtype)  # normalised log F per hypothesis
+            # log F = z * scale + shift; clipped to [low, high] before exp (buffers: (1,) each)
+            for name, value in (("effort_shift", 0.0), ("effort_scale", 1.0), ("effort_low", -30.0)):
+                self.register_buffer(name, torch.full((1,), value, dtype=dtype))
+            self.register_buffer("effort_high", torch.full((1,), 30.0, dtype=dtype))
         self.register_buffer("input_shift", torch.zeros(n_in, dtype=dtype))
         self.register_buffer("input_scale", torch.ones(n_in, dtype=dtype))
         self.register_buffer("output_shift", torch.zeros(n_out, dtype=dtype))
@@ -187,13 +287,23 @@ class SurrogateNetwork(torch.nn.Module):
     def input_names(self) -> list[str]:
         return list(self.spec["input_names"])
 
+    @property
+    def n_hypotheses(self) -> int:
+        """``K``: coefficient vectors per problem (1 for a single-hypothesis surrogate)."""
+        return int(self.spec.get("hypotheses", 1))
+
+    @property
+    def predicts_effort(self) -> bool:
+        """Whether the network has a value head (a predicted effort per hypothesis)."""
+        return bool(self.spec.get("predicts_effort", False))
+
     # ---- the graph ----------------------------------------------------------------------------
     def features(self, inputs: torch.Tensor) -> torch.Tensor:
         """``(B, F)`` raw inputs -> ``(B, H)`` last hidden layer."""
         return self.body((inputs - self.input_shift) / self.input_scale)
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        """Coefficients from raw inputs.
+        """Coefficients from raw inputs: with several hypotheses, the one of lowest predicted effort.
 
         Args:
             inputs: ``(B, F)`` raw (un-normalised) inputs in the layout ``spec["input_names"]``.
@@ -201,7 +311,53 @@ class SurrogateNetwork(torch.nn.Module):
         Returns:
             ``(B, n_variables)`` coefficients in the transcription's layout.
         """
-        return self.head(self.features(inputs)) * self.output_scale + self.output_shift
+        if self.n_hypotheses == 1:
+            return self.head(self.features(inputs)) * self.output_scale + self.output_shift
+        coefficients, _, log_effort = self._hypotheses(self.features(inputs))
+        return select_lowest(log_effort, coefficients)[0]
+
+    def _hypotheses(self, h: torch.Tensor):
+        """``(B, K, n)`` coefficients, ``(B, K)`` normalised log-effort outputs and ``(B, K)`` log F (or ``None``)."""
+        z = self.head(h).reshape(h.shape[0], self.n_hypotheses, self.n_variables)
+        coefficients = z * self.output_scale + self.output_shift
+        if self.effort_head is None:
+            return coefficients, None, None
+        value = self.effort_head(h)
+        return coefficients, value, value * self.effort_scale + self.effort_shift
+
+    def hypotheses(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Every hypothesis and its predicted effort.
+
+        Args:
+            inputs: ``(B, F)`` raw inputs.
+
+        Returns:
+            ``(B, K, n)`` coefficients and ``(B, K)`` predicted efforts (``None`` without a value head).
+        """
+        coefficients, _, log_effort = self._hypotheses(self.features(inputs))
+        if log_effort is None:
+            return coefficients, None
+        return coefficients, self.effort_of(log_effort)
+
+    def effort_of(self, log_effort: torch.Tensor) -> torch.Tensor:
+        """Predicted efforts from the value head's ``log F`` (:func:`log_effort_to_effort`)."""
+        return log_effort_to_effort(log_effort, float(self.effort_low), float(self.effort_high))
+
+    def predicted(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the exported coefficient graph of a value-head network returns.
+
+        Returns:
+            ``(B, n)`` the coefficients of the lowest predicted effort, ``(B, K, n)`` all hypotheses,
+            ``(B, K)`` their predicted efforts.
+
+        Raises:
+            ValueError: a network without a value head.
+        """
+        if self.effort_head is None:
+            raise ValueError("predicted: this network has no value head (spec.predicts_effort is false)")
+        coefficients, _, log_effort = self._hypotheses(self.features(inputs))
+        chosen = select_lowest(log_effort, coefficients)[0]
+        return chosen, coefficients, self.effort_of(log_effort)
 
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Coefficients and (with ``predicts_multipliers``) multipliers from raw inputs.
@@ -212,6 +368,8 @@ class SurrogateNetwork(torch.nn.Module):
         Returns:
             ``(B, n)`` coefficients and ``(B, m)`` multipliers or ``None``.
         """
+        if self.n_hypotheses > 1:
+            return self(inputs), None
         h = self.features(inputs)
         coefficients = self.head(h) * self.output_scale + self.output_shift
         if self.multiplier_head is None:
@@ -219,6 +377,34 @@ class SurrogateNetwork(torch.nn.Module):
         return coefficients, self.multiplier_head(h) * self.multiplier_scale + self.multiplier_shift
 
     # ---- normalisation ------------------------------------------------------------------------
+    @torch.no_grad()
+    def set_effort_normalisation(self, effort: torch.Tensor) -> None:
+        """Set the value head's ``log F`` shift/scale to the mean and standard deviation of the
+        training efforts' logarithms, and its clip range to their span widened by :data:`EFFORT_MARGIN`
+        (recorded as ``spec["effort_range"]``).
+
+        Args:
+            effort: ``(N,)`` positive efforts.
+
+        Raises:
+            ValueError: a network without a value head, or efforts that are not finite and positive.
+        """
+        if self.effort_head is None:
+            raise ValueError("set_effort_normalisation: this network has no value head")
+        effort = effort.to(torch.float64)
+        if effort.numel() == 0 or not bool((torch.isfinite(effort) & (effort > 0)).all()):
+            raise ValueError("effort: expected finite positive efforts")
+        log = effort.log()
+        std = float(log.std(unbiased=False)) if log.numel() > 1 else 0.0
+        self.effort_shift.fill_(float(log.mean()))
+        self.effort_scale.fill_(std if std > 1e-9 else 1.0)
+        low, high = float(log.min()) - EFFORT_MARGIN, float(log.max()) + EFFORT_MARGIN
+        if high - low > 2**EFFORT_SQUARINGS:  # keep |l - c| / 2^6 <= 0.5
+            raise ValueError(f"effort: log F spans {high - low:.3g}, beyond the value head's 64")
+        self.effort_low.fill_(low)
+        self.effort_high.fill_(high)
+        self.spec["effort_range"] = {"min": float(effort.min()), "max": float(effort.max()), "log_clip": [low, high]}
+
     @torch.no_grad()
     def set_normalisation(
         self, inputs: torch.Tensor, coefficients: torch.Tensor, multipliers: torch.Tensor | None = None
@@ -383,6 +569,8 @@ def make_spec(
     hidden: Sequence[int] = (64, 64),
     activation: str = "tanh",
     predicts_multipliers: bool = False,
+    hypotheses: int = 1,
+    predicts_effort: bool = False,
 ) -> dict[str, Any]:
     """The spec of a surrogate for ``transcription`` (its model, coordinates, layout and record).
 
@@ -392,12 +580,16 @@ def make_spec(
         hidden: hidden layer widths.
         activation: ``"tanh"`` or ``"sigmoid"``.
         predicts_multipliers: add a head for the ``(B, m)`` multipliers.
+        hypotheses: ``K``, coefficient vectors per problem (``K > 1`` needs ``predicts_effort``).
+        predicts_effort: add a value head (a predicted effort per hypothesis).
 
     Returns:
-        A JSON-able spec (without ``training_ranges`` and ``validation``, which training adds).
+        A JSON-able spec (without ``training_ranges`` and ``validation``, which training adds); format
+        version 1 for one hypothesis without a value head (today's files), else 2 with ``hypotheses``
+        and ``predicts_effort``.
 
     Raises:
-        ValueError: an unknown parameter name.
+        ValueError: an unknown parameter name, and what :func:`check_spec` rejects.
     """
     model = transcription.model
     unknown = [p for p in varying_parameters if p not in model.parameters]
@@ -408,9 +600,9 @@ def make_spec(
         )
     varying = [p for p in model.parameters if p in varying_parameters]  # the model's order
     described, layout = model.describe(), transcription.layout
-    return {
+    spec = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if (hypotheses == 1 and not predicts_effort) else 2,
         "model": {"class": described["class"], "parameters": described["parameters"]},
         "coordinates": {"passive": list(layout.passive), "active": list(layout.active)},
         "varying_parameters": varying,
@@ -425,3 +617,7 @@ def make_spec(
         "predicts_multipliers": bool(predicts_multipliers),
         "version": {"surrogate": _VERSION, "torch_effort": __version__, "torch": torch.__version__},
     }
+    if spec["format_version"] == 2:
+        spec["hypotheses"], spec["predicts_effort"] = hypotheses, bool(predicts_effort)
+    check_spec(spec)
+    return spec

@@ -56,6 +56,17 @@ class TrainOptions:
         residual_weight: weight of the mean squared constraint residual at the prediction.
         effort_weight: weight of the mean squared relative effort gap at the prediction.
         multiplier_weight: weight of the multipliers' normalised squared error (``predicts_multipliers``).
+        hypotheses: ``K`` coefficient vectors per problem; ``K > 1`` trains them winner-takes-all
+            (:mod:`surrogate.hypotheses`) and adds a value head.
+        predicts_effort: a value head (a predicted effort per hypothesis); always on for ``K > 1``.
+        value_weight: weight of the value head's loss (normalised ``log F``).
+        relaxation: the relaxed winner-takes-all share: every hypothesis gets this share of the
+            coefficient loss, the winner the rest (0: pure winner-takes-all; 1: no competition).
+        diversity_weight: weight of the term that keeps hypotheses apart (a hinge on their mean
+            squared distance in the normalised output space below ``diversity_margin``).
+        diversity_margin: that distance.
+        value_margin: a losing hypothesis is trained to predict at least the label's ``log F`` plus
+            this (in normalised units), so the lowest predicted effort picks the winner.
         progress: ``"auto"`` (a bar on a terminal only), ``"always"`` or ``"never"``.
     """
 
@@ -74,20 +85,44 @@ class TrainOptions:
     residual_weight: float = 0.0
     effort_weight: float = 0.0
     multiplier_weight: float = 1.0
+    hypotheses: int = 1
+    predicts_effort: bool = False
+    value_weight: float = 1.0
+    relaxation: float = 0.05
+    diversity_weight: float = 0.1
+    diversity_margin: float = 0.05
+    value_margin: float = 0.1
     progress: str = "auto"
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
-        for name in ("epochs", "batch_size", "patience", "lr_patience"):
+        for name in ("epochs", "batch_size", "patience", "lr_patience", "hypotheses"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
         for name in ("learning_rate", "min_learning_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a number > 0, got {getattr(self, name)!r}")
-        for name in ("weight_decay", "residual_weight", "effort_weight", "multiplier_weight"):
+        for name in (
+            "weight_decay",
+            "residual_weight",
+            "effort_weight",
+            "multiplier_weight",
+            "value_weight",
+            "diversity_weight",
+            "diversity_margin",
+            "value_margin",
+        ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
+        if not 0 <= self.relaxation <= 1:
+            raise ValueError(f"relaxation: expected a number in [0, 1], got {self.relaxation!r}")
+        if self.hypotheses > 1:
+            self.predicts_effort = True
+            if self.predicts_multipliers:
+                raise ValueError(
+                    f"predicts_multipliers: not with hypotheses={self.hypotheses} (multipliers are single-hypothesis)"
+                )
         if self.progress not in ("auto", "always", "never"):
             raise ValueError(f"progress: expected 'auto', 'always' or 'never', got {self.progress!r}")
 
@@ -164,6 +199,23 @@ def evaluate(network: SurrogateNetwork, data: SurrogateData, index: torch.Tensor
     gap = (tr.effort(pdata, pred) - F_exact).abs() / F_exact.abs().clamp(min=1e-300)
     viol = tr.constraints(pdata, pred).abs().amax(dim=1) if tr.n_constraints else pred.new_zeros(len(index))
     exact_viol = tr.constraints(pdata, exact).abs().amax(dim=1) if tr.n_constraints else viol.new_zeros(1)
+    extra: dict[str, Any] = {}
+    if network.predicts_effort:
+        coefficients, predicted = network.hypotheses(data.inputs[index].to(dtype))
+        each = (coefficients.to(tr.dtype) - exact[:, None]).norm(dim=2) / exact.norm(dim=1, keepdim=True).clamp(
+            min=1e-300
+        )
+        winner = each.argmin(dim=1)
+        chosen = predicted.argmin(dim=1)
+        value_gap = (predicted.to(tr.dtype).gather(1, chosen[:, None]).squeeze(1) - F_exact).abs() / F_exact
+        extra = {
+            "hypotheses": network.n_hypotheses,
+            "best_hypothesis_error_median": float(each.min(dim=1).values.median()),
+            "best_hypothesis_error_max": float(each.min(dim=1).values.max()),
+            "chosen_is_best": float((winner == chosen).double().mean()),
+            "predicted_effort_gap_median": float(value_gap.median()),
+            "predicted_effort_gap_max": float(value_gap.max()),
+        }
     return Figures(
         rows=int(index.numel()),
         coefficient_error_median=float(err.median()),
@@ -173,6 +225,7 @@ def evaluate(network: SurrogateNetwork, data: SurrogateData, index: torch.Tensor
         violation_median=float(viol.median()),
         violation_max=float(viol.max()),
         exact_violation_max=float(exact_viol.max()),
+        extra=extra,
     )
 
 
@@ -210,8 +263,12 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         hidden=options.hidden,
         activation=options.activation,
         predicts_multipliers=options.predicts_multipliers,
+        hypotheses=options.hypotheses,
+        predicts_effort=options.predicts_effort,
     )
     net = SurrogateNetwork(spec)
+    if options.predicts_effort:
+        net.set_effort_normalisation(data.effort[train_idx])
     net.set_normalisation(
         data.inputs[train_idx].float(),
         data.coefficients[train_idx].float(),
@@ -226,15 +283,25 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
     M = None
     if options.predicts_multipliers:
         M = (data.multipliers.float() - net.multiplier_shift) / net.multiplier_scale
+    V = None
+    if options.predicts_effort:
+        V = ((data.effort.log() - float(net.effort_shift)) / float(net.effort_scale)).float()
     physics = options.residual_weight > 0 or options.effort_weight > 0
     pdata = tr.prepare(data.problems()) if physics else None
     F_exact = tr.effort(pdata, data.coefficients.to(tr.dtype)) if physics else None
 
     def loss_of(rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = net.features(X[rows])
-        z = net.head(h)
-        fit = (z - Y[rows]).square().mean()
-        total = fit
+        if V is not None:  # a value head, and with K > 1 winner-takes-all (surrogate.hypotheses)
+            from surrogate.hypotheses import hypothesis_loss
+
+            z = net.head(h).reshape(rows.numel(), net.n_hypotheses, net.n_variables)
+            total, fit, winner = hypothesis_loss(z, Y[rows], net.effort_head(h), V[rows], options)
+            z = z.gather(1, winner[:, None, None].expand(-1, 1, z.shape[2])).squeeze(1)
+        else:
+            z = net.head(h)
+            fit = (z - Y[rows]).square().mean()
+            total = fit
         if M is not None:
             total = total + options.multiplier_weight * (net.multiplier_head(h) - M[rows]).square().mean()
         if physics:
@@ -267,7 +334,9 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
             net.eval()
             with torch.no_grad():
                 val, val_fit = loss_of(val_idx)
-            val = float(val)
+            # several hypotheses: stop on the winners' fit (the value and diversity terms are
+            # auxiliary, and an ambiguous family keeps the value term high whatever the fit)
+            val = float(val_fit if V is not None and net.n_hypotheses > 1 else val)
             history.append({"epoch": epoch, "train_loss": running / train_idx.numel(), "validation_loss": val})
             bar.update(1)
             bar.set_postfix(train=f"{running / train_idx.numel():.2e}", val=f"{val:.2e}", refresh=False)

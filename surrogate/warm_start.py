@@ -119,18 +119,27 @@ class SurrogateWarmStart:
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:  # pragma: no cover
         raise NotImplementedError
 
+    def predict_hypotheses(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, F)`` raw inputs -> ``(B, K, n)`` every hypothesis and ``(B, K)`` predicted efforts
+        (``None`` without a value head); a single-hypothesis surrogate gives ``K = 1``."""
+        coefficients, _ = self.predict(inputs)
+        return coefficients[:, None], None
+
     def inputs(self, problems: te.ProblemBatch) -> torch.Tensor:
         """``(B, F)`` float32 raw inputs of ``problems`` in the surrogate's layout."""
         return problem_inputs(problems, self.spec["input_names"], torch.float32)
 
-    def __call__(self, transcription: te.Transcription, problems: te.ProblemBatch) -> WarmStart:
-        """Predicted starts for ``problems``; elements outside the training ranges start cold.
+    def raw_inputs(self, problems: te.ProblemBatch) -> torch.Tensor:
+        """``(B, F)`` float64 raw inputs of ``problems`` in the surrogate's layout."""
+        return problem_inputs(problems, self.spec["input_names"], torch.float64)
 
-        Raises:
-            ValueError: a transcription the surrogate was not trained for (:func:`check_compatible`).
+    def usable(self, problems: te.ProblemBatch, raw: torch.Tensor) -> tuple[torch.Tensor, list[str]]:
+        """Which problems the surrogate may start: inside the training ranges (widened by ``margin``)
+        and with the fixed model parameters it was trained with.
+
+        Returns:
+            ``(B,)`` bool and per problem ``""`` or why not.
         """
-        check_compatible(self.spec, transcription)
-        raw = problem_inputs(problems, self.spec["input_names"], torch.float64)
         used, reasons = inputs_in_range(self.spec, raw, self.margin)
         varying = set(self.spec["varying_parameters"])
         for name, trained in dict(self.spec["model"].get("parameters", {})).items():
@@ -144,6 +153,19 @@ class SurrogateWarmStart:
                     f"parameters.{name}={float(problems.parameters[name][i]):.6g} differs from the trained {trained}"
                 )
             used &= ~differs
+        return used, reasons
+
+    def __call__(self, transcription: te.Transcription, problems: te.ProblemBatch) -> WarmStart:
+        """Predicted starts for ``problems`` (with several hypotheses, the one of lowest predicted
+        effort; :class:`surrogate.hypotheses.HypothesisStart` solves them all); elements outside the
+        training ranges start cold.
+
+        Raises:
+            ValueError: a transcription the surrogate was not trained for (:func:`check_compatible`).
+        """
+        check_compatible(self.spec, transcription)
+        raw = self.raw_inputs(problems)
+        used, reasons = self.usable(problems, raw)
         coefficients, multipliers = self.predict(raw.to(torch.float32))
         coefficients = coefficients.to(transcription.dtype)
         finite = torch.isfinite(coefficients).all(dim=1)
@@ -186,6 +208,12 @@ class TorchWarmStart(SurrogateWarmStart):
         """``(B, F)`` raw inputs -> ``(B, n)`` coefficients and ``(B, m)`` multipliers or ``None``."""
         dtype = next(self.network.parameters()).dtype
         return self.network.predict(inputs.to(dtype))
+
+    @torch.no_grad()
+    def predict_hypotheses(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """See :meth:`SurrogateWarmStart.predict_hypotheses`."""
+        dtype = next(self.network.parameters()).dtype
+        return self.network.hypotheses(inputs.to(dtype))
 
 
 class OnnxWarmStart(SurrogateWarmStart):
@@ -248,6 +276,16 @@ class OnnxWarmStart(SurrogateWarmStart):
                 f"expected (batch, {len(self.spec['input_names'])})"
             )
         names = [o.name for o in session.get_outputs()]
+        K = int(self.spec.get("hypotheses", 1))
+        self._hypotheses = ["hypotheses", "effort"] if {"hypotheses", "effort"} <= set(names) else None
+        if K > 1 and self._hypotheses is None:
+            raise ValueError(
+                f"{path}: a surrogate of {K} hypotheses needs the outputs 'hypotheses' and 'effort', got {names}"
+            )
+        if self._hypotheses is not None:
+            shape = next(o.shape for o in session.get_outputs() if o.name == "hypotheses")
+            if len(shape) != 3 or shape[1] != K:
+                raise ValueError(f"{path}: output 'hypotheses' has shape {shape}, expected (batch, {K}, n) (K = {K})")
         self._outputs = ["coefficients"] if "coefficients" in names else names[:1]
         if self.spec["predicts_multipliers"] and "multipliers" in names:
             self._outputs.append("multipliers")
@@ -284,3 +322,11 @@ class OnnxWarmStart(SurrogateWarmStart):
         coefficients = torch.from_numpy(out[0])
         multipliers = torch.from_numpy(out[1]) if len(out) > 1 else None
         return coefficients, multipliers
+
+    def predict_hypotheses(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """See :meth:`SurrogateWarmStart.predict_hypotheses` (the outputs ``hypotheses`` and ``effort``)."""
+        if self._hypotheses is None:
+            return super().predict_hypotheses(inputs)
+        x = inputs.detach().to(torch.float32).cpu().numpy()
+        coefficients, effort = self.session.run(self._hypotheses, {self._input: x})
+        return torch.from_numpy(coefficients), torch.from_numpy(effort)

@@ -1,0 +1,304 @@
+"""Several hypotheses per problem: their training loss, and the warm start that solves them all.
+
+A many-minima family (the lazy monkey from any posture to any other, the 3-link gymnast) is not a
+function a single network can fit: where the lowest minimum jumps from one branch to another, one
+regression averages the branches and predicts neither. A surrogate with ``K`` hypotheses
+(``spec["hypotheses"]``, :class:`surrogate.network.SurrogateNetwork`) predicts ``K`` coefficient
+vectors and, by a value head, the effort of each.
+
+Training (:func:`hypothesis_loss`, used by :func:`surrogate.train.train` when ``hypotheses > 1`` or
+``predicts_effort``): per row the hypothesis nearest the label (in the normalised output space) is the
+*winner*; the coefficient loss is the winner's squared error plus a small share (``relaxation``) of
+every hypothesis's (relaxed winner-takes-all, so that no hypothesis is left untrained), plus a hinge
+that keeps the hypotheses at least ``diversity_margin`` apart (mean squared distance), so they do not
+collapse onto one branch. The value head learns the label's ``log F`` for the winner and, for the
+others, at least that plus ``value_margin`` (a losing hypothesis stands for a minimum no lower than
+the label, the lowest known): the lowest predicted effort so points at the winner.
+
+Solving (:class:`HypothesisStart`, a :mod:`torch_effort.search` strategy, and :func:`solve_hypotheses`):
+the ``K`` hypotheses **and the zero start** of every problem are solved in one batched ``te.solve`` of
+``B (K + 1)`` elements, the zero elements exactly as a cold solve starts (zero coefficients, zero
+multipliers: they are the warm start's unused rows), the hypotheses with least-squares multipliers;
+per problem the converged element of lowest effort is kept. So a warm-started result is never worse
+than a cold zero start: where the cold solve converges, the result converges with an effort no higher
+than the cold one (the zero element *is* that solve, inside the batch); where it does not, the result
+is a hypothesis that converged, or a failed element (``throw=False``) as the cold solve would be.
+A problem outside the surrogate's training ranges (or whose prediction is not finite) has only its
+zero start solved, and its note says why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import torch
+
+import torch_effort as te
+from torch_effort.search import Minimum, MinimumTolerance, ProblemSearch, SearchReport, SearchResult
+from torch_effort.warm_start import WarmStart
+
+__all__ = ["hypothesis_loss", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
+
+
+def hypothesis_loss(z: torch.Tensor, y: torch.Tensor, value: torch.Tensor, target: torch.Tensor, options: Any):
+    """The multi-hypothesis training loss (module docstring).
+
+    Args:
+        z: ``(R, K, n)`` the hypotheses in the normalised output space.
+        y: ``(R, n)`` the labels, normalised the same way.
+        value: ``(R, K)`` the value head's outputs (normalised ``log F``).
+        target: ``(R,)`` the labels' normalised ``log F``.
+        options: :class:`surrogate.train.TrainOptions` (``relaxation``, ``diversity_weight``,
+            ``diversity_margin``, ``value_weight``, ``value_margin``).
+
+    Returns:
+        ``(total, fit, winner)``: the loss, the winner's mean squared error (the figure early
+        stopping compares with a single-hypothesis run) and ``(R,)`` the winners' indices.
+    """
+    R, K, _ = z.shape
+    error = (z - y[:, None, :]).square().mean(dim=2)  # (R, K)
+    best, winner = error.min(dim=1)
+    fit = best.mean()
+    total = (1 - options.relaxation) * fit + options.relaxation * error.mean()
+    if K > 1 and options.diversity_weight > 0:
+        gap = (z[:, :, None, :] - z[:, None, :, :]).square().mean(dim=3)  # (R, K, K)
+        pairs = torch.triu(torch.ones(K, K, dtype=torch.bool, device=z.device), diagonal=1)
+        total = total + options.diversity_weight * torch.relu(options.diversity_margin - gap[:, pairs]).mean()
+    if options.value_weight > 0:
+        won = torch.nn.functional.one_hot(winner, K).to(z.dtype)
+        exact = (value - target[:, None]).square()
+        above = torch.relu(target[:, None] + options.value_margin - value).square()
+        total = total + options.value_weight * (won * exact + (1 - won) * above).sum(dim=1).mean()
+    return total, fit, winner
+
+
+@dataclasses.dataclass
+class HypothesisSolve:
+    """What :func:`solve_hypotheses` found.
+
+    Attributes:
+        solution: ``B`` rows, the kept element of every problem (``warm_started`` true where a
+            hypothesis was kept, ``warm_start_notes`` why a problem used only its zero start).
+        chosen: ``(B,)`` int64: the kept start, ``-1`` the zero start, ``k`` hypothesis ``k``.
+        elements: the whole batch: per problem its zero start, then (where used) hypotheses
+            ``0 .. K - 1`` (:attr:`owner` says whose each row is).
+        predicted: ``(B, K)`` the predicted efforts (``None`` without a value head).
+        used: ``(B,)`` bool, the problems whose hypotheses were solved.
+        owner: ``(rows,)`` int64, the problem of every row of :attr:`elements` (a used problem has
+            ``K + 1`` rows, its zero start first; another only its zero start).
+    """
+
+    solution: te.Solution
+    chosen: torch.Tensor
+    elements: te.Solution
+    predicted: torch.Tensor | None
+    used: torch.Tensor
+    owner: torch.Tensor
+
+
+class _Rows:
+    """The warm start of the flat batch: hypothesis rows used, zero rows cold."""
+
+    def __init__(self, initial: torch.Tensor, used: torch.Tensor, reasons: list[str]) -> None:
+        self.initial, self.used, self.reasons = initial, used, reasons
+
+    def __call__(self, transcription, problems) -> WarmStart:
+        return WarmStart(self.initial, None, self.used, self.reasons)
+
+
+def solve_hypotheses(
+    transcription: te.Transcription,
+    problems: te.ProblemBatch,
+    surrogate: Any,
+    *,
+    hypotheses: int | None = None,
+    solver: te.Solver | None = None,
+    throw: bool = True,
+    interrupt: Any = None,
+    callback: Any = None,
+) -> HypothesisSolve:
+    """Solve every problem from its zero start and its surrogate hypotheses in one batch; keep the
+    lowest converged effort (module docstring: never worse than a cold zero start).
+
+    Args:
+        transcription: the problems' transcription (checked against the surrogate's spec).
+        problems: ``B`` problems.
+        surrogate: a :class:`surrogate.warm_start.SurrogateWarmStart` (``TorchWarmStart`` or
+            ``OnnxWarmStart``) of a network with any ``K``.
+        hypotheses: solve only the this many of lowest predicted effort (default all ``K``).
+        solver, throw, interrupt, callback: as :func:`torch_effort.solve` (``throw`` applies to the
+            kept rows: it raises when a problem has no converged element at all).
+
+    Returns:
+        :class:`HypothesisSolve`.
+
+    Raises:
+        ValueError: a transcription the surrogate was not trained for, ``hypotheses`` outside
+            ``1 .. K``; ``torch_effort.SolveError`` as above with ``throw=True``.
+    """
+    from surrogate.warm_start import check_compatible
+
+    check_compatible(surrogate.spec, transcription)
+    B, n = problems.batch_size, transcription.n_variables
+    raw = surrogate.raw_inputs(problems)
+    used, reasons = surrogate.usable(problems, raw)
+    coefficients, predicted = surrogate.predict_hypotheses(raw.to(torch.float32))
+    K = coefficients.shape[1]
+    if hypotheses is not None:
+        if isinstance(hypotheses, bool) or not isinstance(hypotheses, int) or not 1 <= hypotheses <= K:
+            raise ValueError(f"hypotheses: expected an integer in [1, {K}], got {hypotheses!r}")
+        if hypotheses < K:
+            if predicted is None:
+                raise ValueError(f"hypotheses: choosing {hypotheses} of {K} needs predicted efforts (a value head)")
+            order = predicted.argsort(dim=1)[:, :hypotheses]
+            coefficients = coefficients.gather(1, order[:, :, None].expand(-1, -1, n))
+            predicted = predicted.gather(1, order)
+            K = hypotheses
+    coefficients = coefficients.to(transcription.dtype)
+    finite = torch.isfinite(coefficients).flatten(1).all(dim=1)
+    for i in (used & ~finite).nonzero().squeeze(1).tolist():
+        reasons[i] = "the surrogate's prediction is not finite"
+    used = used & finite
+    device = transcription.device
+    # the flat batch: per problem its zero start (cold), then its K hypotheses (only where used)
+    initial = torch.cat([torch.zeros(B, 1, n, dtype=coefficients.dtype), coefficients], dim=1)
+    initial = torch.where(used[:, None, None], initial, torch.zeros((), dtype=initial.dtype))
+    hypothesis_row = torch.arange(K + 1) > 0
+    row_used = (used[:, None] & hypothesis_row[None, :]).reshape(-1)
+    row_reasons = ["" if u else "the zero start" for u in row_used.tolist()]
+    wanted = used.repeat_interleave(K + 1) | ~hypothesis_row.repeat(B)  # zero rows, and used problems' hypotheses
+    rows = wanted.nonzero().squeeze(1)
+    flat_problems = problems.repeat_interleave(K + 1).take(rows.to(device))
+    warm = _Rows(
+        initial.reshape(-1, n)[rows].to(device),
+        row_used[rows].to(device),
+        [row_reasons[r] for r in rows.tolist()],
+    )
+    solved = te.solve(
+        transcription,
+        flat_problems,
+        solver=solver,
+        throw=False,
+        interrupt=interrupt,
+        callback=callback,
+        warm_start=warm,
+    )
+    owner = torch.div(rows, K + 1, rounding_mode="floor")
+    slot = rows % (K + 1) - 1  # -1: the zero start
+    effort = torch.where(solved.converged.cpu(), solved.effort.detach().cpu().to(torch.float64), math.inf)
+    # per problem the lowest converged effort, the zero start winning ties (it comes first); a
+    # problem without a converged element keeps its zero start (the cold solve's failure)
+    keep = torch.full((B,), -1, dtype=torch.long)
+    lowest = torch.full((B,), math.inf, dtype=torch.float64)
+    for r in range(rows.numel()):  # B (K + 1) scalar comparisons: book-keeping, not a solve
+        b = int(owner[r])
+        if keep[b] < 0 or effort[r] < lowest[b]:
+            keep[b], lowest[b] = r, effort[r]
+    kept = solved[keep.to(solved.status.device)]
+    chosen = torch.where(torch.isfinite(lowest), slot[keep], torch.full_like(slot[keep], -1))
+    notes = [reasons[b] if not bool(used[b]) else "" for b in range(B)]
+    kept = dataclasses.replace(kept, warm_started=(chosen >= 0).to(kept.status.device), warm_start_notes=notes)
+    if throw and not bool(kept.converged.all()):
+        failed = (~kept.converged).nonzero().squeeze(1).tolist()
+        raise te.SolveError(
+            f"{len(failed)} of {B} problems have no converged element among their zero start and hypotheses: "
+            f"{failed[:10]} (pass throw=False to read their statuses)",
+            kept,
+        )
+    return HypothesisSolve(kept, chosen, solved, predicted, used, owner)
+
+
+@dataclasses.dataclass(frozen=True)
+class HypothesisStart:
+    """A :mod:`torch_effort.search` strategy: the zero start and the surrogate's hypotheses of every
+    problem in one batch, the lowest converged kept (:func:`solve_hypotheses`). Usable wherever a
+    strategy is (``strategy.search(tr, problems)``, ``te.datasets.generate(search=...)``).
+
+    Attributes:
+        surrogate: a :class:`surrogate.warm_start.SurrogateWarmStart`.
+        hypotheses: solve only the this many of lowest predicted effort (default all).
+        tolerance: how minima are told apart in the report.
+    """
+
+    surrogate: Any
+    hypotheses: int | None = None
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def describe(self) -> dict[str, Any]:
+        spec = self.surrogate.spec
+        return {
+            "kind": "hypotheses",
+            "hypotheses": self.hypotheses or int(spec.get("hypotheses", 1)),
+            "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
+        }
+
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`torch_effort.search.Strategy`; ``starts`` are not taken (the surrogate's are).
+
+        Raises:
+            ValueError: ``starts`` given.
+        """
+        if starts is not None:
+            raise ValueError("starts: HypothesisStart takes its starts from the surrogate, got starts")
+        clock = time.perf_counter()
+        found = solve_hypotheses(
+            transcription,
+            problems,
+            self.surrogate,
+            hypotheses=self.hypotheses,
+            solver=solver,
+            throw=throw,
+            interrupt=interrupt,
+            callback=callback,
+        )
+        return _result(self, found, problems.batch_size, time.perf_counter() - clock)
+
+
+def _result(strategy: HypothesisStart, found: HypothesisSolve, B: int, wall: float) -> SearchResult:
+    """The :class:`~torch_effort.search.SearchResult` of a hypothesis solve (distinct minima per problem)."""
+    flat = found.elements
+    per_problem: list[list[int]] = [[] for _ in range(B)]
+    for r, b in enumerate(found.owner.tolist()):
+        per_problem[b].append(r)
+    rows, minima = [], []
+    for b in range(B):
+        distinct: list[tuple[torch.Tensor, float, float, int]] = []
+        for r in per_problem[b]:
+            if not bool(flat.converged[r]):
+                continue
+            x, e = flat.coefficients[r], float(flat.effort[r])
+            for i, (y, f, fc, count) in enumerate(distinct):
+                close = abs(e - f) <= strategy.tolerance.effort * max(abs(f), 1e-300)
+                near = float((x - y).abs().max()) <= strategy.tolerance.coefficients * max(float(y.abs().max()), 1e-300)
+                if close and near:
+                    distinct[i] = (y, f, fc, count + 1)
+                    break
+            else:
+                distinct.append((x, e, float(flat.effort_converged[r]), 1))
+        distinct.sort(key=lambda m: m[1])
+        status = te.Status(int(found.solution.status[b]))
+        effort = float(found.solution.effort[b]) if status == te.Status.CONVERGED else None
+        rows.append(
+            ProblemSearch(
+                status.name,
+                effort,
+                len(per_problem[b]),
+                sum(m[3] for m in distinct),
+                [Minimum(f, fc, c) for _, f, fc, c in distinct],
+                {"reached": True, "start": _label(int(found.chosen[b]))},
+            )
+        )
+        like = found.solution.coefficients
+        minima.append(torch.stack([m[0] for m in distinct]) if distinct else like.new_zeros(0, like.shape[1]))
+    report = SearchReport(strategy.describe(), rows, 1, flat.batch_size, wall, strategy.tolerance)
+    found.solution.wall_time = wall
+    return SearchResult(found.solution, report, minima)
+
+
+def _label(chosen: int) -> str:
+    return "zero" if chosen < 0 else f"hypothesis:{chosen}"

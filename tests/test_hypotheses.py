@@ -1,0 +1,214 @@
+"""Several hypotheses per problem (surrogate.hypotheses): the one-hot choice the engines compute, the
+predicted effort without Exp, the winner-takes-all training, and the warm start that is never worse
+than a cold zero start, on the torque-driven pendulum of docs/search.md (two known minima)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+import torch_effort as te
+from surrogate import ARTIFACTS
+from surrogate.data import SurrogateData
+from surrogate.hypotheses import HypothesisStart, solve_hypotheses
+from surrogate.network import (
+    SurrogateNetwork,
+    check_spec,
+    input_names_for,
+    log_effort_to_effort,
+    make_spec,
+    problem_inputs,
+    select_lowest,
+)
+from surrogate.train import TrainOptions, train
+from surrogate.warm_start import TorchWarmStart
+
+# the pendulum swung up from hanging to upright in T = 8: the two minima (N_a = 2), docs/search.md
+LOWER = [0.18041637864739338, 0.40184299591261935]  # effort 0.693874, where the zero start lands
+HIGHER = [-2.0256861061160056, -0.8411991944565246]  # effort 1.232513, the other way round
+
+
+def pendulum():
+    return te.FunctionModel(
+        [],
+        ["alpha"],
+        kinetic_energy=lambda Q, Qd, p: 0.5 * (Qd**2).sum(),
+        potential_energy=lambda Q, p: -torch.cos(Q).sum(),
+    )
+
+
+@pytest.fixture(scope="module")
+def family():
+    model = pendulum()
+    tr = te.Transcription(model, n_active_modes=2)
+    distribution = te.ProblemDistribution(
+        model,
+        start={"alpha": (-0.5, 0.5)},
+        end={"alpha": math.pi},
+        start_velocity={"alpha": (-1.0, 1.0)},
+        t0=0.0,
+        duration=(6.0, 9.0),
+    )
+    return tr, distribution
+
+
+def fixed_surrogate(tr, problems, hypotheses, values):
+    """A K-hypothesis network that predicts the same coefficients for every input (weights zero)."""
+    K = len(hypotheses)
+    net = SurrogateNetwork(make_spec(tr, hypotheses=K, predicts_effort=True))
+    with torch.no_grad():
+        net.head.weight.zero_()
+        net.head.bias.copy_(torch.tensor(hypotheses, dtype=torch.float32).reshape(-1))
+        net.effort_head.weight.zero_()
+        net.effort_head.bias.copy_(torch.tensor(values, dtype=torch.float32))
+    x = problem_inputs(problems, net.input_names, torch.float64)
+    net.spec["training_ranges"] = {"min": x.amin(0).tolist(), "max": x.amax(0).tolist()}
+    return net
+
+
+def test_select_lowest_is_one_hot_and_takes_the_first_of_ties():
+    values = torch.tensor([[3.0, 1.0, 2.0], [1.0, 1.0, 0.5], [2.0, 2.0, 2.0], [0.0, 5.0, -1e-6], [7.0, 7.0, 8.0]])
+    items = torch.arange(5 * 3 * 2, dtype=torch.float32).reshape(5, 3, 2)
+    chosen, weights = select_lowest(values, items)
+    expected = torch.tensor([1, 2, 0, 2, 0])
+    assert torch.equal(weights, torch.nn.functional.one_hot(expected, 3).float())
+    assert torch.equal(chosen, items[torch.arange(5), expected])
+    one, w = select_lowest(values[:, :1], items[:, :1])
+    assert torch.equal(one, items[:, 0]) and torch.equal(w, torch.ones(5, 1))
+
+
+def test_predicted_effort_without_exp_matches_exp():
+    log = torch.linspace(-5.0, 25.0, 2001, dtype=torch.float64)
+    exact = log.exp()
+    assert float(((log_effort_to_effort(log, -6.0, 26.0) - exact) / exact).abs().max()) < 1e-9
+    single = log_effort_to_effort(log.float(), -6.0, 26.0).double()
+    assert float(((single - exact) / exact).abs().max()) < 1e-5  # float32: the squarings' rounding
+    assert float(log_effort_to_effort(torch.tensor([40.0]), -6.0, 26.0)) == pytest.approx(math.exp(26.0), rel=1e-5)
+
+
+def test_warm_start_is_never_worse_than_a_cold_zero_start(family):
+    """The surrogate points every problem at the higher branch and ranks it first: a plain warm
+    start lands there, the hypothesis start keeps the zero start's lower minimum."""
+    tr, distribution = family
+    problems = distribution.sample(16, seed=1)
+    net = fixed_surrogate(tr, problems, [LOWER, HIGHER], [1.0, 0.0])  # predicted: HIGHER is lower
+    warm = TorchWarmStart(net)
+    cold = te.solve(tr, problems)
+    plain = te.solve(tr, problems, warm_start=warm)
+    assert bool((plain.effort > cold.effort * 1.2).sum() >= 12)  # the plain warm start is worse
+    found = solve_hypotheses(tr, problems, warm)
+    assert bool(found.solution.converged.all())
+    assert bool((found.solution.effort <= cold.effort * (1 + 1e-12)).all())
+    assert torch.allclose(found.solution.effort, cold.effort, rtol=1e-10, atol=0)
+    # the zero start inside the batch is the cold solve: same iterations, same effort to rounding
+    zero = found.elements[(torch.arange(found.owner.numel()) % 3 == 0).nonzero().squeeze(1)]
+    assert torch.equal(zero.iterations, cold.iterations)
+    assert float(((zero.effort - cold.effort) / cold.effort).abs().max()) < 1e-12
+    assert found.elements.batch_size == 3 * 16 and found.predicted.shape == (16, 2)
+    # only the hypothesis of lowest predicted effort (HIGHER): still never worse
+    one = solve_hypotheses(tr, problems, warm, hypotheses=1)
+    assert one.elements.batch_size == 2 * 16
+    assert bool((one.solution.effort <= cold.effort * (1 + 1e-12)).all())
+
+
+def test_a_hypothesis_that_converges_is_kept_where_the_cold_solve_fails(family):
+    tr, distribution = family
+    problems = te.ProblemBatch(tr.model, [0.0], [math.pi], t0=0.0, t1=torch.tensor([8.0, 8.0]))
+    net = fixed_surrogate(tr, problems, [HIGHER, LOWER], [0.0, 1.0])
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=3)
+    cold = te.solve(tr, problems, solver=solver, throw=False)
+    assert not bool(cold.converged.any())  # three iterations from zero are not enough
+    result = HypothesisStart(TorchWarmStart(net)).search(tr, problems, solver=solver)
+    assert bool(result.solution.converged.all()) and bool(result.solution.warm_started.all())
+    assert result.solution.effort.tolist() == pytest.approx([0.6938739115966139] * 2, rel=1e-9)
+    assert [p.path["start"] for p in result.report.problems] == ["hypothesis:1"] * 2
+    assert [len(p.minima) for p in result.report.problems] == [2, 2]
+
+
+def test_problems_outside_the_ranges_use_only_their_zero_start(family):
+    tr, distribution = family
+    problems = distribution.sample(4, seed=2)
+    net = fixed_surrogate(tr, problems.take(torch.arange(2)), [LOWER, HIGHER], [0.0, 1.0])
+    found = solve_hypotheses(tr, problems, TorchWarmStart(net), throw=False)
+    outside = ~found.used
+    assert bool(outside.any())
+    for b in outside.nonzero().squeeze(1).tolist():
+        assert int(found.chosen[b]) == -1 and "outside the training range" in found.solution.warm_start_notes[b]
+    assert found.elements.batch_size == 3 * int(found.used.sum()) + int(outside.sum())
+    with pytest.raises(ValueError, match=r"hypotheses: expected an integer in \[1, 2\]"):
+        solve_hypotheses(tr, problems, TorchWarmStart(net), hypotheses=3)
+    with pytest.raises(ValueError, match="starts: HypothesisStart takes its starts"):
+        HypothesisStart(TorchWarmStart(net)).search(tr, problems, torch.zeros(4, 2))
+
+
+def test_spec_versions_and_refusals(tmp_path, family):
+    tr, distribution = family
+    old = SurrogateNetwork.load(ARTIFACTS / "toy2")  # today's files: version 1, one hypothesis
+    assert old.spec["format_version"] == 1 and old.n_hypotheses == 1 and not old.predicts_effort
+    spec = make_spec(tr, hypotheses=4, predicts_effort=True)
+    assert spec["format_version"] == 2 and spec["hypotheses"] == 4
+    assert make_spec(tr)["format_version"] == 1 and "hypotheses" not in make_spec(tr)
+    with pytest.raises(ValueError, match="spec.predicts_effort: 4 hypotheses need a value head"):
+        check_spec({**spec, "predicts_effort": False})
+    with pytest.raises(ValueError, match="spec.format_version: expected 2 for hypotheses=4"):
+        check_spec({**spec, "format_version": 1})
+    with pytest.raises(ValueError, match="spec.hypotheses: expected an integer >= 1, got 0"):
+        check_spec({**spec, "hypotheses": 0})
+    with pytest.raises(ValueError, match="spec.predicts_multipliers: not with 4 hypotheses"):
+        check_spec({**spec, "predicts_multipliers": True})
+    problems = distribution.sample(4, seed=3)
+    net = fixed_surrogate(tr, problems, [LOWER, HIGHER], [0.5, 0.25])
+    net.save(tmp_path / "two")
+    back = SurrogateNetwork.load(tmp_path / "two")
+    x = problem_inputs(problems, net.input_names)
+    assert torch.equal(back(x), net(x)) and torch.equal(back(x), torch.tensor([HIGHER] * 4, dtype=torch.float32))
+    coefficients, effort = back.hypotheses(x)
+    assert coefficients.shape == (4, 2, 2)
+    assert effort[0].tolist() == pytest.approx([math.exp(0.5), math.exp(0.25)], rel=1e-5)
+    state = torch.load(tmp_path / "two.pt", weights_only=True)
+    state["head.weight"] = state["head.weight"][:2]
+    with pytest.raises(ValueError, match=r"state\['head.weight'\]: expected shape \(4, 64\)"):
+        SurrogateNetwork.from_spec(back.spec, state)
+
+
+def test_winner_takes_all_fits_both_branches_a_single_hypothesis_averages(family):
+    """Every problem twice, once labelled with each of its two minima: one hypothesis can only fit
+    their mean; two hypotheses fit one branch each."""
+    tr, distribution = family
+    problems = distribution.sample(32, seed=4)
+    lower = te.solve(tr, problems, initial=torch.tensor([LOWER] * 32, dtype=torch.float64))
+    higher = te.solve(tr, problems, initial=torch.tensor([HIGHER] * 32, dtype=torch.float64))
+    apart = (lower.coefficients - higher.coefficients).norm(dim=1) > 0.5 * lower.coefficients.norm(dim=1)
+    keep = apart.nonzero().squeeze(1)
+    assert keep.numel() >= 24  # two distinct minima for most of the family
+    problems, lower, higher = problems.take(keep), lower[keep], higher[keep]
+    both = te.Solution.cat([lower, higher])
+    N = keep.numel()
+    names = input_names_for(list(tr.model.coordinates))
+    table_names = ["start.alpha", "end.alpha", "start_velocity.alpha", "end_velocity.alpha", "t0", "t1", "duration"]
+    table = torch.cat([problems.columns(table_names)] * 2)
+    data = SurrogateData(
+        inputs=torch.cat([problem_inputs(problems, names, torch.float64)] * 2),
+        coefficients=both.coefficients,
+        multipliers=both.multipliers,
+        effort=both.effort,
+        iterations=both.iterations,
+        sample=torch.arange(2 * N),
+        input_names=names,
+        varying_parameters=[],
+        transcription=tr,
+        manifest={"config": {"seed": 4, "distribution": distribution.to_dict()}, "columns": table_names},
+        table_inputs=table,
+    )
+    common = {"hidden": (32, 32), "epochs": 400, "batch_size": 16, "patience": 400, "progress": "never"}
+    common.update(validation_fraction=0.25, learning_rate=1e-2)
+    _, single = train(data, TrainOptions(**common))
+    _, multi = train(data, TrainOptions(**common, hypotheses=2))
+    # measured: 0.985 for one hypothesis (the mean of the branches), 0.148 for the better of two (one
+    # branch alone, one hypothesis: 0.053, so the rest is the 19 problems' own fit)
+    assert single["validation"]["coefficient_error_median"] > 0.5
+    assert multi["validation"]["best_hypothesis_error_median"] < 0.25
+    assert multi["validation"]["hypotheses"] == 2
