@@ -45,6 +45,7 @@ __all__ = [
     "ALLOWED_OPERATORS",
     "COEFFICIENT_INPUTS",
     "COEFFICIENT_OUTPUTS",
+    "HYPOTHESIS_OUTPUTS",
     "POSE_INPUTS",
     "POSE_OUTPUTS",
     "SIDECAR_FORMAT",
@@ -98,7 +99,11 @@ COEFFICIENT_INPUTS = ("inputs",)
 """Input of the coefficient graph: ``inputs`` ``(batch, n_inputs)`` raw problem inputs."""
 COEFFICIENT_OUTPUTS = ("coefficients",)
 """Output of the coefficient graph: ``coefficients`` ``(batch, n_variables)`` (plus ``multipliers``
-``(batch, n_constraints)`` for a network with ``spec["predicts_multipliers"]``)."""
+``(batch, n_constraints)`` for a network with ``spec["predicts_multipliers"]``; for one with a value
+head, ``coefficients`` is the hypothesis of lowest predicted effort, plus :data:`HYPOTHESIS_OUTPUTS`)."""
+HYPOTHESIS_OUTPUTS = ("hypotheses", "effort")
+"""Extra outputs of a value-head network's coefficient graph: ``hypotheses`` ``(batch, K, n_variables)``
+and ``effort`` ``(batch, K)``, the predicted effort of each (``K`` is ``torch_effort.hypotheses``)."""
 POSE_INPUTS = ("inputs", "times")
 """Inputs of the pose graph: ``inputs`` ``(batch, n_inputs)``, ``times`` ``(batch, frames)``."""
 POSE_OUTPUTS = ("position", "velocity")
@@ -185,6 +190,8 @@ def metadata(spec: Mapping[str, Any], graph: str) -> dict[str, str]:
         "time_unit": "the model's time unit; times are measured from the start of the motion (t - t0)",
         "spec": dict(spec),
     }
+    if spec.get("format_version") == 2:  # several hypotheses and a value head (no key in older files)
+        fields["hypotheses"] = int(spec.get("hypotheses", 1))
     return {
         f"torch_effort.{key}": value if isinstance(value, str) else json.dumps(value, allow_nan=False)
         for key, value in fields.items()
@@ -200,6 +207,9 @@ class _Coefficients(torch.nn.Module):
         self.multipliers = multipliers
 
     def forward(self, inputs: torch.Tensor):
+        if getattr(self.network, "predicts_effort", False):
+            chosen, _, hypotheses, effort = self.network.predicted(inputs)
+            return chosen, hypotheses, effort
         if self.multipliers:
             return self.network.predict(inputs)
         return self.network(inputs)
@@ -374,6 +384,8 @@ def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int
     module = copy.deepcopy(network).to(torch.float32).eval()
     multipliers = bool(spec.get("predicts_multipliers")) and hasattr(module, "predict")
     outputs = list(COEFFICIENT_OUTPUTS) + (["multipliers"] if multipliers else [])
+    if spec.get("predicts_effort"):
+        outputs += list(HYPOTHESIS_OUTPUTS)
     batch = torch.export.Dim("batch", min=1)
     model = _torch_export(
         _Coefficients(module, multipliers).eval(),
@@ -396,17 +408,24 @@ def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int
     return _write(model, Path(path), record, operators, opset)
 
 
-def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int = 15) -> ExportedGraph:
+def export_pose_onnx(
+    network: torch.nn.Module, path: str | os.PathLike, *, opset: int = 15, hypotheses: bool = False
+) -> ExportedGraph:
     """Write the pose graph of a surrogate (:class:`surrogate.pose.PoseGraph`) as one ONNX file.
 
     Inputs ``inputs`` ``(batch, n_inputs)`` (the coefficient graph's) and ``times`` ``(batch, frames)``
     (from the start of each motion); outputs ``position`` and ``velocity`` ``(batch, frames,
-    n_coordinates)`` in Q order. Same rules, metadata and sidecar as :func:`export_onnx`.
+    n_coordinates)`` in Q order. Same rules, metadata and sidecar as :func:`export_onnx`. A network
+    with a value head adds ``effort`` ``(batch,)``: the motion is that of the hypothesis of lowest
+    predicted effort, and this its effort; with ``hypotheses=True`` every hypothesis instead:
+    ``position``, ``velocity`` ``(batch, K, frames, n_coordinates)`` and ``effort`` ``(batch, K)``
+    (the web page's interface, docs/surrogate-engines.md).
 
     Args:
         network: as for :func:`export_onnx`.
         path: the ``.onnx`` file to write.
         opset: one of :data:`SUPPORTED_OPSETS` (default 15).
+        hypotheses: all ``K`` motions (a network with a value head only).
 
     Returns:
         :class:`ExportedGraph`.
@@ -418,16 +437,17 @@ def export_pose_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset
     """
     opset = _check_opset(opset)
     spec = _spec_of(network)
-    module = PoseGraph(copy.deepcopy(network).to(torch.float32).eval(), spec).eval()
+    module = PoseGraph(copy.deepcopy(network).to(torch.float32).eval(), spec, hypotheses=hypotheses).eval()
     inputs = _example_inputs(spec, 3)
     duration = inputs[:, module.layout["columns"]["duration"]]
     times = duration[:, None] * torch.linspace(0, 1, 5)[None, :]
     batch, frames = torch.export.Dim("batch", min=1), torch.export.Dim("frames", min=1)
+    outputs = list(POSE_OUTPUTS) + (["effort"] if module.predicts_effort else [])
     model = _torch_export(
         module,
         (inputs, times),
         POSE_INPUTS,
-        POSE_OUTPUTS,
+        outputs,
         {"inputs": {0: batch}, "times": {0: batch, 1: frames}},
         opset,
     )
@@ -465,6 +485,7 @@ def verify_export(
     batch: int = 16,
     frames: int = 9,
     seed: int = 0,
+    hypotheses_pose_path: str | os.PathLike | None = None,
 ) -> dict[str, float]:
     """Run both exported files and measure them against torch and torch_effort.
 
@@ -480,12 +501,15 @@ def verify_export(
             (:meth:`torch_effort.Transcription.from_record`, built-in models only).
         batch, frames: problems and frames per problem.
         seed: of the draws.
+        hypotheses_pose_path: for a network with a value head, its all-hypotheses pose graph
+            (``export_pose_onnx(..., hypotheses=True)``), checked too.
 
     Returns:
         Largest absolute differences: ``onnxruntime.<output>`` and (when the ``tract`` package is
         installed) ``tract.<output>`` against the torch modules, for ``coefficients``, ``position``,
         ``velocity``; ``reference.position``, ``reference.velocity``: the pose graph under onnxruntime
-        against torch_effort in float64.
+        against torch_effort in float64. With a value head also ``hypotheses``, ``effort`` (relative),
+        the pose graph's ``effort`` and, with ``hypotheses_pose_path``, its outputs.
 
     Raises:
         ValueError: a spec without training ranges.
@@ -539,6 +563,54 @@ def verify_export(
     reference = transcription.evaluate(transcription.prepare(problems), torch.as_tensor(got[0], dtype=torch.float64), s)
     out["reference.position"] = error(got[1], reference["position"].numpy())
     out["reference.velocity"] = error(got[2], reference["velocity"].numpy())
+    if spec.get("predicts_effort"):
+        out.update(_verify_hypotheses(module, spec, sessions, inputs, times, hypotheses_pose_path, transcription))
+    return out
+
+
+def _verify_hypotheses(module, spec, sessions, inputs, times, pose_path, transcription) -> dict[str, float]:
+    """The value head's outputs: ``hypotheses`` (absolute) and ``effort`` (relative: efforts span
+    decades) of the coefficient graph, the pose graph's ``effort``, and the all-hypotheses pose graph
+    against torch and against torch_effort for every hypothesis."""
+    import numpy as np
+    import onnxruntime as ort
+
+    def error(a, b, relative=False) -> float:
+        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        scale = np.abs(b) if relative else 1.0
+        return float((np.abs(a - b) / scale).max())
+
+    with torch.no_grad():
+        _, chosen_effort, hypotheses, effort = module.predicted(inputs)
+    got = sessions[0].run(list(HYPOTHESIS_OUTPUTS), {"inputs": inputs.numpy()})
+    pose_effort = sessions[1].run(["effort"], {"inputs": inputs.numpy(), "times": times.numpy()})[0]
+    out = {
+        "onnxruntime.hypotheses": error(got[0], hypotheses.numpy()),
+        "onnxruntime.effort (relative)": error(got[1], effort.numpy(), True),
+        "onnxruntime.pose effort (relative)": error(pose_effort, chosen_effort.numpy(), True),
+    }
+    if pose_path is None:
+        return out
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    session = ort.InferenceSession(str(pose_path), options, providers=["CPUExecutionProvider"])
+    position, velocity, all_effort = session.run(
+        ["position", "velocity", "effort"], {"inputs": inputs.numpy(), "times": times.numpy()}
+    )
+    with torch.no_grad():
+        want = PoseGraph(module, spec, hypotheses=True)(inputs, times)
+    out["onnxruntime.hypotheses position"] = error(position, want[0].numpy())
+    out["onnxruntime.hypotheses velocity"] = error(velocity, want[1].numpy())
+    out["onnxruntime.hypotheses effort (relative)"] = error(all_effort, want[2].numpy(), True)
+    problems = _problems_from_inputs(transcription.model, spec["input_names"], inputs)
+    s = times.to(torch.float64) / problems.duration[:, None]
+    prepared = transcription.prepare(problems)
+    worst = 0.0
+    for k in range(hypotheses.shape[1]):
+        x = torch.as_tensor(got[0][:, k], dtype=torch.float64)
+        reference = transcription.evaluate(prepared, x, s)
+        worst = max(worst, error(position[:, k], reference["position"].numpy()))
+    out["reference.hypotheses position"] = worst
     return out
 
 
@@ -634,6 +706,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         export_onnx(network, folder / f"{stem.name}.onnx", opset=args.opset),
         export_pose_onnx(network, folder / f"{stem.name}.pose.onnx", opset=args.opset),
     ]
+    if network.predicts_effort:  # every hypothesis's motion, for a page that shows them all
+        path = folder / f"{stem.name}.hypotheses.pose.onnx"
+        graphs.append(export_pose_onnx(network, path, opset=args.opset, hypotheses=True))
     for graph in graphs:
         print(
             f"{graph.path}: {graph.size_bytes} bytes, opset {graph.opset}, IR {graph.ir_version}, "
@@ -645,7 +720,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"onnxruntime, one thread, batch 1 (pose@F: F frames): {timings}")
     if not args.verify:
         return 0
-    errors = verify_export(network, graphs[0].path, graphs[1].path)
+    errors = verify_export(
+        network, graphs[0].path, graphs[1].path, hypotheses_pose_path=graphs[2].path if len(graphs) > 2 else None
+    )
     worst = max(errors.values())
     for key, value in errors.items():
         print(f"  {key:<28} {value:.2e}")

@@ -188,7 +188,7 @@ def select_lowest(values: torch.Tensor, items: torch.Tensor) -> tuple[torch.Tens
         return items[:, 0], torch.ones_like(values)
     difference = values.unsqueeze(1) - values.unsqueeze(2)  # [b, k, j] = v_j - v_k
     above = torch.clamp(difference * 1e30, 0.0, 1.0)  # v_j > v_k
-    not_below = 1.0 - torch.clamp(-difference * 1e30, 0.0, 1.0)  # v_j >= v_k
+    not_below = 1.0 - torch.clamp((values.unsqueeze(2) - values.unsqueeze(1)) * 1e30, 0.0, 1.0)  # v_j >= v_k
     index = torch.arange(K)
     lower = (index[None, :] < index[:, None]).to(values.dtype)  # [k, j]: j < k
     upper = (index[None, :] > index[:, None]).to(values.dtype)  # j > k
@@ -214,8 +214,8 @@ def log_effort_to_effort(log_effort: torch.Tensor, low: float, high: float) -> t
     """
     centre = 0.5 * (low + high)
     r = (torch.clamp(log_effort, low, high) - centre) * (1.0 / 2**EFFORT_SQUARINGS)
-    p = torch.ones_like(r)
-    for degree in range(8, 0, -1):  # Horner: 1 + r (1 + r/2 (1 + r/3 (...)))
+    p = 1.0 + r * (1.0 / 8)
+    for degree in range(7, 0, -1):  # Horner: 1 + r (1 + r/2 (1 + r/3 (... (1 + r/8))))
         p = 1.0 + r * p * (1.0 / degree)
     for _ in range(EFFORT_SQUARINGS):
         p = p * p
@@ -259,10 +259,10 @@ class SurrogateNetwork(torch.nn.Module):
         self.effort_head: torch.nn.Linear | None = None
         if self.predicts_effort:
             self.effort_head = torch.nn.Linear(widths[-1], K, dtype=dtype)  # normalised log F per hypothesis
-            # log F = z * scale + shift; clipped to [low, high] before exp (buffers: (1,) each)
-            for name, value in (("effort_shift", 0.0), ("effort_scale", 1.0), ("effort_low", -30.0)):
-                self.register_buffer(name, torch.full((1,), value, dtype=dtype))
-            self.register_buffer("effort_high", torch.full((1,), 30.0, dtype=dtype))
+            # log F = z * scale + shift (buffers (1,) each), clipped to spec["effort_range"]["log_clip"]
+            # (plain numbers, constants of an exported graph) before exp
+            self.register_buffer("effort_shift", torch.zeros(1, dtype=dtype))
+            self.register_buffer("effort_scale", torch.ones(1, dtype=dtype))
         self.register_buffer("input_shift", torch.zeros(n_in, dtype=dtype))
         self.register_buffer("input_scale", torch.ones(n_in, dtype=dtype))
         self.register_buffer("output_shift", torch.zeros(n_out, dtype=dtype))
@@ -318,7 +318,7 @@ class SurrogateNetwork(torch.nn.Module):
 
     def _hypotheses(self, h: torch.Tensor):
         """``(B, K, n)`` coefficients, ``(B, K)`` normalised log-effort outputs and ``(B, K)`` log F (or ``None``)."""
-        z = self.head(h).reshape(h.shape[0], self.n_hypotheses, self.n_variables)
+        z = self.head(h).reshape(-1, self.n_hypotheses, self.n_variables)
         coefficients = z * self.output_scale + self.output_shift
         if self.effort_head is None:
             return coefficients, None, None
@@ -339,16 +339,27 @@ class SurrogateNetwork(torch.nn.Module):
             return coefficients, None
         return coefficients, self.effort_of(log_effort)
 
+    def log_effort(self, inputs: torch.Tensor) -> torch.Tensor:
+        """``(B, K)`` the value head's ``log F`` (what :func:`select_lowest` ranks).
+
+        Raises:
+            ValueError: a network without a value head.
+        """
+        if self.effort_head is None:
+            raise ValueError("log_effort: this network has no value head (spec.predicts_effort is false)")
+        return self._hypotheses(self.features(inputs))[2]
+
     def effort_of(self, log_effort: torch.Tensor) -> torch.Tensor:
         """Predicted efforts from the value head's ``log F`` (:func:`log_effort_to_effort`)."""
-        return log_effort_to_effort(log_effort, float(self.effort_low), float(self.effort_high))
+        low, high = (self.spec.get("effort_range") or {}).get("log_clip", (-30.0, 30.0))
+        return log_effort_to_effort(log_effort, float(low), float(high))
 
     def predicted(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """What the exported coefficient graph of a value-head network returns.
 
         Returns:
-            ``(B, n)`` the coefficients of the lowest predicted effort, ``(B, K, n)`` all hypotheses,
-            ``(B, K)`` their predicted efforts.
+            ``(B, n)`` the coefficients of the lowest predicted effort and ``(B,)`` that effort,
+            ``(B, K, n)`` all hypotheses and ``(B, K)`` their predicted efforts.
 
         Raises:
             ValueError: a network without a value head.
@@ -356,8 +367,10 @@ class SurrogateNetwork(torch.nn.Module):
         if self.effort_head is None:
             raise ValueError("predicted: this network has no value head (spec.predicts_effort is false)")
         coefficients, _, log_effort = self._hypotheses(self.features(inputs))
-        chosen = select_lowest(log_effort, coefficients)[0]
-        return chosen, coefficients, self.effort_of(log_effort)
+        effort = self.effort_of(log_effort)
+        chosen, weights = select_lowest(log_effort, coefficients)
+        chosen_effort = (weights.unsqueeze(1) @ effort.unsqueeze(2)).reshape(-1)  # a MatMul, not a ReduceSum
+        return chosen, chosen_effort, coefficients, effort
 
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Coefficients and (with ``predicts_multipliers``) multipliers from raw inputs.
@@ -401,8 +414,6 @@ class SurrogateNetwork(torch.nn.Module):
         low, high = float(log.min()) - EFFORT_MARGIN, float(log.max()) + EFFORT_MARGIN
         if high - low > 2**EFFORT_SQUARINGS:  # keep |l - c| / 2^6 <= 0.5
             raise ValueError(f"effort: log F spans {high - low:.3g}, beyond the value head's 64")
-        self.effort_low.fill_(low)
-        self.effort_high.fill_(high)
         self.spec["effort_range"] = {"min": float(effort.min()), "max": float(effort.max()), "log_clip": [low, high]}
 
     @torch.no_grad()

@@ -117,19 +117,32 @@ class PoseGraph(torch.nn.Module):
         spec: the spec to read the layout from; default ``network.spec``.
         dtype: of the constant tables (buffers), computed in float64 and rounded once: float32 for
             export (the default), float64 for reference computations (with a float64 network).
+        hypotheses: with a network that predicts efforts (``spec["predicts_effort"]``), return every
+            hypothesis's motion (``(B, K, F, D)``) and predicted effort (``(B, K)``) instead of the
+            motion of the lowest predicted effort (``(B, F, D)``) and its effort (``(B,)``).
 
     Raises:
-        ValueError: a spec without what the pose needs (:func:`pose_layout`).
+        ValueError: a spec without what the pose needs (:func:`pose_layout`); ``hypotheses`` for a
+            network without a value head.
     """
 
     def __init__(
-        self, network: torch.nn.Module, spec: Mapping[str, Any] | None = None, *, dtype: torch.dtype = torch.float32
+        self,
+        network: torch.nn.Module,
+        spec: Mapping[str, Any] | None = None,
+        *,
+        dtype: torch.dtype = torch.float32,
+        hypotheses: bool = False,
     ) -> None:
         super().__init__()
         spec = getattr(network, "spec", None) if spec is None else spec
         if not isinstance(spec, Mapping):
             raise ValueError(f"network.spec: expected a dict describing the surrogate, got {type(spec).__name__}")
         self.network = network
+        self.predicts_effort = bool(spec.get("predicts_effort", False))
+        if hypotheses and not self.predicts_effort:
+            raise ValueError("hypotheses: the network has no value head (spec.predicts_effort is false)")
+        self.all_hypotheses = bool(hypotheses)
         layout = pose_layout(spec)
         self.layout = layout
         self.coordinates: list[str] = layout["coordinates"]
@@ -218,9 +231,58 @@ class PoseGraph(torch.nn.Module):
 
         Returns:
             ``position`` and ``velocity``, each ``(B, F, D)`` in model coordinates, Q order
-            (passive then active).
+            (passive then active); with a value head also ``effort`` ``(B,)``, the predicted effort of
+            the hypothesis shown; with ``hypotheses=True`` ``(B, K, F, D)`` each and ``(B, K)``.
         """
-        coefficients = self.network(inputs)
+        if not self.predicts_effort:
+            return self._motion(inputs, self.network(inputs), times)
+        chosen, chosen_effort, coefficients, effort = self.network.predicted(inputs)
+        if self.all_hypotheses:
+            return (*self._motions(inputs, coefficients, times), effort)
+        return (*self._motion(inputs, chosen, times), chosen_effort)
+
+    def _boundary(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 4D)`` boundary weights (solver coordinates) and ``(B, 1)`` durations."""
+        duration = inputs @ self.select_duration  # (B, 1)
+        position = inputs @ self.select_position  # (B, 2D): [x0, x1], model coordinates
+        velocity = inputs @ self.select_velocity  # (B, 2D): [v0, v1]
+        if self.has_joint_limits:  # to solver coordinates, as Transcription._boundary_to_solver
+            limited = torch.cat([self.limited, self.limited])
+            lower = torch.cat([self.lower, self.lower])
+            span = torch.cat([self.span, self.span])
+            fraction = torch.clamp((position - lower) / span, 0.0, 1.0)
+            solver = torch.acos(torch.sqrt(fraction))
+            position = limited * solver + (1 - limited) * position
+            velocity = velocity / (limited * (-span * torch.sin(2 * solver)) + (1 - limited))
+        return position @ self.from_position + (velocity * duration) @ self.from_velocity, duration
+
+    def _motions(self, inputs: torch.Tensor, coefficients: torch.Tensor, times: torch.Tensor):
+        """Every hypothesis's motion: ``(B, K, n)`` coefficients -> ``(B, K, F, D)`` positions and
+        velocities (the algebra of :meth:`_motion` with a hypothesis axis; no reshape of a dynamic axis)."""
+        boundary, duration = self._boundary(inputs)
+        K = coefficients.shape[1]
+        ones = torch.ones(1, K, 1, dtype=boundary.dtype, device=boundary.device)
+        weights = torch.cat([boundary.unsqueeze(1) * ones, coefficients], dim=2).unsqueeze(2)  # (B, K, 1, L)
+        s = (times / duration).unsqueeze(-1).unsqueeze(1)  # (B, 1, F, 1)
+        angle = s * self.frequency + self.phase  # (B, 1, F, L)
+        value = torch.sin(angle) * weights  # (B, K, F, L)
+        slope = torch.cos(angle) * (self.frequency * weights)
+        envelope, envelope_slope = torch.sin(math.pi * s), math.pi * torch.cos(math.pi * s)
+        modes = value @ self.mode_to_coordinate  # (B, K, F, D)
+        X = value @ self.boundary_to_coordinate + envelope * modes
+        Xdot = slope @ self.boundary_to_coordinate + envelope * (slope @ self.mode_to_coordinate)
+        Xdot = (Xdot + envelope_slope * modes) / duration.unsqueeze(-1).unsqueeze(-1)
+        if self.has_joint_limits:
+            lower, span, limited = self.lower, self.span, self.limited
+            cos_x = torch.cos(X)
+            Q = lower + span * cos_x * cos_x
+            Qdot = -span * torch.sin(2 * X) * Xdot
+            X = limited * Q + (1 - limited) * X
+            Xdot = limited * Qdot + (1 - limited) * Xdot
+        return X, Xdot
+
+    def _motion(self, inputs: torch.Tensor, coefficients: torch.Tensor, times: torch.Tensor):
+        """``(B, n)`` coefficients -> ``(B, F, D)`` positions and velocities (the module docstring)."""
         duration = inputs @ self.select_duration  # (B, 1)
         limits = self.has_joint_limits
         position = inputs @ self.select_position  # (B, 2D): [x0, x1], model coordinates

@@ -212,3 +212,53 @@ def test_winner_takes_all_fits_both_branches_a_single_hypothesis_averages(family
     assert single["validation"]["coefficient_error_median"] > 0.5
     assert multi["validation"]["best_hypothesis_error_median"] < 0.25
     assert multi["validation"]["hypotheses"] == 2
+
+
+def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
+    """Coefficient graph: the chosen coefficients, all K and their efforts; pose graphs: the chosen
+    motion and its effort, or all K motions; onnxruntime and tract equal torch, the motions equal
+    torch_effort's evaluator; the allow-listed operators only."""
+    pytest.importorskip("onnxruntime")
+    import onnx
+
+    from surrogate.export import ALLOWED_OPERATORS, export_onnx, export_pose_onnx, verify_export
+
+    model = te.models.LazyMonkey()
+    tr = te.Transcription(model, n_active_modes=3, n_passive_modes=12, joint_limits={"alpha": (-2.5, 2.5)})
+    distribution = te.ProblemDistribution(
+        model,
+        start={"q": (-1.5, 1.5), "alpha": (-1.5, 1.5)},
+        end={"q": (-3.0, 3.0), "alpha": (-1.5, 1.5)},
+        start_velocity={"q": (-0.2, 0.2), "alpha": (-0.2, 0.2)},
+        t0=0.0,
+        duration=(20.0, 60.0),
+    )
+    torch.manual_seed(0)
+    net = SurrogateNetwork(make_spec(tr, hypotheses=3, predicts_effort=True, hidden=(16,)))
+    x = problem_inputs(distribution.sample(64, seed=5), net.input_names)
+    net.set_normalisation(x, torch.randn(64, tr.n_variables) * 0.3)
+    net.set_effort_normalisation(torch.logspace(-1, 3, 64))
+    coefficients = export_onnx(net, tmp_path / "m.onnx")
+    pose = export_pose_onnx(net, tmp_path / "m.pose.onnx")
+    every = export_pose_onnx(net, tmp_path / "m.hypotheses.pose.onnx", hypotheses=True)
+    for graph in (coefficients, pose, every):
+        assert graph.opset == 15 and graph.ir_version <= 9 and set(graph.operators) <= ALLOWED_OPERATORS
+        proto = onnx.load(str(graph.path))
+        meta = {p.key: p.value for p in proto.metadata_props}
+        assert meta["torch_effort.hypotheses"] == "3"
+    shapes = {
+        o.name: [d.dim_param or d.dim_value for d in o.type.tensor_type.shape.dim]
+        for o in onnx.load(str(every.path)).graph.output
+    }
+    assert shapes == {
+        "position": ["batch", 3, "frames", 2],
+        "velocity": ["batch", 3, "frames", 2],
+        "effort": ["batch", 3],
+    }
+    errors = verify_export(net, coefficients.path, pose.path, transcription=tr, hypotheses_pose_path=every.path)
+    assert max(errors.values()) <= 1e-5, errors
+    assert "tract.coefficients" in errors or pytest.importorskip("tract")
+    assert {"onnxruntime.hypotheses", "onnxruntime.effort (relative)", "reference.hypotheses position"} <= set(errors)
+    # the old files keep their format: no hypotheses key
+    old = onnx.load(str(ARTIFACTS / "toy2.onnx"))
+    assert "torch_effort.hypotheses" not in {p.key for p in old.metadata_props}
