@@ -184,8 +184,8 @@ def select_lowest(values: torch.Tensor, items: torch.Tensor) -> tuple[torch.Tens
         ``(B, n)`` the winning items and ``(B, K)`` the one-hot weights.
     """
     K = values.shape[-1]
-    if K == 1:
-        return items[:, 0], torch.ones_like(values)
+    if K == 1:  # Squeeze and arithmetic (items[:, 0] and ones_like would export as Gather and Expand)
+        return items.squeeze(1), values * 0.0 + 1.0
     difference = values.unsqueeze(1) - values.unsqueeze(2)  # [b, k, j] = v_j - v_k
     above = torch.clamp(difference * 1e30, 0.0, 1.0)  # v_j > v_k
     not_below = 1.0 - torch.clamp((values.unsqueeze(2) - values.unsqueeze(1)) * 1e30, 0.0, 1.0)  # v_j >= v_k

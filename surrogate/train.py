@@ -379,6 +379,8 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
             "distribution": data.manifest["config"]["distribution"],
             "start_strategy": data.manifest["config"].get("start_strategy"),
             "anchor": data.manifest["config"].get("anchor"),
+            "search": data.manifest["config"].get("search"),
+            "max_iterations": (data.manifest["config"].get("solver") or {}).get("max_iterations"),
         },
         "training_figures": training.to_dict(),
         "epochs": epoch,

@@ -1,0 +1,33 @@
+# @package _global_
+# The 3-link gymnast (+dataset=gymnast: hanging at rest to theta1 in [pi/2, pi], phi2, phi3 in [-0.5, 0.5] at rest, T in [20, 40]), N_a = 10, N_p = 100.
+# K hypotheses with a value head (surrogate.hypotheses, docs/surrogate.md: K chosen by measurement),
+# trained on the label-search dataset:
+#   nice -n 10 python -m torch_effort.generate +dataset=gymnast output=/work/data/gymnast
+#   python -m surrogate.train surrogate=gymnast
+name: gymnast
+data: /work/data/gymnast
+output: surrogate/artifacts/gymnast
+training:
+  hidden: [128, 128]
+  activation: tanh
+  epochs: 3000
+  batch_size: 128
+  learning_rate: 3.0e-3
+  patience: 300
+  lr_patience: 60
+  validation_fraction: 0.15
+  seed: 0
+  weight_decay: 0.0
+  min_learning_rate: 1.0e-5
+  residual_weight: 0.0
+  effort_weight: 0.0
+  predicts_multipliers: false
+  multiplier_weight: 1.0
+  hypotheses: 4                 # K coefficient vectors per problem (1: a single network)
+  predicts_effort: true         # the value head (always on for K > 1)
+  value_weight: 1.0             # its loss: the label's log F for the winner, at least that + value_margin for the others
+  relaxation: 0.05              # relaxed winner-takes-all: every hypothesis gets this share of the loss
+  diversity_weight: 0.1         # the hinge that keeps hypotheses diversity_margin apart
+  diversity_margin: 0.05
+  value_margin: 0.1
+  progress: auto

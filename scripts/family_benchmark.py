@@ -1,0 +1,203 @@
+"""The family surrogates against the issue-22 targets, on held-out problems (not a test).
+
+For one or more surrogates of one family (the same training distribution, e.g. K = 1, 2, 4, 8), draw
+``--problems`` held-out problems of that distribution with a seed the dataset did not use, and solve
+
+- cold: ``te.solve`` from zero, one batch;
+- reference: ``Then(Continuation(duration from --start in steps of --step), MultiStart(k=--reference-k))``
+  (a duration continuation whose end is one start of a multi-start with the zero start and k random
+  ones), the lower of it and the cold solve kept per problem: the lowest known minimum here;
+- warm, per surrogate: ``surrogate.hypotheses.HypothesisStart(OnnxWarmStart(STEM.onnx))``, the zero
+  start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference).
+
+Reports per surrogate: how often warm reaches the reference (effort within 1e-6 relative) or lower,
+the converged share, the median and max iterations of the kept solve, the batch wall times and their
+ratios, where warm is worse than cold (never, by construction), the raw best hypothesis (the one of
+lowest predicted effort, what an engine shows without a solve) against the exact motion (the lowest
+found: the largest angle error over a dense grid) and its max|A_p| at the nodes (median, 95th
+percentile), and the batch-1 ONNX inference time (one thread; all K and their efforts)::
+
+    PYTHONPATH=. python scripts/family_benchmark.py surrogate/artifacts/toy2_wide --problems 256 \\
+        --start 1 --step 0.5 --json docs/benchmarks/family-toy2_wide.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import torch_effort as te
+from surrogate.hypotheses import solve_hypotheses
+from surrogate.network import SurrogateNetwork
+from surrogate.warm_start import OnnxWarmStart
+
+REACH = 1e-6
+
+
+def figures(sol: te.Solution, wall: float) -> dict:
+    it = sol.iterations.double()
+    return {
+        "iterations_median": float(it.median()),
+        "iterations_max": int(it.max()),
+        "converged_fraction": float(sol.converged.double().mean()),
+        "wall_s": wall,
+    }
+
+
+def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
+    """Per problem the lower converged of two solutions of the same batch."""
+    ea = torch.where(a.converged, a.effort, torch.full_like(a.effort, math.inf))
+    eb = torch.where(b.converged, b.effort, torch.full_like(b.effort, math.inf))
+    pick_b = eb < ea
+    both = te.Solution.cat([a, b])
+    B = a.batch_size
+    rows = torch.where(pick_b, torch.arange(B) + B, torch.arange(B))
+    return both[rows]
+
+
+def raw_figures(tr, problems, network, exact: te.Solution, points: int = 201) -> dict:
+    """The raw hypothesis of lowest predicted effort against the exact (lowest found) motion."""
+    from surrogate.network import problem_inputs
+
+    x = problem_inputs(problems, network.input_names, torch.float32)
+    with torch.no_grad():
+        chosen = network(x).to(tr.dtype)
+    data = tr.prepare(problems)
+    s = torch.linspace(0, 1, points, dtype=tr.dtype).expand(problems.batch_size, -1)
+    ok = exact.converged
+    raw = tr.evaluate(data, chosen, s)["position"]
+    ref = tr.evaluate(data, exact.coefficients, s)["position"]
+    angle = (raw - ref).abs().amax(dim=(1, 2))[ok]
+    violation = tr.constraints(data, chosen).abs().amax(dim=1)
+    q = torch.tensor([0.5, 0.95], dtype=torch.float64)
+    return {
+        "rows": int(ok.sum()),
+        "angle_error_median": float(angle.double().quantile(q[0])),
+        "angle_error_p95": float(angle.double().quantile(q[1])),
+        "angle_error_max": float(angle.max()),
+        "violation_median": float(violation.double().quantile(q[0])),
+        "violation_p95": float(violation.double().quantile(q[1])),
+    }
+
+
+def batch1_us(path: Path, spec: dict, repeats: int = 5000) -> dict:
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    low, high = np.array(spec["training_ranges"]["min"]), np.array(spec["training_ranges"]["max"])
+    feed = {"inputs": ((low + high) / 2).astype(np.float32)[None]}
+    outputs = [o.name for o in session.get_outputs()]
+    for _ in range(300):
+        session.run(outputs, feed)
+    times = np.empty(repeats)
+    for i in range(repeats):
+        t = time.perf_counter()
+        session.run(outputs, feed)
+        times[i] = time.perf_counter() - t
+    median, p90 = float(np.median(times) * 1e6), float(np.percentile(times, 90) * 1e6)
+    return {"outputs": outputs, "median_us": median, "p90_us": p90}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("stems", nargs="+", help="surrogates of one family: STEM.json/.pt/.onnx")
+    parser.add_argument("--problems", type=int, default=1024)
+    parser.add_argument("--seed", type=int, default=424242, help="held-out draw (not a dataset seed)")
+    parser.add_argument("--start", type=float, required=True, help="the reference continuation's first duration")
+    parser.add_argument("--step", type=float, required=True, help="its step")
+    parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
+    parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    first = SurrogateNetwork.load(args.stems[0])
+    spec = first.spec
+    model = te.models.from_record(spec["model"])
+    tr = te.Transcription.from_record(model, spec["transcription"])
+    distribution = te.ProblemDistribution.from_dict(model, spec["training"]["dataset"]["distribution"])
+    cap = args.max_iterations or int(spec["training"]["dataset"].get("max_iterations") or 1000)
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=cap)
+    problems = distribution.sample(args.problems, args.seed)
+    out: dict = {
+        "surrogate": args.stems[0],
+        "model": spec["model"]["class"],
+        "problems": args.problems,
+        "seed": args.seed,
+        "max_iterations": cap,
+        "threads": 1,
+        "load_average_start": list(__import__("os").getloadavg()),
+    }
+    t = time.perf_counter()
+    cold = te.solve(tr, problems, solver=solver, throw=False)
+    out["cold"] = figures(cold, time.perf_counter() - t)
+    print("cold", out["cold"], flush=True)
+    search = te.Then(
+        te.Continuation(field="duration", start=args.start, step=args.step, grow=1.0, min_step=args.step / 16),
+        te.MultiStart(k=args.reference_k, seed=777),
+    )
+    t = time.perf_counter()
+    found = search.search(tr, problems, solver=solver, throw=False)
+    wall = time.perf_counter() - t
+    reference = lowest(found.solution, cold)
+    out["reference"] = {
+        **figures(found.solution, wall),
+        "search": f"Then(Continuation(duration, start={args.start:g}, step={args.step:g}, grow=1), "
+        f"MultiStart(k={args.reference_k})), with cold",
+        "converged_fraction_with_cold": float(reference.converged.double().mean()),
+        "solves": found.report.solves,
+        "starts": found.report.starts,
+    }
+    print("reference", out["reference"], flush=True)
+    ref_effort = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
+    out["surrogates"] = []
+    for stem in args.stems:
+        stem = Path(stem)
+        network = SurrogateNetwork.load(stem)
+        warm_start = OnnxWarmStart(stem.with_suffix(".onnx"), intra_op_num_threads=1)
+        t = time.perf_counter()
+        solved = solve_hypotheses(tr, problems, warm_start, solver=solver, throw=False)
+        wall = time.perf_counter() - t
+        warm = solved.solution
+        effort = torch.where(warm.converged, warm.effort, torch.full_like(warm.effort, math.inf))
+        reached = warm.converged & (effort <= ref_effort * (1 + REACH))
+        cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
+        worse = cold.converged & (effort > cold_effort * (1 + 1e-12))
+        entry = {
+            "stem": str(stem),
+            "hypotheses": network.n_hypotheses,
+            "warm": figures(warm, wall),
+            "reaches_reference_fraction": float(reached.double().mean()),
+            "strictly_lower_than_reference": int((warm.converged & (effort < ref_effort * (1 - REACH))).sum()),
+            "kept_zero_start": int((solved.chosen < 0).sum()),
+            "started_warm_fraction": float(solved.used.double().mean()),
+            "worse_than_cold": int(worse.sum()),
+            "elements_solved": solved.elements.batch_size,
+            "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
+            "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,
+            "raw_best_hypothesis": raw_figures(tr, problems, network, reference),
+            "onnx_batch1": batch1_us(stem.with_suffix(".onnx"), network.spec),
+            "validation": network.spec.get("validation"),
+            "training_rows": network.spec["training"]["dataset"]["rows"],
+        }
+        out["surrogates"].append(entry)
+        print(json.dumps(entry, indent=1), flush=True)
+    out["load_average_end"] = list(__import__("os").getloadavg())
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
