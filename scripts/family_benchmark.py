@@ -109,7 +109,8 @@ def batch1_us(path: Path, spec: dict, repeats: int = 5000) -> dict:
     return {"outputs": outputs, "median_us": median, "p90_us": p90}
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (``argv``: default ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("stems", nargs="+", help="surrogates of one family: STEM.json/.pt/.onnx")
     parser.add_argument("--problems", type=int, default=1024)
@@ -119,7 +120,11 @@ def main(argv=None) -> int:
     parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     torch.set_num_threads(1)
     first = SurrogateNetwork.load(args.stems[0])
     spec = first.spec
@@ -172,7 +177,7 @@ def main(argv=None) -> int:
         effort = torch.where(warm.converged, warm.effort, torch.full_like(warm.effort, math.inf))
         reached = warm.converged & (effort <= ref_effort * (1 + REACH))
         cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
-        worse = cold.converged & (effort > cold_effort * (1 + 1e-12))
+        worse = cold.converged & (effort > cold_effort * (1 + 1e-9))
         entry = {
             "stem": str(stem),
             "hypotheses": network.n_hypotheses,

@@ -58,7 +58,8 @@ def finite(record):
     return None if isinstance(record, float) and not math.isfinite(record) else record
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (``argv``: default ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("folder", help="a dataset folder (python -m torch_effort.generate)")
     parser.add_argument("--sample", type=int, default=16, help="rows to re-solve (default 16)")
@@ -67,7 +68,11 @@ def main(argv=None) -> int:
     parser.add_argument("--start", type=float, required=True, help="the continuation's first duration")
     parser.add_argument("--step", type=float, required=True, help="its step (fixed: grow 1)")
     parser.add_argument("--output", help=f"the card (default <folder>/{CARD})")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     torch.set_num_threads(1)
     folder = Path(args.folder)
     data = SolutionDataset(folder, converged_only=False)

@@ -43,7 +43,8 @@ def subset(data: SurrogateData, rows: torch.Tensor) -> SurrogateData:
     )
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (``argv``: default ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("config", help="a file of configs/surrogate/ (its data and training options)")
     parser.add_argument("--data", help="the dataset folder (default the config's)")
@@ -54,7 +55,11 @@ def main(argv=None) -> int:
     parser.add_argument("--patience", type=int, default=None)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     torch.set_num_threads(1)
     config = OmegaConf.to_container(OmegaConf.load(args.config), resolve=True)
     data = load_dataset(args.data or config["data"])

@@ -19,10 +19,12 @@ Solving (:class:`HypothesisStart`, a :mod:`torch_effort.search` strategy, and :f
 the ``K`` hypotheses **and the zero start** of every problem are solved in one batched ``te.solve`` of
 ``B (K + 1)`` elements, the zero elements exactly as a cold solve starts (zero coefficients, zero
 multipliers: they are the warm start's unused rows), the hypotheses with least-squares multipliers;
-per problem the converged element of lowest effort is kept. So a warm-started result is never worse
-than a cold zero start: where the cold solve converges, the result converges with an effort no higher
-than the cold one (the zero element *is* that solve, inside the batch); where it does not, the result
-is a hypothesis that converged, or a failed element (``throw=False``) as the cold solve would be.
+per problem the converged element of lowest effort is kept (elements within ``tie_tolerance``, 1e-9
+relative, of it are the same minimum: the one of fewest iterations is kept). So a warm-started result
+is never worse than a cold zero start: where the cold solve converges, the result converges with an
+effort at most the cold one times ``1 + 1e-9`` (the zero element *is* that solve, inside the batch);
+where it does not, the result is a hypothesis that converged, or a failed element (``throw=False``)
+as the cold solve would be.
 A problem outside the surrogate's training ranges (or whose prediction is not finite) has only its
 zero start solved, and its note says why.
 """
@@ -119,6 +121,7 @@ def solve_hypotheses(
     throw: bool = True,
     interrupt: Any = None,
     callback: Any = None,
+    tie_tolerance: float = 1e-9,
 ) -> HypothesisSolve:
     """Solve every problem from its zero start and its surrogate hypotheses in one batch; keep the
     lowest converged effort (module docstring: never worse than a cold zero start).
@@ -131,6 +134,9 @@ def solve_hypotheses(
         hypotheses: solve only the this many of lowest predicted effort (default all ``K``).
         solver, throw, interrupt, callback: as :func:`torch_effort.solve` (``throw`` applies to the
             kept rows: it raises when a problem has no converged element at all).
+        tie_tolerance: converged elements whose efforts are within this (relative) of the lowest are
+            the same minimum; the one of fewest iterations is kept (the zero start first among
+            equals), so the kept effort is at most the lowest times ``1 + tie_tolerance``.
 
     Returns:
         :class:`HypothesisSolve`.
@@ -189,16 +195,21 @@ def solve_hypotheses(
     owner = torch.div(rows, K + 1, rounding_mode="floor")
     slot = rows % (K + 1) - 1  # -1: the zero start
     effort = torch.where(solved.converged.cpu(), solved.effort.detach().cpu().to(torch.float64), math.inf)
-    # per problem the lowest converged effort, the zero start winning ties (it comes first); a
-    # problem without a converged element keeps its zero start (the cold solve's failure)
-    keep = torch.full((B,), -1, dtype=torch.long)
-    lowest = torch.full((B,), math.inf, dtype=torch.float64)
-    for r in range(rows.numel()):  # B (K + 1) scalar comparisons: book-keeping, not a solve
-        b = int(owner[r])
-        if keep[b] < 0 or effort[r] < lowest[b]:
-            keep[b], lowest[b] = r, effort[r]
+    # per problem the lowest converged effort; efforts within tie_tolerance of it are one minimum,
+    # of which the element with the fewest iterations is kept (the zero start first among equals);
+    # a problem without a converged element keeps its zero start (the cold solve's failure)
+    row = torch.arange(rows.numel())
+    lowest = torch.full((B,), math.inf, dtype=torch.float64).scatter_reduce(0, owner, effort, "amin")
+    same = torch.isfinite(effort) & (effort <= lowest[owner] * (1 + tie_tolerance))
+    cost = torch.where(same, solved.iterations.cpu().to(torch.float64), math.inf)
+    fewest = torch.full((B,), math.inf, dtype=torch.float64).scatter_reduce(0, owner, cost, "amin")
+    candidate = same & (cost == fewest[owner])
+    big = torch.full((B,), rows.numel(), dtype=torch.long)
+    first = big.scatter_reduce(0, owner, row, "amin")  # every problem's zero start
+    keep = big.scatter_reduce(0, owner, torch.where(candidate, row, rows.numel()), "amin")
+    keep = torch.where(torch.isfinite(lowest), keep, first)
     kept = solved[keep.to(solved.status.device)]
-    chosen = torch.where(torch.isfinite(lowest), slot[keep], torch.full_like(slot[keep], -1))
+    chosen = slot[keep]
     notes = [reasons[b] if not bool(used[b]) else "" for b in range(B)]
     kept = dataclasses.replace(kept, warm_started=(chosen >= 0).to(kept.status.device), warm_start_notes=notes)
     if throw and not bool(kept.converged.all()):
@@ -220,11 +231,13 @@ class HypothesisStart:
     Attributes:
         surrogate: a :class:`surrogate.warm_start.SurrogateWarmStart`.
         hypotheses: solve only the this many of lowest predicted effort (default all).
+        tie_tolerance: see :func:`solve_hypotheses`.
         tolerance: how minima are told apart in the report.
     """
 
     surrogate: Any
     hypotheses: int | None = None
+    tie_tolerance: float = 1e-9
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
 
     def describe(self) -> dict[str, Any]:
@@ -251,6 +264,7 @@ class HypothesisStart:
             problems,
             self.surrogate,
             hypotheses=self.hypotheses,
+            tie_tolerance=self.tie_tolerance,
             solver=solver,
             throw=throw,
             interrupt=interrupt,

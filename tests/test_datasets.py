@@ -159,6 +159,9 @@ STARTS = {
     "zero": "{}",
     "strategy": "dict(search=te.search.NeighbourContinuation(root=te.MultiStart(k=1, scale=0.3)))",
     "warm_start": "dict(warm_start=te.warm_start.AnchorWarmStart(0.01 * torch.ones(transcription.n_variables)))",
+    # the family datasets' label search (configs/search/labels.yaml), small
+    "labels": "dict(search=te.Then(te.search.NeighbourContinuation(root=te.MultiStart(k=1, scale=0.3)), "
+    "te.MultiStart(k=1, scale=0.3)))",
 }
 
 

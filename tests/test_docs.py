@@ -106,6 +106,8 @@ def _generate(words: list[str], tmp: Path) -> None:
     if any(w.startswith("hydra/launcher=") for w in words):
         return _compose_multirun(words)
     small = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4", "transcription.n_passive_modes=40"]
+    # an absolute output folder (a dataset outside the tree, /work/data/<family>) goes to tmp instead
+    words = [f"output={tmp / 'data'}" if w.startswith("output=/") else w for w in words]
     out = _run([sys.executable, "-m", "torch_effort.generate", *words, *small, f"hydra.run.dir={tmp / 'run'}"], tmp)
     assert "2 shards, 8 problems, converged" in (out.stdout + out.stderr)
     (manifest,) = [p.parent for p in tmp.glob("**/_manifest.json")]
@@ -209,6 +211,25 @@ def _surrogate_benchmark(words: list[str]) -> None:
     assert (REPO / f"{args.stem}.json").is_file(), args.stem
 
 
+def _family_script(script: str, words: list[str]) -> None:
+    """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``: their parsers accept
+    the documented options and the files they name in the checkout exist (the runs take hours on the
+    datasets outside the tree, /work/data; docs/families.md has their figures)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        module = __import__(script)
+    finally:
+        sys.path.pop(0)
+    try:
+        args = module.parse_args(words)
+    except SystemExit as e:
+        pytest.fail(f"scripts/{script}.py {shlex.join(words)}: its parser refused the documented options ({e})")
+    for stem in getattr(args, "stems", []):
+        assert (REPO / f"{stem}.json").is_file(), stem
+    if getattr(args, "config", None):
+        assert (REPO / args.config).is_file(), args.config
+
+
 def _static_server(words: list[str]) -> None:
     """``python -m http.server PORT --directory web``: the folder it serves has the page."""
     folder = words[words.index("--directory") + 1] if "--directory" in words else "."
@@ -219,6 +240,9 @@ def _bash_line(line: str, tmp: Path) -> None:
     words = shlex.split(line)
     while words and "=" in words[0] and not words[0].startswith("-"):  # VAR=value prefixes
         words = words[1:]
+    if words[:1] == ["nice"]:  # nice -n N command: the command
+        words = words[3:] if words[1:2] == ["-n"] else words[1:]
+        return _bash_line(shlex.join(words), tmp)
     if words[:1] in (["cd"], ["."], ["source"], ["git"]):
         return  # set-up lines and records of how a benchmark's "before" tree was made
     if words[:2] == ["bash", "scripts/install.sh"]:
@@ -235,6 +259,17 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _surrogate_job(words[2], words[3:], tmp)
     if words and words[0].endswith("python") and words[1:2] == ["scripts/surrogate_benchmark.py"]:
         return _surrogate_benchmark(words[2:])
+    if (
+        words
+        and words[0].endswith("python")
+        and words[1:2]
+        in (
+            ["scripts/label_quality.py"],
+            ["scripts/family_benchmark.py"],
+            ["scripts/learning_curve.py"],
+        )
+    ):
+        return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "http.server"]:
         return _static_server(words[3:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:

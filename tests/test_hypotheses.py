@@ -101,7 +101,7 @@ def test_warm_start_is_never_worse_than_a_cold_zero_start(family):
     assert bool((plain.effort > cold.effort * 1.2).sum() >= 12)  # the plain warm start is worse
     found = solve_hypotheses(tr, problems, warm)
     assert bool(found.solution.converged.all())
-    assert bool((found.solution.effort <= cold.effort * (1 + 1e-12)).all())
+    assert bool((found.solution.effort <= cold.effort * (1 + 1e-9)).all())
     assert torch.allclose(found.solution.effort, cold.effort, rtol=1e-10, atol=0)
     # the zero start inside the batch is the cold solve: same iterations, same effort to rounding
     zero = found.elements[(torch.arange(found.owner.numel()) % 3 == 0).nonzero().squeeze(1)]
@@ -111,7 +111,7 @@ def test_warm_start_is_never_worse_than_a_cold_zero_start(family):
     # only the hypothesis of lowest predicted effort (HIGHER): still never worse
     one = solve_hypotheses(tr, problems, warm, hypotheses=1)
     assert one.elements.batch_size == 2 * 16
-    assert bool((one.solution.effort <= cold.effort * (1 + 1e-12)).all())
+    assert bool((one.solution.effort <= cold.effort * (1 + 1e-9)).all())
 
 
 def test_a_hypothesis_that_converges_is_kept_where_the_cold_solve_fails(family):
