@@ -78,6 +78,7 @@ FPS = 30.0
 _LABELS = {
     "monkey_handstand": "Lazy monkey, hand-stand (T 55-65)",
     "toy2": "Toy model 2, spring and masses",
+    "monkey_posture": "Lazy monkey, posture to posture (T 20-60, hip within +-2.5 rad)",
 }
 
 
@@ -102,6 +103,8 @@ def default_problem(stem: str, network: SurrogateNetwork) -> te.ProblemBatch:
         return te.ProblemBatch(model, [0.0, 0.0], [math.pi, 0.0], t0=0.0, t1=60.0)
     if name == "toy2":  # section XII's boundary conditions
         return te.ProblemBatch(model, [0.8, 0.0], [0.27788, 2.2387], [-1.0, 1.5], [1.4205, 1.3124], t1=2.0)
+    if name == "monkey_posture":  # hanging, moving a little, to nearly upside down with the hips bent
+        return te.ProblemBatch(model, [0.3, -0.5], [2.8, 0.6], [0.1, -0.1], [0.0, 0.0], t0=0.0, t1=40.0)
     ranges = spec.get("training_ranges")
     if not ranges:
         raise ValueError(f"{stem}: the spec has no training_ranges, so there is no default problem")
@@ -136,7 +139,12 @@ def solve_default(stem: str, network: SurrogateNetwork) -> te.Solution:
     """
     model = model_from_record(network.spec["model"])
     transcription = transcription_from_record(model, network.spec["transcription"])
-    return te.solve(transcription, default_problem(stem, network), warm_start=TorchWarmStart(network))
+    problem = default_problem(stem, network)
+    if network.predicts_effort:  # every hypothesis and the zero start, the lowest kept
+        from surrogate.hypotheses import solve_hypotheses
+
+        return solve_hypotheses(transcription, problem, TorchWarmStart(network)).solution
+    return te.solve(transcription, problem, warm_start=TorchWarmStart(network))
 
 
 class _Points(torch.nn.Module):

@@ -262,3 +262,42 @@ def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
     # the old files keep their format: no hypotheses key
     old = onnx.load(str(ARTIFACTS / "toy2.onnx"))
     assert "torch_effort.hypotheses" not in {p.key for p in old.metadata_props}
+
+
+def test_refusals_name_the_field(tmp_path, family):
+    """A K mismatch between a file's spec and its outputs, a surrogate of another family, a K-hypothesis
+    spec read as coefficients only: each refused with the field and both values."""
+    pytest.importorskip("onnxruntime")
+    import json
+
+    import onnx
+
+    from surrogate.export import export_onnx
+    from surrogate.warm_start import OnnxWarmStart
+
+    model = te.models.SpringMasses()
+    tr = te.Transcription(model, n_active_modes=2, n_passive_modes=4)
+    net = SurrogateNetwork(make_spec(tr, hypotheses=3, predicts_effort=True, hidden=(8,)))
+    problems = te.ProblemBatch(model, [0.8, 0.0], [0.27788, 2.2387], [-1.0, 1.5], [1.4205, 1.3124], t1=2.0)
+    x = problem_inputs(problems, net.input_names)
+    net.set_normalisation(torch.cat([x, x + 0.1]), torch.zeros(2, tr.n_variables))
+    net.set_effort_normalisation(torch.tensor([1.0, 2.0]))
+    path = export_onnx(net, tmp_path / "k3.onnx").path
+    assert OnnxWarmStart(path).predict_hypotheses(x)[0].shape == (1, 3, tr.n_variables)
+    proto = onnx.load(str(path))
+    for entry in proto.metadata_props:
+        if entry.key == "torch_effort.spec":
+            spec = json.loads(entry.value)
+            spec["hypotheses"] = 2
+            entry.value = json.dumps(spec)
+    onnx.save(proto, str(tmp_path / "k2.onnx"))
+    with pytest.raises(ValueError, match=r"output 'hypotheses' has shape \['batch', 3, 6\], expected \(batch, 2, n\)"):
+        OnnxWarmStart(tmp_path / "k2.onnx")
+    other = te.Transcription(model, n_active_modes=3, n_passive_modes=4)
+    with pytest.raises(
+        ValueError, match="surrogate: N_a differs: the surrogate was trained with 2, the transcription has 3"
+    ):
+        solve_hypotheses(other, problems, TorchWarmStart(net))
+    pendulum_tr, distribution = family
+    with pytest.raises(ValueError, match="surrogate: model differs"):
+        HypothesisStart(TorchWarmStart(net)).search(pendulum_tr, distribution.sample(2, seed=0))
