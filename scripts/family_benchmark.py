@@ -8,7 +8,9 @@ For one or more surrogates of one family (the same training distribution, e.g. K
   (a duration continuation whose end is one start of a multi-start with the zero start and k random
   ones), the lower of it and the cold solve kept per problem: the lowest known minimum here;
 - warm, per surrogate: ``surrogate.hypotheses.HypothesisStart(OnnxWarmStart(STEM.onnx))``, the zero
-  start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference).
+  start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference);
+  and, for comparison, the plain warm start of the hypothesis of lowest predicted effort
+  (``te.solve(..., warm_start=OnnxWarmStart(...))``: one element per problem, no guarantee).
 
 Reports per surrogate: how often warm reaches the reference (effort within 1e-6 relative) or lower,
 the converged share, the median and max iterations of the kept solve, the batch wall times and their
@@ -178,8 +180,22 @@ def main(argv=None) -> int:
         reached = warm.converged & (effort <= ref_effort * (1 + REACH))
         cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
         worse = cold.converged & (effort > cold_effort * (1 + 1e-9))
+        # the plain warm start of the hypothesis of lowest predicted effort (one element per problem,
+        # no zero start: no guarantee), for comparison
+        t = time.perf_counter()
+        plain = te.solve(tr, problems, solver=solver, throw=False, warm_start=warm_start)
+        plain_wall = time.perf_counter() - t
+        plain_effort = torch.where(plain.converged, plain.effort, torch.full_like(plain.effort, math.inf))
         entry = {
             "stem": str(stem),
+            "plain_warm_start": {
+                **figures(plain, plain_wall),
+                "reaches_reference_fraction": float(
+                    (plain.converged & (plain_effort <= ref_effort * (1 + REACH))).double().mean()
+                ),
+                "worse_than_cold": int((cold.converged & (plain_effort > cold.effort * (1 + 1e-9))).sum()),
+                "wall_ratio_cold_over_plain": out["cold"]["wall_s"] / plain_wall,
+            },
             "hypotheses": network.n_hypotheses,
             "warm": figures(warm, wall),
             "reaches_reference_fraction": float(reached.double().mean()),
