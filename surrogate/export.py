@@ -505,7 +505,8 @@ def verify_export(
             (``export_pose_onnx(..., hypotheses=True)``), checked too.
 
     Returns:
-        Largest absolute differences: ``onnxruntime.<output>`` and (when the ``tract`` package is
+        Largest differences (absolute, or relative to the output's largest magnitude where that
+        exceeds 1): ``onnxruntime.<output>`` and (when the ``tract`` package is
         installed) ``tract.<output>`` against the torch modules, for ``coefficients``, ``position``,
         ``velocity``; ``reference.position``, ``reference.velocity``: the pose graph under onnxruntime
         against torch_effort in float64. With a value head also ``hypotheses``, ``effort`` (relative),
@@ -540,7 +541,11 @@ def verify_export(
     names = ("coefficients", "position", "velocity")
 
     def error(a, b) -> float:
-        return float(np.abs(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)).max())
+        # absolute, or relative to the output's largest magnitude where that exceeds 1: float32 resolves
+        # 6e-8 of a value, so a motion of velocities near 100 (toy 2 wide) differs by 1e-5 in rounding
+        b = np.asarray(b, dtype=np.float64)
+        scale = max(1.0, float(np.abs(b).max()))
+        return float(np.abs(np.asarray(a, dtype=np.float64) - b).max()) / scale
 
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1
@@ -577,7 +582,7 @@ def _verify_hypotheses(module, spec, sessions, inputs, times, pose_path, transcr
 
     def error(a, b, relative=False) -> float:
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        scale = np.abs(b) if relative else 1.0
+        scale = np.abs(b) if relative else max(1.0, float(np.abs(b).max()))  # as verify_export's
         return float((np.abs(a - b) / scale).max())
 
     with torch.no_grad():

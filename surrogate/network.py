@@ -59,10 +59,12 @@ FORMAT_VERSION = 1
 """The version of a single-hypothesis spec without a value head (the files written before issue 22)."""
 FORMAT_VERSIONS = (1, 2)
 """Versions :func:`check_spec` reads: 2 is a spec with ``hypotheses`` and ``predicts_effort``."""
-EFFORT_SQUARINGS = 6
-"""The predicted effort is ``exp(l)`` of the value head's ``l = log F``, computed as a degree-8 Taylor
-polynomial of ``exp((l - c) / 2^6)`` squared 6 times (``Mul``/``Add`` only; the ONNX allow-list has no
-``Exp``), with ``l`` clipped to the training range widened by :data:`EFFORT_MARGIN`."""
+EFFORT_SQUARINGS = 4
+"""The predicted effort is ``exp(l)`` of the value head's ``l = log F``, computed as a degree-12 Taylor
+polynomial of ``exp((l - c) / 2^4)`` squared 4 times (``Mul``/``Add`` only; the ONNX allow-list has no
+``Exp``), with ``l`` clipped to the training range widened by :data:`EFFORT_MARGIN` (a span of at most
+32 in ``log F``, so that ``|l - c| / 2^4 <= 1``)."""
+EFFORT_DEGREE = 12
 EFFORT_MARGIN = 2.0
 _VERSION = __version__  # the surrogate package's version (surrogate.__version__): the distribution's
 INPUT_GROUPS = tuple(BOUNDARY_GROUPS)
@@ -201,9 +203,9 @@ def select_lowest(values: torch.Tensor, items: torch.Tensor) -> tuple[torch.Tens
 def log_effort_to_effort(log_effort: torch.Tensor, low: float, high: float) -> torch.Tensor:
     """``exp(clip(l, low, high))`` by ``Mul``/``Add`` only (:data:`EFFORT_SQUARINGS`).
 
-    With ``|l - c| / 2^6 <= 0.5`` (``c`` the middle of ``[low, high]``, a range of up to 64 in
-    ``log F``) the degree-8 Taylor polynomial is within 3e-9 relative of ``exp`` before the squarings,
-    which leave float32's own rounding (about 64 ulp) as the error.
+    With ``|l - c| / 2^4 <= 1`` (``c`` the middle of ``[low, high]``, a range of up to 32 in ``log F``)
+    the degree-12 Taylor polynomial is within 2e-10 relative of ``exp`` before the squarings (3e-9
+    after them, in float64); in float32 the error is the rounding amplified 16 times (3.3e-6 measured).
 
     Args:
         log_effort: any shape.
@@ -214,8 +216,8 @@ def log_effort_to_effort(log_effort: torch.Tensor, low: float, high: float) -> t
     """
     centre = 0.5 * (low + high)
     r = (torch.clamp(log_effort, low, high) - centre) * (1.0 / 2**EFFORT_SQUARINGS)
-    p = 1.0 + r * (1.0 / 8)
-    for degree in range(7, 0, -1):  # Horner: 1 + r (1 + r/2 (1 + r/3 (... (1 + r/8))))
+    p = 1.0 + r * (1.0 / EFFORT_DEGREE)
+    for degree in range(EFFORT_DEGREE - 1, 0, -1):  # Horner: 1 + r (1 + r/2 (1 + r/3 (... (1 + r/12))))
         p = 1.0 + r * p * (1.0 / degree)
     for _ in range(EFFORT_SQUARINGS):
         p = p * p
@@ -412,8 +414,11 @@ class SurrogateNetwork(torch.nn.Module):
         self.effort_shift.fill_(float(log.mean()))
         self.effort_scale.fill_(std if std > 1e-9 else 1.0)
         low, high = float(log.min()) - EFFORT_MARGIN, float(log.max()) + EFFORT_MARGIN
-        if high - low > 2**EFFORT_SQUARINGS:  # keep |l - c| / 2^6 <= 0.5
-            raise ValueError(f"effort: log F spans {high - low:.3g}, beyond the value head's 64")
+        if high - low > 2 ** (EFFORT_SQUARINGS + 1):  # keep |l - c| / 2^4 <= 1
+            raise ValueError(
+                f"effort: log F spans {high - low:.3g} with the margins, beyond the value head's "
+                f"{2 ** (EFFORT_SQUARINGS + 1)}"
+            )
         self.spec["effort_range"] = {"min": float(effort.min()), "max": float(effort.max()), "log_clip": [low, high]}
 
     @torch.no_grad()

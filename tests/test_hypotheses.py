@@ -83,9 +83,9 @@ def test_select_lowest_is_one_hot_and_takes_the_first_of_ties():
 def test_predicted_effort_without_exp_matches_exp():
     log = torch.linspace(-5.0, 25.0, 2001, dtype=torch.float64)
     exact = log.exp()
-    assert float(((log_effort_to_effort(log, -6.0, 26.0) - exact) / exact).abs().max()) < 1e-9
+    assert float(((log_effort_to_effort(log, -6.0, 26.0) - exact) / exact).abs().max()) < 5e-9
     single = log_effort_to_effort(log.float(), -6.0, 26.0).double()
-    assert float(((single - exact) / exact).abs().max()) < 1e-5  # float32: the squarings' rounding
+    assert float(((single - exact) / exact).abs().max()) < 5e-6  # float32: the squarings' rounding
     assert float(log_effort_to_effort(torch.tensor([40.0]), -6.0, 26.0)) == pytest.approx(math.exp(26.0), rel=1e-5)
 
 
