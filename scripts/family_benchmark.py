@@ -203,6 +203,14 @@ def main(argv=None) -> int:
             "kept_zero_start": int((solved.chosen < 0).sum()),
             "started_warm_fraction": float(solved.used.double().mean()),
             "worse_than_cold": int(worse.sum()),
+            "same_as_cold_fraction": float(
+                (
+                    (warm.status == cold.status)
+                    & (~cold.converged | ((effort - cold_effort).abs() <= 1e-9 * cold_effort.abs()))
+                )
+                .double()
+                .mean()
+            ),
             "elements_solved": solved.elements.batch_size,
             "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
             "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,
