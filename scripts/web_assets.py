@@ -67,7 +67,7 @@ __all__ = [
 ]
 
 OUTPUT = REPO / "web" / "models"
-DEFAULT_STEMS = ("monkey_handstand", "toy2")
+DEFAULT_STEMS = ("monkey_handstand", "toy2", "monkey_posture")
 """The checked-in surrogates the page offers, in the selector's order (the first is shown first)."""
 MANIFEST_FORMAT = "torch-effort-web-models"
 POINTS_OPSET = 18
