@@ -257,13 +257,14 @@ def test_page_reads_the_layout_from_the_files(page):
     """The page lists the manifest's surrogates and reads each pose graph's metadata from the .onnx
     itself: the same as the export's sidecar."""
     listed = page.js("[...document.querySelectorAll('#surrogate-select option')].map(o => o.value)")
-    assert listed == [e["id"] for e in _manifest()["surrogates"]] == ["monkey_handstand", "toy2"]
+    assert listed == [e["id"] for e in _manifest()["surrogates"]] == ["monkey_handstand", "toy2", "monkey_posture"]
     for entry_id in listed:
         page.select(entry_id, through_the_menu=True)
         layout = page.js("window.effortPage.layout")
         assert layout["metadata"] == json.loads((MODELS / f"{entry_id}.pose.onnx.json").read_text())["metadata"]
         assert layout["coordinates"] == ["q", "alpha"]
         assert page.js("window.effortPage.messages") == []
+    page.select("toy2")
     assert page.js("window.effortPage.geometry") is None  # toy 2: SpringMasses has no points
     assert "SpringMasses has no geometry" in page.page.inner_text("#no-body")
     page.select("monkey_handstand")
