@@ -224,8 +224,8 @@ def _family_script(script: str, words: list[str]) -> None:
         args = module.parse_args(words)
     except SystemExit as e:
         pytest.fail(f"scripts/{script}.py {shlex.join(words)}: its parser refused the documented options ({e})")
-    for stem in getattr(args, "stems", []):
-        assert (REPO / f"{stem}.json").is_file(), stem
+    for stem in getattr(args, "stems", []):  # build/curves/...: made by the learning curve documented beside
+        assert stem.startswith("build/") or (REPO / f"{stem}.json").is_file(), stem
     if getattr(args, "config", None):
         assert (REPO / args.config).is_file(), args.config
 
