@@ -600,12 +600,12 @@ def test_exports_from_two_checkouts_are_byte_identical_and_name_no_path(tmp_path
 
 @pytest.mark.slow
 def test_the_command_line_writes_beside_the_stem_only_when_asked_and_never_replaces_a_file(
-    toy2, tmp_path, capsys, monkeypatch
+    toy2_surrogate, tmp_path, capsys, monkeypatch
 ):
     """Without --output or --beside the files go to the current folder; --beside writes next to the
     stem; a file that exists (a checked-in artefact, say) is not replaced without --overwrite, and
     nothing is written then."""
-    _, net, _ = toy2
+    _, net, _ = toy2_surrogate
     net.save(tmp_path / "stem" / "toy2")
     here = tmp_path / "here"
     here.mkdir()

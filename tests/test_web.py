@@ -448,7 +448,7 @@ def test_canvas_is_drawn_and_moves(page, artifacts):
 
 
 REFUSED = [
-    ("duration", "100", "duration: 100 is outside what the surrogate was trained on (the training range is [55.0"),
+    ("duration", "100", "duration: 100 is outside what the surrogate was trained on (the training range is [55, 65])"),
     ("duration", "abc", 'duration: "abc" is not a number'),
     ("duration", "", "duration: empty: expected a number"),
     ("start.q", "nan", 'start.q: "nan" is not a number'),
