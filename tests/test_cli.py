@@ -126,6 +126,26 @@ def test_verify_adds_the_report(tmp_path, monkeypatch, caplog):
     assert "stand-in verification table" in caplog.text
 
 
+def test_a_refused_verification_is_recorded_and_the_results_kept(tmp_path, monkeypatch, caplog):
+    """verify=true on a solution te.verify refuses (its estimated time above its limit): the job logs the
+    refusal, records it as results.json["verification"]["refused"] and keeps the solve's results."""
+    fake = types.ModuleType("torch_effort.verification")
+
+    class VerificationRefused(ValueError):
+        pass
+
+    def verify(solution):
+        raise VerificationRefused("verify: estimated 1.3e+05 s (36 h) ...; exceeds max_seconds = 3600 s")
+
+    fake.VerificationRefused, fake.verify = VerificationRefused, verify
+    monkeypatch.setitem(sys.modules, "torch_effort.verification", fake)
+    run(compose_config(["verify=true", "transcription.n_active_modes=2"]), tmp_path)
+    saved = load_results(tmp_path)
+    assert saved["verification"] == {"refused": "verify: estimated 1.3e+05 s (36 h) ...; exceeds max_seconds = 3600 s"}
+    assert saved["problems"][0]["status"] == "CONVERGED" and saved["run"]["complete"]
+    assert "verification refused: verify: estimated" in caplog.text
+
+
 def test_verify_without_the_module_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "torch_effort.verification", None)  # import fails
     with pytest.raises(RuntimeError, match="verify=true needs torch_effort.verification"):
@@ -139,6 +159,7 @@ def test_verify_with_the_real_module(tmp_path):
     assert isinstance(results["verification"], dict) and "verification" in load_results(tmp_path)
 
 
+@pytest.mark.slow
 def test_python_dash_m_from_another_directory(tmp_path):
     # the real entry point, started away from the repository (configs found from the package file)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
@@ -168,6 +189,7 @@ def test_python_dash_m_from_another_directory(tmp_path):
     assert not (tmp_path / "outputs").exists()
 
 
+@pytest.mark.slow
 def test_solver_threads_option(tmp_path):
     """``solver.threads`` reaches the solver (default 1) and is checked."""
     assert build_solver_threads([]) == 1
@@ -198,6 +220,7 @@ def cli(tmp_path, *overrides):
 FAILING = ["solver.max_iterations=1", "transcription.n_active_modes=4"]  # one SQP step cannot solve it
 
 
+@pytest.mark.slow
 def test_exit_code_3_when_elements_fail_and_a_multirun_goes_on(tmp_path):
     code, output = cli(tmp_path, "-m", "transcription.n_active_modes=4", "solver.max_iterations=1,1000",
                        f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
@@ -208,6 +231,7 @@ def test_exit_code_3_when_elements_fail_and_a_multirun_goes_on(tmp_path):
     assert load_results(tmp_path / "sweep" / "1")["problems"][0]["status"] == "CONVERGED"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides, want, text",
     [
@@ -243,6 +267,7 @@ def test_summary_table_keeps_its_columns(tmp_path):
     assert lines[8] == "converged 5/5: CONVERGED 5"
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_is_saved_incomplete_and_resume_redoes_it(tmp_path, caplog):
     caplog.set_level("INFO", logger="torch_effort.cli")
     overrides = ["transcription.n_active_modes=2", "problem=toy2_random", "problem.batch_size=3"]
@@ -283,3 +308,41 @@ def test_verification_block_keeps_nan_and_infinity_apart():
     assert (kept[nan_field], kept[inf_field]) == ("NaN", "Infinity")
     with pytest.raises(ValueError, match="non_finite: expected 'null' or 'keep', got 'drop'"):
         report.to_dict(non_finite="drop")
+
+
+# ---- issue 21: one clear error, not a traceback ---------------------------------------------------
+@pytest.mark.parametrize(
+    "overrides, text",
+    [
+        (["problem=explicit"], "problem.end, problem.start, problem.t1: required by the chosen configs but not given"),
+        (["solver.device=cuda:0"], "solver.device: 'cuda:0' needs a CUDA"),
+    ],
+)
+@pytest.mark.slow
+def test_a_config_that_cannot_run_is_one_error(tmp_path, overrides, text):
+    """``problem=explicit`` without a start was a 25-line traceback ending in omegaconf's
+    MissingMandatoryValue; ``solver.device=cuda`` on a machine without CUDA an AssertionError from a
+    builder. Each is one message naming the key and what is missing, exit code 1."""
+    import torch
+
+    if "solver.device=cuda:0" in overrides and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: solver.device=cuda:0 runs")
+    code, output = cli(tmp_path, *overrides, "outputs=minimal", f"hydra.run.dir={tmp_path / 'out'}")
+    assert code == 1, output[-3000:]
+    assert text in output and "Traceback" not in output, output[-3000:]
+
+
+@pytest.mark.parametrize("module", ["torch_effort", "torch_effort.generate"])
+def test_help_lists_the_choices_without_the_schemas(tmp_path, module):
+    """``--help`` listed ``model: free_mass, free_mass_schema, ...`` as if a user should pick the
+    schemas (they type the groups' files); now the choices only, every group still there."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    cmd = [sys.executable, "-W", f"ignore:{TORCH_JIT_WARNING}:DeprecationWarning", "-m", module, "--help"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    groups = proc.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
+    assert "_schema" not in groups
+    assert "model: free_mass, hanging_chain, lazy_monkey, spring_masses\n" in groups
+    search = next(line for line in groups.splitlines() if line.startswith("search: "))
+    assert {"basin_hopping", "continuation", "multi_start", "zero"} <= set(search[len("search: ") :].split(", "))
+    assert "outputs: all, default, minimal\n" in groups and "dataset: monkey_handstand, toy2\n" in groups

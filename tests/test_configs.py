@@ -13,7 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, InstantiationException
 from omegaconf import OmegaConf
-from omegaconf.errors import ConfigKeyError, MissingMandatoryValue, ValidationError
+from omegaconf.errors import ConfigKeyError, ValidationError
 from problems import (
     MONKEY_T1,
     TOY2_END,
@@ -217,6 +217,21 @@ def test_transcription_options():
     assert tr.quadrature == te.GaussLegendre(17)
 
 
+def test_transcription_basis_option():
+    """transcription.basis picks the basis; its defaults follow (N_p, the rule); nodes without a kind
+    take the basis's own Gauss-Legendre family."""
+    tr = build_run(compose_config(["transcription.basis=chebyshev", "transcription.n_active_modes=3"])).transcription
+    assert isinstance(tr.basis, te.Chebyshev)
+    assert tr.n_passive_modes == 12 and tr.quadrature == te.MappedGaussLegendre(36)
+    cfg = compose_config(["transcription.basis=chebyshev", "transcription.quadrature.nodes=40", *SMALL])
+    assert build_run(cfg).transcription.quadrature == te.MappedGaussLegendre(40)
+    cfg = compose_config(
+        ["transcription.quadrature.kind=mapped_gauss_legendre", "transcription.quadrature.nodes=40", *SMALL]
+    )
+    tr = build_run(cfg).transcription
+    assert isinstance(tr.basis, te.AppendixA) and tr.quadrature == te.MappedGaussLegendre(40)
+
+
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -229,6 +244,7 @@ def test_transcription_options():
         ["transcription.power=ful"],  # unknown choice
         ["transcription.quadrature.kind=simpsons"],
         ["transcription.constraints=colocation"],
+        ["transcription.basis=chebychev"],
         ["solver.dtype=float16"],
         ["transcription.n_active_modes=ten"],  # wrong type
         ["model=spring_mass"],  # unknown group option
@@ -266,10 +282,18 @@ def test_misspelt_key_in_a_yaml_file_is_an_error(tmp_path):
 
 
 def test_required_values_are_required():
+    """``problem=explicit`` without its values: one error naming each missing key and how to give it
+    (a ConfigError, which Hydra's command line prints without a traceback)."""
+    from hydra.errors import CompactHydraException
+
+    from torch_effort.config import ConfigError
+
     cfg = compose_config(["problem=explicit", *SMALL])
     assert OmegaConf.is_missing(cfg.problem, "start") and OmegaConf.is_missing(cfg.problem, "t1")
-    with pytest.raises((InstantiationException, MissingMandatoryValue)):
+    with pytest.raises(ConfigError, match=r"problem.end, problem.start, problem.t1: required by the chosen") as e:
         build_run(cfg)
+    assert isinstance(e.value, ValueError) and isinstance(e.value, CompactHydraException)
+    assert "'problem.start={q:0.8,alpha:0}'" in str(e.value)
 
 
 RANDOM4 = ["problem=toy2_random", "problem.batch_size=4"]
@@ -390,6 +414,7 @@ def test_solver_time_limit_option():
 
 
 # ---- the outputs group (issue 12) --------------------------------------------------------------------
+@pytest.mark.slow
 def test_output_group_choices_and_types():
     assert group_choices("outputs") == ["all", "default", "minimal"]
     cfg = compose_config()
@@ -426,6 +451,7 @@ def test_generate_keeps_its_output_folder_option():
 
 
 # ---- the search group (torch_effort.search) -----------------------------------------------------
+@pytest.mark.slow
 def test_search_group_builds_its_strategies():
     assert group_choices("search") == [
         "basin_hopping",
@@ -542,3 +568,14 @@ def test_a_search_run_writes_its_report_and_csv(tmp_path):
         assert row["status"] == problem["status"] == record["status"]
         assert float(row["effort"]) == record["effort"] and int(row["distinct_minima"]) == problem["distinct_minima"]
         assert float(row["t1"]) == record["t1"] and row["path_reached"] == ""
+
+
+def test_continuation_verification_option():
+    from torch_effort.config import build_search
+
+    assert build_search(kind="continuation").verification is None
+    assert build_search(kind="continuation", verification={}).verification == te.Tolerances()
+    got = build_search(kind="continuation", verification={"dense_residual": 1e-6}).verification
+    assert got == te.Tolerances(dense_residual=1e-6)
+    cfg = compose_config(["+experiment=handstand_threshold"])
+    assert build_run(cfg).search.verification == te.Tolerances()

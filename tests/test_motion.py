@@ -133,6 +133,7 @@ def gltf_world(read):
 
 
 # ---- CSV ----------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_csv_holds_evaluate_exactly(handstand, tmp_path):
     path = motion.write_motion(handstand, tmp_path / "handstand.csv", "csv")
     table = motion.read_csv(path)
@@ -222,6 +223,7 @@ def test_gltf_angles_times_and_metadata_of_the_handstand(handstand, tmp_path):
     assert extras["coordinates"] == ["q", "alpha"] and set(extras["joints"]) == {"hands", "hips"}
 
 
+@pytest.mark.slow
 def test_gltf_of_the_chain_reads_back_as_its_angles(chain_swing, tmp_path):
     needs("pygltflib")
     read = motion.read_gltf(motion.write_gltf(chain_swing, tmp_path / "chain.gltf", fps=20.0, time_range=(0.5, 2.5)))
@@ -440,6 +442,37 @@ def test_bad_options_name_the_option(format, tmp_path):
             motion.check_motion_options(format, model=te.models.SpringMasses())
     motion.check_motion_options(format, fps=24, model=BRANCHING, path=path)
     assert not path.exists()
+
+
+@pytest.mark.parametrize("format", motion.FORMATS)
+def test_too_many_frames_and_another_formats_suffix_are_refused(format, tmp_path):
+    """fps=1e9 over two time units once asked for a 160 GB allocation: it is refused before any frame
+    is made, naming fps and max_frames; and a path ending in another format's suffix (x.csv with
+    format="gltf" once silently got binary glTF) is refused, naming the path and both formats."""
+    solution = made_up_solution(BRANCHING, [2.0, 3.0], seed=6)
+    path = tmp_path / f"out{motion.SUFFIXES[format][0]}"
+    with pytest.raises(ValueError, match=r"^fps: 1000000000.0 frames per unit of model time over element 0's 2.0 "
+                       r"time units is 2000000001 frames, more than max_frames = 1000000"):  # fmt: skip
+        motion.write_motion(solution, path, format, fps=1e9)
+    with pytest.raises(ValueError, match=r"^fps: 30.0 frames .* is 61 frames, more than max_frames = 60"):
+        motion.write_motion(solution, path, format, max_frames=60)
+    with pytest.raises(ValueError, match=r"^max_frames: expected an integer >= 1, got 0"):
+        motion.write_motion(solution, path, format, max_frames=0)
+    if format != "csv":
+        with pytest.raises(ValueError, match=r"^fps: 30.0 frames per second, 2.0 s per model time unit .* 121 frames"):
+            motion.write_motion(solution, path, format, time_unit=2.0, max_frames=120)
+    assert not path.exists()
+    motion.write_motion(solution, path, format, max_frames=61)  # exactly as many frames as allowed
+    for other, suffixes in motion.SUFFIXES.items():
+        if other == format:
+            continue
+        wrong = tmp_path / f"wrong{suffixes[0]}"
+        message = rf"^path: .*wrong\{suffixes[0]}' ends in '\{suffixes[0]}', the suffix of format='{other}', but "
+        with pytest.raises(ValueError, match=message + rf"format='{format}' was asked; name it wrong\{path.suffix}"):
+            motion.write_motion(solution, wrong, format)
+        with pytest.raises(ValueError, match=message):
+            motion.check_motion_options(format, model=BRANCHING, path=wrong)
+        assert not wrong.exists()
 
 
 def test_frame_times():

@@ -48,7 +48,8 @@ def swing():
 
 
 @pytest.fixture(scope="module")
-def toy2():
+def toy2_tiny_solution():
+    """A toy-2 solution at ``N_a = 2`` (a model without geometry, for the figures)."""
     model = te.models.SpringMasses()
     return te.solve(te.Transcription(model, 2), te.ProblemBatch(model, [0.8, 0.0], [0.3, 2.2], t1=2.0))
 
@@ -59,6 +60,7 @@ def pixels(path: Path) -> np.ndarray:
 
 
 # ---- figures ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_solution_png_draws_the_solution_and_the_failed_element(swing, tmp_path):
     fig = plot_solution(swing, tmp_path / "s.png", elements=[0, 1], n_times=50)
     rgb = pixels(tmp_path / "s.png")
@@ -99,7 +101,7 @@ def test_svg_parses_and_keeps_its_text(swing, tmp_path):
     assert "NONFINITE_INPUT" in text and "no finite values" in text
 
 
-def test_sweep_plot_from_points_and_from_a_solution(toy2, tmp_path):
+def test_sweep_plot_from_points_and_from_a_solution(toy2_tiny_solution, tmp_path):
     points = [(2.0, 5.8, "CONVERGED"), (1.0, 40.0, te.Status.CONVERGED), (2.0, 5.5, 0), (3.0, float("nan"), "STALLED")]
     fig = plot_sweep(points, tmp_path / "sweep.png")
     (ax,) = fig.axes
@@ -109,8 +111,10 @@ def test_sweep_plot_from_points_and_from_a_solution(toy2, tmp_path):
     labels = ax.get_legend_handles_labels()[1]
     assert "converged (3)" in labels and "failed: STALLED (1)" in labels
     assert pixels(tmp_path / "sweep.png").shape == (420, 640, 3)
-    assert sweep_points(toy2) == [(2.0, float(toy2.effort_converged[0]), te.Status.CONVERGED)]
-    fig = plot_sweep({"a": toy2, "b": points}, log=True)
+    assert sweep_points(toy2_tiny_solution) == [
+        (2.0, float(toy2_tiny_solution.effort_converged[0]), te.Status.CONVERGED)
+    ]
+    fig = plot_sweep({"a": toy2_tiny_solution, "b": points}, log=True)
     assert fig.axes[0].get_yscale() == "log"
 
 
@@ -165,11 +169,11 @@ def test_bad_input_is_an_error_naming_it(swing, tmp_path, monkeypatch, call, mes
     assert not list(tmp_path.iterdir())  # nothing written
 
 
-def test_an_animation_of_a_model_without_geometry_names_the_option(toy2, tmp_path):
+def test_an_animation_of_a_model_without_geometry_names_the_option(toy2_tiny_solution, tmp_path):
     with pytest.raises(ValueError, match="animation: model SpringMasses has no geometry"):
-        animate(toy2, tmp_path / "a.gif")
+        animate(toy2_tiny_solution, tmp_path / "a.gif")
     with pytest.raises(ValueError, match="animation: model SpringMasses has no geometry"):
-        animation_frames(toy2)
+        animation_frames(toy2_tiny_solution)
 
 
 def test_missing_matplotlib_names_the_extra(swing, monkeypatch):
@@ -272,6 +276,7 @@ def compose_config(overrides=()):
         return compose(config_name="config", overrides=list(overrides))
 
 
+@pytest.mark.slow
 def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     small = ["outputs.animation.duration=0.5", "outputs.animation.size=64", "outputs.plot.n_times=20"]
     results = run(compose_config([*MONKEY, "outputs=all", "outputs.motion.formats=[]", *small]), tmp_path)
@@ -285,6 +290,35 @@ def test_cli_writes_every_output_it_is_asked_for(tmp_path):
     assert (tmp_path / "coefficients.pt").exists()
 
 
+@pytest.mark.slow
+def test_the_default_outputs_without_the_plot_extra_write_the_rest_and_say_so(tmp_path, monkeypatch, caplog):
+    """The base install (no matplotlib, pillow, imageio): the default run writes its results and says in
+    one line that the figure and the animation need the plot extra (it once failed before the solve).
+    Asking for figures explicitly (outputs.plot.enabled=true, outputs=all, animation.when=always) is
+    still an error before the solve."""
+    for module in ("matplotlib", "PIL", "imageio", "imageio_ffmpeg"):
+        monkeypatch.setitem(sys.modules, module, None)  # not installed
+    caplog.set_level("WARNING", logger="torch_effort.cli")
+    results = run(compose_config(MONKEY), tmp_path / "default")
+    assert results["run"]["complete"] and results["problems"][0]["status"] == "CONVERGED"
+    assert "outputs" not in results["run"]
+    assert sorted(p.name for p in (tmp_path / "default").iterdir()) == ["coefficients.pt", "results.json"]
+    notes = [r.getMessage() for r in caplog.records if "not written" in r.getMessage()]
+    assert len(notes) == 1 and notes[0].startswith("solution.png, animation.gif not written: plots and animations")
+    assert "pip install torch-effort[plot]" in notes[0]
+    for overrides, label in (
+        (["outputs.plot.enabled=true"], "outputs.plot"),
+        (["outputs=all", "outputs.motion.formats=[]"], "outputs.plot"),
+        (["outputs.plot.enabled=false", "outputs.animation.when=always"], "outputs.animation"),
+    ):
+        with pytest.raises(ValueError, match=rf"^{label}: plots and animations need matplotlib"):
+            run(compose_config([*MONKEY, *overrides]), tmp_path / "asked")
+        assert not (tmp_path / "asked" / "results.json").exists()
+    with pytest.raises(ValueError, match=r"outputs.plot.enabled: expected true, false or auto, got 'sometimes'"):
+        run(compose_config([*MONKEY, "outputs.plot.enabled=sometimes"]), tmp_path / "bad")
+
+
+@pytest.mark.slow
 def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
     overrides = ["transcription.n_active_modes=2", "problem.t1=[1.5,2.0,2.5]", "outputs.plot.n_times=20"]
     results = run(compose_config(overrides), tmp_path)
@@ -298,6 +332,7 @@ def test_cli_a_batch_of_durations_draws_effort_against_duration(tmp_path):
     assert not is_duration_sweep(random)  # other boundary values differ too: not one problem's sweep
 
 
+@pytest.mark.slow
 def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a relative run directory, as Hydra may give
     results = run(compose_config(["transcription.n_active_modes=2", "outputs.plot.n_times=20"]), "a")
@@ -326,6 +361,11 @@ def test_cli_default_output_without_geometry_and_minimal(tmp_path, monkeypatch):
         (
             [*MONKEY, "outputs.animation.time_range=[1,4]"],
             r"outputs.animation.time_range: expected \[start, end\] within element 0's \[t0, t1\] = \[0, 3\]",
+        ),
+        (
+            ["outputs.motion.formats=[csv]", "outputs.motion.fps=1e9"],
+            r"outputs.motion.fps: 1000000000.0 frames per unit of model time over element 0's 2 time units is "
+            r"2000000001 frames, more than 1000000",
         ),
         (["outputs.folder=../elsewhere"], "outputs.folder: expected a folder inside the run directory"),
         (["outputs.folder=blocked"], "outputs.folder: cannot write to"),
@@ -376,6 +416,7 @@ def test_cli_motion_files_call_write_motion(tmp_path, monkeypatch):
         run(compose_config(["transcription.n_active_modes=2", "outputs=all"]), tmp_path / "toy2")
 
 
+@pytest.mark.slow
 def test_a_duration_sweep_gathers_its_jobs(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     sweep = tmp_path / "sweep"

@@ -70,6 +70,7 @@ def test_best_of_k_finds_the_grid_global_minimum(transcription, global_minimum):
     json.dumps(result.report.to_dict())  # JSON-able as it is
 
 
+@pytest.mark.slow
 def test_multi_start_is_never_worse_than_its_starts_solved_alone(transcription):
     problems = _swing_up([8.0, 12.0])
     strategy = te.MultiStart(k=5, scale=3.0, seed=3)
@@ -411,6 +412,7 @@ def test_cat_solutions_keeps_the_warm_start_record():
 
 
 # ---- warm starts along a tree through the problems (issue 18, item 3) ------------------------------
+@pytest.mark.slow
 def test_neighbour_continuation_warm_starts_each_problem_from_its_parent():
     from problems import toy2_family
 
@@ -446,3 +448,26 @@ def test_reseeded_sets_every_seed_of_a_composed_strategy():
     tree = te.search.reseeded(te.search.NeighbourContinuation(), 5)
     assert tree.root.seed == 5 and te.search.reseeded(te.search.NeighbourContinuation(root=None), 5).root is None
     assert te.search.reseeded(te.Continuation(), 3) == te.Continuation()  # nothing seeded: unchanged
+
+
+def test_a_continuation_accepting_on_verification_stops_where_the_physics_fails_between_the_nodes():
+    """verification=Tolerances(...): a converged step that te.verify fails is a failed step. Toy 2 at
+    N_a = 4, N_p = 40 converges everywhere but leaves A_p ~1e-2 between its nodes: with loose
+    tolerances every path arrives, with a strict dense-residual tolerance none leaves its start."""
+    import problems as P
+
+    problems = P.toy2_family(2)
+    tr = te.Transcription(problems.model, 4, 40)
+    loose = te.Tolerances(deviation=1.0, end_state=1.0, dense_residual=1.0)
+    strict = te.Tolerances(dense_residual=1e-12)
+    reports = {}
+    for name, tolerances in (("none", None), ("loose", loose), ("strict", strict)):
+        strategy = te.Continuation(field="duration", start=1.5, step=0.25, min_step=0.2, verification=tolerances)
+        reports[name] = strategy.search(tr, problems, throw=False).report.to_dict()
+    assert all(p["path"]["reached"] for p in reports["none"]["problems"])
+    assert all(p["path"]["reached"] for p in reports["loose"]["problems"])
+    assert not any(p["path"]["reached"] for p in reports["strict"]["problems"])
+    assert reports["strict"]["steps"][0]["unverified"] == 2 and reports["loose"]["steps"][0]["unverified"] == 0
+    assert reports["strict"]["strategy"]["verification"]["dense_residual"] == 1e-12
+    with pytest.raises(ValueError, match="verification"):
+        te.Continuation(verification={"dense_residual": 1e-3})

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import importlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -27,10 +28,12 @@ from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.errors import CompactHydraException
 from hydra.utils import instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 import torch_effort as te
+from torch_effort._device import check_device
 from torch_effort.basis import make_basis
 from torch_effort.problem import check_names
 from torch_effort.sampling import ProblemDistribution, Uniform
@@ -63,6 +66,9 @@ __all__ = [
     "BasinHoppingConfig",
     "build_search",
     "register_configs",
+    "config_choices",
+    "ConfigError",
+    "check_missing",
     "build_model",
     "named_problems",
     "random_problems",
@@ -266,8 +272,9 @@ class SolverConfig:
 
 # ---- outputs group (what a run writes) -----------------------------------------------------------
 class AnimationWhen(enum.Enum):
-    """When a run writes its animation: ``auto`` (if the model has a geometry), ``always`` (a model
-    without one is an error before the solve) or ``never``."""
+    """When a run writes its animation: ``auto`` (if the model has a geometry and the plotting packages
+    are installed), ``always`` (a model without one, or missing packages, is an error before the solve)
+    or ``never``."""
 
     auto = "auto"
     always = "always"
@@ -278,9 +285,10 @@ class AnimationWhen(enum.Enum):
 class PlotOutputConfig:
     """Figures of each run's solution (``enabled``: :func:`torch_effort.plot.plot_solution`) and of a
     multirun's efforts against duration (``sweep``, into the sweep folder when the multirun ends),
-    in ``formats``."""
+    in ``formats``. ``enabled``: ``true``, ``false``, or ``auto`` (the default outputs: the figures
+    where the plotting packages, the ``plot`` extra, are installed, else a one-line note)."""
 
-    enabled: bool = True
+    enabled: Any = True
     formats: list[str] = field(default_factory=lambda: ["png"])
     elements: Any = None
     n_times: int = 400
@@ -373,6 +381,9 @@ class ContinuationConfig(SearchConfig):
     first: Any = None
     keep: int = 1
     max_rounds: int = 200
+    # null: a step succeeds when it converges; {deviation, end_state, dense_residual} (te.Tolerances
+    # fields, {} for the defaults): only when te.verify passes too
+    verification: Any = None
 
 
 @dataclass
@@ -533,12 +544,46 @@ _SCHEMAS = {
 
 def register_configs() -> None:
     """Store the schemas in Hydra's ConfigStore (idempotent): ``config_schema`` at the top and
-    ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them."""
+    ``<group>/<name>_schema`` for the groups, as the yaml files' ``defaults:`` lists name them; and
+    register the ``torch_effort_choices`` resolver the ``--help`` text lists the choices with
+    (:func:`config_choices`)."""
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     cs.store(name="generate_schema", node=GenerateConfig)
     for (group, name), node in _SCHEMAS.items():
         cs.store(group=group, name=name, node=node)
+    OmegaConf.register_new_resolver("torch_effort_choices", config_choices, replace=True)
+
+
+def config_choices() -> str:
+    """The config groups and their choices, one line per group (``model: free_mass, ...``), as Hydra's
+    ``$APP_CONFIG_GROUPS`` lists them but without the ``*_schema`` entries, which type the groups'
+    files and are not choices to make (``configs/config.yaml``'s ``hydra.help.template`` uses it as
+    ``${torch_effort_choices:}``). Empty outside a Hydra command line."""
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.object_type import ObjectType
+
+    hydra = GlobalHydra.instance()
+    if not hydra.is_initialized():
+        return ""
+    loader = hydra.config_loader()
+
+    def groups(parent: str) -> list[str]:
+        out = []
+        for name in loader.get_group_options(parent, ObjectType.GROUP):
+            group = f"{parent}/{name}" if parent else name
+            if group == "hydra" or group.startswith("hydra/"):
+                continue
+            out.append(group)
+            out += groups(group)
+        return out
+
+    lines = []
+    for group in sorted(groups("")):
+        options = [o for o in loader.get_group_options(group, ObjectType.CONFIG) if not o.endswith("_schema")]
+        if options:
+            lines.append(f"{group}: {', '.join(sorted(options))}")
+    return "\n".join(lines)
 
 
 # ---- builders (typed arguments in, library objects out) -------------------------------------------
@@ -977,6 +1022,8 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         options["max_step"] = math.inf
     if "schedule" in options:
         options["schedule"] = tuple(float(v) for v in (options["schedule"] or ()))
+    if options.get("verification") is not None:
+        options["verification"] = te.Tolerances(**{k: float(v) for k, v in dict(options["verification"]).items()})
     for name in ("start", "step"):
         if isinstance(options.get(name), (list, tuple)):
             options[name] = tuple(options[name])
@@ -1003,6 +1050,39 @@ class Run:
     search: Any = None  # a torch_effort.search strategy (the search group), None: one solve from zero
 
 
+class ConfigError(ValueError, CompactHydraException):
+    """A composed config that cannot run, said in one message: a ``ValueError`` that Hydra's command
+    line prints as it is, without a traceback (a Hydra "compact" exception)."""
+
+
+def check_missing(cfg: DictConfig, groups: Sequence[str] | None = None) -> None:
+    """Every required value (``???`` in a config, e.g. ``problem.start`` of ``problem=explicit``) is given.
+
+    Args:
+        cfg: the composed config.
+        groups: check only the keys under these top-level groups (default: every key).
+
+    Raises:
+        ConfigError: naming every missing key, with how to give them on the command line.
+    """
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if groups is not None:
+        missing = [key for key in missing if key.split(".")[0] in groups]
+    if not missing:
+        return
+    example = " ".join(f"'{key}=...'" for key in missing)
+    hint = ""
+    if any(key.startswith("problem.") for key in missing):
+        hint = (
+            " (positions and velocities by coordinate name, a number or a list of B numbers each, e.g. "
+            "'problem.start={q:0.8,alpha:0}' 'problem.end={q:0.3,alpha:2.2}' 'problem.t1=[1.5,2.0]')"
+        )
+    raise ConfigError(
+        f"{', '.join(missing)}: required by the chosen configs but not given; give "
+        f"{'it' if len(missing) == 1 else 'them'} on the command line: {example}{hint}"
+    )
+
+
 def check_keys(cfg: DictConfig, path: str = "") -> None:
     """Every key of a schema-typed node is a field of its schema.
 
@@ -1010,7 +1090,7 @@ def check_keys(cfg: DictConfig, path: str = "") -> None:
     explicitly with ``+`` (``+model.mm=2``, ``+verfy=true``), which Hydra lets past a schema.
 
     Raises:
-        ValueError: naming the unknown key and the expected ones.
+        ConfigError: a ``ValueError`` naming the unknown key and the expected ones.
     """
     schema = OmegaConf.get_type(cfg)
     if dataclasses.is_dataclass(schema):
@@ -1018,7 +1098,7 @@ def check_keys(cfg: DictConfig, path: str = "") -> None:
         unknown = [k for k in cfg if k not in expected]
         if unknown:
             where = path or "the top level"
-            raise ValueError(f"{where}: unknown keys {unknown} for {schema.__name__}; expected keys from {expected}")
+            raise ConfigError(f"{where}: unknown keys {unknown} for {schema.__name__}; expected keys from {expected}")
     for key in cfg:
         if OmegaConf.is_missing(cfg, key):
             continue
@@ -1031,7 +1111,8 @@ def build_run(cfg: DictConfig) -> Run:
     """Instantiate ``cfg.model``, ``cfg.problem``, ``cfg.transcription`` and ``cfg.solver``.
 
     Raises:
-        ValueError: a key the schemas do not know (see :func:`check_keys`).
+        ConfigError: a ``ValueError``: a key the schemas do not know (see :func:`check_keys`), a required
+            value not given (:func:`check_missing`), a ``solver.device`` this machine does not have.
         hydra.errors.InstantiationException: wrapping the builder's ``ValueError``.
     """
     model, transcription, solver, dtype, device = _build_common(cfg)
@@ -1044,11 +1125,16 @@ def _build_common(cfg: DictConfig):
     """The groups the solve and the generation entry points share: check the keys, then build the
     model, its transcription and the solver in the solver group's dtype and device."""
     check_keys(cfg)
+    check_missing(cfg, ("model", "transcription", "solver"))
     dtype = torch_dtype(cfg.solver.dtype)
-    device = torch.device(cfg.solver.device)
+    try:
+        device = check_device(cfg.solver.device, "solver.device")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     model = instantiate(cfg.model, _convert_="all")
     transcription = instantiate(cfg.transcription, model=model, dtype=dtype, device=device, _convert_="all")
     solver = instantiate(cfg.solver, _convert_="all")
+    check_missing(cfg)  # the problems, the distribution, ...: once the groups above are known to build
     return model, transcription, solver, dtype, device
 
 
@@ -1156,6 +1242,8 @@ class OutputPlan:
             duration, time_range, size).
         motion_formats: formats of ``motion.<suffix>`` (:data:`MOTION_FORMATS`).
         motion: the keyword arguments of ``torch_effort.motion.write_motion`` (fps, time_range, element).
+        skipped: ``(file, why)`` of what is not written for want of the plotting packages
+            (``outputs.plot.enabled=auto``, ``animation.when=auto``); :attr:`notes` says it in a line.
     """
 
     name: str
@@ -1172,6 +1260,18 @@ class OutputPlan:
     animation: dict[str, Any]
     motion_formats: tuple[str, ...]
     motion: dict[str, Any]
+    skipped: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """One line for the run's log saying what is not written and why (empty: nothing skipped)."""
+        if not self.skipped:
+            return ()
+        files = ", ".join(name for name, _ in self.skipped)
+        return (
+            f"{files} not written: {self.skipped[0][1]} (outputs.plot.enabled=true or outputs.animation.when=always "
+            "makes that an error; outputs=minimal writes no figures)",
+        )
 
     def for_model(self, model: te.LagrangianModel, problems: te.ProblemBatch) -> OutputPlan:
         """The plan for a run of ``problems`` of ``model``: animation dropped under ``when=auto``
@@ -1181,7 +1281,8 @@ class OutputPlan:
             ValueError: ``when=always`` (or glTF/BVH motion files) for a model without geometry; an
                 element index (``outputs.plot.elements``, ``outputs.animation.element``,
                 ``outputs.motion.element``) outside the batch; a ``time_range`` outside that element's
-                ``[t0, t1]``.
+                ``[t0, t1]``; an ``outputs.motion.fps`` that would give more than
+                :data:`torch_effort.motion.MAX_FRAMES` frames.
         """
         batch_size = problems.batch_size
         name = type(model).__name__
@@ -1217,7 +1318,24 @@ class OutputPlan:
                 raise ValueError(
                     f"{label}: expected [start, end] within element {i}'s [t0, t1] = [{t0:g}, {t1:g}], got {list(span)}"
                 )
-        return replace(self, animation_formats=formats)
+        # the frames a motion file would hold, before the solve (the writers check it again)
+        limit = None
+        if self.motion_formats:
+            limit = getattr(importlib.import_module("torch_effort.motion"), "MAX_FRAMES", None)
+        if limit is not None:
+            i, span = self.motion["element"], self.motion["time_range"]
+            length = (span[1] - span[0]) if span is not None else float(problems.t1[i] - problems.t0[i])
+            count = math.floor(length * self.motion["fps"] * (1 + 1e-12) + 1e-9) + 1
+            if count > limit:
+                raise ValueError(
+                    f"outputs.motion.fps: {self.motion['fps']!r} frames per unit of model time over element {i}'s "
+                    f"{length:g} time units is {count} frames, more than {limit} a motion file holds; lower "
+                    "outputs.motion.fps or set outputs.motion.time_range"
+                )
+        skipped = (
+            self.skipped if model.has_geometry else tuple(p for p in self.skipped if not p[0].startswith("animation"))
+        )
+        return replace(self, animation_formats=formats, skipped=skipped)
 
 
 def _formats(label: str, value: Any, allowed: Sequence[str]) -> tuple[str, ...]:
@@ -1296,8 +1414,11 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
         raise ValueError(f"outputs.animation.when: expected one of {list(AnimationWhen.__members__)}, got {when!r}")
 
     formats = _formats("outputs.plot.formats", plot.get("formats"), FIGURE_FORMATS)
-    plot_formats = formats if plot.get("enabled", True) else ()
-    sweep_formats = formats if plot.get("sweep", True) else ()
+    enabled = plot.get("enabled", True)
+    if not (isinstance(enabled, bool) or enabled == "auto"):
+        raise ValueError(f"outputs.plot.enabled: expected true, false or auto, got {enabled!r}")
+    plot_formats = formats if enabled else ()
+    sweep_formats = formats if plot.get("sweep", True) else ()  # a multirun's figure: not the jobs' own
     elements = plot.get("elements")
     if elements is not None:
         elements = tuple(
@@ -1335,6 +1456,28 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
     }
 
     from torch_effort.plot import require_plotting
+
+    def missing(*modules: str) -> str | None:
+        """Why the plotting packages ``modules`` cannot be used (``None``: they can)."""
+        for module in modules:
+            try:
+                require_plotting(module)
+            except ImportError as e:
+                return str(e)
+        return None
+
+    # auto (the default outputs): what the installed packages allow; OutputPlan.notes says the rest
+    skipped = []
+    figure_why = missing("matplotlib") if enabled == "auto" and (plot_formats or sweep_formats) else None
+    if figure_why:  # the multirun's figure too: it needs the same packages
+        skipped += [(f"solution.{f}", figure_why) for f in plot_formats]
+        plot_formats, sweep_formats = (), ()
+    animation_modules = {"gif": ("matplotlib", "PIL"), "mp4": ("matplotlib", "imageio", "imageio_ffmpeg")}
+    if when == "auto" and animation_formats:
+        animation_why = missing(*dict.fromkeys(m for f in animation_formats for m in animation_modules[f]))
+        if animation_why:
+            skipped += [(f"animation.{f}", animation_why) for f in animation_formats]
+            animation_formats = ()
 
     needs = []
     if plot_formats or animation_formats:
@@ -1384,4 +1527,5 @@ def build_output(output: Mapping[str, Any], output_dir: Any) -> OutputPlan:
         animation=animate,
         motion_formats=motion_formats,
         motion=write_motion,
+        skipped=tuple(skipped),
     )

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
+from torch_effort._device import check_device
 from torch_effort.model import LagrangianModel
 
 __all__ = ["ProblemBatch", "COLUMNS", "BOUNDARY_GROUPS", "column_names", "parse_column", "check_names"]
@@ -172,6 +173,8 @@ class ProblemBatch:
         D = self.model.n_coordinates
         dt = self.dtype
         check_names(self.model, "parameters", self.parameters, kind="parameters")
+        if self.device is not None:
+            self.device = check_device(self.device, "device")
         x0 = _tensor("start_position", self.start_position, dt, self.device)
         dev = x0.device
         self.device = dev
