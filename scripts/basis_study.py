@@ -30,33 +30,9 @@ from torch_effort.reference import toy1_effort
 from torch_effort.verification import dense_residual
 
 
-def cart_pole(friction: float = 0.0) -> te.FunctionModel:
-    """The issue's cart-pole: M = 1, m = 0.5, l = 1, g = 9.81; Q = (theta, x); friction g = c theta_dot."""
-
-    def kinetic(Q, Qd, p):
-        return (
-            0.5 * (p["M"] + p["m"]) * Qd[1] ** 2
-            + p["m"] * p["l"] * Qd[1] * Qd[0] * torch.cos(Q[0])
-            + 0.5 * p["m"] * p["l"] ** 2 * Qd[0] ** 2
-        )
-
-    def potential(Q, p):
-        return -p["m"] * p["g"] * p["l"] * torch.cos(Q[0])
-
-    force = None
-    if friction:
-
-        def force(Q, Qd, p):
-            return torch.stack([friction * Qd[0], torch.zeros_like(Qd[1])])
-
-    return te.FunctionModel(
-        passive=["theta"],
-        active=["x"],
-        kinetic_energy=kinetic,
-        potential_energy=potential,
-        nonconservative_force=force,
-        parameters={"M": 1.0, "m": 0.5, "l": 1.0, "g": 9.81},
-    )
+def cart_pole(friction: float = 0.0) -> te.LagrangianModel:
+    """The issue's cart-pole (``te.models.CartPole``: M = 1, m = 0.5, l = 1, g = 9.81), friction ``c``."""
+    return te.models.CartPole(c=friction)
 
 
 def cases() -> dict[str, dict]:

@@ -70,38 +70,12 @@ def monkey_handstand(t1=MONKEY_T1, dtype=torch.float64, model=None) -> te.Proble
     return te.ProblemBatch(model, zeros, end, t0=0.0, t1=t1.reshape(-1) if t1.ndim else t1, dtype=dtype)
 
 
-def cart_pole(friction: float = 0.0) -> te.FunctionModel:
-    """Issue 19's cart-pole: ``Q = (theta, x)``, M = 1, m = 0.5, l = 1, g = 9.81; an optional friction
-    ``g = c theta_dot`` on the pole (scripts/basis_study.py has the same model)."""
-
-    def kinetic(Q, Qd, p):
-        return (
-            0.5 * (p["M"] + p["m"]) * Qd[1] ** 2
-            + p["m"] * p["l"] * Qd[1] * Qd[0] * torch.cos(Q[0])
-            + 0.5 * p["m"] * p["l"] ** 2 * Qd[0] ** 2
-        )
-
-    def potential(Q, p):
-        return -p["m"] * p["g"] * p["l"] * torch.cos(Q[0])
-
-    def force(Q, Qd, p):
-        return torch.stack([friction * Qd[0], torch.zeros_like(Qd[1])])
-
-    return te.FunctionModel(
-        passive=["theta"],
-        active=["x"],
-        kinetic_energy=kinetic,
-        potential_energy=potential,
-        nonconservative_force=force if friction else None,
-        parameters={"M": 1.0, "m": 0.5, "l": 1.0, "g": 9.81},
-    )
-
-
 def cart_pole_problem(friction: float = 0.0, start_velocity=None) -> te.ProblemBatch:
-    """theta 0 -> 0.3, x 0 -> 1 in T = 3, from rest or from ``start_velocity = (theta_dot, x_dot)``."""
+    """Issue 19's cart-pole (``te.models.CartPole`` with friction ``c``): theta 0 -> 0.3, x 0 -> 1 in
+    T = 3, from rest or from ``start_velocity = (theta_dot, x_dot)``."""
     velocity = None if start_velocity is None else dict(zip(("theta", "x"), start_velocity))
     return te.ProblemBatch.from_named(
-        cart_pole(friction),
+        te.models.CartPole(c=friction),
         start={"theta": 0.0, "x": 0.0},
         end={"theta": 0.3, "x": 1.0},
         start_velocity=velocity,

@@ -246,3 +246,26 @@ def test_function_model_takes_its_own_points():
             point_names=["base", "tip"],
             point_parents=[-1, 1],
         )
+
+
+def test_cart_pole_is_lagranges_equations_of_a_pendulum_on_a_cart():
+    """te.models.CartPole against the equations of motion written out by hand: A_theta =
+    m l^2 th'' + m l cos(th) x'' + m g l sin(th) - c th' (g = c th' acts on the hinge), A_x = (M + m) x'' + m l (cos(th) th'' -
+    sin(th) th'^2); its points are the cart on the rail and the bob."""
+    M, m, L, g, c = 1.3, 0.4, 0.8, 9.81, 0.25
+    model = te.models.CartPole(M=M, m=m, l=L, g=g, c=c)
+    Q, Qd, Qdd = _random_states(12, 2, seed=5)
+    th, thd, thdd, xdd = Q[:, 0], Qd[:, 0], Qdd[:, 0], Qdd[:, 1]
+    expected = torch.stack(
+        [
+            m * L**2 * thdd + m * L * torch.cos(th) * xdd + m * g * L * torch.sin(th) - c * thd,
+            (M + m) * xdd + m * L * (torch.cos(th) * thdd - torch.sin(th) * thd**2),
+        ],
+        dim=1,
+    )
+    torch.testing.assert_close(_forces(model, Q, Qd, Qdd), expected, rtol=1e-12, atol=1e-12)
+    points = model.points(torch.tensor([[0.5, 2.0]], dtype=torch.float64))
+    torch.testing.assert_close(
+        points, torch.tensor([[[2.0, 0.0], [2.0 + L * math.sin(0.5), -L * math.cos(0.5)]]], dtype=torch.float64)
+    )
+    assert te.models.make_model("cart_pole", c=-1.0).parameters["c"] == -1.0

@@ -178,6 +178,19 @@ class HangingChainConfig(ModelConfig):
     parameters: Any = None
 
 
+@dataclass
+class CartPoleConfig(ModelConfig):
+    """A pendulum on a driven cart (``te.models.CartPole``): cart mass ``M``, bob mass ``m``, rod
+    length ``l``, gravity ``g``, hinge friction ``c``."""
+
+    name: str = "cart_pole"
+    M: float = 1.0
+    m: float = 0.5
+    l: float = 1.0  # noqa: E741 - the rod's length, as the model names it
+    g: float = 9.81
+    c: float = 0.0
+
+
 # ---- problem group --------------------------------------------------------------------------------
 @dataclass
 class NamedProblemsConfig:
@@ -528,6 +541,7 @@ _SCHEMAS = {
     ("model", "free_mass_schema"): FreeMassConfig,
     ("model", "lazy_monkey_schema"): LazyMonkeyConfig,
     ("model", "hanging_chain_schema"): HangingChainConfig,
+    ("model", "cart_pole_schema"): CartPoleConfig,
     ("problem", "named_problems_schema"): NamedProblemsConfig,
     ("problem", "random_problems_schema"): RandomProblemsConfig,
     ("transcription", "transcription_schema"): TranscriptionConfig,

@@ -1,19 +1,21 @@
-"""Built-in models: the paper's toy models, the lazy monkey and an N-link hanging chain."""
+"""Built-in models: the paper's toy models, the lazy monkey, an N-link hanging chain and a cart-pole."""
 
 from collections.abc import Mapping
 from typing import Any
 
+from torch_effort.models.cart_pole import CartPole
 from torch_effort.models.chain import HangingChain
 from torch_effort.models.monkey import LazyMonkey
 from torch_effort.models.toys import FreeMass, SpringMasses
 
-__all__ = ["FreeMass", "SpringMasses", "LazyMonkey", "HangingChain", "MODELS", "make_model", "from_record"]
+__all__ = ["FreeMass", "SpringMasses", "LazyMonkey", "HangingChain", "CartPole", "MODELS", "make_model", "from_record"]
 
 MODELS = {
     "free_mass": FreeMass,
     "spring_masses": SpringMasses,
     "lazy_monkey": LazyMonkey,
     "hanging_chain": HangingChain,
+    "cart_pole": CartPole,
 }
 
 
