@@ -342,7 +342,10 @@ def test_help_lists_the_choices_without_the_schemas(tmp_path, module):
     assert proc.returncode == 0, proc.stderr[-3000:]
     groups = proc.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
     assert "_schema" not in groups
-    assert "model: free_mass, hanging_chain, lazy_monkey, spring_masses\n" in groups
-    search = next(line for line in groups.splitlines() if line.startswith("search: "))
-    assert {"basin_hopping", "continuation", "multi_start", "zero"} <= set(search[len("search: ") :].split(", "))
-    assert "outputs: all, default, minimal\n" in groups and "dataset: monkey_handstand, toy2\n" in groups
+    lines = {
+        line.split(": ", 1)[0]: set(line.split(": ", 1)[1].split(", ")) for line in groups.splitlines() if ": " in line
+    }
+    assert {"free_mass", "hanging_chain", "lazy_monkey", "spring_masses", "cart_pole"} == lines["model"]
+    assert {"basin_hopping", "continuation", "multi_start", "zero"} <= lines["search"]
+    assert lines["outputs"] == {"all", "default", "minimal"}
+    assert {"monkey_handstand", "toy2", "monkey_posture", "toy2_wide", "gymnast"} <= lines["dataset"]

@@ -249,9 +249,9 @@ def test_function_model_takes_its_own_points():
 
 
 def test_cart_pole_is_lagranges_equations_of_a_pendulum_on_a_cart():
-    """te.models.CartPole against the equations of motion written out by hand: A_theta =
-    m l^2 th'' + m l cos(th) x'' + m g l sin(th) - c th' (g = c th' acts on the hinge), A_x = (M + m) x'' + m l (cos(th) th'' -
-    sin(th) th'^2); its points are the cart on the rail and the bob."""
+    """te.models.CartPole against the equations of motion written out by hand:
+    A_theta = m l^2 th'' + m l cos(th) x'' + m g l sin(th) - c th' (g = c th' acts on the hinge),
+    A_x = (M + m) x'' + m l (cos(th) th'' - sin(th) th'^2); its points are the cart and the bob."""
     M, m, L, g, c = 1.3, 0.4, 0.8, 9.81, 0.25
     model = te.models.CartPole(M=M, m=m, l=L, g=g, c=c)
     Q, Qd, Qdd = _random_states(12, 2, seed=5)
