@@ -39,6 +39,7 @@ from torch_effort.datasets.format import (
     parquet_bytes,
     pyarrow,
     read_manifest,
+    read_shard,
     sha256,
     shard_entry,
     shard_name,
@@ -271,26 +272,30 @@ class _Generation:
         self.contributed = 0.0  # seconds of this process already added to the manifest's wall_time_s
         saved = self._check_saved()  # before any solve: another config is refused here
         damaged = []
-        listed = {int(e["index"]): e for e in (saved or {}).get("shards", [])}
+        listed = {e["index"]: e for e in (saved or {}).get("shards", [])}
         for i in self.range:
             entry = listed.get(i)
             if entry is None:
                 continue
-            digest = sha256(folder / entry["file"])
+            path = folder / entry["file"]  # the canonical name of shard i (read_manifest checks it)
+            digest = sha256(path)
             if digest != entry["sha256"]:
                 damaged.append(i)
                 why = "is missing" if digest is None else "does not have the sha256 the manifest records"
                 warnings.warn(f"{entry['file']} {why} (truncated or edited?); regenerating it", stacklevel=3)
+            else:  # the manifest's own record of the file: a file that is not shard i is refused, not kept
+                read_shard(path, entry, saved)
         self.todo = [i for i in self.range if i not in listed or i in damaged]
-        for i in self.todo:  # temporaries left by a killed run (only this job's shards: others may be in flight)
+        # temporaries left by a killed run, of this job's shards only (others may be in flight)
+        for i in self.range:
             (folder / f".{shard_name(i)}.tmp").unlink(missing_ok=True)
+        first, last, size = self.range.start, self.range.stop - 1, len(self.range)
+        which = {0: "an empty block of shards", 1: f"shard {first}"}.get(size, f"the {size} shards {first} .. {last}")
         log.info(
-            "%s: %d of the %d shards [%d, %d) of %d, of %d problems, to solve",
+            "%s: %d of %s to solve (the dataset has %d shards of %d problems)",
             folder,
             len(self.todo),
-            len(self.range),
-            self.range.start,
-            self.range.stop - 1,
+            which,
             n_shards,
             shard_size,
         )
@@ -312,7 +317,7 @@ class _Generation:
         """Rewrite the manifest, under the lock, as the saved one with ``drop`` removed and ``entries`` added."""
         with _manifest_lock(self.folder) as locked:
             saved = self._check_saved()
-            listed = {int(e["index"]): e for e in (saved or {}).get("shards", [])}
+            listed = {e["index"]: e for e in (saved or {}).get("shards", [])}
             for i in drop:
                 listed.pop(i, None)
             listed.update(entries)

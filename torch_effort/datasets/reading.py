@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from torch_effort.datasets.format import pyarrow, read_manifest, sha256
+from torch_effort.datasets.format import MANIFEST, pyarrow, read_manifest, read_shard, sha256
 from torch_effort.result import Status
 
 __all__ = ["read_table", "SolutionDataset"]
@@ -18,24 +18,46 @@ __all__ = ["read_table", "SolutionDataset"]
 def read_table(folder: str | os.PathLike, *, verify: bool = True):
     """Every shard the manifest of ``folder`` lists, concatenated in shard order (a ``pyarrow.Table``).
 
+    Each shard file is checked against its manifest entry
+    (:func:`~torch_effort.datasets.format.check_shard_table`): its columns and their types, its rows,
+    its ``shard`` column equal to its index and its ``sample`` column.
+
     Args:
-        verify: check each file's sha256 against the manifest first.
+        verify: check each file's sha256 and size against the manifest first.
 
     Raises:
-        ValueError: a shard whose sha256 differs from the manifest's (``verify=True``).
+        ValueError: a field of the manifest is wrong (:func:`~torch_effort.datasets.read_manifest`); a
+            shard whose sha256 or size differs from the manifest's (``verify=True``); a file that is
+            not Parquet, or whose rows disagree with its entry (naming the file and the field).
     """
+    return _read(folder, verify)[1]
+
+
+def _read(folder: str | os.PathLike, verify: bool):
+    """``(manifest, table)`` of ``folder``: the manifest read once, its shards checked against it."""
     pa = pyarrow()
     folder = Path(folder)
     manifest = read_manifest(folder)
     tables = []
     for entry in manifest["shards"]:
-        path = folder / entry["file"]
+        path = folder / entry["file"]  # the canonical name of its index (read_manifest checks it)
         if verify and sha256(path) != entry["sha256"]:
             raise ValueError(f"{path}: sha256 differs from the manifest's (truncated or edited); re-run generate")
-        tables.append(pa.parquet.read_table(path))
+        if verify and path.stat().st_size != entry["bytes"]:
+            raise ValueError(
+                f"{folder / MANIFEST}: shard {entry['index']}, field 'bytes': expected the file's size "
+                f"{path.stat().st_size}, got {entry['bytes']!r}"
+            )
+        table = read_shard(path, entry, manifest)
+        if tables and table.schema != tables[0].schema:
+            raise ValueError(
+                f"{path}: columns {table.column_names} differ from those of shard {manifest['shards'][0]['index']} "
+                f"({tables[0].column_names}): shards of one dataset written by different versions?"
+            )
+        tables.append(table)
     if not tables:
         raise ValueError(f"{folder}: the manifest lists no shards yet")
-    return pa.concat_tables(tables)
+    return manifest, pa.concat_tables(tables)
 
 
 class SolutionDataset(torch.utils.data.Dataset):
@@ -62,6 +84,9 @@ class SolutionDataset(torch.utils.data.Dataset):
         dtype: of the float tensors.
 
     ``dataset[i]`` is a dict of the row's tensors (the names above).
+
+    Raises:
+        ValueError: as :func:`read_table`.
     """
 
     FIELDS = (
@@ -86,8 +111,7 @@ class SolutionDataset(torch.utils.data.Dataset):
         verify: bool = True,
         dtype: torch.dtype = torch.float64,
     ) -> None:
-        table = read_table(folder, verify=verify)
-        self.manifest = read_manifest(folder)
+        self.manifest, table = _read(folder, verify)
         self.input_names = list(self.manifest["columns"])
         layout = self.manifest["config"]["layout"]
 
