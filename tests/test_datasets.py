@@ -599,3 +599,304 @@ def test_a_warm_start_the_manifest_cannot_record_is_refused_before_any_solve(toy
     with pytest.raises(ValueError, match=r"warm_start: expected a warm start with describe\(\)"):
         generate(tmp_path / "out", tr, dist, 4, 1, 0, warm_start=previous)
     assert not (tmp_path / "out").exists()
+
+
+# ---- a manifest is checked field by field; a shard file against its entry ---------------------------
+@pytest.fixture(scope="module")
+def made_dataset(tmp_path_factory, toy2_small_transcription, toy2_distribution):
+    """A real dataset of 2 shards of 3 toy-2 problems (generated once; tests edit copies)."""
+    folder = tmp_path_factory.mktemp("made") / "ds"
+    generate(folder, toy2_small_transcription, toy2_distribution, shard_size=3, n_shards=2, seed=5)
+    return folder
+
+
+def copy_of(made: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(made, tmp_path / "ds"))
+
+
+def edit_manifest(folder: Path, edit) -> None:
+    record = json.loads((folder / MANIFEST).read_text())
+    edit(record)
+    (folder / MANIFEST).write_text(json.dumps(record, indent=2))
+
+
+def fix_up(record: dict, index: int, path: Path) -> None:
+    """Make shard ``index``'s entry record ``path``'s sha256 and size (what a careful hand-editor does)."""
+    import hashlib
+
+    entry = record["shards"][index]
+    entry["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    entry["bytes"] = path.stat().st_size
+
+
+def refused_everywhere(folder: Path, toy2, monkeypatch, match: str) -> None:
+    """The reader (both ways, with and without sha256 checks) and ``generate`` raise ``ValueError``
+    matching ``match``; ``generate`` solves nothing and leaves the manifest as it was."""
+    tr, dist = toy2
+    for read in (SolutionDataset, datasets.read_table, lambda f: SolutionDataset(f, verify=False)):
+        with pytest.raises(ValueError, match=match):
+            read(folder)
+    before = (folder / MANIFEST).read_bytes()
+    forbid_solves(monkeypatch)
+    with pytest.raises(ValueError, match=match):
+        generate(folder, tr, dist, shard_size=3, n_shards=2, seed=5)
+    monkeypatch.undo()
+    assert (folder / MANIFEST).read_bytes() == before
+
+
+@pytest.mark.parametrize("where", ["parent", "absolute", "other_shard"])
+def test_a_shard_file_is_the_name_of_its_index_inside_the_folder(
+    made_dataset, toy2_generation, tmp_path, monkeypatch, where
+):
+    folder = copy_of(made_dataset, tmp_path)
+    outside = tmp_path / "x.parquet"  # a real shard file, outside the folder
+    outside.write_bytes((folder / shard_name(0)).read_bytes())
+    name = {"parent": "../x.parquet", "absolute": str(outside), "other_shard": shard_name(0)}[where]
+
+    def point_elsewhere(record):
+        record["shards"][1]["file"] = name
+        fix_up(record, 1, outside)
+
+    edit_manifest(folder, point_elsewhere)
+    opened = []
+    real_sha256 = datasets.format.sha256
+    monkeypatch.setattr(datasets.reading, "sha256", lambda p: opened.append(p) or real_sha256(p))
+    match = (
+        re.escape(f"{folder / MANIFEST}: shard 1 (shards[1]), field 'file': expected 'shard-00001.parquet'")
+        + ".*"
+        + re.escape(repr(name))
+    )
+    refused_everywhere(folder, toy2_generation, monkeypatch, match)
+    assert opened == []  # refused before any file is hashed or opened
+
+
+@pytest.mark.parametrize("copy", ["whole_file", "sample_column"])
+def test_a_shard_files_rows_are_its_own(made_dataset, toy2_generation, tmp_path, monkeypatch, copy):
+    folder = copy_of(made_dataset, tmp_path)
+    target = folder / shard_name(1)
+    if copy == "whole_file":  # shard 0's file under shard 1's name, the manifest fixed up
+        target.write_bytes((folder / shard_name(0)).read_bytes())
+        match = r"shard-00001\.parquet: column 'shard' holds \[0\], but the file is shard 1 of .*_manifest\.json"
+    else:  # shard 1's rows with shard 0's sample ids
+        table = pq.read_table(target)
+        samples = pq.read_table(folder / shard_name(0)).column("sample")
+        table = table.set_column(table.column_names.index("sample"), "sample", samples)
+        target.write_bytes(datasets.format.parquet_bytes(table))
+        match = r"shard-00001\.parquet: column 'sample' is not 3 \.\. 5 \(shard 1 of .*_manifest\.json"
+    edit_manifest(folder, lambda record: fix_up(record, 1, target))
+    refused_everywhere(folder, toy2_generation, monkeypatch, match)
+
+
+DROP = object()
+
+
+def manifest_leaves(record, prefix=()):
+    """``(path, value)`` of every leaf of a manifest; lists of strings are leaves."""
+    items = record.items() if isinstance(record, dict) else enumerate(record)
+    for key, value in items:
+        path = (*prefix, key)
+        if isinstance(value, dict) and value or isinstance(value, list) and value and not isinstance(value[0], str):
+            yield from manifest_leaves(value, path)
+        else:
+            yield path, value
+
+
+def described(path) -> bool:
+    """The config's descriptive fields, which the reader does not use (``generate`` refuses an edit of
+    one as another config), and ``versions``."""
+    if path[:2] == ("config", "transcription"):
+        return path[2] not in ("n_variables", "n_constraints", "N_a", "N_p")
+    if path[:2] == ("config", "model"):
+        return path[2] != "coordinates"
+    return (
+        path[:2] in (("config", "distribution"), ("config", "solver"))
+        or path[:3] == ("config", "layout", "order")
+        or (path[0] == "versions")
+    )
+
+
+def named(path) -> list[str]:
+    """What the error must name for an edit of ``path``, after the manifest's path: the shard (by its
+    place in ``shards``) and the field, up to its first list index."""
+    if path[0] == "shards":
+        return [f"shards[{path[1]}]), field '{path[2]}", f"shards[{path[1]}], field '{path[2]}"]  # (the index)
+    dotted = []
+    for key in path:
+        if isinstance(key, int) or key in te.Status.__members__:  # a list index, or a count of totals
+            break
+        dotted.append(key)
+    return ["field '" + ".".join(dotted)]
+
+
+def config_path(path) -> str:
+    """``path`` below ``config`` as config_difference spells it (``solver.method.memory``, ``a[0]``)."""
+    return "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in path[1:])[1:]
+
+
+def set_at(record, path, value) -> None:
+    *head, last = path
+    for key in head:
+        record = record[key]
+    if value is DROP:
+        del record[last]
+    else:
+        record[last] = value
+
+
+@pytest.mark.parametrize("edit", ["delete", "retype"])
+def test_every_field_of_a_hand_edited_manifest_is_refused_by_name(
+    made_dataset, toy2_generation, tmp_path, monkeypatch, edit
+):
+    """Each leaf of a real manifest, deleted or given a value of the wrong type: the reader raises a
+    ValueError naming _manifest.json, the shard (where there is one) and the field (and so does
+    generate); a descriptive config field is refused by generate as another config."""
+    tr, dist = toy2_generation
+    folder = copy_of(made_dataset, tmp_path)
+    original = (folder / MANIFEST).read_text()
+    leaves = list(manifest_leaves(json.loads(original)))
+    assert len(leaves) > 80  # every field of config, shards, totals, ... (not a handful)
+    wrong = []
+    forbid_solves(monkeypatch)
+    for path, value in leaves:
+        record = json.loads(original)
+        new = DROP if edit == "delete" else ("x" if not isinstance(value, str) else 7)
+        set_at(record, path, new)
+        (folder / MANIFEST).write_text(json.dumps(record))
+        if described(path) and path[0] == "config":
+            try:
+                generate(folder, tr, dist, shard_size=3, n_shards=2, seed=5)
+                wrong.append((path, "generate accepted it"))
+            except ValueError as e:
+                # another config, or a field the reader checks with others (config.model.parameters: the columns)
+                fine = [f"another config: {config_path(path)} (there ", f"'config.{path[1]}.{path[2]}'"]
+                if not any(n in str(e) for n in fine):
+                    wrong.append((path, str(e)))
+            continue
+        if described(path):  # versions: not checked against anything
+            continue
+        for read in (SolutionDataset, lambda f: generate(f, tr, dist, shard_size=3, n_shards=2, seed=5)):
+            try:
+                read(folder)
+                wrong.append((path, "accepted"))
+            except ValueError as e:
+                if not str(e).startswith(f"{folder / MANIFEST}: ") or not any(n in str(e) for n in named(path)):
+                    wrong.append((path, str(e)))
+            except Exception as e:  # a raw KeyError, TypeError, reshape or pyarrow error
+                wrong.append((path, f"{type(e).__name__}: {e}"))
+    assert wrong == [], "\n".join(f"{p}: {w}" for p, w in wrong)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda r: r["shards"][1].update(index="1"), r"shards\[1\], field 'index': expected an integer >= 0, got '1'"),
+        (
+            lambda r: r["shards"][1].pop("sha256"),
+            r"shard 1 \(shards\[1\]\), field 'sha256': expected a string, got no such field",
+        ),
+        (
+            lambda r: r["config"]["layout"].update(n=r["config"]["layout"]["n"] + 1),
+            r"field 'config.layout.n': expected 44 \(the blocks' end",
+        ),
+        (
+            lambda r: r["columns"].append("parameters.x"),
+            r"field 'columns' = \[.*'parameters.x'\] disagrees with fields 'config.model.coordinates'",
+        ),
+        (
+            lambda r: r["shards"][1].update(index=0, file=shard_name(0)),
+            r"field 'shards\[1\].index': expected an index above the previous shard's \(0\)",
+        ),
+        (
+            lambda r: r["shards"][1].update(rows=4),
+            r"shard 1 \(shards\[1\]\), field 'rows': expected config.shard_size = 3, got 4",
+        ),
+        (lambda r: r.update(rows=7), r"field 'rows': expected 6 \(the shards' rows summed\), got 7"),
+        (lambda r: r.update(n_shards=3), r"field 'complete': expected False"),
+        (lambda r: r.update(complete=False), r"field 'complete': expected True"),
+        (lambda r: r["shards"].pop(), r"field 'rows': expected 3"),
+        (lambda r: r["totals"].update(CONVERGED=5), r"field 'totals': expected"),
+        (
+            lambda r: r["shards"][1]["status_counts"].update(CONVERGED=2, FAILED=1),
+            r"field 'status_counts.FAILED': expected a te.Status name",
+        ),
+        (
+            lambda r: (
+                r["shards"][1]["status_counts"].update(CONVERGED=2, MAX_ITERATIONS=1),
+                r["totals"].update(CONVERGED=5, MAX_ITERATIONS=1),
+            ),
+            r"shard-00001.parquet: statuses \{'CONVERGED': 3\}, but shard 1 of .*_manifest.json "
+            r"has field 'status_counts'",
+        ),
+        (lambda r: r["config"].update(format_version=2), r"field 'config.format_version': expected 1"),
+        (
+            lambda r: r["config"].update(shard_size=4),
+            r"shard 0 \(shards\[0\]\), field 'rows': expected config.shard_size = 4, got 3",
+        ),
+        (
+            lambda r: r["shards"][1].update(bytes=r["shards"][1]["bytes"] + 1),
+            r"shard 1 \(shards\[1\]\), field 'bytes': expected the file's size",
+        ),
+        (
+            lambda r: r["config"]["transcription"].update(n_variables=45),
+            r"field 'config.layout.n' = 44 disagrees with field 'config.transcription.n_variables' = 45",
+        ),
+        (
+            lambda r: (
+                r["config"]["layout"].update(n=45, N_a=5),
+                r["config"]["layout"]["blocks"][1].update(stop=45),
+                r["config"]["transcription"].update(n_variables=45, N_a=5),
+            ),
+            r"shard-00000.parquet: column 'coefficients' is fixed_size_list<element: double>\[44\], "
+            r"but shard 0 of .*_manifest.json needs .*\[45\] \(field 'config.layout.n'\)",
+        ),
+        (
+            lambda r: r["config"]["distribution"].update(parameters={}),
+            r"'config.distribution.parameters', whose input columns are \[.*'duration'\]$",
+        ),
+        (
+            lambda r: r.update(format="torch-effort"),
+            r"_manifest.json: not a torch-effort-solutions manifest "
+            r"\(field 'format': expected 'torch-effort-solutions', got 'torch-effort'\)",
+        ),
+        (
+            lambda r: r.update(wall_time_s=float("nan")),
+            r"field 'wall_time_s': expected a finite number of seconds >= 0, got nan",
+        ),
+    ],
+)
+def test_a_hand_edited_value_is_refused_by_name(made_dataset, tmp_path, edit, message):
+    folder = copy_of(made_dataset, tmp_path)
+    edit_manifest(folder, edit)
+    with pytest.raises(ValueError, match=message):
+        SolutionDataset(folder)
+
+
+def test_a_rerun_with_nothing_to_solve_removes_leftover_temporaries(
+    made_dataset, toy2_generation, tmp_path, monkeypatch
+):
+    tr, dist = toy2_generation
+    folder = copy_of(made_dataset, tmp_path)
+    before = shard_bytes(folder)
+    for i in (0, 1):
+        (folder / f".{shard_name(i)}.tmp").write_bytes(b"PAR1 cut short")
+    forbid_solves(monkeypatch)
+    manifest = generate(folder, tr, dist, shard_size=3, n_shards=2, seed=5)
+    assert manifest["complete"] and shard_bytes(folder) == before
+    assert not list(folder.glob(".*.tmp"))
+
+
+def test_the_generate_log_names_the_shards_to_solve(made_dataset, toy2_generation, tmp_path, monkeypatch, caplog):
+    tr, dist = toy2_generation
+    folder = copy_of(made_dataset, tmp_path)
+    forbid_solves(monkeypatch)
+    caplog.set_level("INFO", logger="torch_effort.datasets")
+    for shards in (None, "1:2", range(2, 2)):
+        generate(folder, tr, dist, shard_size=3, n_shards=2, seed=5, shards=shards)
+    lines = [r.getMessage() for r in caplog.records if "to solve" in r.getMessage()]
+    assert lines == [
+        f"{folder}: 0 of the 2 shards 0 .. 1 to solve (the dataset has 2 shards of 3 problems)",
+        f"{folder}: 0 of shard 1 to solve (the dataset has 2 shards of 3 problems)",
+        f"{folder}: 0 of an empty block of shards to solve (the dataset has 2 shards of 3 problems)",
+    ]

@@ -354,8 +354,12 @@ def _check_layout(f: _Fields, config: Mapping[str, Any]) -> None:
         f.fail("config.layout.n", f"{stop} (the blocks' end: N_p per passive, N_a per active coordinate)", n)
     transcription = f.mapping(config, "transcription", "config.transcription")
     for key, other in (("n", "n_variables"), ("m", "n_constraints"), ("N_a", "N_a"), ("N_p", "N_p")):
-        if other in transcription and transcription[other] != layout[key]:
-            f.fail(f"config.layout.{key}", f"config.transcription.{other} = {transcription[other]!r}", layout[key])
+        value = f.get(transcription, other, f"config.transcription.{other}", f"config.layout.{key} = {layout[key]}")
+        if value != layout[key] or isinstance(value, bool):
+            raise ValueError(
+                f"{f.path}: field 'config.layout.{key}' = {layout[key]!r} disagrees with field "
+                f"'config.transcription.{other}' = {_shown(value)}"
+            )
 
 
 def _check_config(f: _Fields, record: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -383,7 +387,10 @@ def _check_columns(f: _Fields, record: Mapping[str, Any], config: Mapping[str, A
     varying = f.mapping(config["distribution"], "parameters", "config.distribution.parameters")
     expected = column_names(coordinates, [p for p in parameters if p in varying])
     if columns != expected:
-        f.fail("columns", f"{expected} (the input columns of config.model and config.distribution)", columns)
+        raise ValueError(
+            f"{f.path}: field 'columns' = {columns} disagrees with fields 'config.model.coordinates', "
+            f"'config.model.parameters' and 'config.distribution.parameters', whose input columns are {expected}"
+        )
 
 
 def _check_shard(path: Path, position: int, entry: Any, shard_size: int) -> dict[str, Any]:
@@ -425,11 +432,11 @@ def check_manifest(record: Any, path: str | os.PathLike) -> dict[str, Any]:
     """
     path = Path(path)
     f = _Fields(path)
-    if not isinstance(record, dict) or record.get("format") != FORMAT:
-        format_ = record.get("format", _MISSING) if isinstance(record, dict) else record
-        raise ValueError(
-            f"{path}: not a {FORMAT} manifest (format {'missing' if format_ is _MISSING else _shown(format_)})"
-        )
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: not a {FORMAT} manifest (a JSON {type(record).__name__}, not an object)")
+    if record.get("format") != FORMAT:
+        given = _shown(record["format"]) if "format" in record else "no such field"
+        raise ValueError(f"{path}: not a {FORMAT} manifest (field 'format': expected {FORMAT!r}, got {given})")
     config = _check_config(f, record)
     _check_columns(f, record, config)
     n_shards = f.integer(record, "n_shards", "n_shards", 1)
@@ -560,7 +567,7 @@ def check_shard_table(table, entry: Mapping[str, Any], manifest: Mapping[str, An
     pa = pyarrow()
     index, config = entry["index"], manifest["config"]
     layout = config["layout"]
-    against = f"the manifest's shard {index}"
+    against = f"shard {index} of {Path(where).parent / MANIFEST}"  # a shard file is inside its folder
     expected = _shard_schema(pa, manifest["columns"], layout["n"], layout["m"])
     names = table.column_names
     if names not in ([c for c, _ in expected], [c for c, _ in expected[:-2]]):

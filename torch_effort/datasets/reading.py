@@ -39,14 +39,14 @@ def _read(folder: str | os.PathLike, verify: bool):
     folder = Path(folder)
     manifest = read_manifest(folder)
     tables = []
-    for entry in manifest["shards"]:
+    for position, entry in enumerate(manifest["shards"]):
         path = folder / entry["file"]  # the canonical name of its index (read_manifest checks it)
         if verify and sha256(path) != entry["sha256"]:
             raise ValueError(f"{path}: sha256 differs from the manifest's (truncated or edited); re-run generate")
         if verify and path.stat().st_size != entry["bytes"]:
             raise ValueError(
-                f"{folder / MANIFEST}: shard {entry['index']}, field 'bytes': expected the file's size "
-                f"{path.stat().st_size}, got {entry['bytes']!r}"
+                f"{folder / MANIFEST}: shard {entry['index']} (shards[{position}]), field 'bytes': "
+                f"expected the file's size {path.stat().st_size}, got {entry['bytes']!r}"
             )
         table = read_shard(path, entry, manifest)
         if tables and table.schema != tables[0].schema:
