@@ -108,11 +108,28 @@ def _compose_multirun(words: list[str]) -> None:
     build_generation(job)
 
 
+# many-minima family datasets whose label search (a multi-start, a tree, another multi-start) takes
+# minutes under load even at 2 x 4 problems: composed and built here; tests/test_configs.py builds them
+# and tests/test_datasets.py kills and resumes a generator with the label search
+COMPOSED_ONLY = ("+dataset=monkey_posture", "+dataset=gymnast")
+
+
 def _generate(words: list[str], tmp: Path) -> None:
     """``python -m torch_effort.generate ...`` as documented but small (2 shards of 4 problems at
     N_a = 4; the documented sizes are measured in docs/datasets.md), its dataset read back."""
     if any(w.startswith("hydra/launcher=") for w in words):
         return _compose_multirun(words)
+    if any(w in COMPOSED_ONLY for w in words):
+        from hydra import compose, initialize_config_dir
+
+        from torch_effort.cli import CONFIG_PATH
+        from torch_effort.config import build_generation
+
+        with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_docs"):
+            job = compose(config_name="generate", overrides=words)
+        built = build_generation(job)
+        assert isinstance(built.search, te.Then) and job.output.startswith("/work/data/")
+        return None
     small = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4", "transcription.n_passive_modes=40"]
     # an absolute output folder (a dataset outside the tree, /work/data/<family>) goes to tmp instead
     words = [f"output={tmp / 'data'}" if w.startswith("output=/") else w for w in words]
