@@ -41,7 +41,7 @@ def group_choices(group):
 
 
 def test_config_tree():
-    assert group_choices("model") == ["free_mass", "hanging_chain", "lazy_monkey", "spring_masses"]
+    assert group_choices("model") == ["cart_pole", "free_mass", "hanging_chain", "lazy_monkey", "spring_masses"]
     assert group_choices("problem") == ["explicit", "monkey_handstand", "toy2_paper", "toy2_random"]
     assert group_choices("solver") == ["default", "float32"]
     assert group_choices("transcription") == ["default", "paper"]

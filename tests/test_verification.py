@@ -332,15 +332,15 @@ def test_time_limit_stops_the_re_simulation_and_says_so():
     assert "stopped at the time limit" in report.format_table()
 
 
-def test_a_short_verification_is_timed_by_its_probe_and_unchanged(toy2_solution, toy2_report):
+def test_a_short_verification_is_timed_by_its_probe_and_unchanged(toy2_paper_solution, toy2_report):
     """A verification shorter than its probe runs once: the estimate is its own time, and the figures
     are those of a verification without any limit."""
     from torch_effort.verification import estimate_verification
 
-    estimate = estimate_verification(toy2_solution)
+    estimate = estimate_verification(toy2_paper_solution)
     assert estimate.reached == {"whole-horizon re-simulation": 1.0} and estimate.windows == 0
     assert 0 < estimate.total_seconds() < 60 and estimate.memory_bytes > 0
-    limited = verify(toy2_solution, time_limit=600.0, max_seconds=600.0)
+    limited = verify(toy2_paper_solution, time_limit=600.0, max_seconds=600.0)
     assert limited.unfinished == () and limited.estimate.reached["whole-horizon re-simulation"] == 1.0
     for name in ("deviation", "windowed_deviation", "dense_residual"):
         torch.testing.assert_close(getattr(limited, name), getattr(toy2_report, name), rtol=0, atol=0)
