@@ -264,8 +264,10 @@ _HEX = frozenset("0123456789abcdef")
 
 
 def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+    """``repr(value)``, cut at 80 characters, or 1024 for a string (a file name is shown whole: a
+    temporary folder's path alone can pass 80)."""
+    text, limit = repr(value), 1024 if isinstance(value, str) else 80
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class _Fields:
