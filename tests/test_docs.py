@@ -237,9 +237,9 @@ def _surrogate_benchmark(words: list[str]) -> None:
 
 
 def _family_script(script: str, words: list[str]) -> None:
-    """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``: their parsers accept
-    the documented options and the files they name in the checkout exist (the runs take hours on the
-    datasets outside the tree, /work/data; docs/families.md has their figures)."""
+    """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``, ``warm_iterations.py``:
+    their parsers accept the documented options and the files they name in the checkout exist (the runs
+    take hours on the datasets outside the tree, /work/data; docs/families.md has their figures)."""
     sys.path.insert(0, str(REPO / "scripts"))
     try:
         module = __import__(script)
@@ -249,7 +249,8 @@ def _family_script(script: str, words: list[str]) -> None:
         args = module.parse_args(words)
     except SystemExit as e:
         pytest.fail(f"scripts/{script}.py {shlex.join(words)}: its parser refused the documented options ({e})")
-    for stem in getattr(args, "stems", []):  # build/curves/...: made by the learning curve documented beside
+    stems = [*getattr(args, "stems", []), *([args.stem] if getattr(args, "stem", None) else [])]
+    for stem in stems:  # build/curves/...: made by the learning curve documented beside
         assert stem.startswith("build/") or (REPO / f"{stem}.json").is_file(), stem
     if getattr(args, "config", None):
         assert (REPO / args.config).is_file(), args.config
@@ -292,6 +293,7 @@ def _bash_line(line: str, tmp: Path) -> None:
             ["scripts/label_quality.py"],
             ["scripts/family_benchmark.py"],
             ["scripts/learning_curve.py"],
+            ["scripts/warm_iterations.py"],
         )
     ):
         return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])

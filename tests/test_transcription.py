@@ -59,6 +59,9 @@ def test_layout_of_a_chain_and_of_a_model_without_passive_coordinates():
     [
         ("toy2.json", None),
         ("monkey_handstand.json", None),
+        ("toy2_wide.json", None),
+        ("monkey_posture.json", None),
+        ("gymnast.json", None),
         ("monkey_handstand_heldout/_manifest.json", "config"),
     ],
 )
