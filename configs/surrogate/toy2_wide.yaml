@@ -23,7 +23,7 @@ training:
   effort_weight: 0.0
   predicts_multipliers: false
   multiplier_weight: 1.0
-  hypotheses: 4                 # K coefficient vectors per problem (1: a single network)
+  hypotheses: 1                 # K coefficient vectors per problem: 1, chosen by the learning curve (docs/families.md: one minimum per problem, K > 1 is worse)
   predicts_effort: true         # the value head (always on for K > 1)
   value_weight: 1.0             # its loss: the label's log F for the winner, at least that + value_margin for the others
   relaxation: 0.05              # relaxed winner-takes-all: every hypothesis gets this share of the loss
