@@ -64,7 +64,7 @@ def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
     return both[rows]
 
 
-def raw_figures(tr, problems, network, exact: te.Solution, points: int = 201) -> dict:
+def raw_figures(tr, problems, network, exact, points: int = 201) -> dict:
     """The raw hypothesis of lowest predicted effort against the exact (lowest found) motion."""
     from surrogate.network import problem_inputs
 
@@ -121,8 +121,91 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--step", type=float, required=True, help="its step")
     parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
+    parser.add_argument(
+        "--reference-cache",
+        type=Path,
+        default=None,
+        help="a file for the cold and reference solves (torch.save of tensors, read with weights_only): "
+        "written after they are solved, read instead of solving them again when its problems and settings "
+        "are this run's (so a retrained surrogate is measured against the same reference)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     return parser.parse_args(argv)
+
+
+@dataclasses.dataclass
+class Baseline:
+    """What the benchmark keeps of a cold or reference solve (per problem)."""
+
+    status: torch.Tensor
+    converged: torch.Tensor
+    effort: torch.Tensor
+    coefficients: torch.Tensor
+
+    @classmethod
+    def of(cls, sol: te.Solution) -> Baseline:
+        return cls(sol.status, sol.converged, sol.effort, sol.coefficients)
+
+
+def _cache_key(args, spec: dict, cap: int) -> dict:
+    return {
+        "problems": args.problems,
+        "seed": args.seed,
+        "start": args.start,
+        "step": args.step,
+        "reference_k": args.reference_k,
+        "max_iterations": cap,
+        "model": json.dumps(spec["model"], sort_keys=True),
+        "transcription": json.dumps(spec["transcription"], sort_keys=True),
+        "distribution": json.dumps(spec["training"]["dataset"]["distribution"], sort_keys=True),
+    }
+
+
+def baselines(args, tr, problems, solver, spec: dict, cap: int) -> tuple[Baseline, Baseline, dict, dict]:
+    """The cold solve and the reference (the lower of the reference search and the cold solve), with
+    their figures: from ``--reference-cache`` when it holds this run's, else solved (and cached)."""
+    key = _cache_key(args, spec, cap)
+    cache = args.reference_cache
+    if cache is not None and cache.is_file():
+        saved = torch.load(cache, weights_only=True)
+        if saved.get("key") == key:
+            print(f"cold and reference solves read from {cache}", flush=True)
+            cold, ref = (Baseline(**saved[name]) for name in ("cold", "reference"))
+            return cold, ref, saved["cold_figures"], {**saved["reference_figures"], "read_from": str(cache)}
+        print(f"{cache}: another run's problems or settings; solving again", flush=True)
+    t = time.perf_counter()
+    cold = te.solve(tr, problems, solver=solver, throw=False)
+    cold_figures = figures(cold, time.perf_counter() - t)
+    print("cold", cold_figures, flush=True)
+    search = te.Then(
+        te.Continuation(field="duration", start=args.start, step=args.step, grow=1.0, min_step=args.step / 16),
+        te.MultiStart(k=args.reference_k, seed=777),
+    )
+    t = time.perf_counter()
+    found = search.search(tr, problems, solver=solver, throw=False)
+    wall = time.perf_counter() - t
+    reference = lowest(found.solution, cold)
+    reference_figures = {
+        **figures(found.solution, wall),
+        "search": f"Then(Continuation(duration, start={args.start:g}, step={args.step:g}, grow=1), "
+        f"MultiStart(k={args.reference_k})), with cold",
+        "converged_fraction_with_cold": float(reference.converged.double().mean()),
+        "solves": found.report.solves,
+        "starts": found.report.starts,
+    }
+    print("reference", reference_figures, flush=True)
+    cold, reference = Baseline.of(cold), Baseline.of(reference)
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        record = {
+            "key": key,
+            "cold": dataclasses.asdict(cold),
+            "reference": dataclasses.asdict(reference),
+            "cold_figures": cold_figures,
+            "reference_figures": reference_figures,
+        }
+        torch.save(record, cache)
+    return cold, reference, cold_figures, reference_figures
 
 
 def main(argv=None) -> int:
@@ -145,27 +228,7 @@ def main(argv=None) -> int:
         "threads": 1,
         "load_average_start": list(__import__("os").getloadavg()),
     }
-    t = time.perf_counter()
-    cold = te.solve(tr, problems, solver=solver, throw=False)
-    out["cold"] = figures(cold, time.perf_counter() - t)
-    print("cold", out["cold"], flush=True)
-    search = te.Then(
-        te.Continuation(field="duration", start=args.start, step=args.step, grow=1.0, min_step=args.step / 16),
-        te.MultiStart(k=args.reference_k, seed=777),
-    )
-    t = time.perf_counter()
-    found = search.search(tr, problems, solver=solver, throw=False)
-    wall = time.perf_counter() - t
-    reference = lowest(found.solution, cold)
-    out["reference"] = {
-        **figures(found.solution, wall),
-        "search": f"Then(Continuation(duration, start={args.start:g}, step={args.step:g}, grow=1), "
-        f"MultiStart(k={args.reference_k})), with cold",
-        "converged_fraction_with_cold": float(reference.converged.double().mean()),
-        "solves": found.report.solves,
-        "starts": found.report.starts,
-    }
-    print("reference", out["reference"], flush=True)
+    cold, reference, out["cold"], out["reference"] = baselines(args, tr, problems, solver, spec, cap)
     ref_effort = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
     out["surrogates"] = []
     for stem in args.stems:
