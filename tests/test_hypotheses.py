@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -25,6 +26,8 @@ from surrogate.network import (
 )
 from surrogate.train import TrainOptions, train
 from surrogate.warm_start import TorchWarmStart
+
+REPO = Path(__file__).resolve().parents[1]
 
 # the pendulum swung up from hanging to upright in T = 8: the two minima (N_a = 2), docs/search.md
 LOWER = [0.18041637864739338, 0.40184299591261935]  # effort 0.693874, where the zero start lands
@@ -214,15 +217,9 @@ def test_winner_takes_all_fits_both_branches_a_single_hypothesis_averages(family
     assert multi["validation"]["hypotheses"] == 2
 
 
-def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
-    """Coefficient graph: the chosen coefficients, all K and their efforts; pose graphs: the chosen
-    motion and its effort, or all K motions; onnxruntime and tract equal torch, the motions equal
-    torch_effort's evaluator; the allow-listed operators only."""
-    pytest.importorskip("onnxruntime")
-    import onnx
-
-    from surrogate.export import ALLOWED_OPERATORS, export_onnx, export_pose_onnx, verify_export
-
+def hypothesis_monkey():
+    """A 3-hypothesis monkey surrogate with a value head and the hip limit (random weights): its
+    transcription, its posture-to-posture distribution and the network."""
     model = te.models.LazyMonkey()
     tr = te.Transcription(model, n_active_modes=3, n_passive_modes=12, joint_limits={"alpha": (-2.5, 2.5)})
     distribution = te.ProblemDistribution(
@@ -238,6 +235,19 @@ def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
     x = problem_inputs(distribution.sample(64, seed=5), net.input_names)
     net.set_normalisation(x, torch.randn(64, tr.n_variables) * 0.3)
     net.set_effort_normalisation(torch.logspace(-1, 3, 64))
+    return tr, distribution, net
+
+
+def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
+    """Coefficient graph: the chosen coefficients, all K and their efforts; pose graphs: the chosen
+    motion and its effort, or all K motions; onnxruntime and tract equal torch, the motions equal
+    torch_effort's evaluator; the allow-listed operators only."""
+    pytest.importorskip("onnxruntime")
+    import onnx
+
+    from surrogate.export import ALLOWED_OPERATORS, export_onnx, export_pose_onnx, verify_export
+
+    tr, _, net = hypothesis_monkey()
     coefficients = export_onnx(net, tmp_path / "m.onnx")
     pose = export_pose_onnx(net, tmp_path / "m.pose.onnx")
     every = export_pose_onnx(net, tmp_path / "m.hypotheses.pose.onnx", hypotheses=True)
@@ -301,3 +311,58 @@ def test_refusals_name_the_field(tmp_path, family):
     pendulum_tr, distribution = family
     with pytest.raises(ValueError, match="surrogate: model differs"):
         HypothesisStart(TorchWarmStart(net)).search(pendulum_tr, distribution.sample(2, seed=0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runtime", ["node", "web"])
+def test_the_javascript_consumer_runs_a_hypothesis_surrogate(tmp_path, runtime):
+    """surrogate/node (animate.mjs, under onnxruntime-node and onnxruntime-web's WebAssembly) runs the
+    files of a K-hypothesis surrogate: the chosen coefficients and its motion equal onnxruntime in
+    Python (<= 1e-5), and the layout comes from the sidecar."""
+    import json
+    import shutil
+    import subprocess
+
+    import numpy as np
+    import onnxruntime as ort
+
+    from surrogate.export import export_onnx, export_pose_onnx
+
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI has it: scripts/install.sh installs the npm package)")
+    folder = REPO / "surrogate" / "node"
+    if not (folder / "node_modules" / f"onnxruntime-{runtime}").is_dir():
+        pytest.fail(f"onnxruntime-{runtime} is not installed: run scripts/install.sh (npm install in surrogate/node)")
+    tr, distribution, net = hypothesis_monkey()
+    coefficients = export_onnx(net, tmp_path / "m.onnx")
+    pose = export_pose_onnx(net, tmp_path / "m.pose.onnx")
+    problems = distribution.sample(4, seed=11)
+    x = problem_inputs(problems, net.input_names, torch.float32)
+    times = problems.duration[:, None].float() * torch.linspace(0, 1, 9)[None]
+    request = {
+        "problems": [{n: float(x[b, j]) for j, n in enumerate(net.input_names)} for b in range(4)],
+        "times": times.double().tolist(),
+    }
+    (tmp_path / "request.json").write_text(json.dumps(request))
+    out = subprocess.run(
+        [node, str(folder / "animate.mjs"), "--runtime", runtime, str(coefficients.path), str(pose.path)]
+        + [str(tmp_path / "request.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout)
+    assert result["input_names"] == net.input_names and result["coordinates"] == ["q", "alpha"]
+    got = {
+        k: np.asarray(result[k]["data"]).reshape(result[k]["dims"]) for k in ("coefficients", "position", "velocity")
+    }
+    (want_coefficients, *_) = ort.InferenceSession(str(coefficients.path)).run(["coefficients"], {"inputs": x.numpy()})
+    position, velocity = ort.InferenceSession(str(pose.path)).run(
+        ["position", "velocity"], {"inputs": x.numpy(), "times": times.numpy()}
+    )
+    for name, want in (("coefficients", want_coefficients), ("position", position), ("velocity", velocity)):
+        assert got[name].shape == want.shape, name
+        scale = max(1.0, float(np.abs(want).max()))
+        assert float(np.abs(got[name] - want).max()) <= 1e-5 * scale, name
