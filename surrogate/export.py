@@ -44,7 +44,7 @@ from typing import Any
 
 import torch
 
-from surrogate.pose import PoseGraph
+from surrogate.pose import PoseGraph, pose_layout
 
 __all__ = [
     "ALLOWED_OPERATORS",
@@ -775,6 +775,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except ValueError as e:  # a truncated or foreign file, named in the message
         print(f"python -m surrogate.export: {e}", file=sys.stderr)
+        return 1
+    try:  # the pose graph's layout (Appendix A only), checked before anything is written
+        pose_layout(network.spec)
+    except ValueError as e:
+        why = "the command writes both graphs; export_onnx(network, path) writes the coefficient graph alone"
+        print(f"python -m surrogate.export: {stem}: {e}; {why}", file=sys.stderr)
         return 1
     folder = stem.parent if args.beside else Path(args.output) if args.output else Path.cwd()
     targets = [folder / f"{stem.name}.onnx", folder / f"{stem.name}.pose.onnx"]

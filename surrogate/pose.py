@@ -61,7 +61,8 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
 
     Raises:
         ValueError: a missing field, an input the pose needs that is not among ``input_names``
-            (naming it), ``n_variables`` that does not match the mode counts, bad joint limits.
+            (naming it), ``n_variables`` that does not match the mode counts, bad joint limits, a
+            basis other than Appendix A.
     """
     for key in ("coordinates", "N_p", "N_a", "n_variables", "input_names"):
         if key not in spec:
@@ -90,6 +91,13 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
     columns["duration"] = column("duration")
     limits = {}
     record = spec.get("transcription") or {}
+    basis = record.get("basis")  # absent: Appendix A (the records of the older files)
+    if basis is not None and (not isinstance(basis, Mapping) or basis.get("name") != "appendix_a"):
+        # the graph lays out the Appendix A expansion: any other basis would give a wrong motion
+        raise ValueError(
+            "spec.transcription.basis: the pose graph evaluates the Appendix A basis only, got "
+            f"{basis!r} (no pose graph is built for another basis yet)"
+        )
     for name, bounds in (record.get("joint_limits") or {}).items():
         if name not in active:
             raise ValueError(f"spec.transcription.joint_limits: {name!r} is not an active coordinate of {active}")

@@ -449,7 +449,7 @@ def _run_javascript(node: str, runtime: str, case, folder: Path):
 
 
 # ---- refusals ---------------------------------------------------------------------------------------
-def test_refusals(toy2_surrogate, tmp_path):
+def test_refusals(toy2_surrogate, tmp_path, capsys):
     _, net, _ = toy2_surrogate
     with pytest.raises(ValueError, match=r"network.spec: expected a dict"):
         export_onnx(torch.nn.Linear(3, 2), tmp_path / "a.onnx")
@@ -466,7 +466,18 @@ def test_refusals(toy2_surrogate, tmp_path):
         pose_layout(dict(net.spec, transcription=limits))
     with pytest.raises(ValueError, match=r"graph: expected 'coefficients' or 'pose'"):
         metadata(net.spec, "poses")
+    # a basis other than Appendix A: the pose graph would evaluate the wrong expansion (12.9 off)
+    chebyshev = te.Transcription(te.models.SpringMasses(), 4, basis=te.Chebyshev())
+    other = SurrogateNetwork(make_spec(chebyshev, ["m", "k"]))
+    with pytest.raises(ValueError, match=r"spec.transcription.basis: the pose graph evaluates the Appendix A basis"):
+        export_pose_onnx(other, tmp_path / "c.pose.onnx")
+    with pytest.raises(ValueError, match=r"got \{'name': 'chebyshev'"):
+        PoseGraph(other)
     assert not list(tmp_path.iterdir())  # nothing written by a refused export
+    other.save(tmp_path / "saved" / "c")
+    assert main([str(tmp_path / "saved" / "c"), "--output", str(tmp_path / "out")]) == 1
+    assert "export_onnx(network, path) writes the coefficient graph alone" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.slow
