@@ -26,6 +26,15 @@ backend of Unity's Inference Engine runs them. Joint limits of the transcription
 (``alpha = lower + (upper - lower) cos^2 x``, section XIII) add ``Clip``, ``Sqrt`` and ``Acos`` for
 the boundary values and ``cos^2``/``sin 2x`` for the outputs, as
 :meth:`torch_effort.Transcription.to_physical` does.
+
+A surrogate on the mapped Chebyshev basis (``spec["transcription"]["basis"]``,
+:class:`torch_effort.Chebyshev`) gets its expansion instead: with ``tau`` the angle of ``s = (1 - cos(pi tau)) / 2`` (``Acos`` of
+``sqrt(s)`` near the start, of ``sqrt((T - t) / T)`` near the end, so that both ends are resolved in
+float32), ``z = 2 tau - 1 = cos(theta)``, the boundary functions ``1, s - s^2/2, s^2/2`` and the
+displacement shape, the mode positions ``sum_j C_jk cos(j theta)`` (the basis's own Chebyshev
+series, a constant ``J x n`` table) and the mode velocities ``(1 - z^2) (cos(k theta) - beta_k)``;
+times outside ``[0, T]`` are held at the ends. The same operators, no others (``Acos``, ``Sqrt``,
+``Cos``, ``Clip``, ``MatMul``, ``Mul``, ``Add``, ``Sub``, ``Div``, ``Concat``, ``Unsqueeze``).
 """
 
 from __future__ import annotations
@@ -44,6 +53,7 @@ _GROUPS = ("start", "end", "start_velocity", "end_velocity")
 # the four boundary functions of Eq. A1 in s: 1, cos(pi s), sin(pi s / 2), cos(pi s / 2)
 _BOUNDARY_FREQUENCY = (0.0, math.pi, math.pi / 2, math.pi / 2)
 _BOUNDARY_IS_SINE = (False, False, True, False)
+_BASES = ("appendix_a", "chebyshev")
 
 
 def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
@@ -56,13 +66,13 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
     Returns:
         dict with ``coordinates`` (Q order), ``n_passive``, ``modes`` (per coordinate),
         ``columns``: for each of ``start``, ``end``, ``start_velocity``, ``end_velocity`` the input
-        column of every coordinate, ``duration`` (its input column) and ``joint_limits``
-        ``{coordinate index: (lower, upper)}``.
+        column of every coordinate, ``duration`` (its input column), ``joint_limits``
+        ``{coordinate index: (lower, upper)}`` and ``basis`` (``"appendix_a"`` or ``"chebyshev"``).
 
     Raises:
         ValueError: a missing field, an input the pose needs that is not among ``input_names``
             (naming it), ``n_variables`` that does not match the mode counts, bad joint limits, a
-            basis other than Appendix A.
+            basis the graph does not lay out.
     """
     for key in ("coordinates", "N_p", "N_a", "n_variables", "input_names"):
         if key not in spec:
@@ -92,12 +102,10 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
     limits = {}
     record = spec.get("transcription") or {}
     basis = record.get("basis")  # absent: Appendix A (the records of the older files)
-    if basis is not None and (not isinstance(basis, Mapping) or basis.get("name") != "appendix_a"):
-        # the graph lays out the Appendix A expansion: any other basis would give a wrong motion
-        raise ValueError(
-            "spec.transcription.basis: the pose graph evaluates the Appendix A basis only, got "
-            f"{basis!r} (no pose graph is built for another basis yet)"
-        )
+    basis_name = "appendix_a" if basis is None else basis.get("name") if isinstance(basis, Mapping) else None
+    if basis_name not in _BASES:
+        # the graph lays out one of these expansions: any other basis would give a wrong motion
+        raise ValueError(f"spec.transcription.basis: the pose graph evaluates the bases {list(_BASES)}, got {basis!r}")
     for name, bounds in (record.get("joint_limits") or {}).items():
         if name not in active:
             raise ValueError(f"spec.transcription.joint_limits: {name!r} is not an active coordinate of {active}")
@@ -112,6 +120,7 @@ def pose_layout(spec: Mapping[str, Any]) -> dict[str, Any]:
         "columns": columns,
         "joint_limits": limits,
         "n_inputs": len(inputs),
+        "basis": basis_name,
     }
 
 
@@ -215,6 +224,10 @@ class PoseGraph(torch.nn.Module):
             "boundary_to_coordinate": to_coordinate * (1 - mode)[:, None],
             "mode_to_coordinate": to_coordinate * mode[:, None],
         }
+        self.basis = layout["basis"]
+        if self.basis == "chebyshev":  # its own columns: 4D boundary terms, n modes (no frequencies)
+            del tables["frequency"], tables["phase"]
+            tables.update(self._chebyshev_tables(modes, D))
         limits = layout["joint_limits"]
         self.has_joint_limits = bool(limits)
         if limits:
@@ -227,6 +240,104 @@ class PoseGraph(torch.nn.Module):
             tables.update(limited=limited, lower=lower, span=span)
         for name, value in tables.items():
             self.register_buffer(name, value.to(dtype))
+
+    @staticmethod
+    def _chebyshev_tables(modes: Sequence[int], D: int) -> dict[str, torch.Tensor]:
+        """The constant tables of the mapped Chebyshev expansion (:class:`torch_effort.Chebyshev`), in
+        float64: the boundary coefficients ``[x0, u0, u1, x1 - x0 - (u0 + u1) / 2]`` as maps from the
+        positions and the ``s``-velocities (columns ``c D + d``), the expansion of the four boundary
+        functions to those columns, the ``cos(j theta)`` orders, and per coefficient column its mode
+        position's Chebyshev series (``J x n``), the order of its velocity polynomial (a 0/1 column) and
+        its displacement constant ``beta``."""
+        from torch_effort.basis import Chebyshev
+
+        basis, f64 = Chebyshev(), torch.float64
+        eye, zero = torch.eye(D, dtype=f64), torch.zeros(D, D, dtype=f64)
+        from_position = torch.cat(
+            [torch.cat([eye, zero, zero, -eye], dim=1), torch.cat([zero, zero, zero, eye], dim=1)], dim=0
+        )
+        from_velocity = torch.cat(
+            [torch.cat([zero, eye, zero, -eye / 2], dim=1), torch.cat([zero, zero, eye, -eye / 2], dim=1)], dim=0
+        )
+        expand = torch.zeros(4, 4 * D, dtype=f64)
+        for c in range(4):
+            expand[c, c * D : (c + 1) * D] = 1.0
+        n = sum(modes)
+        J = max([basis.position_coefficients(K).shape[0] for K in modes if K] or [1])
+        position = torch.zeros(J, n, dtype=f64)
+        order = torch.zeros(J, n, dtype=f64)
+        beta = torch.zeros(n, dtype=f64)
+        start = 0
+        for K in modes:
+            if K:
+                C = basis.position_coefficients(K)
+                position[: C.shape[0], start : start + K] = C
+                order[torch.arange(1, K + 1), torch.arange(start, start + K)] = 1.0
+                beta[start : start + K] = basis.displacements(K)
+            start += K
+        mode_to_coordinate = torch.zeros(n, D, dtype=f64)
+        mode_to_coordinate[torch.arange(n), torch.repeat_interleave(torch.arange(D), torch.tensor(list(modes)))] = 1.0
+        return {
+            "from_position": from_position,
+            "from_velocity": from_velocity,
+            "boundary_expand": expand,
+            "boundary_to_coordinate": eye.repeat(4, 1),  # column c D + d -> coordinate d
+            "mode_to_coordinate": mode_to_coordinate,
+            "orders": torch.arange(J, dtype=f64),
+            "mode_position": position,
+            "mode_order": order,
+            "mode_beta": beta,
+        }
+
+    def _chebyshev_columns(self, s: torch.Tensor, rest: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """At ``s`` ``(..., F, 1)`` in ``[0, 1]`` and ``rest = 1 - s`` (computed as ``(T - t) / T``: near
+        the end, where the motion's velocity goes like ``sqrt(1 - s)``, ``1 - s`` rounded from a float32
+        ``s`` would be off by 6e-8 absolute and the velocity by up to 1e-5): the boundary functions and
+        their ``s``-derivatives on the ``4D`` boundary columns, and every mode's position and
+        ``s``-velocity on the ``n`` coefficient columns (``(..., F, 4D)`` twice, ``(..., F, n)`` twice).
+
+        The angle ``tau`` of ``s = (1 - cos(pi tau)) / 2`` is ``1 - (2 / pi) acos(sqrt(s))``, or
+        ``(2 / pi) acos(sqrt(1 - s))`` for ``s > 1/2`` (each accurate near its own end, where the
+        other's argument is close to 1; the switch is a ``Clip`` of ``(s - 1/2) 1e30``: no ``Where``);
+        ``z = 2 tau - 1 = cos(theta)``, and the modes are polynomials in ``z`` evaluated as
+        ``cos(j theta)``."""
+        pi = math.pi
+        root, root_rest = torch.sqrt(s), torch.sqrt(rest)
+        upper = torch.clamp((s - 0.5) * 1e30, 0.0, 1.0)
+        tau = (1 - upper) * (1 - (2 / pi) * torch.acos(root)) + upper * ((2 / pi) * torch.acos(root_rest))
+        z = 2 * tau - 1
+        e = 4 * tau * (1 - tau)  # 1 - z^2
+        cos_j = torch.cos(torch.acos(torch.clamp(z, -1.0, 1.0)) * self.orders)  # (..., F, J)
+        # integral_0^tau (1 - z^2) ds, with cos(pi tau) = 1 - 2 s and sin(pi tau) = 2 sqrt(s (1 - s))
+        shape = -0.5 * e * (1 - 2 * s) + (4 - 8 * tau) * (root * root_rest) / pi + (8 / pi**2) * s
+        i0 = 8 / pi**2
+        zeros = 0 * s  # (no ones_like: that is Shape and Expand in ONNX)
+        values = torch.cat([zeros + 1, s - s * s / 2, s * s / 2, shape / i0], dim=-1) @ self.boundary_expand
+        slopes = torch.cat([zeros, rest, s, e / i0], dim=-1) @ self.boundary_expand
+        mode_values = cos_j @ self.mode_position
+        mode_slopes = e * (cos_j @ self.mode_order - self.mode_beta)
+        return values, slopes, mode_values, mode_slopes
+
+    def _chebyshev_motion(self, boundary, coefficients, duration, times):
+        """Solver-coordinate positions and velocities of the Chebyshev expansion: ``boundary``
+        ``(..., 1, 4D)``, ``coefficients`` ``(..., 1, n)``, ``duration`` and ``times`` ``(..., F, 1)``
+        broadcastable (times outside ``[0, T]`` are held at the ends)."""
+        s = torch.clamp(times / duration, 0.0, 1.0)
+        rest = torch.clamp((duration - times) / duration, 0.0, 1.0)
+        values, slopes, mode_values, mode_slopes = self._chebyshev_columns(s, rest)
+        X = (values * boundary) @ self.boundary_to_coordinate + (mode_values * coefficients) @ self.mode_to_coordinate
+        U = (slopes * boundary) @ self.boundary_to_coordinate + (mode_slopes * coefficients) @ self.mode_to_coordinate
+        return X, U / duration
+
+    def _to_model(self, X: torch.Tensor, Xdot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Solver to model coordinates (joint limits, as :meth:`torch_effort.Transcription.to_physical`)."""
+        if not self.has_joint_limits:
+            return X, Xdot
+        lower, span, limited = self.lower, self.span, self.limited
+        cos_x = torch.cos(X)
+        Q = lower + span * cos_x * cos_x
+        Qdot = -span * torch.sin(2 * X) * Xdot
+        return limited * Q + (1 - limited) * X, limited * Qdot + (1 - limited) * Xdot
 
     def forward(self, inputs: torch.Tensor, times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Positions and velocities at frame times.
@@ -268,6 +379,11 @@ class PoseGraph(torch.nn.Module):
         """Every hypothesis's motion: ``(B, K, n)`` coefficients -> ``(B, K, F, D)`` positions and
         velocities (the algebra of :meth:`_motion` with a hypothesis axis; no reshape of a dynamic axis)."""
         boundary, duration = self._boundary(inputs)
+        if self.basis == "chebyshev":
+            t = times.unsqueeze(-1).unsqueeze(1)  # (B, 1, F, 1)
+            b = boundary.unsqueeze(1).unsqueeze(1)  # (B, 1, 1, 4D)
+            X, Xdot = self._chebyshev_motion(b, coefficients.unsqueeze(2), duration.unsqueeze(-1).unsqueeze(-1), t)
+            return self._to_model(X, Xdot)
         K = coefficients.shape[1]
         ones = torch.ones(1, K, 1, dtype=boundary.dtype, device=boundary.device)
         weights = torch.cat([boundary.unsqueeze(1) * ones, coefficients], dim=2).unsqueeze(2)  # (B, K, 1, L)
@@ -280,30 +396,16 @@ class PoseGraph(torch.nn.Module):
         X = value @ self.boundary_to_coordinate + envelope * modes
         Xdot = slope @ self.boundary_to_coordinate + envelope * (slope @ self.mode_to_coordinate)
         Xdot = (Xdot + envelope_slope * modes) / duration.unsqueeze(-1).unsqueeze(-1)
-        if self.has_joint_limits:
-            lower, span, limited = self.lower, self.span, self.limited
-            cos_x = torch.cos(X)
-            Q = lower + span * cos_x * cos_x
-            Qdot = -span * torch.sin(2 * X) * Xdot
-            X = limited * Q + (1 - limited) * X
-            Xdot = limited * Qdot + (1 - limited) * Xdot
-        return X, Xdot
+        return self._to_model(X, Xdot)
 
     def _motion(self, inputs: torch.Tensor, coefficients: torch.Tensor, times: torch.Tensor):
         """``(B, n)`` coefficients -> ``(B, F, D)`` positions and velocities (the module docstring)."""
-        duration = inputs @ self.select_duration  # (B, 1)
-        limits = self.has_joint_limits
-        position = inputs @ self.select_position  # (B, 2D): [x0, x1], model coordinates
-        velocity = inputs @ self.select_velocity  # (B, 2D): [v0, v1]
-        if limits:  # to solver coordinates, as Transcription._boundary_to_solver
-            limited = torch.cat([self.limited, self.limited])
-            lower = torch.cat([self.lower, self.lower])
-            span = torch.cat([self.span, self.span])
-            fraction = torch.clamp((position - lower) / span, 0.0, 1.0)
-            solver = torch.acos(torch.sqrt(fraction))
-            position = limited * solver + (1 - limited) * position
-            velocity = velocity / (limited * (-span * torch.sin(2 * solver)) + (1 - limited))
-        boundary = position @ self.from_position + (velocity * duration) @ self.from_velocity  # (B, 4D)
+        boundary, duration = self._boundary(inputs)  # (B, 4D) solver coordinates, (B, 1)
+        if self.basis == "chebyshev":
+            t = times.unsqueeze(-1)  # (B, F, 1)
+            b, x = boundary.unsqueeze(1), coefficients.unsqueeze(1)  # (B, 1, 4D), (B, 1, n)
+            X, Xdot = self._chebyshev_motion(b, x, duration.unsqueeze(-1), t)
+            return self._to_model(X, Xdot)
         weights = torch.cat([boundary, coefficients], dim=1).unsqueeze(1)  # (B, 1, L)
         s = (times / duration).unsqueeze(-1)  # (B, F, 1)
         angle = s * self.frequency + self.phase  # (B, F, L)
@@ -315,11 +417,4 @@ class PoseGraph(torch.nn.Module):
         X = value @ self.boundary_to_coordinate + envelope * modes  # solver coordinates
         Xdot = slope @ self.boundary_to_coordinate + envelope * (slope @ self.mode_to_coordinate)
         Xdot = (Xdot + envelope_slope * modes) / duration.unsqueeze(-1)
-        if limits:  # to model coordinates, as Transcription.to_physical
-            lower, span, limited = self.lower, self.span, self.limited
-            cos_x = torch.cos(X)
-            Q = lower + span * cos_x * cos_x
-            Qdot = -span * torch.sin(2 * X) * Xdot
-            X = limited * Q + (1 - limited) * X
-            Xdot = limited * Qdot + (1 - limited) * Xdot
-        return X, Xdot
+        return self._to_model(X, Xdot)

@@ -217,11 +217,11 @@ def test_winner_takes_all_fits_both_branches_a_single_hypothesis_averages(family
     assert multi["validation"]["hypotheses"] == 2
 
 
-def hypothesis_monkey():
-    """A 3-hypothesis monkey surrogate with a value head and the hip limit (random weights): its
-    transcription, its posture-to-posture distribution and the network."""
+def hypothesis_monkey(basis: str = "appendix_a"):
+    """A 3-hypothesis monkey surrogate with a value head and the hip limit (random weights), on
+    ``basis``: its transcription, its posture-to-posture distribution and the network."""
     model = te.models.LazyMonkey()
-    tr = te.Transcription(model, n_active_modes=3, n_passive_modes=12, joint_limits={"alpha": (-2.5, 2.5)})
+    tr = te.Transcription(model, n_active_modes=3, n_passive_modes=12, joint_limits={"alpha": (-2.5, 2.5)}, basis=basis)
     distribution = te.ProblemDistribution(
         model,
         start={"q": (-1.5, 1.5), "alpha": (-1.5, 1.5)},
@@ -238,16 +238,17 @@ def hypothesis_monkey():
     return tr, distribution, net
 
 
-def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path):
+@pytest.mark.parametrize("basis", ["appendix_a", "chebyshev"])
+def test_exported_graphs_carry_the_hypotheses_and_their_efforts(tmp_path, basis):
     """Coefficient graph: the chosen coefficients, all K and their efforts; pose graphs: the chosen
     motion and its effort, or all K motions; onnxruntime and tract equal torch, the motions equal
-    torch_effort's evaluator; the allow-listed operators only."""
+    torch_effort's evaluator; the allow-listed operators only; on either basis."""
     pytest.importorskip("onnxruntime")
     import onnx
 
     from surrogate.export import ALLOWED_OPERATORS, export_onnx, export_pose_onnx, verify_export
 
-    tr, _, net = hypothesis_monkey()
+    tr, _, net = hypothesis_monkey(basis)
     coefficients = export_onnx(net, tmp_path / "m.onnx")
     pose = export_pose_onnx(net, tmp_path / "m.pose.onnx")
     every = export_pose_onnx(net, tmp_path / "m.hypotheses.pose.onnx", hypotheses=True)
@@ -314,11 +315,12 @@ def test_refusals_name_the_field(tmp_path, family):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("basis", ["appendix_a", "chebyshev"])
 @pytest.mark.parametrize("runtime", ["node", "web"])
-def test_the_javascript_consumer_runs_a_hypothesis_surrogate(tmp_path, runtime):
+def test_the_javascript_consumer_runs_a_hypothesis_surrogate(tmp_path, runtime, basis):
     """surrogate/node (animate.mjs, under onnxruntime-node and onnxruntime-web's WebAssembly) runs the
-    files of a K-hypothesis surrogate: the chosen coefficients and its motion equal onnxruntime in
-    Python (<= 1e-5), and the layout comes from the sidecar."""
+    files of a K-hypothesis surrogate on either basis: the chosen coefficients and its motion equal
+    onnxruntime in Python (<= 1e-5), and the layout comes from the sidecar."""
     import json
     import shutil
     import subprocess
@@ -334,7 +336,7 @@ def test_the_javascript_consumer_runs_a_hypothesis_surrogate(tmp_path, runtime):
     folder = REPO / "surrogate" / "node"
     if not (folder / "node_modules" / f"onnxruntime-{runtime}").is_dir():
         pytest.fail(f"onnxruntime-{runtime} is not installed: run scripts/install.sh (npm install in surrogate/node)")
-    tr, distribution, net = hypothesis_monkey()
+    tr, distribution, net = hypothesis_monkey(basis)
     coefficients = export_onnx(net, tmp_path / "m.onnx")
     pose = export_pose_onnx(net, tmp_path / "m.pose.onnx")
     problems = distribution.sample(4, seed=11)

@@ -348,12 +348,14 @@ class _Fixed(torch.nn.Module):
         return self.coefficients.to(inputs.dtype)
 
 
+@pytest.mark.parametrize("basis", ["appendix_a", "chebyshev"])
 @pytest.mark.parametrize("limits", [None, {"alpha": (-1.0, 3.0)}], ids=["toy2", "toy2_limits"])
-def test_pose_module_in_float64_equals_solution_evaluate(limits):
+def test_pose_module_in_float64_equals_solution_evaluate(limits, basis):
     """The pose module's algebra, in float64 with an exact solution's coefficients, equals
     Solution.evaluate at the same physical times to 1e-12, for motions that start at t0 = 0.7
-    (the pose's times are measured from each start)."""
-    tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits=limits)
+    (the pose's times are measured from each start), on both bases, near the ends too (where the
+    Chebyshev motion's velocity goes like the square root of the time from the end)."""
+    tr = te.Transcription(te.models.SpringMasses(), 6, joint_limits=limits, basis=basis)
     base = P.toy2_family(3, seed=21)
     problems = te.ProblemBatch(
         base.model,
@@ -368,7 +370,9 @@ def test_pose_module_in_float64_equals_solution_evaluate(limits):
     solution = te.solve(tr, problems)
     spec = make_spec(tr, ["m", "k"])
     pose = PoseGraph(_Fixed(solution.coefficients, spec), dtype=torch.float64)
-    fraction = torch.linspace(0, 1, 11, dtype=torch.float64)
+    assert pose.basis == basis
+    ends = torch.tensor([1e-6, 1e-3, 1 - 1e-3, 1 - 1e-6], dtype=torch.float64)
+    fraction = torch.cat([torch.linspace(0, 1, 11, dtype=torch.float64), ends])
     since_start = problems.duration[:, None] * fraction
     position, velocity = pose(problem_inputs(problems, spec["input_names"], torch.float64), since_start)
     want = solution.evaluate(problems.t0[:, None] + since_start)
@@ -466,17 +470,18 @@ def test_refusals(toy2_surrogate, tmp_path, capsys):
         pose_layout(dict(net.spec, transcription=limits))
     with pytest.raises(ValueError, match=r"graph: expected 'coefficients' or 'pose'"):
         metadata(net.spec, "poses")
-    # a basis other than Appendix A: the pose graph would evaluate the wrong expansion (12.9 off)
-    chebyshev = te.Transcription(te.models.SpringMasses(), 4, basis=te.Chebyshev())
-    other = SurrogateNetwork(make_spec(chebyshev, ["m", "k"]))
-    with pytest.raises(ValueError, match=r"spec.transcription.basis: the pose graph evaluates the Appendix A basis"):
+    # a basis the pose graph does not lay out: refused by name, before anything is written
+    unknown = dict(net.spec, transcription=dict(net.spec["transcription"], basis={"name": "bspline"}))
+    with pytest.raises(ValueError, match=r"spec.transcription.basis: the pose graph evaluates the bases"):
+        pose_layout(unknown)
+    other = SurrogateNetwork(unknown)
+    other.load_state_dict(net.state_dict())
+    with pytest.raises(ValueError, match=r"got \{'name': 'bspline'\}"):
         export_pose_onnx(other, tmp_path / "c.pose.onnx")
-    with pytest.raises(ValueError, match=r"got \{'name': 'chebyshev'"):
-        PoseGraph(other)
     assert not list(tmp_path.iterdir())  # nothing written by a refused export
     other.save(tmp_path / "saved" / "c")
     assert main([str(tmp_path / "saved" / "c"), "--output", str(tmp_path / "out")]) == 1
-    assert "export_onnx(network, path) writes the coefficient graph alone" in capsys.readouterr().err
+    assert "spec.transcription.basis" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
