@@ -28,13 +28,14 @@ the boundary values and ``cos^2``/``sin 2x`` for the outputs, as
 :meth:`torch_effort.Transcription.to_physical` does.
 
 A surrogate on the mapped Chebyshev basis (``spec["transcription"]["basis"]``,
-:class:`torch_effort.Chebyshev`) gets its expansion instead: with ``tau`` the angle of ``s = (1 - cos(pi tau)) / 2`` (``Acos`` of
-``sqrt(s)`` near the start, of ``sqrt((T - t) / T)`` near the end, so that both ends are resolved in
-float32), ``z = 2 tau - 1 = cos(theta)``, the boundary functions ``1, s - s^2/2, s^2/2`` and the
-displacement shape, the mode positions ``sum_j C_jk cos(j theta)`` (the basis's own Chebyshev
-series, a constant ``J x n`` table) and the mode velocities ``(1 - z^2) (cos(k theta) - beta_k)``;
-times outside ``[0, T]`` are held at the ends. The same operators, no others (``Acos``, ``Sqrt``,
-``Cos``, ``Clip``, ``MatMul``, ``Mul``, ``Add``, ``Sub``, ``Div``, ``Concat``, ``Unsqueeze``).
+:class:`torch_effort.Chebyshev`) gets its expansion instead. With ``tau`` the angle of
+``s = (1 - cos(pi tau)) / 2`` (``Acos`` of ``sqrt(s)`` near the start and of ``sqrt((T - t) / T)``
+near the end, so that float32 resolves both ends) and ``z = 2 tau - 1 = cos(theta)``: the boundary
+functions ``1, s - s^2/2, s^2/2`` and the displacement shape, the mode positions
+``sum_j C_jk cos(j theta)`` (the basis's own Chebyshev series, a constant ``J x n`` table) and the
+mode velocities ``(1 - z^2) (cos(k theta) - beta_k)``; times outside ``[0, T]`` are held at the
+ends. The same operators, no others (``Acos``, ``Sqrt``, ``Cos``, ``Clip``, ``MatMul``, ``Mul``,
+``Add``, ``Sub``, ``Div``, ``Concat``, ``Unsqueeze``).
 """
 
 from __future__ import annotations
