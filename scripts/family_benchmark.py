@@ -17,7 +17,9 @@ the converged share, the median and max iterations of the kept solve, the batch 
 ratios, where warm is worse than cold (never, by construction), the raw best hypothesis (the one of
 lowest predicted effort, what an engine shows without a solve) against the exact motion (the lowest
 found: the largest angle error over a dense grid) and its max|A_p| at the nodes (median, 95th
-percentile), and the batch-1 ONNX inference time (one thread; all K and their efforts)::
+percentile), how many converged solves break Newton between the nodes (max |A_p| on a dense grid above
+``--max-dense-residual``: points of the transcription that are no motion), and the batch-1 ONNX
+inference time (one thread; all K and their efforts)::
 
     PYTHONPATH=. python scripts/family_benchmark.py surrogate/artifacts/toy2_wide --problems 256 \\
         --start 1 --step 0.5 --json docs/benchmarks/family-toy2_wide.json
@@ -39,6 +41,7 @@ import torch_effort as te
 from surrogate.hypotheses import solve_hypotheses
 from surrogate.network import SurrogateNetwork
 from surrogate.warm_start import OnnxWarmStart
+from torch_effort.verification import dense_residual_of
 
 REACH = 1e-6
 
@@ -121,6 +124,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=424242, help="held-out draw (not a dataset seed)")
     parser.add_argument("--start", type=float, required=True, help="the reference continuation's first duration")
     parser.add_argument("--step", type=float, required=True, help="its step")
+    parser.add_argument(
+        "--max-dense-residual",
+        type=float,
+        default=1.0,
+        help="count the converged solves whose max |A_p| between the nodes exceeds this (default 1.0)",
+    )
     parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument(
@@ -231,6 +240,15 @@ def main(argv=None) -> int:
         "load_average_start": list(__import__("os").getloadavg()),
     }
     cold, reference, out["cold"], out["reference"] = baselines(args, tr, problems, solver, spec, cap)
+    bound = args.max_dense_residual
+
+    def breaks_newton(converged: torch.Tensor, coefficients: torch.Tensor) -> torch.Tensor:
+        """Converged elements whose max |A_p| between the nodes exceeds ``--max-dense-residual``."""
+        return converged & ~(dense_residual_of(tr, problems, coefficients.detach()) <= bound)
+
+    out["max_dense_residual"] = bound
+    for name, base in (("cold", cold), ("reference", reference)):
+        out[name]["converged_above_max_dense_residual"] = int(breaks_newton(base.converged, base.coefficients).sum())
     ref_effort = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
     out["surrogates"] = []
     for stem in args.stems:
@@ -265,6 +283,10 @@ def main(argv=None) -> int:
             "warm": figures(warm, wall),
             "reaches_reference_fraction": float(reached.double().mean()),
             "strictly_lower_than_reference": int((warm.converged & (effort < ref_effort * (1 - REACH))).sum()),
+            "converged_above_max_dense_residual": int(breaks_newton(warm.converged, warm.coefficients).sum()),
+            "reaches_reference_within_max_dense_residual_fraction": float(
+                (reached & ~breaks_newton(warm.converged, warm.coefficients)).double().mean()
+            ),
             "kept_zero_start": int((solved.chosen < 0).sum()),
             "started_warm_fraction": float(solved.used.double().mean()),
             "worse_than_cold": int(worse.sum()),

@@ -29,6 +29,7 @@ import torch
 import torch_effort as te
 from torch_effort.datasets import SolutionDataset
 from torch_effort.io import write_json
+from torch_effort.verification import dense_residual_of
 
 CARD = "_label_quality.json"
 LOWER = 1e-6  # relative: a minimum this much below the label counts as lower
@@ -67,6 +68,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--factor", type=int, default=4, help="random starts: this times the label search's k")
     parser.add_argument("--start", type=float, required=True, help="the continuation's first duration")
     parser.add_argument("--step", type=float, required=True, help="its step (fixed: grow 1)")
+    parser.add_argument(
+        "--max-dense-residual",
+        type=float,
+        default=1.0,
+        help="a label whose max |A_p| between the nodes exceeds this breaks Newton there (default 1.0)",
+    )
     parser.add_argument("--output", help=f"the card (default <folder>/{CARD})")
     return parser.parse_args(argv)
 
@@ -105,6 +112,26 @@ def main(argv=None) -> int:
     higher = both & (gain < -LOWER)
     only_strong = strong_ok & ~label_ok
     lows = gain[lower]
+    # physics between the nodes: every converged label's dense |A_p| and the strong search's solutions'
+    every = torch.nonzero(data.status == int(te.Status.CONVERGED)).squeeze(1)
+    all_problems = te.ProblemBatch.from_columns(model, data.input_names, data.inputs[every])
+    dense = dense_residual_of(tr, all_problems, data.coefficients[every]).cpu()
+    strong_dense = dense_residual_of(tr, problems, s.coefficients.detach()).cpu()
+    bound = args.max_dense_residual
+    physics = {
+        "what": (
+            "max |A_p| between the collocation nodes (torch_effort.verification.dense_residual_of, 20 points "
+            "per interval) of every converged label: a label above max_dense_residual obeys Newton only at "
+            "the nodes (surrogate training leaves such rows out with max_dense_residual)"
+        ),
+        "max_dense_residual": bound,
+        "converged_labels": int(every.numel()),
+        "labels_above": int((~(dense <= bound)).sum()),
+        "quantiles": {
+            q: float(dense.quantile(float(q))) if dense.numel() else None for q in ("0.5", "0.9", "0.99", "1.0")
+        },
+        "strong_lower_above": int((lower & ~(strong_dense <= bound)).sum()),
+    }
     card = {
         "what": (
             "a sample of this dataset's problems re-solved by a stronger search: how often it finds a lower "
@@ -127,6 +154,7 @@ def main(argv=None) -> int:
         "label_lower_gain_max": float((-gain[higher]).max()) if bool(higher.any()) else 0.0,
         "equal": int((both & ~lower & ~higher).sum()),
         "strong_converged_where_label_failed": int(only_strong.sum()),
+        "physics": physics,
         "wall_time_s": wall,
         "solves": found.report.solves,
         "starts": found.report.starts,
@@ -137,6 +165,7 @@ def main(argv=None) -> int:
                 "label": float(label[i]) if bool(label_ok[i]) else None,
                 "strong": float(effort[i]) if bool(strong_ok[i]) else None,
                 "relative_gain": float(gain[i]) if bool(both[i]) else None,
+                "strong_dense_residual": float(strong_dense[i]) if bool(strong_ok[i]) else None,
             }
             for i, r in enumerate(rows.tolist())
         ],
@@ -149,6 +178,11 @@ def main(argv=None) -> int:
         f"{card['strong_converged']}; strong lower in {card['strong_lower']}/{card['both_converged']} "
         f"(median gain {card['strong_lower_gain_median']:.3g}, max {card['strong_lower_gain_max']:.3g}); label lower "
         f"in {card['label_lower']}; equal {card['equal']}; {wall:.0f} s -> {out}"
+    )
+    print(
+        f"  dense |A_p| of the {physics['converged_labels']} converged labels: "
+        f"median {physics['quantiles']['0.5']:.3g}, max {physics['quantiles']['1.0']:.3g}; "
+        f"{physics['labels_above']} above {bound:g}; strong-lower solutions above it: {physics['strong_lower_above']}"
     )
     return 0 if math.isfinite(wall) else 1
 

@@ -46,6 +46,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         default=None,
         help="leave out rows whose label effort exceeds this (before the split; the count is printed and recorded)",
     )
+    parser.add_argument(
+        "--max-dense-residual",
+        type=float,
+        default=None,
+        help="leave out rows whose label's max |A_p| between the nodes exceeds this (as --max-effort)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None)
     return parser.parse_args(argv)
@@ -56,12 +62,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     config = OmegaConf.to_container(OmegaConf.load(args.config), resolve=True)
     data = load_dataset(args.data or config["data"])
-    left_out = 0
-    if args.max_effort is not None:
-        keep = (data.effort <= args.max_effort).nonzero().squeeze(1)
-        left_out = len(data) - int(keep.numel())
-        data = data.rows(keep)
-        print(f"left out {left_out} rows with effort above {args.max_effort:g}", flush=True)
+    keep, left_out = data.label_mask(args.max_effort, args.max_dense_residual)
+    data = data.rows(keep)
+    print(f"left out {left_out['left_out']} rows: {left_out}", flush=True)
     g = torch.Generator().manual_seed(args.seed)
     order = torch.randperm(len(data), generator=g)
     n_val = max(1, round(0.15 * len(data)))
@@ -104,7 +107,10 @@ def main(argv=None) -> int:
         "dataset": str(args.data or config["data"]),
         "rows": len(data),
         "max_effort": args.max_effort,
-        "rows_left_out": left_out,
+        "max_dense_residual": args.max_dense_residual,
+        "rows_left_out": left_out["left_out"],
+        "rows_above_max_effort": left_out["above_max_effort"],
+        "rows_above_max_dense_residual": left_out["above_max_dense_residual"],
         "runs": results,
         "load_average": list(os.getloadavg()),
     }

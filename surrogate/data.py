@@ -88,6 +88,38 @@ class SurrogateData:
         per_row = ("inputs", "coefficients", "multipliers", "effort", "iterations", "sample", "table_inputs")
         return replace(self, **{name: getattr(self, name)[index] for name in per_row})
 
+    def dense_residual(self, points_per_interval: int = 20) -> torch.Tensor:
+        """``(N,)`` each label's ``max |A_p|`` between the collocation nodes
+        (:func:`torch_effort.verification.dense_residual_of` on :meth:`problems`): how far the labelled
+        motion is from obeying Newton where the solver did not impose it. A converged label can be a
+        point of the transcription that obeys Newton only at the nodes (docs/families.md: 25 of 847
+        ``monkey_posture`` labels have 10 to 6e4, the other 822 at most 0.2)."""
+        return te.verification.dense_residual_of(
+            self.transcription, self.problems(), self.coefficients, points_per_interval
+        )
+
+    def label_mask(
+        self, max_effort: float | None = None, max_dense_residual: float | None = None
+    ) -> tuple[torch.Tensor, dict[str, int]]:
+        """The rows whose labels pass both bounds (``None``: no bound), and how many each bound left out.
+
+        Returns:
+            ``(keep, counts)``: a ``(N,)`` bool mask and ``{"above_max_effort": .., "above_max_dense_residual":
+            .., "left_out": ..}`` (a row above both counts in both, once in ``left_out``).
+        """
+        keep = torch.ones(len(self), dtype=torch.bool)
+        counts = {"above_max_effort": 0, "above_max_dense_residual": 0}
+        if max_effort is not None:
+            above = ~(self.effort <= max_effort)
+            counts["above_max_effort"] = int(above.sum())
+            keep &= ~above
+        if max_dense_residual is not None:
+            above = ~(self.dense_residual().to(torch.float64).cpu() <= max_dense_residual)
+            counts["above_max_dense_residual"] = int(above.sum())
+            keep &= ~above
+        counts["left_out"] = len(self) - int(keep.sum())
+        return keep, counts
+
     def problems(self, index: torch.Tensor | None = None) -> te.ProblemBatch:
         """The problems of rows ``index`` (all rows by default), exactly as the dataset stored them.
 

@@ -71,7 +71,13 @@ class TrainOptions:
             all). A converged label can be a point of the transcription that is no motion a body
             makes: 20 of the first 627 `monkey_posture` rows have efforts of 1e3 to 5e10 against a
             median of 2.1, and their squared errors drown the rest (docs/families.md). The count left
-            out is recorded in ``spec["training"]["dataset"]``.
+            out is recorded in ``spec["training"]["dataset"]``. A blunt bound: ``max_dense_residual``
+            says what is wrong with such a label.
+        max_dense_residual: leave out rows whose label's ``max |A_p|`` between the nodes
+            (:meth:`SurrogateData.dense_residual`) exceeds this, before the split (``None``: keep all):
+            labels that obey Newton only at the collocation nodes. On ``monkey_posture`` the 847
+            converged labels fall into two groups, at most 0.2 and 10 to 6e4 (the 25 outliers, all 23
+            above effort 1000 among them).
         progress: ``"auto"`` (a bar on a terminal only), ``"always"`` or ``"never"``.
     """
 
@@ -98,6 +104,7 @@ class TrainOptions:
     diversity_margin: float = 0.05
     value_margin: float = 0.1
     max_effort: float | None = None
+    max_dense_residual: float | None = None
     progress: str = "auto"
 
     def __post_init__(self) -> None:
@@ -121,10 +128,12 @@ class TrainOptions:
         ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
-        if self.max_effort is not None:
-            if isinstance(self.max_effort, bool) or not float(self.max_effort) > 0:
-                raise ValueError(f"max_effort: expected a number > 0 or None, got {self.max_effort!r}")
-            self.max_effort = float(self.max_effort)
+        for name in ("max_effort", "max_dense_residual"):
+            v = getattr(self, name)
+            if v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                    raise ValueError(f"{name}: expected a number > 0 or None, got {v!r}")
+                setattr(self, name, float(v))
         if not 0 <= self.relaxation <= 1:
             raise ValueError(f"relaxation: expected a number in [0, 1], got {self.relaxation!r}")
         if self.hypotheses > 1:
@@ -316,12 +325,19 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
     """
     options = options or TrainOptions()
     start = time.perf_counter()
-    left_out = 0
-    if options.max_effort is not None:
-        keep = data.effort <= options.max_effort
-        left_out = len(data) - int(keep.sum())
-        if left_out:
-            log.info("left out %d of %d rows with effort above max_effort=%g", left_out, len(data), options.max_effort)
+    left_out = {"above_max_effort": 0, "above_max_dense_residual": 0, "left_out": 0}
+    if options.max_effort is not None or options.max_dense_residual is not None:
+        keep, left_out = data.label_mask(options.max_effort, options.max_dense_residual)
+        if left_out["left_out"]:
+            log.info(
+                "left out %d of %d rows (above max_effort=%s: %d, above max_dense_residual=%s: %d)",
+                left_out["left_out"],
+                len(data),
+                options.max_effort,
+                left_out["above_max_effort"],
+                options.max_dense_residual,
+                left_out["above_max_dense_residual"],
+            )
         data = data.rows(keep)
     torch.manual_seed(options.seed)
     train_idx, val_idx = data.split(options.validation_fraction, options.seed)
@@ -443,7 +459,9 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(options).items()},
         "dataset": {
             "rows": len(data),
-            "rows_left_out": left_out,
+            "rows_left_out": left_out["left_out"],
+            "rows_above_max_effort": left_out["above_max_effort"],
+            "rows_above_max_dense_residual": left_out["above_max_dense_residual"],
             "seed": data.manifest["config"]["seed"],
             "distribution": data.manifest["config"]["distribution"],
             "start_strategy": data.manifest["config"].get("start_strategy"),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -202,6 +203,51 @@ def test_train_max_effort_leaves_out_the_rows_above_it(tiny_dataset):
         assert torch.equal(v, same.state_dict()[k]), k
     with pytest.raises(ValueError, match="max_effort: expected a number > 0 or None, got -1"):
         TrainOptions(max_effort=-1)
+
+
+def test_train_max_dense_residual_leaves_out_labels_that_break_newton_between_the_nodes(tiny_dataset):
+    """Three labels moved by 1e-2 in a passive coefficient no longer obey Newton (dense |A_p| above 1,
+    the others below 1e-2 at N_a = 4): the bound leaves out exactly those, the effort bound none of them."""
+    data = load_dataset(tiny_dataset)
+    moved = data.coefficients.clone()
+    moved[[3, 17, 40], data.transcription.n_passive_modes // 2] += 1e-2
+    data = dataclasses.replace(data, coefficients=moved)
+    dense = data.dense_residual()
+    assert dense.shape == (48,) and float(dense[[3, 17, 40]].min()) > 1.0
+    others = torch.ones(48, dtype=torch.bool)
+    others[[3, 17, 40]] = False
+    assert float(dense[others].max()) < 0.1
+    keep, counts = data.label_mask(max_effort=float(data.effort.max()), max_dense_residual=1.0)
+    assert counts == {"above_max_effort": 0, "above_max_dense_residual": 3, "left_out": 3}
+    assert torch.equal(keep, others)
+    options = TrainOptions(hidden=(8,), epochs=3, batch_size=32, progress="never", max_dense_residual=1.0)
+    net, report = train(data, options)
+    dataset = net.spec["training"]["dataset"]
+    assert dataset["rows"] == 45 and dataset["rows_left_out"] == 3 and dataset["rows_above_max_dense_residual"] == 3
+    same, _ = train(data.rows(others), dataclasses.replace(options, max_dense_residual=None))
+    for k, v in net.state_dict().items():  # the same as training on the kept rows alone
+        assert torch.equal(v, same.state_dict()[k]), k
+    with pytest.raises(ValueError, match="max_dense_residual: expected a number > 0 or None, got 0"):
+        TrainOptions(max_dense_residual=0)
+
+
+def test_label_quality_card_has_the_labels_physics(tiny_dataset, tmp_path):
+    """scripts/label_quality.py on a toy-2 dataset: the stronger search finds no lower minimum (one
+    minimum per problem), and the card gives every converged label's dense |A_p| (none above 1)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        import label_quality
+    finally:
+        sys.path.pop(0)
+    out = tmp_path / "card.json"
+    argv = [str(tiny_dataset), "--sample", "2", "--start", "1.8", "--step", "0.1", "--output", str(out)]
+    assert label_quality.main(argv) == 0
+    card = json.loads(out.read_text())
+    assert card["sample"] == 2 and card["strong_lower"] == 0 and card["equal"] == 2
+    physics = card["physics"]
+    assert physics["converged_labels"] == 48 and physics["labels_above"] == 0 and physics["max_dense_residual"] == 1.0
+    assert 1e-4 < physics["quantiles"]["0.5"] <= physics["quantiles"]["1.0"] < 0.1
+    assert all(0 < p["strong_dense_residual"] < 0.1 for p in card["problems"])
 
 
 def test_train_options_bad_input():

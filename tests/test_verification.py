@@ -21,6 +21,7 @@ from torch_effort.verification import (
     Tolerances,
     _batched_passive_acceleration,
     dense_residual,
+    dense_residual_of,
     passive_acceleration,
     resimulate_passive,
     verify,
@@ -79,6 +80,24 @@ def test_toy2_dense_residual_exceeds_node_violation(toy2_report):
     assert float(r.node_violation[0]) < 1e-9
     assert 1e-3 < float(r.dense_residual[0]) < Tolerances().dense_residual
     assert float(r.dense_residual[0]) > 1e6 * float(r.node_violation[0])
+
+
+def test_dense_residual_of_coefficients_is_the_solutions_and_sees_a_perturbed_label(family_solution):
+    """The same figure from bare coefficients (a dataset's labels), in chunks or at once; a label moved
+    by 1e-2 in one passive coefficient obeys Newton neither at the nodes nor between them (measured
+    8.6e-3 and 8.0e-3 for the two solutions, 61.5 moved)."""
+    sol = family_solution
+    tr = sol.transcription
+    want = dense_residual(sol)
+    assert torch.equal(dense_residual_of(tr, sol.problems, sol.coefficients), want)
+    torch.testing.assert_close(dense_residual_of(tr, sol.problems, sol.coefficients, chunk=1), want, rtol=1e-12, atol=0)
+    assert float(want.max()) < Tolerances().dense_residual
+    moved = sol.coefficients.clone()
+    moved[1, 50] += 1e-2  # a passive mode's (the layout: 100 passive, then 10 active)
+    got = dense_residual_of(tr, sol.problems, moved)
+    assert float(got[0]) == pytest.approx(float(want[0]), rel=1e-12) and float(got[1]) > 1.0
+    with pytest.raises(ValueError, match=r"coefficients: expected shape \(2, 110\) for 2 problems, got \(2, 109\)"):
+        dense_residual_of(tr, sol.problems, sol.coefficients[:, 1:])
 
 
 @pytest.mark.slow

@@ -36,6 +36,7 @@ from torch.func import vmap
 from torchdiffeq import odeint
 
 from torch_effort._linalg import lapack_threads
+from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution, Status
 from torch_effort.transcription import DEFAULT_MAX_MEMORY, ProblemData, Transcription
 
@@ -52,6 +53,7 @@ __all__ = [
     "estimate_verification",
     "resimulate_passive",
     "dense_residual",
+    "dense_residual_of",
     "node_violation",
     "passive_acceleration",
 ]
@@ -377,13 +379,50 @@ def dense_residual(solution: Solution, points_per_interval: int = 20) -> torch.T
     of its angle variable (``A_p`` is not finite at a rest end itself, where the accelerations are
     unbounded). Zero for a model without passive coordinates.
     """
-    tr = solution.transcription
+    tr, data = solution.transcription, solution.problem_data()
+    return dense_residual_of(tr, data, solution.coefficients, points_per_interval)
+
+
+def dense_residual_of(
+    transcription: Transcription,
+    problems: ProblemBatch | ProblemData,
+    coefficients: torch.Tensor,
+    points_per_interval: int = 20,
+    *,
+    chunk: int = 1024,
+) -> torch.Tensor:
+    """:func:`dense_residual` of coefficients that are not a solve's: dataset labels, a network's output.
+
+    Args:
+        transcription: the transcription the coefficients belong to.
+        problems: their problems (``B`` rows), or the transcription's prepared data of them.
+        coefficients: ``(B, n)``.
+        points_per_interval: as :func:`dense_residual`.
+        chunk: rows evaluated at a time (the grid of ``B`` rows at once can take gigabytes).
+
+    Returns:
+        ``(B,)`` ``max |A_p|`` on the dense grid, in the transcription's dtype.
+
+    Raises:
+        ValueError: ``coefficients`` not ``(B, n)`` for the problems' ``B`` and the transcription's ``n``.
+    """
+    tr = transcription
+    data = problems if isinstance(problems, ProblemData) else tr.prepare(problems)
+    B = data.batch_size
+    if coefficients.dim() != 2 or tuple(coefficients.shape) != (B, tr.n_variables):
+        raise ValueError(
+            f"coefficients: expected shape ({B}, {tr.n_variables}) for {B} problems, got {tuple(coefficients.shape)}"
+        )
     if tr.n_passive == 0:
-        return torch.zeros(solution.batch_size, dtype=tr.dtype)
-    data = solution.problem_data()
+        return torch.zeros(B, dtype=tr.dtype, device=tr.device)
     s = tr.basis.dense_grid(points_per_interval * (tr.n_passive_modes + 1), dtype=tr.dtype, device=tr.device)
-    force = tr.evaluate(data, solution.coefficients.to(tr.dtype), s)["force"][..., : tr.n_passive]
-    return force.abs().amax(dim=(1, 2))
+    x = coefficients.to(dtype=tr.dtype, device=tr.device)
+    out = []
+    for lo in range(0, B, chunk):
+        rows = torch.arange(lo, min(B, lo + chunk), device=tr.device)
+        force = tr.evaluate(data.take(rows), x[lo : lo + chunk], s)["force"][..., : tr.n_passive]
+        out.append(force.abs().amax(dim=(1, 2)))
+    return torch.cat(out) if out else torch.zeros(0, dtype=tr.dtype, device=tr.device)
 
 
 def node_violation(solution: Solution) -> torch.Tensor:

@@ -30,5 +30,6 @@ training:
   diversity_weight: 0.1         # the hinge that keeps hypotheses diversity_margin apart
   diversity_margin: 0.05
   value_margin: 0.1
-  max_effort: 1000.0            # leave out labels above this effort: 20 of the first 627 rows have 1e3 to 5e10 (median 2.1), docs/families.md
+  max_effort: null              # (1000.0 until the dense-residual bound: 20 of the first 627 rows have 1e3 to 5e10, median 2.1)
+  max_dense_residual: 1.0       # leave out labels that obey Newton only at the nodes: 25 of 847 have max |A_p| 10 to 6e4 between them, the rest <= 0.2 (docs/families.md)
   progress: auto
