@@ -6,7 +6,8 @@ For one or more surrogates of one family (the same training distribution, e.g. K
 - cold: ``te.solve`` from zero, one batch;
 - reference: ``Then(Continuation(duration from --start in steps of --step), MultiStart(k=--reference-k))``
   (a duration continuation whose end is one start of a multi-start with the zero start and k random
-  ones), the lower of it and the cold solve kept per problem: the lowest known minimum here;
+  ones), optionally followed by ``--reference-hops`` rounds of ``BasinHopping`` around its best, the
+  lower of it and the cold solve kept per problem: the lowest known minimum here;
 - warm, per surrogate: ``surrogate.hypotheses.HypothesisStart(OnnxWarmStart(STEM.onnx))``, the zero
   start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference);
   and, for comparison, the plain warm start of the hypothesis of lowest predicted effort
@@ -131,6 +132,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="count the converged solves whose max |A_p| between the nodes exceeds this (default 1.0)",
     )
     parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
+    parser.add_argument(
+        "--reference-hops",
+        type=int,
+        default=0,
+        help="rounds of basin hopping around the reference's best (te.BasinHopping, --reference-hop-k each; 0: none)",
+    )
+    parser.add_argument("--reference-hop-k", type=int, default=8, help="perturbations per round of the hopping")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument(
         "--reference-cache",
@@ -165,6 +173,7 @@ def _cache_key(args, spec: dict, cap: int) -> dict:
         "start": args.start,
         "step": args.step,
         "reference_k": args.reference_k,
+        **({"reference_hops": [args.reference_hops, args.reference_hop_k]} if args.reference_hops else {}),
         "max_iterations": cap,
         "model": json.dumps(spec["model"], sort_keys=True),
         "transcription": json.dumps(spec["transcription"], sort_keys=True),
@@ -192,6 +201,10 @@ def baselines(args, tr, problems, solver, spec: dict, cap: int) -> tuple[Baselin
         te.Continuation(field="duration", start=args.start, step=args.step, grow=1.0, min_step=args.step / 16),
         te.MultiStart(k=args.reference_k, seed=777),
     )
+    hops = ""
+    if args.reference_hops:
+        search = te.BasinHopping(rounds=args.reference_hops, k=args.reference_hop_k, seed=9001, first=search)
+        hops = f", then BasinHopping(rounds={args.reference_hops}, k={args.reference_hop_k}, scale=0.3)"
     t = time.perf_counter()
     found = search.search(tr, problems, solver=solver, throw=False)
     wall = time.perf_counter() - t
@@ -199,7 +212,7 @@ def baselines(args, tr, problems, solver, spec: dict, cap: int) -> tuple[Baselin
     reference_figures = {
         **figures(found.solution, wall),
         "search": f"Then(Continuation(duration, start={args.start:g}, step={args.step:g}, grow=1), "
-        f"MultiStart(k={args.reference_k})), with cold",
+        f"MultiStart(k={args.reference_k})){hops}, with cold",
         "converged_fraction_with_cold": float(reference.converged.double().mean()),
         "solves": found.report.solves,
         "starts": found.report.starts,
