@@ -98,6 +98,8 @@ def test_dense_residual_of_coefficients_is_the_solutions_and_sees_a_perturbed_la
     assert float(got[0]) == pytest.approx(float(want[0]), rel=1e-12) and float(got[1]) > 1.0
     with pytest.raises(ValueError, match=r"coefficients: expected shape \(2, 110\) for 2 problems, got \(2, 109\)"):
         dense_residual_of(tr, sol.problems, sol.coefficients[:, 1:])
+    with pytest.raises(ValueError, match="chunk: expected an integer >= 1, got 0"):
+        dense_residual_of(tr, sol.problems, sol.coefficients, chunk=0)
 
 
 @pytest.mark.slow

@@ -404,8 +404,11 @@ def dense_residual_of(
         ``(B,)`` ``max |A_p|`` on the dense grid, in the transcription's dtype.
 
     Raises:
-        ValueError: ``coefficients`` not ``(B, n)`` for the problems' ``B`` and the transcription's ``n``.
+        ValueError: ``coefficients`` not ``(B, n)`` for the problems' ``B`` and the transcription's ``n``;
+            ``chunk`` not an integer >= 1.
     """
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"chunk: expected an integer >= 1, got {chunk!r}")
     tr = transcription
     data = problems if isinstance(problems, ProblemData) else tr.prepare(problems)
     B = data.batch_size
