@@ -44,13 +44,15 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--max-effort",
         type=float,
         default=None,
-        help="leave out rows whose label effort exceeds this (before the split; the count is printed and recorded)",
+        help="leave out rows whose label effort exceeds this (before the split; the count is printed and recorded; "
+        "default the config's training.max_effort)",
     )
     parser.add_argument(
         "--max-dense-residual",
         type=float,
         default=None,
-        help="leave out rows whose label's max |A_p| between the nodes exceeds this (as --max-effort)",
+        help="leave out rows whose label's max |A_p| between the nodes exceeds this (as --max-effort; default the "
+        "config's training.max_dense_residual)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None)
@@ -62,6 +64,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     config = OmegaConf.to_container(OmegaConf.load(args.config), resolve=True)
     data = load_dataset(args.data or config["data"])
+    for name in ("max_effort", "max_dense_residual"):  # the config's bound unless the command line gives one
+        if getattr(args, name) is None:
+            setattr(args, name, config["training"].get(name))
     keep, left_out = data.label_mask(args.max_effort, args.max_dense_residual)
     data = data.rows(keep)
     print(f"left out {left_out['left_out']} rows: {left_out}", flush=True)
@@ -100,6 +105,10 @@ def main(argv=None) -> int:
             if fraction == max(args.fractions):
                 args.out.mkdir(parents=True, exist_ok=True)
                 net.spec["training"]["curve"] = {k: v for k, v in entry.items() if k != "validation"}
+                # the bounds were applied to the whole dataset above, before the common split
+                net.spec["training"]["curve"]["dataset_rows"] = len(data) + left_out["left_out"]
+                net.spec["training"]["curve"]["left_out"] = {**left_out, "max_effort": args.max_effort}
+                net.spec["training"]["curve"]["left_out"]["max_dense_residual"] = args.max_dense_residual
                 net.save(args.out / f"K{K}")
                 export_onnx(net, args.out / f"K{K}.onnx")
     out = {
