@@ -11,7 +11,9 @@ For one or more surrogates of one family (the same training distribution, e.g. K
 - warm, per surrogate: ``surrogate.hypotheses.HypothesisStart(OnnxWarmStart(STEM.onnx))``, the zero
   start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference);
   and, for comparison, the plain warm start of the hypothesis of lowest predicted effort
-  (``te.solve(..., warm_start=OnnxWarmStart(...))``: one element per problem, no guarantee).
+  (``te.solve(..., warm_start=OnnxWarmStart(...))``: one element per problem, no guarantee); with
+  ``--warm-hops R``, also the hypothesis start followed by ``R`` rounds of basin hopping around each
+  problem's best (``te.BasinHopping(first=HypothesisStart(...))``: still never worse than cold).
 
 Reports per surrogate: how often warm reaches the reference (effort within 1e-6 relative) or lower,
 the converged share, the median and max iterations of the kept solve, the batch wall times and their
@@ -39,7 +41,7 @@ import numpy as np
 import torch
 
 import torch_effort as te
-from surrogate.hypotheses import solve_hypotheses
+from surrogate.hypotheses import HypothesisStart, solve_hypotheses
 from surrogate.network import SurrogateNetwork
 from surrogate.warm_start import OnnxWarmStart
 from torch_effort.verification import dense_residual_of
@@ -139,6 +141,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="rounds of basin hopping around the reference's best (te.BasinHopping, --reference-hop-k each; 0: none)",
     )
     parser.add_argument("--reference-hop-k", type=int, default=8, help="perturbations per round of the hopping")
+    parser.add_argument(
+        "--warm-hops",
+        type=int,
+        default=0,
+        help="also measure the hypothesis start followed by this many rounds of basin hopping around its best "
+        "(te.BasinHopping(first=HypothesisStart(...)), --warm-hop-k each; 0: not measured)",
+    )
+    parser.add_argument("--warm-hop-k", type=int, default=4, help="perturbations per round of that hopping")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument(
         "--reference-cache",
@@ -319,6 +329,31 @@ def main(argv=None) -> int:
             "validation": network.spec.get("validation"),
             "training_rows": network.spec["training"]["dataset"]["rows"],
         }
+        if args.warm_hops:
+            strategy = te.BasinHopping(
+                rounds=args.warm_hops, k=args.warm_hop_k, seed=4242, first=HypothesisStart(warm_start)
+            )
+            t = time.perf_counter()
+            hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
+            hop_wall = time.perf_counter() - t
+            hop_effort = torch.where(hopped.converged, hopped.effort, torch.full_like(hopped.effort, math.inf))
+            hop_reached = hopped.converged & (hop_effort <= ref_effort * (1 + REACH))
+            entry["with_hopping"] = {
+                "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
+                "first=HypothesisStart)",
+                **figures(hopped, hop_wall),
+                "reaches_reference_fraction": float(hop_reached.double().mean()),
+                "strictly_lower_than_reference": int(
+                    (hopped.converged & (hop_effort < ref_effort * (1 - REACH))).sum()
+                ),
+                "converged_above_max_dense_residual": int(breaks_newton(hopped.converged, hopped.coefficients).sum()),
+                "reaches_reference_within_max_dense_residual_fraction": float(
+                    (hop_reached & ~breaks_newton(hopped.converged, hopped.coefficients)).double().mean()
+                ),
+                "worse_than_cold": int((cold.converged & (hop_effort > cold_effort * (1 + 1e-9))).sum()),
+                "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / hop_wall,
+                "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / hop_wall,
+            }
         out["surrogates"].append(entry)
         print(json.dumps(entry, indent=1), flush=True)
     out["load_average_end"] = list(__import__("os").getloadavg())
