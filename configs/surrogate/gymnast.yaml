@@ -30,5 +30,5 @@ training:
   diversity_weight: 0.1         # the hinge that keeps hypotheses diversity_margin apart
   diversity_margin: 0.05
   value_margin: 0.1
-  max_dense_residual: 1.0       # leave out labels that obey Newton only at the nodes (3 of the first 48 had 2.8 to 10.9, efforts 110 to 730, docs/families.md)
+  max_dense_residual: 0.25      # leave out labels that obey Newton only at the nodes: no gap as the monkey's; above 0.46 efforts of 22 to 483 begin (docs/families.md)
   progress: auto
