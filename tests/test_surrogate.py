@@ -250,6 +250,34 @@ def test_label_quality_card_has_the_labels_physics(tiny_dataset, tmp_path):
     assert all(0 < p["strong_dense_residual"] < 0.1 for p in card["problems"])
 
 
+def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
+    """scripts/family_benchmark.py end to end on 3 held-out wide toy-2 problems (one minimum each, as
+    the label-quality card found on 64): the hypothesis start, the plain warm start and the hypothesis
+    start with a round of hopping all reach the reference, equal the cold solve, and no converged
+    solve breaks Newton between the nodes."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        import family_benchmark
+    finally:
+        sys.path.pop(0)
+    out = tmp_path / "bench.json"
+    stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    argv = [stem, "--problems", "3", "--start", "1", "--step", "1.5", "--reference-k", "1"]
+    argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--json", str(out)]
+    assert family_benchmark.main(argv) == 0
+    record = json.loads(out.read_text())
+    assert record["cold"]["converged_fraction"] == 1.0
+    assert record["reference"]["converged_above_max_dense_residual"] == 0
+    (entry,) = record["surrogates"]
+    assert entry["reaches_reference_fraction"] == 1.0 and entry["same_as_cold_fraction"] == 1.0
+    assert entry["worse_than_cold"] == 0 and entry["converged_above_max_dense_residual"] == 0
+    assert entry["plain_warm_start"]["reaches_reference_fraction"] == 1.0
+    hop = entry["with_hopping"]
+    assert hop["reaches_reference_fraction"] == 1.0 and hop["worse_than_cold"] == 0
+    assert hop["converged_fraction"] == 1.0 and hop["converged_above_max_dense_residual"] == 0
+    assert 0 < entry["raw_best_hypothesis"]["angle_error_median"] < 1.0
+
+
 def test_train_options_bad_input():
     with pytest.raises(ValueError, match=r"training: unknown options \['epoch'\]"):
         options_from_mapping({"epoch": 3})
