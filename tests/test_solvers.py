@@ -438,3 +438,49 @@ def test_a_family_feasible_under_another_rule_is_never_infeasible():
     others = (~sol.converged).nonzero().squeeze(1)
     gauss = te.Transcription(te.models.LazyMonkey(), 12, 120, power="paper")
     assert bool(te.solve(gauss, pb.take(others), throw=False).converged.all())
+
+
+def test_max_dense_residual_marks_points_that_obey_newton_only_at_the_nodes():
+    """Two 3-link gymnast swings from hanging (the gymnast family, N_a = 10, N_p = 100) from zero: both
+    converge at the nodes; the first at effort 2876 with max |A_p| 31.6 between them (measured), the
+    second at 8.28 with 0.60. With max_dense_residual = 1 the first ends UNRESOLVED (same point, the
+    reason names its residual), the second CONVERGED; off (the default) nothing changes, and the
+    dataset record of the solver is the same as before the option existed."""
+    tr = te.Transcription(te.models.HangingChain(3), 10, 100)
+    pb = te.ProblemBatch.from_named(
+        tr.model,
+        start={"theta1": 0.0, "phi2": 0.0, "phi3": 0.0},
+        end={"theta1": [2.72, 3.07], "phi2": [-0.46, 0.06], "phi3": [-0.08, -0.44]},
+        t1=[37.9, 38.6],
+    )
+    plain = te.solve(tr, pb, solver=te.Solver(max_iterations=200), throw=False)
+    assert plain.statuses() == [te.Status.CONVERGED] * 2
+    dense = te.verification.dense_residual(plain)
+    assert (
+        10 < float(dense[0]) < 100
+        and 0.1 < float(dense[1]) < 1
+        and float(plain.effort[0]) > 100 * float(plain.effort[1])
+    )
+    bounded = te.Solver(max_iterations=200, max_dense_residual=1.0)
+    again = te.solve(tr, pb, initial=plain.coefficients, multipliers=plain.multipliers, solver=bounded, throw=False)
+    assert again.statuses() == [te.Status.UNRESOLVED, te.Status.CONVERGED]
+    torch.testing.assert_close(again.effort, plain.effort, rtol=1e-9, atol=0)
+    assert f"max_dense_residual = 1; element 0: {float(dense[0]):.3g})" in again.reason(te.Status.UNRESOLVED)
+    with pytest.raises(te.SolveError, match="element 0: UNRESOLVED"):
+        te.solve(tr, pb, initial=plain.coefficients, multipliers=plain.multipliers, solver=bounded)
+    from torch_effort.datasets.format import dataset_config
+
+    distribution = te.ProblemDistribution.from_dict(
+        tr.model,
+        {
+            "start": {"theta1": 0.0, "phi2": 0.0, "phi3": 0.0},
+            "end": {"theta1": 2.0, "phi2": 0.0, "phi3": 0.0},
+            "t1": 30.0,
+        },
+    )
+    off = dataset_config(tr, distribution, 4, 0, te.Solver())["solver"]
+    on = dataset_config(tr, distribution, 4, 0, bounded)["solver"]
+    assert "max_dense_residual" not in off and on["max_dense_residual"] == 1.0
+    for bad in (0, -1.0, math.inf, True):
+        with pytest.raises(ValueError, match="Solver.max_dense_residual: expected None or a finite number > 0"):
+            te.Solver(max_dense_residual=bad)

@@ -31,6 +31,7 @@ class Status(enum.IntEnum):
     INDEFINITE_MASS = 9
     STAGNATED = 10
     IMPRECISE = 11
+    UNRESOLVED = 12
 
     @property
     def message(self) -> str:
@@ -64,6 +65,11 @@ _MESSAGES = {
         "feasible and stationary only at the rounding level of its constraint terms, far above the constraint "
         "tolerance asked (Solver.max_tolerance_raise): its figures carry no more precision than that; the problem "
         "is badly scaled (a very short duration, huge positions or parameters)"
+    ),
+    Status.UNRESOLVED: (
+        "feasible and stationary at the collocation nodes, but max |A_p| between them exceeds the solver's "
+        "max_dense_residual: a point of the transcription that obeys Newton only at the nodes, not a motion; try "
+        "another start or more passive modes (N_p)"
     ),
 }
 

@@ -54,6 +54,8 @@ LOCK = "_manifest.lock"
 
 # Solver fields that do not change what a solve computes (a re-run may use another value).
 _NOT_RESULTS_SOLVER = ("threads",)
+# Solver options added after datasets were written, whose off value (None) solves as before them.
+_OFF_BY_DEFAULT_SOLVER = ("max_dense_residual",)
 # Parquet writer options, fixed so that the same table gives the same bytes (no timestamps are written).
 _PARQUET = dict(
     compression="zstd",
@@ -119,6 +121,9 @@ def dataset_config(
     solver_record = jsonable(solver)
     for key in _NOT_RESULTS_SOLVER:
         solver_record.pop(key, None)
+    for key in _OFF_BY_DEFAULT_SOLVER:  # recorded only when on: off, it is the solve of the records before it
+        if solver_record.get(key, 0) is None:
+            solver_record.pop(key)
     return {
         "format_version": FORMAT_VERSION,
         "model": transcription.model.describe(),

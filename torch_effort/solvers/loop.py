@@ -166,7 +166,9 @@ class Solver:
 
     An element whose constraints are met only at a raised tolerance more than ``max_tolerance_raise``
     times the one asked ends ``IMPRECISE``, not ``CONVERGED`` (its figures carry no more precision than
-    that level). An element a method gives up on as infeasible goes to ``feasibility_check``
+    that level). With ``max_dense_residual`` set, a converged element whose ``max |A_p|`` on the dense
+    grid between the nodes (:func:`torch_effort.verification.dense_residual_of`) exceeds it ends
+    ``UNRESOLVED``. An element a method gives up on as infeasible goes to ``feasibility_check``
     (:class:`~torch_effort.solvers.feasibility.FeasibilityCheck`): it ends ``INFEASIBLE`` only where that
     feasibility solve stops at a local minimum of the violation above the tolerance; where it finds a
     feasible point the method is restarted from there (``feasibility_check.restarts`` times), and an
@@ -203,6 +205,13 @@ class Solver:
             the element ends ``IMPRECISE``. Default 100 (float32 families reach 10x: the monkey swing
             is held to 1e-4 against 1e-5; toy 2 at T = 1e-6 would be held to 7.6e-3 against 1e-10).
             ``math.inf``: any raise counts as converged.
+        max_dense_residual: a converged element whose ``max |A_p|`` on 20 points per collocation
+            interval exceeds this ends ``UNRESOLVED`` (``None``, the default: not checked). At
+            Appendix A's default ``N_p`` a converged point can obey Newton at the nodes only: 12 of 15
+            converged zero starts of the 3-link gymnast (``N_a = 10``, ``N_p = 100``, T in [20, 40])
+            have 2.1 to 56 between them, where the lowest minima found have at most 0.04
+            (docs/families.md); 1.0 separates the two on the monkey and the gymnast families. The
+            check costs about 2 ms an element (the monkey, ``N_p = 120``, one core).
         feasibility_check: what an element a method gives up on as infeasible is checked with
             (:class:`~torch_effort.solvers.feasibility.FeasibilityCheck`).
     """
@@ -219,6 +228,7 @@ class Solver:
     time_limit: float | None = None
     max_tolerance_raise: float = 100.0
     feasibility_check: FeasibilityCheck = field(default_factory=FeasibilityCheck)
+    max_dense_residual: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("constraint_tolerance", "stationarity_tolerance", "max_multiplier"):
@@ -240,6 +250,11 @@ class Solver:
         raise_ = self.max_tolerance_raise
         if isinstance(raise_, bool) or not isinstance(raise_, (int, float)) or not raise_ >= 1:
             raise ValueError(f"Solver.max_tolerance_raise: expected a number >= 1 (or math.inf), got {raise_!r}")
+        dense = self.max_dense_residual
+        if dense is not None and (
+            isinstance(dense, bool) or not isinstance(dense, (int, float)) or not (math.isfinite(dense) and dense > 0)
+        ):
+            raise ValueError(f"Solver.max_dense_residual: expected None or a finite number > 0, got {dense!r}")
         if not isinstance(self.feasibility_check, FeasibilityCheck):
             raise ValueError(
                 f"Solver.feasibility_check: expected a te.solvers.FeasibilityCheck, got {self.feasibility_check!r}"
@@ -653,6 +668,27 @@ class Solver:
             "Solver(max_tolerance_raise=math.inf) to accept such figures"
         }
 
+    def _dense_check(self, tr: Transcription, problem: Problem, it: IterationState) -> dict[int, str]:
+        """``max_dense_residual``: the converged elements above it become ``UNRESOLVED``; their reason."""
+        if self.max_dense_residual is None:
+            return {}
+        converged = (it.status == Status.CONVERGED).nonzero().squeeze(1)
+        if not converged.numel():
+            return {}
+        from torch_effort.verification import dense_residual_of  # verification imports the result types
+
+        dense = dense_residual_of(tr, problem.data.take(converged), it.x[converged])
+        above = ~(dense <= self.max_dense_residual)
+        if not bool(above.any()):
+            return {}
+        it.status[converged[above]] = int(Status.UNRESOLVED)
+        where = [f"element {i}: {float(v):.3g}" for i, v in zip(converged[above].tolist(), dense[above])]
+        listed = "; ".join(where[:5]) + ("; ..." if len(where) > 5 else "")
+        return {
+            int(Status.UNRESOLVED): f"{Status.UNRESOLVED.message} (max_dense_residual = "
+            f"{self.max_dense_residual:g}; {listed})"
+        }
+
     def _finish(
         self, problem: Problem, problems, it: IterationState, state, start: float, throw: bool, warm=(None, None)
     ) -> Solution:
@@ -682,6 +718,7 @@ class Solver:
                 mass_reason[int(Status.INDEFINITE_MASS)] = (
                     f"{Status.INDEFINITE_MASS.message} ({'; '.join(where[:5])}{'; ...' if len(where) > 5 else ''})"
                 )
+        mass_reason.update(self._dense_check(tr, problem, it))
         penalty = getattr(state, "penalty", None)
         reasons = {**self.reasons(), **self.method.reasons(), **mass_reason}
         reasons.update(self._feasibility_reasons(it, reasons))
