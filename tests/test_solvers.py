@@ -440,6 +440,7 @@ def test_a_family_feasible_under_another_rule_is_never_infeasible():
     assert bool(te.solve(gauss, pb.take(others), throw=False).converged.all())
 
 
+@pytest.mark.slow
 def test_max_dense_residual_marks_points_that_obey_newton_only_at_the_nodes():
     """Two 3-link gymnast swings from hanging (the gymnast family, N_a = 10, N_p = 100) from zero: both
     converge at the nodes; the first at effort 2876 with max |A_p| 31.6 between them (measured), the

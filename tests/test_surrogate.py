@@ -231,6 +231,7 @@ def test_train_max_dense_residual_leaves_out_labels_that_break_newton_between_th
         TrainOptions(max_dense_residual=0)
 
 
+@pytest.mark.slow
 def test_label_quality_card_has_the_labels_physics(tiny_dataset, tmp_path):
     """scripts/label_quality.py on a toy-2 dataset: the stronger search finds no lower minimum (one
     minimum per problem), and the card gives every converged label's dense |A_p| (none above 1)."""
@@ -250,6 +251,7 @@ def test_label_quality_card_has_the_labels_physics(tiny_dataset, tmp_path):
     assert all(0 < p["strong_dense_residual"] < 0.1 for p in card["problems"])
 
 
+@pytest.mark.slow
 def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     """scripts/family_benchmark.py end to end on 3 held-out wide toy-2 problems (one minimum each, as
     the label-quality card found on 64): the hypothesis start, the plain warm start and the hypothesis
