@@ -86,8 +86,10 @@ def main(argv=None) -> int:
     config = data.manifest["config"]
     model = te.models.from_record(config["model"])
     tr = te.Transcription.from_record(model, config["transcription"])
-    solver = dataclasses.replace(
-        te.Solver.for_dtype(torch.float64), max_iterations=int(config["solver"].get("max_iterations", 1000))
+    solver = dataclasses.replace(  # the label search's cap and dense bound (UNRESOLVED), so both searches compare
+        te.Solver.for_dtype(torch.float64),
+        max_iterations=int(config["solver"].get("max_iterations", 1000)),
+        max_dense_residual=config["solver"].get("max_dense_residual"),
     )
     N = len(data)
     g = torch.Generator().manual_seed(args.seed)

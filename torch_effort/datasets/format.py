@@ -122,8 +122,8 @@ def dataset_config(
     for key in _NOT_RESULTS_SOLVER:
         solver_record.pop(key, None)
     for key in _OFF_BY_DEFAULT_SOLVER:  # recorded only when on: off, it is the solve of the records before it
-        if solver_record.get(key, 0) is None:
-            solver_record.pop(key)
+        if solver_record.get(key) is None:
+            solver_record.pop(key, None)
     return {
         "format_version": FORMAT_VERSION,
         "model": transcription.model.describe(),
