@@ -456,6 +456,7 @@ def test_search_group_builds_its_strategies():
     assert group_choices("search") == [
         "basin_hopping",
         "continuation",
+        "fallback",
         "labels",
         "multi_start",
         "neighbour_continuation",
@@ -481,6 +482,9 @@ def test_search_group_builds_its_strategies():
     assert run.search == te.Then(te.search.NeighbourContinuation(root=te.MultiStart(k=4)), te.MultiStart(k=6), keep=1)
     run = build_run(compose_config([*SMALL, "search=then"]))
     assert isinstance(run.search.first, te.Continuation) and run.search.second == te.BasinHopping(rounds=2, k=8)
+    run = build_run(compose_config([*SMALL, "search=fallback"]))
+    assert isinstance(run.search, te.Fallback) and isinstance(run.search.first, te.SingleStart)
+    assert run.search.second.first == te.MultiStart(k=8) and run.search.second.start == 20.0
 
 
 def test_a_then_search_without_its_second_stage_is_refused():

@@ -471,3 +471,42 @@ def test_a_continuation_accepting_on_verification_stops_where_the_physics_fails_
     assert reports["strict"]["strategy"]["verification"]["dense_residual"] == 1e-12
     with pytest.raises(ValueError, match="verification"):
         te.Continuation(verification={"dense_residual": 1e-3})
+
+
+def test_fallback_runs_its_second_strategy_only_where_the_first_failed():
+    """Toy 2, four problems: two start from zero and converge (6-7 iterations), two from starts of
+    scale 300 and stop at a cap of 20 iterations. Fallback(SingleStart, MultiStart(k=2)) solves the
+    multi-start on those two only (one sub-batch): the first two keep the first stage's solution
+    exactly, the others converge to the cold solve's minimum; the report counts both stages."""
+    import problems as P
+
+    from torch_effort.config import build_search
+
+    tr = te.Transcription(te.models.SpringMasses(), 10, 100)
+    pb = P.toy2_family(4, seed=3)
+    starts = torch.zeros(4, tr.n_variables, dtype=torch.float64)
+    starts[2:] = 300.0 * torch.randn(2, tr.n_variables, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    solver = te.Solver(max_iterations=20)
+    first = te.SingleStart().search(tr, pb, starts, solver=solver, throw=False)
+    assert first.solution.statuses() == [te.Status.CONVERGED] * 2 + [te.Status.MAX_ITERATIONS] * 2
+    strategy = te.Fallback(te.SingleStart(), te.MultiStart(k=2, seed=1))
+    found = strategy.search(tr, pb, starts, solver=solver)
+    assert found.solution.statuses() == [te.Status.CONVERGED] * 4
+    assert torch.equal(found.solution.coefficients[:2], first.solution.coefficients[:2])
+    cold = te.solve(tr, pb.take(torch.tensor([2, 3])), solver=solver)
+    torch.testing.assert_close(found.solution.effort[2:], cold.effort, rtol=1e-9, atol=0)
+    report = found.report
+    assert [len(stage.problems) for stage in report.stages] == [4, 2]
+    assert report.starts == 4 + 2 * 3 and report.solves == 2
+    assert [p.starts for p in report.problems] == [1, 1, 4, 4]
+    assert report.strategy == strategy.describe() and strategy.describe()["kind"] == "fallback"
+    # nothing failed: the second strategy does not run
+    easy = strategy.search(tr, pb.take(torch.tensor([0, 1])), solver=solver)
+    assert len(easy.report.stages) == 1  # (a batch of 2 rounds otherwise than one of 4: not bit for bit)
+    torch.testing.assert_close(easy.solution.coefficients, first.solution.coefficients[:2], rtol=1e-8, atol=1e-10)
+    # the seeds of its stages follow a dataset's shard seed; the config group builds it
+    assert te.search.reseeded(strategy, 7).second.seed == 7
+    built = build_search(kind="fallback", first={"kind": "zero"}, second={"kind": "multi_start", "k": 2, "seed": 1})
+    assert built.describe() == strategy.describe()
+    with pytest.raises(ValueError, match="search.second: kind 'fallback' needs a nested strategy"):
+        build_search(kind="fallback", first={"kind": "zero"})

@@ -30,6 +30,7 @@ from torch_effort.sampling import ProblemDistribution
 from torch_effort.search import (
     BasinHopping,
     Continuation,
+    Fallback,
     MultiStart,
     SearchInterrupted,
     SearchReport,
@@ -69,6 +70,7 @@ __all__ = [
     "BasinHopping",
     "SingleStart",
     "Then",
+    "Fallback",
     "SearchResult",
     "SearchReport",
     "SearchInterrupted",

@@ -61,6 +61,7 @@ __all__ = [
     "GenerateConfig",
     "SearchConfig",
     "ThenConfig",
+    "FallbackConfig",
     "MultiStartConfig",
     "ContinuationConfig",
     "BasinHoppingConfig",
@@ -434,6 +435,16 @@ class ThenConfig(SearchConfig):
     keep: int = 1
 
 
+@dataclass
+class FallbackConfig(SearchConfig):
+    """:class:`torch_effort.Fallback`: ``second`` only on the problems ``first`` left without a
+    converged result, the lower of the two kept; ``first`` and ``second`` nested ``{kind: ..., ...}``."""
+
+    kind: str = "fallback"
+    first: Any = None
+    second: Any = None
+
+
 # ---- top level ------------------------------------------------------------------------------------
 @dataclass
 class Config:
@@ -553,6 +564,7 @@ _SCHEMAS = {
     ("search", "basin_hopping_schema"): BasinHoppingConfig,
     ("search", "neighbour_continuation_schema"): NeighbourContinuationConfig,
     ("search", "then_schema"): ThenConfig,
+    ("search", "fallback_schema"): FallbackConfig,
 }
 
 
@@ -987,7 +999,7 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
-_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation", "then")
+_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation", "then", "fallback")
 
 
 def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
@@ -995,7 +1007,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
 
     Args:
         kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation``,
-            ``basin_hopping`` or ``neighbour_continuation``.
+            ``basin_hopping``, ``neighbour_continuation``, ``then`` or ``fallback``.
         effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
         options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
             :class:`BasinHoppingConfig`, :class:`NeighbourContinuationConfig`); ``first`` a nested
@@ -1016,15 +1028,16 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         "basin_hopping": search.BasinHopping,
         "neighbour_continuation": search.NeighbourContinuation,
         "then": search.Then,
+        "fallback": search.Fallback,
     }
     if kind not in classes:
         raise ValueError(f"search.kind: expected one of {list(_SEARCH_KINDS)}, got {kind!r}")
     cls = classes[kind]
     options = dict(options)
-    if kind == "then":
+    if kind in ("then", "fallback"):
         for name in ("first", "second"):
             if not options.get(name):
-                raise ValueError(f"search.{name}: kind 'then' needs a nested strategy {{kind: ..., ...}}, got None")
+                raise ValueError(f"search.{name}: kind {kind!r} needs a nested strategy {{kind: ..., ...}}, got None")
         options["second"] = build_search(**dict(options.pop("second")))
     if "first" in options:
         first = options.pop("first")
@@ -1045,7 +1058,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
     unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"search: unknown options {unknown} for kind {kind!r}; expected names from {sorted(known)}")
-    if kind == "then":  # Then has no tolerance of its own: its stages' tolerances tell minima apart
+    if kind in ("then", "fallback"):  # no tolerance of their own: their stages' tolerances tell minima apart
         return cls(**options)
     return cls(**options, tolerance=tolerance)
 

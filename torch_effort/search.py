@@ -70,6 +70,7 @@ __all__ = [
     "Continuation",
     "BasinHopping",
     "Then",
+    "Fallback",
     "NeighbourContinuation",
     "SearchInterrupted",
     "neighbour_tree",
@@ -1218,6 +1219,64 @@ class Then:
         if len(results) == 1:  # second never ran
             cut[:] = True
         return _end(_mark_interrupted(result, cut), stop, throw)
+
+
+@dataclass(frozen=True)
+class Fallback:
+    """``second`` on the problems ``first`` left without a converged result only (one sub-batch),
+    the lower of the two kept per problem. E.g. ``Fallback(labels, Continuation(start=20))``: a
+    duration continuation for the problems a label search left ``UNRESOLVED`` or failed, at no cost
+    for the others. ``second`` starts from its own starts (a failed point is no start).
+    """
+
+    first: Any
+    second: Any
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "fallback", "first": self.first.describe(), "second": self.second.describe()}
+
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``. Interrupted during ``first``,
+        ``second`` is not run (the problems it would have taken are unfinished)."""
+        stop = _Stop(interrupt)
+        clock = time.perf_counter()
+        B = problems.batch_size
+        a = _guarded_search(self.first, transcription, problems, starts, stop, solver, callback)
+        cut = torch.tensor([p.interrupted for p in a.report.problems], dtype=torch.bool)
+        redo = (~a.solution.converged.cpu() & ~cut).nonzero().squeeze(1)
+        minima = _Minima(B, a.report.tolerance)
+        minima.add_result(a)
+        solution, rows, stages = a.solution, list(a.report.problems), [a.report]
+        solves, n_starts = a.report.solves, a.report.starts
+        if redo.numel() and stop.is_set():
+            cut[redo] = True
+        elif redo.numel():
+            sub = problems.take(redo.to(problems.start_position.device))
+            b = _guarded_search(self.second, transcription, sub, None, stop, solver, callback)
+            stages.append(b.report)
+            solves, n_starts = solves + b.report.solves, n_starts + b.report.starts
+            R = int(redo.numel())
+            both = Solution.cat([a.solution[redo], b.solution])
+            chosen = both[_best_rows(both, torch.arange(R).repeat(2), R)]
+            keep = (~torch.isin(torch.arange(B), redo)).nonzero().squeeze(1)
+            solution = Solution.cat([a.solution[keep], chosen], order=[keep, redo])
+            for j, i in enumerate(redo.tolist()):
+                for xm, m in zip(b.minima[j], b.report.problems[j].minima):
+                    minima._put(i, xm, m.effort, m.effort_converged, m.starts)
+                pa, pb = rows[i], b.report.problems[j]
+                cut[i] = bool(pb.interrupted)
+                st = Status(int(solution.status[i]))
+                effort = float(solution.effort[i]) if st == Status.CONVERGED else None
+                rows[i] = ProblemSearch(
+                    st.name, effort, pa.starts + pb.starts, pa.converged + pb.converged, minima.minima(i), pb.path
+                )
+        wall = time.perf_counter() - clock
+        solution.wall_time = wall
+        report = SearchReport(self.describe(), rows, solves, n_starts, wall, minima.tolerance, stages)
+        found = [minima.coefficients(i, transcription.n_variables, solution.coefficients) for i in range(B)]
+        return _end(_mark_interrupted(SearchResult(solution, report, found), cut), stop, throw)
 
 
 # ---- warm starts along a tree through the problems ----------------------------------------------------
