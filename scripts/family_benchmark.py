@@ -284,6 +284,7 @@ def main(argv=None) -> int:
         warm = solved.solution
         effort = torch.where(warm.converged, warm.effort, torch.full_like(warm.effort, math.inf))
         reached = warm.converged & (effort <= ref_effort * (1 + REACH))
+        warm_breaks = breaks_newton(warm.converged, warm.coefficients)
         cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
         worse = cold.converged & (effort > cold_effort * (1 + 1e-9))
         # the plain warm start of the hypothesis of lowest predicted effort (one element per problem,
@@ -306,10 +307,8 @@ def main(argv=None) -> int:
             "warm": figures(warm, wall),
             "reaches_reference_fraction": float(reached.double().mean()),
             "strictly_lower_than_reference": int((warm.converged & (effort < ref_effort * (1 - REACH))).sum()),
-            "converged_above_max_dense_residual": int(breaks_newton(warm.converged, warm.coefficients).sum()),
-            "reaches_reference_within_max_dense_residual_fraction": float(
-                (reached & ~breaks_newton(warm.converged, warm.coefficients)).double().mean()
-            ),
+            "converged_above_max_dense_residual": int(warm_breaks.sum()),
+            "reaches_reference_within_max_dense_residual_fraction": float((reached & ~warm_breaks).double().mean()),
             "kept_zero_start": int((solved.chosen < 0).sum()),
             "started_warm_fraction": float(solved.used.double().mean()),
             "worse_than_cold": int(worse.sum()),
@@ -338,6 +337,7 @@ def main(argv=None) -> int:
             hop_wall = time.perf_counter() - t
             hop_effort = torch.where(hopped.converged, hopped.effort, torch.full_like(hopped.effort, math.inf))
             hop_reached = hopped.converged & (hop_effort <= ref_effort * (1 + REACH))
+            hop_breaks = breaks_newton(hopped.converged, hopped.coefficients)
             entry["with_hopping"] = {
                 "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
                 "first=HypothesisStart)",
@@ -346,9 +346,9 @@ def main(argv=None) -> int:
                 "strictly_lower_than_reference": int(
                     (hopped.converged & (hop_effort < ref_effort * (1 - REACH))).sum()
                 ),
-                "converged_above_max_dense_residual": int(breaks_newton(hopped.converged, hopped.coefficients).sum()),
+                "converged_above_max_dense_residual": int(hop_breaks.sum()),
                 "reaches_reference_within_max_dense_residual_fraction": float(
-                    (hop_reached & ~breaks_newton(hopped.converged, hopped.coefficients)).double().mean()
+                    (hop_reached & ~hop_breaks).double().mean()
                 ),
                 "worse_than_cold": int((cold.converged & (hop_effort > cold_effort * (1 + 1e-9))).sum()),
                 "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / hop_wall,
