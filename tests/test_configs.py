@@ -460,6 +460,7 @@ def test_search_group_builds_its_strategies():
         "labels",
         "multi_start",
         "neighbour_continuation",
+        "neighbour_exchange",
         "then",
         "zero",
     ]
@@ -485,6 +486,9 @@ def test_search_group_builds_its_strategies():
     run = build_run(compose_config([*SMALL, "search=fallback"]))
     assert isinstance(run.search, te.Fallback) and isinstance(run.search.first, te.SingleStart)
     assert run.search.second.first == te.MultiStart(k=8) and run.search.second.start == 20.0
+    run = build_run(compose_config([*SMALL, "search=neighbour_exchange", "search.m=3"]))
+    labels = te.Then(te.search.NeighbourContinuation(root=te.MultiStart(k=4)), te.MultiStart(k=4), keep=1)
+    assert run.search == te.search.NeighbourExchange(first=labels, m=3, rounds=2)
 
 
 def test_a_then_search_without_its_second_stage_is_refused():

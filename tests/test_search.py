@@ -510,3 +510,70 @@ def test_fallback_runs_its_second_strategy_only_where_the_first_failed():
     assert built.describe() == strategy.describe()
     with pytest.raises(ValueError, match="search.second: kind 'fallback' needs a nested strategy"):
         build_search(kind="fallback", first={"kind": "zero"})
+
+
+def test_neighbour_exchange_carries_the_lower_minimum_along_the_problems_one_round_a_neighbour(transcription):
+    """Four swing-ups, T = 8, 8.1, 8.25, 8.45 (each one's nearest neighbour is the one before it),
+    the first started in the lower basin, the others in the higher one, the second from a start of
+    scale 300 that does not converge within a cap of 20 iterations. With m = 1 the lower minimum
+    moves one problem a round: round 1 resolves the second, rounds 2 and 3 lower the next two, a 4th
+    round has nothing new to offer. Each exchanged row is the solve of its problem from its
+    neighbour's minimum (efforts of the cold solves from the lower minimum); the first is untouched."""
+    from torch_effort.config import build_search
+
+    tr = transcription
+    ms = te.MultiStart(k=12, scale=3.0, seed=0, zero=False).search(tr, _swing_up())
+    low_x, high_x = ms.minima[0][0], ms.minima[0][1]
+    pb = _swing_up([8.0, 8.1, 8.25, 8.45])
+    starts = torch.stack([low_x, high_x, high_x, high_x])
+    starts[1] = 300.0 * torch.randn(2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    solver = te.Solver(max_iterations=20)
+    first = te.SingleStart().search(tr, pb, starts, solver=solver, throw=False)
+    assert first.solution.statuses()[1] == te.Status.MAX_ITERATIONS
+    assert first.solution.effort[2:].tolist() == pytest.approx([1.2033975, 1.1864295], abs=1e-6)  # the higher basin
+    lows = te.solve(tr, pb, initial=low_x.expand(4, -1), solver=solver).effort
+    found = {}
+    for rounds in (1, 2, 3, 4):
+        strategy = te.search.NeighbourExchange(m=1, rounds=rounds)
+        found[rounds] = strategy.search(tr, pb, starts, solver=solver, throw=False)
+    efforts = {r: f.solution.effort for r, f in found.items()}
+    assert found[1].solution.statuses() == [te.Status.CONVERGED] * 4
+    torch.testing.assert_close(efforts[1][:2], lows[:2], rtol=1e-9, atol=0)
+    assert torch.equal(efforts[1][2:], first.solution.effort[2:])
+    torch.testing.assert_close(efforts[2][:3], lows[:3], rtol=1e-9, atol=0)
+    assert float(efforts[2][3]) == float(first.solution.effort[3])
+    torch.testing.assert_close(efforts[3], lows, rtol=1e-9, atol=0)
+    assert torch.equal(efforts[4], efforts[3])
+    assert torch.equal(found[4].solution.coefficients[0], first.solution.coefficients[0])  # never re-solved
+    report = found[4].report
+    assert [(s["problems"], s["improved"], s["resolved"]) for s in report.steps] == [(4, 1, 1), (2, 1, 0), (1, 1, 0)]
+    assert [p.path["parent"] for p in report.problems] == [-1, 0, 1, 2]
+    assert [p.path["start"] for p in report.problems] == ["warm", "exchange", "exchange", "exchange"]
+    assert report.starts == 4 + 4 + 2 + 1 and report.solves == 4
+    assert te.search.start_labels(te.search.NeighbourExchange(m=1, rounds=4), found[4]) == [
+        "warm", "exchange", "exchange", "exchange"
+    ]  # fmt: skip
+    # never worse than its first stage, problem by problem
+    assert bool((found[4].solution.effort[[0, 2, 3]] <= first.solution.effort[[0, 2, 3]]).all())
+    # the config group builds it; its first stage's seed follows a shard's
+    built = build_search(kind="neighbour_exchange", first={"kind": "multi_start", "k": 2, "seed": 1}, m=3, rounds=2)
+    assert built.describe() == {
+        "kind": "neighbour_exchange",
+        "first": te.MultiStart(k=2, seed=1).describe(),
+        "m": 3,
+        "rounds": 2,
+        "improvement": 1e-9,
+    }
+    assert te.search.reseeded(built, 7).first.seed == 7
+    for bad, match in (({"m": 0}, "m: expected"), ({"rounds": 0}, "rounds: expected")):
+        with pytest.raises(ValueError, match=match):
+            te.search.NeighbourExchange(**bad)
+
+
+def test_nearest_neighbours_skips_the_ineligible_and_the_row_itself():
+    key = torch.tensor([[0.0], [1.0], [2.0], [4.0]], dtype=torch.float64)
+    eligible = torch.tensor([True, True, False, True])
+    near = te.search.nearest_neighbours(key, key, 2, eligible, exclude=torch.arange(4))
+    assert near.tolist() == [[1, 3], [0, 3], [1, 3], [1, 0]]
+    alone = te.search.nearest_neighbours(key[:1], key[:1], 2, torch.tensor([True]), exclude=torch.tensor([0]))
+    assert alone.tolist() == [[-1, -1]]

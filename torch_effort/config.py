@@ -62,6 +62,7 @@ __all__ = [
     "SearchConfig",
     "ThenConfig",
     "FallbackConfig",
+    "NeighbourExchangeConfig",
     "MultiStartConfig",
     "ContinuationConfig",
     "BasinHoppingConfig",
@@ -436,6 +437,19 @@ class ThenConfig(SearchConfig):
 
 
 @dataclass
+class NeighbourExchangeConfig(SearchConfig):
+    """:class:`torch_effort.search.NeighbourExchange`: ``first`` (nested ``{kind: ..., ...}``; null:
+    one solve from zero), then up to ``rounds`` rounds in which every problem is solved again from
+    its ``m`` nearest converged neighbours' solutions, the lowest kept."""
+
+    kind: str = "neighbour_exchange"
+    first: Any = None
+    m: int = 4
+    rounds: int = 2
+    improvement: float = 1e-9
+
+
+@dataclass
 class FallbackConfig(SearchConfig):
     """:class:`torch_effort.Fallback`: ``second`` only on the problems ``first`` left without a
     converged result, the lower of the two kept; ``first`` and ``second`` nested ``{kind: ..., ...}``."""
@@ -565,6 +579,7 @@ _SCHEMAS = {
     ("search", "neighbour_continuation_schema"): NeighbourContinuationConfig,
     ("search", "then_schema"): ThenConfig,
     ("search", "fallback_schema"): FallbackConfig,
+    ("search", "neighbour_exchange_schema"): NeighbourExchangeConfig,
 }
 
 
@@ -999,7 +1014,16 @@ def build_solver(
     return replace(base, method=replace(base.method, **method_options), **solver_options)
 
 
-_SEARCH_KINDS = ("zero", "multi_start", "continuation", "basin_hopping", "neighbour_continuation", "then", "fallback")
+_SEARCH_KINDS = (
+    "zero",
+    "multi_start",
+    "continuation",
+    "basin_hopping",
+    "neighbour_continuation",
+    "neighbour_exchange",
+    "then",
+    "fallback",
+)
 
 
 def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient_tolerance: float = 1e-3, **options):
@@ -1007,7 +1031,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
 
     Args:
         kind: ``zero`` (:class:`~torch_effort.SingleStart`), ``multi_start``, ``continuation``,
-            ``basin_hopping``, ``neighbour_continuation``, ``then`` or ``fallback``.
+            ``basin_hopping``, ``neighbour_continuation``, ``neighbour_exchange``, ``then`` or ``fallback``.
         effort_tolerance, coefficient_tolerance: :class:`~torch_effort.search.MinimumTolerance`.
         options: the strategy's fields (see :class:`MultiStartConfig`, :class:`ContinuationConfig`,
             :class:`BasinHoppingConfig`, :class:`NeighbourContinuationConfig`); ``first`` a nested
@@ -1027,6 +1051,7 @@ def build_search(kind: str = "zero", effort_tolerance: float = 1e-6, coefficient
         "continuation": search.Continuation,
         "basin_hopping": search.BasinHopping,
         "neighbour_continuation": search.NeighbourContinuation,
+        "neighbour_exchange": search.NeighbourExchange,
         "then": search.Then,
         "fallback": search.Fallback,
     }

@@ -15,7 +15,9 @@ single solve ends in whichever one its start leads to. The strategies here compo
   ``min_step`` gives up;
 * :class:`BasinHopping`: rounds of seeded random perturbations around the best solution so far;
 * :class:`NeighbourContinuation`: warm starts along a nearest-neighbour tree through the problems
-  themselves (a dataset's shard stays on one branch of minima).
+  themselves (a dataset's shard stays on one branch of minima);
+* :class:`NeighbourExchange`: rounds in which every problem is solved again from its nearest
+  converged neighbours' solutions (a minimum one problem found is tried by those around it).
 
 Every strategy has one method, ``search(transcription, problems, starts=None, *, solver=None,
 throw=True, interrupt=None, callback=None) -> SearchResult``, and strategies compose through fields rather than flags: a
@@ -72,8 +74,10 @@ __all__ = [
     "Then",
     "Fallback",
     "NeighbourContinuation",
+    "NeighbourExchange",
     "SearchInterrupted",
     "neighbour_tree",
+    "nearest_neighbours",
     "start_labels",
     "reseeded",
     "random_starts",
@@ -1423,6 +1427,177 @@ class NeighbourContinuation:
         return sol[keep.nonzero().squeeze(1).to(x.device)], rows[keep], failed.numel()
 
 
+def nearest_neighbours(
+    key: torch.Tensor, pool: torch.Tensor, m: int, eligible: torch.Tensor, exclude: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Per row of ``key``, its ``m`` nearest eligible rows of ``pool`` (standardised per column by the
+    pool's spread, constant columns dropped, as :func:`neighbour_tree`), nearest first.
+
+    Args:
+        key: ``(B, F)`` the problems (:func:`_problem_key` rows).
+        pool: ``(P, F)`` the problems whose solutions may be lent.
+        m: neighbours per row, ``>= 1``.
+        eligible: ``(P,)`` bool, the pool rows that may be chosen (e.g. converged ones).
+        exclude: ``(B,)`` int64, per row one pool row it may not choose (itself; ``-1``: none).
+
+    Returns:
+        ``(B, m)`` int64 pool rows, ``-1`` where fewer than ``m`` are eligible. Computed in blocks of
+        1024 rows (a ``1024 x P`` distance matrix at a time).
+    """
+    m = _check_int("m", m, 1)
+    X, Y = key.to("cpu", torch.float64), pool.to("cpu", torch.float64)
+    B, P = X.shape[0], Y.shape[0]
+    out = torch.full((B, m), -1, dtype=torch.long)
+    if B == 0 or P == 0:
+        return out
+    spread = Y.std(dim=0) if P > 1 else torch.zeros(Y.shape[1], dtype=Y.dtype)
+    keep = spread > 0
+    if not bool(keep.any()):
+        keep, spread = torch.ones_like(keep), torch.ones_like(spread)
+    Zx, Zy = X[:, keep] / spread[keep], Y[:, keep] / spread[keep]
+    eligible = eligible.to("cpu", torch.bool)
+    take = min(m, P)
+    for lo in range(0, B, 1024):  # blocks of rows: memory, not a per-element loop
+        D = torch.cdist(Zx[lo : lo + 1024], Zy)
+        D[:, ~eligible] = torch.inf
+        if exclude is not None:
+            own = exclude[lo : lo + 1024].to("cpu", torch.long)
+            rows = (own >= 0).nonzero().squeeze(1)
+            D[rows, own[rows]] = torch.inf
+        d, j = torch.topk(D, take, dim=1, largest=False)
+        out[lo : lo + 1024, :take] = torch.where(torch.isfinite(d), j, -1)
+    return out
+
+
+@dataclass(frozen=True)
+class NeighbourExchange:
+    """``first``, then rounds in which every problem is solved again from the solutions of its ``m``
+    nearest converged neighbours in the batch (nearest in the problems' inputs, standardised, as
+    :func:`neighbour_tree`), the lowest converged kept. A neighbour's minimum is a good start on a
+    many-minima family: on the gymnast (``HangingChain(3)``, 256 dataset problems), the four nearest
+    labels of a shard resolved 8 of 8 problems the label search had left ``UNRESOLVED`` (efforts 2.1-3.3)
+    and found a lower minimum for 15 of 29 converged labels (by up to 34%; docs/families.md).
+
+    Round ``r`` reads every problem's best at the start of the round (the rounds are Jacobi sweeps: the
+    result does not depend on the order of the problems) and solves, in one batch, only the problems
+    that have a neighbour whose solution is new since they were last tried (round 1: every problem
+    with a converged neighbour), from those neighbours' coefficients. It stops after ``rounds`` rounds
+    or when a round changed nothing (an improvement counts when the effort falls by more than
+    ``improvement`` relative, or the problem had no converged solution). Never worse than ``first``.
+
+    Attributes:
+        first: the strategy whose solutions are exchanged (default :class:`SingleStart`).
+        m: neighbours per problem, ``>= 1``.
+        rounds: exchange rounds at most, ``>= 1``.
+        improvement: the relative fall in effort that counts as a new solution, ``>= 0``.
+        tolerance: how minima are told apart in the report.
+
+    The report's ``steps`` list per round ``{"round", "problems", "starts", "improved", "resolved"}``
+    (``resolved``: problems with no converged solution before the round that have one after it).
+    """
+
+    first: Any = dataclasses.field(default_factory=SingleStart)
+    m: int = 4
+    rounds: int = 2
+    improvement: float = 1e-9
+    tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+
+    def __post_init__(self) -> None:
+        _check_int("m", self.m, 1)
+        _check_int("rounds", self.rounds, 1)
+        _check_scale("improvement", self.improvement)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "neighbour_exchange",
+            "first": self.first.describe(),
+            "m": self.m,
+            "rounds": self.rounds,
+            "improvement": self.improvement,
+        }
+
+    def search(
+        self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
+    ) -> SearchResult:
+        """See :class:`Strategy`; ``starts`` are passed to ``first``. Interrupted, no further round
+        starts; the round running keeps what its stopped solve reached where that is lower."""
+        _check_problems(transcription, problems)
+        stop = _Stop(interrupt)
+        clock = time.perf_counter()
+        tr, B = transcription, problems.batch_size
+        a = _guarded_search(self.first, tr, problems, starts, stop, solver, callback)
+        best = a.solution
+        minima = _Minima(B, self.tolerance)
+        minima.add_result(a)
+        counts = torch.tensor([[p.starts, p.converged] for p in a.report.problems], dtype=torch.long).reshape(B, 2)
+        solves, n_starts, steps = a.report.solves, a.report.starts, []
+        key = _problem_key(problems)
+        self_rows = torch.arange(B)
+        parent = torch.full((B,), -1, dtype=torch.long)  # per problem the neighbour whose start it kept
+        n_given = 0 if starts is None else _as_starts(starts, B, tr.n_variables, tr.dtype, tr.device).shape[1]
+        labels = start_labels(self.first, a, n_given)
+        new = best.converged.cpu().clone()  # solutions not yet offered to their neighbours
+        cut = torch.tensor([p.interrupted for p in a.report.problems], dtype=torch.bool)
+        for r in range(self.rounds):
+            if stop.is_set() or not bool(new.any()):
+                break
+            ok = best.converged.cpu()
+            near = nearest_neighbours(key, key, self.m, ok, exclude=self_rows)
+            offered = (near >= 0) & new[near.clamp(min=0)]
+            owner, lender = offered.nonzero(as_tuple=True)
+            if not owner.numel():
+                break
+            lender = near[owner, lender]
+            sub = problems.take(owner.to(problems.start_position.device))
+            x0 = best.coefficients[lender.to(best.coefficients.device)]
+            flat = _guarded_solve(tr, sub, stop, solver, callback, initial=x0)
+            solves, n_starts = solves + 1, n_starts + flat.batch_size
+            minima.add(flat, owner)
+            counts += torch.tensor(_counts(flat, owner, B), dtype=torch.long)
+            both = Solution.cat([best, flat])
+            chosen = _best_rows(both, torch.cat([self_rows, owner]), B).cpu()
+            e0, e1 = best.effort.detach().cpu(), both.effort.detach().cpu()[chosen]
+            # the incumbent stays unless the neighbour's start is lower by more than `improvement`
+            improved = both.converged.cpu()[chosen] & (~ok | (e1 < e0 - self.improvement * e0.abs()))
+            chosen = torch.where(improved, chosen, self_rows)
+            after = both[chosen.to(both.status.device)]
+            after_ok = after.converged.cpu()
+            if stop.is_set():  # this round's solve was stopped: its problems' exchange is unfinished
+                cut[owner] = True
+            won = chosen >= B  # a neighbour's start gave the kept row
+            parent = torch.where(won, lender[(chosen - B).clamp(min=0)], parent)
+            best, new = after, improved
+            steps.append(
+                {
+                    "round": r + 1,
+                    "problems": int(torch.unique(owner).numel()),
+                    "starts": int(owner.numel()),
+                    "improved": int(improved.sum()),
+                    "resolved": int((after_ok & ~ok).sum()),
+                }
+            )
+            log.info(
+                "neighbour exchange round %d: %d problems from %d neighbours' solutions, %d improved, %d resolved",
+                r + 1,
+                steps[-1]["problems"],
+                steps[-1]["starts"],
+                steps[-1]["improved"],
+                steps[-1]["resolved"],
+            )
+        wall = time.perf_counter() - clock
+        best.wall_time = wall
+        rows = []
+        for i in range(B):
+            st = Status(int(best.status[i]))
+            effort = float(best.effort[i]) if st == Status.CONVERGED else None
+            j = int(parent[i])
+            path = {"reached": True, "start": "exchange" if j >= 0 else labels[i], "parent": j}
+            rows.append(ProblemSearch(st.name, effort, int(counts[i, 0]), int(counts[i, 1]), minima.minima(i), path))
+        report = SearchReport(self.describe(), rows, solves, n_starts, wall, minima.tolerance, [a.report], steps)
+        found = [minima.coefficients(i, tr.n_variables, best.coefficients) for i in range(B)]
+        return _end(_mark_interrupted(SearchResult(best, report, found), cut), stop, throw)
+
+
 def start_labels(strategy: Any, result: SearchResult, n_given: int = 0) -> list[str]:
     """Per problem, the start that produced the element ``strategy`` returned in ``result``: for a
     :class:`MultiStart`, ``"zero"``, ``"warm"`` (one of the ``n_given`` starts the caller gave) or
@@ -1439,7 +1614,7 @@ def start_labels(strategy: Any, result: SearchResult, n_given: int = 0) -> list[
         ]
     if isinstance(strategy, SingleStart):
         return ["warm" if n_given else "zero"] * B
-    if isinstance(strategy, NeighbourContinuation):
+    if isinstance(strategy, (NeighbourContinuation, NeighbourExchange)):
         return [p.path["start"] for p in result.report.problems]
     return [strategy.describe()["kind"]] * B
 

@@ -30,7 +30,14 @@ import torch
 
 from torch_effort.problem import ProblemBatch
 from torch_effort.result import Solution
-from torch_effort.search import MultiStart, NeighbourContinuation, SingleStart, reseeded, start_labels
+from torch_effort.search import (
+    MultiStart,
+    NeighbourContinuation,
+    NeighbourExchange,
+    SingleStart,
+    reseeded,
+    start_labels,
+)
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
 from torch_effort.warm_start import resolve_warm_start
@@ -261,7 +268,7 @@ def solve_shard(
     )
     labels = start_labels(search, found, 0 if starts is None else 1)
     start_from = none
-    if isinstance(search, NeighbourContinuation):
+    if isinstance(search, (NeighbourContinuation, NeighbourExchange)):
         parents = torch.tensor([p.path["parent"] for p in found.report.problems], dtype=torch.long)
         start_from = torch.where(parents >= 0, parents + first_sample, none)
     return found.solution, labels, start_from
