@@ -19,10 +19,13 @@ are byte for byte those of an uninterrupted run. A folder made with another conf
 The package's rooms: :mod:`~torch_effort.datasets.format` (shard tables, the manifest and its config,
 read in one place), :mod:`~torch_effort.datasets.starts` (strategies, warm starts and the older
 start-strategy names), :mod:`~torch_effort.datasets.generation` (local and Ray, locks, resume),
-:mod:`~torch_effort.datasets.reading` and :mod:`~torch_effort.datasets.summary`. The file format, the
+:mod:`~torch_effort.datasets.reading`, :mod:`~torch_effort.datasets.summary` and
+:mod:`~torch_effort.datasets.exchange` (a dataset whose labels its problems lent each other:
+:func:`exchange_labels`). The file format, the
 manifest's fields and the resume rules are in ``docs/datasets.md``.
 """
 
+from torch_effort.datasets.exchange import exchange_labels
 from torch_effort.datasets.format import (
     FORMAT,
     FORMAT_VERSION,
@@ -51,6 +54,7 @@ __all__ = [
     "neighbour_tree",
     "generate",
     "generate_ray",
+    "exchange_labels",
     "shard_range",
     "summary_table",
     "dataset_config",

@@ -1,0 +1,107 @@
+"""Lending a dataset's labels between its problems (torch_effort.datasets.exchange_labels)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+import torch_effort as te
+from torch_effort.datasets import SolutionDataset, generate, read_manifest
+from torch_effort.datasets.exchange import PROGRESS, exchange_labels, solver_from_record
+
+
+@pytest.fixture
+def capped_dataset(toy2_small_transcription, toy2_distribution, tmp_path):
+    """Toy 2 (N_a = 4), 3 shards of 4, solved from zero under a cap of 4 iterations: some problems
+    stop at the cap (they need 5), the others converge (7 of 12 here)."""
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=4)
+    folder = tmp_path / "source"
+    generate(folder, toy2_small_transcription, toy2_distribution, shard_size=4, n_shards=3, seed=3, solver=solver)
+    return folder, solver
+
+
+def shard_bytes(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("shard-*.parquet"))}
+
+
+def test_exchange_resolves_problems_from_their_neighbours_labels(capped_dataset, toy2_small_transcription, tmp_path):
+    source, solver = capped_dataset
+    before = SolutionDataset(source, converged_only=False)
+    failed = before.status != int(te.Status.CONVERGED)
+    assert 0 < int(failed.sum()) < len(before)  # the case is a mix
+    state = exchange_labels(source, tmp_path / "out", m=2, rounds=3)
+    after = SolutionDataset(tmp_path / "out", converged_only=False)
+    assert state["complete"] and len(after) == len(before)
+    assert torch.equal(after.sample, before.sample) and torch.equal(after.inputs, before.inputs)
+    resolved = sum(r["resolved"] for r in state["rounds"])
+    assert resolved >= 1  # from a neighbour's label some capped problems converge within the cap (2 of 5 here)
+    ok_before, ok_after = before.status == 0, after.status == 0
+    assert int(ok_after.sum()) == int(ok_before.sum()) + resolved and bool(ok_after[ok_before].all())
+    # the converged labels had nothing lower to gain (toy 2 has one minimum), the others that stayed
+    # capped nothing to take: kept, value for value
+    changed = ok_after & ~ok_before
+    assert torch.equal(after.coefficients[~changed], before.coefficients[~changed])
+    assert torch.equal(after.effort[~changed], before.effort[~changed])
+    # an exchanged row is the solve of its problem from the label of its start_from sample
+    table = pq.read_table(tmp_path / "out")
+    start, start_from = table.column("start").to_pylist(), table.column("start_from").to_pylist()
+    model, tr = toy2_small_transcription.model, toy2_small_transcription
+    for r in changed.nonzero().squeeze(1).tolist():
+        assert start[r] == "exchange" and start_from[r] >= 0 and start_from[r] != int(after.sample[r])
+        lender = int((before.sample == start_from[r]).nonzero())
+        assert bool(ok_before[lender])
+        pb = te.ProblemBatch.from_columns(model, before.input_names, before.inputs[[r]])
+        again = te.solve(tr, pb, initial=before.coefficients[[lender]], solver=solver)
+        assert again.effort.item() == pytest.approx(float(after.effort[r]), rel=1e-12)
+    assert all(start[r] != "exchange" for r in (~changed).nonzero().squeeze(1).tolist())
+    manifest = read_manifest(tmp_path / "out")
+    assert manifest["config"]["exchange"]["m"] == 2 and manifest["totals"]["CONVERGED"] == int(ok_after.sum())
+    assert manifest["config"]["solver"] == read_manifest(source)["config"]["solver"]
+    assert solver_from_record(manifest["config"]["solver"]) == solver
+    # run again: complete, nothing solved, nothing rewritten
+    again_state = exchange_labels(source, tmp_path / "out", m=2, rounds=3)
+    assert again_state["step"] == state["step"]
+
+
+def test_an_interrupted_exchange_resumes_to_the_same_bytes(capped_dataset, tmp_path):
+    import threading
+
+    source, _ = capped_dataset
+    clean = tmp_path / "clean"
+    exchange_labels(source, clean, m=2, rounds=2)
+    cut = tmp_path / "cut"
+    stop = threading.Event()
+    state = exchange_labels(source, cut, m=2, rounds=2, interrupt=stop, on_shard=lambda figures: stop.set())
+    assert not state["complete"] and state["step"] == 1 and len(shard_bytes(cut)) == 1
+    # what a kill between writing a shard and listing it leaves: a pending file, not listed
+    (cut / ".shard-00001.parquet.pending").write_bytes(b"PAR1 half a shard")
+    exchange_labels(source, cut, m=2, rounds=2)
+    assert shard_bytes(cut) == shard_bytes(clean)
+
+    def listed(folder):  # the manifest's shards less their wall times
+        return [{k: v for k, v in e.items() if not k.endswith("wall_time_s")} for e in read_manifest(folder)["shards"]]
+
+    assert listed(cut) == listed(clean) and read_manifest(cut)["config"] == read_manifest(clean)["config"]
+    progress = json.loads((cut / PROGRESS).read_text())
+    assert progress["rounds"] == json.loads((clean / PROGRESS).read_text())["rounds"]
+    assert not list(cut.glob(".*.pending"))
+
+
+def test_exchange_refusals(capped_dataset, tmp_path):
+    source, _ = capped_dataset
+    bad = (({"m": 0}, "m: expected"), ({"rounds": 0}, "rounds: expected"), ({"improvement": -1}, "improvement"))
+    for kwargs, match in bad:
+        with pytest.raises(ValueError, match=match):
+            exchange_labels(source, tmp_path / "x", **kwargs)
+    with pytest.raises(ValueError, match="output: expected a folder other than the source"):
+        exchange_labels(source, source)
+    stop = __import__("threading").Event()
+    stop.set()
+    exchange_labels(source, tmp_path / "y", m=2, interrupt=stop)  # nothing solved, the exchange recorded
+    exchange_labels(source, tmp_path / "y", m=2, rounds=1)
+    with pytest.raises(ValueError, match="another exchange"):
+        exchange_labels(source, tmp_path / "y", m=3)
