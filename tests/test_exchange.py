@@ -65,6 +65,10 @@ def test_exchange_resolves_problems_from_their_neighbours_labels(capped_dataset,
     # run again: complete, nothing solved, nothing rewritten
     again_state = exchange_labels(source, tmp_path / "out", m=2, rounds=3)
     assert again_state["step"] == state["step"]
+    # one round, then two more asked for: the same bytes as three at once
+    exchange_labels(source, tmp_path / "one", m=2, rounds=1)
+    assert len(exchange_labels(source, tmp_path / "one", m=2, rounds=3)["rounds"]) == len(state["rounds"])
+    assert shard_bytes(tmp_path / "one") == shard_bytes(tmp_path / "out")
 
 
 def test_an_interrupted_exchange_resumes_to_the_same_bytes(capped_dataset, tmp_path):

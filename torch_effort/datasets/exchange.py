@@ -13,10 +13,10 @@ problem was solved again, with the dataset's own transcription and solver, from 
 more than ``improvement`` relative, or the problem had no converged label). Rounds sweep the shards in
 order (Gauss-Seidel: a shard sees the labels the shards before it got in this round); a problem is
 solved again only when a neighbour's label changed since it was last tried, and the rounds stop when
-one changes nothing, or after ``rounds``.
+one changes nothing, or after ``rounds`` (a later call with more ``rounds`` goes on from there).
 
 The output is a dataset like any other (same columns, ``SolutionDataset`` reads it); its manifest's
-config is the source's with an ``exchange`` block (``m``, ``rounds``, ``improvement``, the source
+config is the source's with an ``exchange`` block (``m``, ``improvement``, the source
 manifest's sha256), so ``generate`` does not extend it. Each shard is written atomically with the
 manifest and ``_exchange.json`` (the sweep's progress: per row the step its label last changed and the
 step it was last tried, per round what changed) after it, so a stopped run (``interrupt``, SIGTERM,
@@ -137,7 +137,8 @@ def exchange_labels(
         output: the folder to write (created; a folder holding an exchange of another source or with
             other options is refused; one of the same is resumed).
         m: neighbours per problem, ``>= 1``.
-        rounds: sweeps at most, ``>= 1``.
+        rounds: sweeps at most, ``>= 1``; an output completed with fewer whose last sweep still
+            changed labels goes on.
         improvement: the relative fall in effort that counts, ``>= 0``.
         interrupt: an object with ``is_set()``, checked between shards (and handed to the solves): once
             set, the shard being solved is not written and the function returns.
@@ -169,7 +170,8 @@ def exchange_labels(
     tr = Transcription.from_record(model, config["transcription"])
     solver = solver_from_record(config["solver"], tr.dtype)
     distribution = ProblemDistribution.from_dict(model, config["distribution"])
-    block = {"m": m, "rounds": rounds, "improvement": float(improvement), "source_manifest_sha256": source_sha}
+    # what makes the labels what they are (`rounds` is a limit: more rounds go on from the last)
+    block = {"m": m, "improvement": float(improvement), "source_manifest_sha256": source_sha}
     out_config = {**config, "exchange": block}
     tables = _read_all(source, manifest)
     order = sorted(tables)
@@ -202,6 +204,9 @@ def exchange_labels(
             "rounds": [],
             "entries": {},
         }
+    last = state["rounds"][-1] if state["rounds"] else None
+    if state["complete"] and last is not None and last["improved"] > 0 and last["round"] < rounds:
+        state.update(complete=False, round=last["round"] + 1, next_shard=0)  # more rounds asked for
     # the current labels: the output's shards where written, else the source's. A shard is written
     # as a pending file, then listed in the progress file, then renamed: a run killed in between
     # leaves either the old shard (and a stale pending file) or a pending file the progress lists.
