@@ -84,13 +84,15 @@ class HypothesisSolve:
     Attributes:
         solution: ``B`` rows, the kept element of every problem (``warm_started`` true where a
             hypothesis was kept, ``warm_start_notes`` why a problem used only its zero start).
-        chosen: ``(B,)`` int64: the kept start, ``-1`` the zero start, ``k`` hypothesis ``k``.
+        chosen: ``(B,)`` int64: the kept start, ``-1`` the zero start, ``k < K`` hypothesis ``k``,
+            ``K + e`` extra start ``e``.
         elements: the whole batch: per problem its zero start, then (where used) hypotheses
-            ``0 .. K - 1`` (:attr:`owner` says whose each row is).
+            ``0 .. K - 1``, then its extra starts (:attr:`owner` says whose each row is).
         predicted: ``(B, K)`` the predicted efforts (``None`` without a value head).
         used: ``(B,)`` bool, the problems whose hypotheses were solved.
         owner: ``(rows,)`` int64, the problem of every row of :attr:`elements` (a used problem has
-            ``K + 1`` rows, its zero start first; another only its zero start).
+            ``K + E + 1`` rows, its zero start first; another its zero start and extra starts).
+        n_hypotheses: ``K``, the hypotheses solved per used problem.
     """
 
     solution: te.Solution
@@ -99,6 +101,7 @@ class HypothesisSolve:
     predicted: torch.Tensor | None
     used: torch.Tensor
     owner: torch.Tensor
+    n_hypotheses: int = 0
 
 
 class _Rows:
@@ -122,6 +125,7 @@ def solve_hypotheses(
     interrupt: Any = None,
     callback: Any = None,
     tie_tolerance: float = 1e-9,
+    extra_starts: torch.Tensor | None = None,
 ) -> HypothesisSolve:
     """Solve every problem from its zero start and its surrogate hypotheses in one batch; keep the
     lowest converged effort (module docstring: never worse than a cold zero start).
@@ -137,13 +141,17 @@ def solve_hypotheses(
         tie_tolerance: converged elements whose efforts are within this (relative) of the lowest are
             the same minimum; the one of fewest iterations is kept (the zero start first among
             equals), so the kept effort is at most the lowest times ``1 + tie_tolerance``.
+        extra_starts: ``(B, E, n)`` more starts per problem, solved in the same batch after the
+            hypotheses (also where the surrogate is not used), e.g. the nearest labels of a dataset
+            (:class:`torch_effort.datasets.NearestLabels`); a row that is not finite is refused.
 
     Returns:
         :class:`HypothesisSolve`.
 
     Raises:
         ValueError: a transcription the surrogate was not trained for, ``hypotheses`` outside
-            ``1 .. K``; ``torch_effort.SolveError`` as above with ``throw=True``.
+            ``1 .. K``, ``extra_starts`` of another shape or not finite; ``torch_effort.SolveError``
+            as above with ``throw=True``.
     """
     from surrogate.warm_start import check_compatible
 
@@ -169,15 +177,28 @@ def solve_hypotheses(
         reasons[i] = "the surrogate's prediction is not finite"
     used = used & finite
     device = transcription.device
-    # the flat batch: per problem its zero start (cold), then its K hypotheses (only where used)
-    initial = torch.cat([torch.zeros(B, 1, n, dtype=coefficients.dtype), coefficients], dim=1)
-    initial = torch.where(used[:, None, None], initial, torch.zeros((), dtype=initial.dtype))
-    hypothesis_row = torch.arange(K + 1) > 0
-    row_used = (used[:, None] & hypothesis_row[None, :]).reshape(-1)
+    E = 0
+    if extra_starts is not None:
+        extra_starts = torch.as_tensor(extra_starts).to("cpu", coefficients.dtype)
+        if extra_starts.ndim != 3 or extra_starts.shape[0] != B or extra_starts.shape[2] != n:
+            raise ValueError(f"extra_starts: expected ({B}, E, {n}), got {tuple(extra_starts.shape)}")
+        if not bool(torch.isfinite(extra_starts).all()):
+            raise ValueError("extra_starts: expected finite coefficients, got NaN or inf")
+        E = extra_starts.shape[1]
+    # the flat batch: per problem its zero start (cold), its K hypotheses (only where used), then
+    # its E extra starts
+    hyps = torch.where(used[:, None, None], coefficients, torch.zeros((), dtype=coefficients.dtype))
+    parts = [torch.zeros(B, 1, n, dtype=coefficients.dtype), hyps]
+    if E:
+        parts.append(extra_starts)
+    initial = torch.cat(parts, dim=1)
+    J = K + E + 1  # rows per problem
+    j = torch.arange(J)
+    row_used = ((used[:, None] & (j[None, :] >= 1) & (j[None, :] <= K)) | (j[None, :] > K)).reshape(-1)
     row_reasons = ["" if u else "the zero start" for u in row_used.tolist()]
-    wanted = used.repeat_interleave(K + 1) | ~hypothesis_row.repeat(B)  # zero rows, and used problems' hypotheses
+    wanted = row_used | (j == 0).repeat(B)  # zero rows, used problems' hypotheses, the extra starts
     rows = wanted.nonzero().squeeze(1)
-    flat_problems = problems.repeat_interleave(K + 1).take(rows.to(device))
+    flat_problems = problems.repeat_interleave(J).take(rows.to(device))
     warm = _Rows(
         initial.reshape(-1, n)[rows].to(device),
         row_used[rows].to(device),
@@ -192,8 +213,8 @@ def solve_hypotheses(
         callback=callback,
         warm_start=warm,
     )
-    owner = torch.div(rows, K + 1, rounding_mode="floor")
-    slot = rows % (K + 1) - 1  # -1: the zero start
+    owner = torch.div(rows, J, rounding_mode="floor")
+    slot = rows % J - 1  # -1: the zero start; 0 .. K - 1 the hypotheses; K .. K + E - 1 the extra starts
     effort = torch.where(solved.converged.cpu(), solved.effort.detach().cpu().to(torch.float64), math.inf)
     # per problem the lowest converged effort; efforts within tie_tolerance of it are one minimum,
     # of which the element with the fewest iterations is kept (the zero start first among equals);
@@ -219,7 +240,7 @@ def solve_hypotheses(
             f"{failed[:10]} (pass throw=False to read their statuses)",
             kept,
         )
-    return HypothesisSolve(kept, chosen, solved, predicted, used, owner)
+    return HypothesisSolve(kept, chosen, solved, predicted, used, owner, K)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,14 +272,13 @@ class HypothesisStart:
     def search(
         self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
     ) -> SearchResult:
-        """See :class:`torch_effort.search.Strategy`; ``starts`` are not taken (the surrogate's are).
-
-        Raises:
-            ValueError: ``starts`` given.
-        """
-        if starts is not None:
-            raise ValueError("starts: HypothesisStart takes its starts from the surrogate, got starts")
+        """See :class:`torch_effort.search.Strategy`; ``starts`` (``(B, n)`` or ``(B, E, n)``, e.g.
+        :meth:`torch_effort.datasets.NearestLabels.starts`) are solved in the same batch beside the
+        zero start and the hypotheses (``extra_starts`` of :func:`solve_hypotheses`)."""
         clock = time.perf_counter()
+        if starts is not None:
+            starts = torch.as_tensor(starts)
+            starts = starts[:, None, :] if starts.ndim == 2 else starts
         found = solve_hypotheses(
             transcription,
             problems,
@@ -269,6 +289,7 @@ class HypothesisStart:
             throw=throw,
             interrupt=interrupt,
             callback=callback,
+            extra_starts=starts,
         )
         return _result(self, found, problems.batch_size, time.perf_counter() - clock)
 
@@ -276,6 +297,7 @@ class HypothesisStart:
 def _result(strategy: HypothesisStart, found: HypothesisSolve, B: int, wall: float) -> SearchResult:
     """The :class:`~torch_effort.search.SearchResult` of a hypothesis solve (distinct minima per problem)."""
     flat = found.elements
+    K = found.n_hypotheses
     per_problem: list[list[int]] = [[] for _ in range(B)]
     for r, b in enumerate(found.owner.tolist()):
         per_problem[b].append(r)
@@ -304,7 +326,7 @@ def _result(strategy: HypothesisStart, found: HypothesisSolve, B: int, wall: flo
                 len(per_problem[b]),
                 sum(m[3] for m in distinct),
                 [Minimum(f, fc, c) for _, f, fc, c in distinct],
-                {"reached": True, "start": _label(int(found.chosen[b]))},
+                {"reached": True, "start": _label(int(found.chosen[b]), K)},
             )
         )
         like = found.solution.coefficients
@@ -314,5 +336,5 @@ def _result(strategy: HypothesisStart, found: HypothesisSolve, B: int, wall: flo
     return SearchResult(found.solution, report, minima)
 
 
-def _label(chosen: int) -> str:
-    return "zero" if chosen < 0 else f"hypothesis:{chosen}"
+def _label(chosen: int, K: int) -> str:
+    return "zero" if chosen < 0 else f"hypothesis:{chosen}" if chosen < K else f"extra:{chosen - K}"

@@ -109,3 +109,30 @@ def test_exchange_refusals(capped_dataset, tmp_path):
     exchange_labels(source, tmp_path / "y", m=2, rounds=1)
     with pytest.raises(ValueError, match="another exchange"):
         exchange_labels(source, tmp_path / "y", m=3)
+
+
+def test_nearest_labels_are_the_closest_converged_rows(capped_dataset, toy2_small_transcription, toy2_distribution):
+    from torch_effort.datasets import NearestLabels
+
+    source, solver = capped_dataset
+    data = SolutionDataset(source, converged_only=False)
+    labels = NearestLabels(source, m=2)
+    problems = toy2_distribution.sample(5, seed=99)
+    starts = labels.starts(toy2_small_transcription, problems)
+    assert starts.shape == (5, 2, toy2_small_transcription.n_variables)
+    # by hand: standardised distances to every converged row
+    ok = data.status == 0
+    pool = te.ProblemBatch.from_columns(toy2_small_transcription.model, data.input_names, data.inputs)
+    X, Y = te.search._problem_key(problems), te.search._problem_key(pool)[ok]
+    spread = Y.std(dim=0)
+    keep = spread > 0
+    d = torch.cdist(X[:, keep] / spread[keep], Y[:, keep] / spread[keep])
+    torch.testing.assert_close(starts, data.coefficients[ok][d.argsort(dim=1)[:, :2]], rtol=0, atol=0)
+    # solved from them and zero: never worse than cold, converged where the cold solve is capped
+    found = te.MultiStart(k=0).search(toy2_small_transcription, problems, starts, solver=solver, throw=False)
+    cold = te.solve(toy2_small_transcription, problems, solver=solver, throw=False)
+    assert int(found.solution.converged.sum()) >= int(cold.converged.sum())
+    with pytest.raises(ValueError, match="m: expected"):
+        NearestLabels(source, m=0)
+    with pytest.raises(ValueError, match="transcription: expected the dataset's"):
+        labels.starts(te.Transcription(toy2_small_transcription.model, 5), problems)

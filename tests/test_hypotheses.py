@@ -188,8 +188,27 @@ def test_problems_outside_the_ranges_use_only_their_zero_start(family):
     assert found.elements.batch_size == 3 * int(found.used.sum()) + int(outside.sum())
     with pytest.raises(ValueError, match=r"hypotheses: expected an integer in \[1, 2\]"):
         solve_hypotheses(tr, problems, TorchWarmStart(net), hypotheses=3)
-    with pytest.raises(ValueError, match="starts: HypothesisStart takes its starts"):
-        HypothesisStart(TorchWarmStart(net)).search(tr, problems, torch.zeros(4, 2))
+
+
+def test_extra_starts_are_solved_beside_the_hypotheses(family):
+    """Both hypotheses point at the higher branch; an extra start (as NearestLabels gives) at the
+    lower one is kept, for the problems outside the ranges too (they solve zero and extra starts)."""
+    tr, distribution = family
+    problems = te.ProblemBatch(tr.model, [0.0], [math.pi], t0=0.0, t1=torch.tensor([8.0, 8.0, 8.5]))
+    net = fixed_surrogate(tr, problems.take(torch.arange(2)), [HIGHER, HIGHER], [0.0, 1.0])  # T = 8.5 outside
+    warm = TorchWarmStart(net)
+    extra = torch.tensor(LOWER, dtype=torch.float64).expand(3, 1, 2)
+    found = solve_hypotheses(tr, problems, warm, extra_starts=extra, throw=False)
+    low = te.solve(tr, problems, initial=extra[:, 0])
+    torch.testing.assert_close(found.solution.effort, low.effort, rtol=1e-9, atol=0)
+    assert found.used.tolist() == [True, True, False]
+    assert found.elements.batch_size == 4 + 4 + 2  # zero, two hypotheses, one extra; zero and extra
+    assert found.chosen.tolist() == [2, 2, 2]  # K + 0: the extra start, at the minimum already
+    result = HypothesisStart(warm).search(tr, problems, extra[:, 0], throw=False)
+    assert [p.path["start"] for p in result.report.problems][0] == "extra:0"
+    for bad, match in ((torch.zeros(3, 1, 5), r"extra_starts: expected \(3, E, 2\)"), (extra * math.nan, "finite")):
+        with pytest.raises(ValueError, match=match):
+            solve_hypotheses(tr, problems, warm, extra_starts=bad)
 
 
 def test_spec_versions_and_refusals(tmp_path, family):

@@ -25,7 +25,7 @@ start-strategy names), :mod:`~torch_effort.datasets.generation` (local and Ray, 
 manifest's fields and the resume rules are in ``docs/datasets.md``.
 """
 
-from torch_effort.datasets.exchange import exchange_labels
+from torch_effort.datasets.exchange import NearestLabels, exchange_labels
 from torch_effort.datasets.format import (
     FORMAT,
     FORMAT_VERSION,
@@ -55,6 +55,7 @@ __all__ = [
     "generate",
     "generate_ray",
     "exchange_labels",
+    "NearestLabels",
     "shard_range",
     "summary_table",
     "dataset_config",

@@ -62,7 +62,7 @@ from torch_effort.search import _problem_key, nearest_neighbours
 from torch_effort.solvers import Solver, solve
 from torch_effort.transcription import Transcription
 
-__all__ = ["exchange_labels", "solver_from_record", "PROGRESS"]
+__all__ = ["exchange_labels", "solver_from_record", "NearestLabels", "PROGRESS"]
 
 log = logging.getLogger(__name__)
 
@@ -347,3 +347,73 @@ def exchange_labels(
         if on_shard is not None:
             on_shard(figures)
     return state
+
+
+class NearestLabels:
+    """Starts for new problems from a dataset's labels: per problem the coefficients of the ``m``
+    nearest converged labels (nearest in the problems' boundary values, times and parameters,
+    standardised by the dataset's spread: :func:`torch_effort.search.nearest_neighbours`).
+
+    ``te.MultiStart(k=0).search(tr, problems, NearestLabels(folder).starts(tr, problems))`` solves
+    each problem from its zero start and those labels in one batch, the lowest converged kept (never
+    worse than the cold solve); ``surrogate.hypotheses.solve_hypotheses(..., extra_starts=...)`` adds
+    them to a surrogate's hypotheses.
+
+    Args:
+        dataset: a dataset folder or a :class:`~torch_effort.datasets.SolutionDataset`.
+        m: labels per problem, ``>= 1``.
+        max_dense_residual: leave out labels whose dense ``max |A_p|`` between the nodes exceeds this
+            (``None``: keep every converged label).
+
+    Raises:
+        ValueError: ``m < 1``; a dataset without converged labels; at :meth:`starts`, a transcription
+            or model other than the dataset's.
+    """
+
+    def __init__(self, dataset: Any, m: int = 4, *, max_dense_residual: float | None = None) -> None:
+        from torch_effort.datasets.reading import SolutionDataset
+
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise ValueError(f"m: expected an integer >= 1, got {m!r}")
+        data = dataset if isinstance(dataset, SolutionDataset) else SolutionDataset(dataset)
+        config = data.manifest["config"]
+        self.model = _models.from_record(config["model"])
+        self.transcription_record = config["transcription"]
+        self.m = m
+        tr = Transcription.from_record(self.model, self.transcription_record)
+        pool = ProblemBatch.from_columns(self.model, data.input_names, data.inputs.to(tr.dtype))
+        ok = data.status == int(Status.CONVERGED)
+        if max_dense_residual is not None:
+            from torch_effort.verification import dense_residual_of
+
+            ok &= dense_residual_of(tr, pool, data.coefficients.to(tr.dtype)) <= max_dense_residual
+        if not bool(ok.any()):
+            raise ValueError("dataset: expected converged labels (below max_dense_residual), found none")
+        self.key = _problem_key(pool)[ok]
+        self.coefficients = data.coefficients[ok].to(tr.dtype)
+        self.sample = data.sample[ok]
+
+    def neighbours(self, problems: ProblemBatch) -> torch.Tensor:
+        """``(B, m)`` rows of the kept labels, nearest first."""
+        eligible = torch.ones(self.key.shape[0], dtype=torch.bool)
+        return nearest_neighbours(_problem_key(problems), self.key, self.m, eligible)
+
+    def starts(self, transcription: Transcription, problems: ProblemBatch) -> torch.Tensor:
+        """``(B, m', n)`` the labels' coefficients (``m' = min(m, labels)``), for ``problems`` of
+        ``transcription``.
+
+        Raises:
+            ValueError: ``transcription`` or the problems' model is not the dataset's.
+        """
+        if transcription.record() != self.transcription_record:
+            raise ValueError(
+                f"transcription: expected the dataset's ({self.transcription_record}), got {transcription.record()}"
+            )
+        model = problems.model
+        if type(model) is not type(self.model) or model.describe() != self.model.describe():
+            raise ValueError(
+                f"problems: expected problems of the dataset's {self.model.describe()}, got {model.describe()}"
+            )
+        near = self.neighbours(problems)
+        near = near[:, : int((near >= 0).sum(dim=1).min())] if near.numel() else near
+        return self.coefficients[near].to(transcription.device)
