@@ -149,6 +149,15 @@ def parse_args(argv=None) -> argparse.Namespace:
         "(te.BasinHopping(first=HypothesisStart(...)), --warm-hop-k each; 0: not measured)",
     )
     parser.add_argument("--warm-hop-k", type=int, default=4, help="perturbations per round of that hopping")
+    parser.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        help="a dataset folder of the family (the surrogates' training data): also measure the start from "
+        "each problem's --label-m nearest converged labels and zero (te.datasets.NearestLabels), and each "
+        "surrogate's hypotheses with those labels beside them; the reference is also reported lowered by them",
+    )
+    parser.add_argument("--label-m", type=int, default=4, help="labels per problem with --labels (default 4)")
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument(
         "--reference-cache",
@@ -273,6 +282,45 @@ def main(argv=None) -> int:
     for name, base in (("cold", cold), ("reference", reference)):
         out[name]["converged_above_max_dense_residual"] = int(breaks_newton(base.converged, base.coefficients).sum())
     ref_effort = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
+    cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
+    with_labels_effort = ref_effort
+
+    def measured(sol: te.Solution, wall: float) -> dict:
+        """A warm solve's figures against the reference and the cold solve."""
+        effort = torch.where(sol.converged, sol.effort, torch.full_like(sol.effort, math.inf))
+        reached = sol.converged & (effort <= ref_effort * (1 + REACH))
+        breaks = breaks_newton(sol.converged, sol.coefficients)
+        return {
+            **figures(sol, wall),
+            "reaches_reference_fraction": float(reached.double().mean()),
+            "strictly_lower_than_reference": int((sol.converged & (effort < ref_effort * (1 - REACH))).sum()),
+            "reaches_reference_lowered_by_labels_fraction": float(
+                (sol.converged & (effort <= with_labels_effort * (1 + REACH))).double().mean()
+            ),
+            "converged_above_max_dense_residual": int(breaks.sum()),
+            "reaches_reference_within_max_dense_residual_fraction": float((reached & ~breaks).double().mean()),
+            "worse_than_cold": int((cold.converged & (effort > cold_effort * (1 + 1e-9))).sum()),
+            "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
+            "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,
+        }
+
+    labels = None
+    if args.labels is not None:
+        labels = te.datasets.NearestLabels(args.labels, args.label_m, max_dense_residual=bound)
+        label_starts = labels.starts(tr, problems)
+        t = time.perf_counter()
+        found = te.MultiStart(k=0).search(tr, problems, label_starts, solver=solver, throw=False).solution
+        label_wall = time.perf_counter() - t
+        label_effort = torch.where(found.converged, found.effort, torch.full_like(found.effort, math.inf))
+        with_labels_effort = torch.minimum(ref_effort, label_effort)
+        out["nearest_labels"] = {
+            "search": f"MultiStart(k=0) from zero and the {label_starts.shape[1]} nearest converged labels of "
+            f"{args.labels.name} ({labels.coefficients.shape[0]} labels at most {bound} between the nodes)",
+            **measured(found, label_wall),
+            "lowers_the_reference": int((label_effort < ref_effort * (1 - REACH)).sum()),
+            "starts_per_problem": 1 + label_starts.shape[1],
+        }
+        print("nearest labels", json.dumps(out["nearest_labels"], indent=1), flush=True)
     out["surrogates"] = []
     for stem in args.stems:
         stem = Path(stem)
@@ -285,7 +333,6 @@ def main(argv=None) -> int:
         effort = torch.where(warm.converged, warm.effort, torch.full_like(warm.effort, math.inf))
         reached = warm.converged & (effort <= ref_effort * (1 + REACH))
         warm_breaks = breaks_newton(warm.converged, warm.coefficients)
-        cold_effort = torch.where(cold.converged, cold.effort, torch.full_like(cold.effort, math.inf))
         worse = cold.converged & (effort > cold_effort * (1 + 1e-9))
         # the plain warm start of the hypothesis of lowest predicted effort (one element per problem,
         # no zero start: no guarantee), for comparison
@@ -307,6 +354,9 @@ def main(argv=None) -> int:
             "warm": figures(warm, wall),
             "reaches_reference_fraction": float(reached.double().mean()),
             "strictly_lower_than_reference": int((warm.converged & (effort < ref_effort * (1 - REACH))).sum()),
+            "reaches_reference_lowered_by_labels_fraction": float(
+                (warm.converged & (effort <= with_labels_effort * (1 + REACH))).double().mean()
+            ),
             "converged_above_max_dense_residual": int(warm_breaks.sum()),
             "reaches_reference_within_max_dense_residual_fraction": float((reached & ~warm_breaks).double().mean()),
             "kept_zero_start": int((solved.chosen < 0).sum()),
@@ -335,24 +385,17 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
             hop_wall = time.perf_counter() - t
-            hop_effort = torch.where(hopped.converged, hopped.effort, torch.full_like(hopped.effort, math.inf))
-            hop_reached = hopped.converged & (hop_effort <= ref_effort * (1 + REACH))
-            hop_breaks = breaks_newton(hopped.converged, hopped.coefficients)
             entry["with_hopping"] = {
                 "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
                 "first=HypothesisStart)",
-                **figures(hopped, hop_wall),
-                "reaches_reference_fraction": float(hop_reached.double().mean()),
-                "strictly_lower_than_reference": int(
-                    (hopped.converged & (hop_effort < ref_effort * (1 - REACH))).sum()
-                ),
-                "converged_above_max_dense_residual": int(hop_breaks.sum()),
-                "reaches_reference_within_max_dense_residual_fraction": float(
-                    (hop_reached & ~hop_breaks).double().mean()
-                ),
-                "worse_than_cold": int((cold.converged & (hop_effort > cold_effort * (1 + 1e-9))).sum()),
-                "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / hop_wall,
-                "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / hop_wall,
+                **measured(hopped, hop_wall),
+            }
+        if labels is not None:
+            t = time.perf_counter()
+            both = HypothesisStart(warm_start).search(tr, problems, label_starts, solver=solver, throw=False).solution
+            entry["with_labels"] = {
+                "search": f"HypothesisStart with the {label_starts.shape[1]} nearest labels beside the hypotheses",
+                **measured(both, time.perf_counter() - t),
             }
         out["surrogates"].append(entry)
         print(json.dumps(entry, indent=1), flush=True)

@@ -264,8 +264,14 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
         sys.path.pop(0)
     out = tmp_path / "bench.json"
     stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    # a few labels of the family for --labels (the nearest-label start)
+    spec = SurrogateNetwork.load(stem).spec
+    model = te.models.from_record(spec["model"])
+    distribution = te.ProblemDistribution.from_dict(model, spec["training"]["dataset"]["distribution"])
+    labels = tmp_path / "labels"
+    te.datasets.generate(labels, te.Transcription.from_record(model, spec["transcription"]), distribution, 6, 1, 5)
     argv = [stem, "--problems", "3", "--start", "1", "--step", "1.5", "--reference-k", "1"]
-    argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--json", str(out)]
+    argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--labels", str(labels), "--label-m", "2", "--json", str(out)]
     assert family_benchmark.main(argv) == 0
     record = json.loads(out.read_text())
     assert record["cold"]["converged_fraction"] == 1.0
@@ -278,6 +284,12 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert hop["reaches_reference_fraction"] == 1.0 and hop["worse_than_cold"] == 0
     assert hop["converged_fraction"] == 1.0 and hop["converged_above_max_dense_residual"] == 0
     assert 0 < entry["raw_best_hypothesis"]["angle_error_median"] < 1.0
+    near = record["nearest_labels"]
+    assert (
+        near["reaches_reference_fraction"] == 1.0 and near["worse_than_cold"] == 0 and near["lowers_the_reference"] == 0
+    )
+    assert entry["with_labels"]["reaches_reference_fraction"] == 1.0 and entry["with_labels"]["worse_than_cold"] == 0
+    assert near["starts_per_problem"] == 3  # zero and two labels
 
 
 def test_train_options_bad_input():
