@@ -136,3 +136,34 @@ def test_nearest_labels_are_the_closest_converged_rows(capped_dataset, toy2_smal
         NearestLabels(source, m=0)
     with pytest.raises(ValueError, match="transcription: expected the dataset's"):
         labels.starts(te.Transcription(toy2_small_transcription.model, 5), problems)
+
+
+def test_a_shard_searched_by_neighbour_exchange_records_whose_label_started_a_row(
+    toy2_small_transcription, toy2_distribution
+):
+    """te.datasets.solve_shard with NeighbourExchange (search=neighbour_exchange): the rows a
+    neighbour's solution produced are labelled ``exchange`` and their ``start_from`` is that
+    neighbour's sample (the shard's first sample plus its row)."""
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=4)
+    problems = toy2_distribution.shard(0, 12, 3)
+    strategy = te.search.NeighbourExchange(m=2, rounds=2)
+    solution, start, start_from = te.datasets.solve_shard(
+        toy2_small_transcription, problems, solver, strategy, first_sample=100
+    )
+    cold = te.solve(toy2_small_transcription, problems, solver=solver, throw=False)
+    exchanged = [r for r, label in enumerate(start) if label == "exchange"]
+    assert exchanged and all(not bool(cold.converged[r]) for r in exchanged)  # the capped ones it resolved
+    assert int(solution.converged.sum()) == int(cold.converged.sum()) + len(exchanged)
+    for r in range(12):
+        if r in exchanged:
+            parent = int(start_from[r]) - 100
+            assert 0 <= parent < 12 and parent != r and bool(cold.converged[parent])
+            again = te.solve(
+                toy2_small_transcription,
+                problems.take(torch.tensor([r])),
+                solver=solver,
+                initial=solution.coefficients[[parent]],
+            )
+            assert again.effort.item() == pytest.approx(float(solution.effort[r]), rel=1e-9)
+        else:
+            assert start[r] == "zero" and int(start_from[r]) == -1
