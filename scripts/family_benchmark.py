@@ -331,9 +331,9 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t
         warm = solved.solution
         effort = torch.where(warm.converged, warm.effort, torch.full_like(warm.effort, math.inf))
-        reached = warm.converged & (effort <= ref_effort * (1 + REACH))
-        warm_breaks = breaks_newton(warm.converged, warm.coefficients)
-        worse = cold.converged & (effort > cold_effort * (1 + 1e-9))
+        against = measured(warm, wall)
+        for name in figures(warm, wall):  # the solve's own figures go under "warm"
+            against.pop(name)
         # the plain warm start of the hypothesis of lowest predicted effort (one element per problem,
         # no zero start: no guarantee), for comparison
         t = time.perf_counter()
@@ -352,16 +352,9 @@ def main(argv=None) -> int:
             },
             "hypotheses": network.n_hypotheses,
             "warm": figures(warm, wall),
-            "reaches_reference_fraction": float(reached.double().mean()),
-            "strictly_lower_than_reference": int((warm.converged & (effort < ref_effort * (1 - REACH))).sum()),
-            "reaches_reference_lowered_by_labels_fraction": float(
-                (warm.converged & (effort <= with_labels_effort * (1 + REACH))).double().mean()
-            ),
-            "converged_above_max_dense_residual": int(warm_breaks.sum()),
-            "reaches_reference_within_max_dense_residual_fraction": float((reached & ~warm_breaks).double().mean()),
+            **against,
             "kept_zero_start": int((solved.chosen < 0).sum()),
             "started_warm_fraction": float(solved.used.double().mean()),
-            "worse_than_cold": int(worse.sum()),
             "same_as_cold_fraction": float(
                 (
                     (warm.status == cold.status)
@@ -371,8 +364,6 @@ def main(argv=None) -> int:
                 .mean()
             ),
             "elements_solved": solved.elements.batch_size,
-            "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
-            "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,
             "raw_best_hypothesis": raw_figures(tr, problems, network, reference),
             "onnx_batch1": batch1_us(stem.with_suffix(".onnx"), network.spec),
             "validation": network.spec.get("validation"),
