@@ -28,6 +28,7 @@ def shard_bytes(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.glob("shard-*.parquet"))}
 
 
+@pytest.mark.slow
 def test_exchange_resolves_problems_from_their_neighbours_labels(capped_dataset, toy2_small_transcription, tmp_path):
     source, solver = capped_dataset
     before = SolutionDataset(source, converged_only=False)
@@ -71,6 +72,7 @@ def test_exchange_resolves_problems_from_their_neighbours_labels(capped_dataset,
     assert shard_bytes(tmp_path / "one") == shard_bytes(tmp_path / "out")
 
 
+@pytest.mark.slow
 def test_an_interrupted_exchange_resumes_to_the_same_bytes(capped_dataset, tmp_path):
     import threading
 
