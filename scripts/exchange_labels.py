@@ -26,7 +26,8 @@ import torch
 from torch_effort.datasets.exchange import exchange_labels
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line (``argv``: default ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("source", help="a dataset folder (python -m torch_effort.generate)")
     parser.add_argument("output", help="the folder to write (resumed when it holds the same exchange)")
@@ -34,7 +35,11 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=2, help="sweeps at most (default 2)")
     parser.add_argument("--improvement", type=float, default=1e-9, help="relative fall that counts (default 1e-9)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     torch.set_num_threads(args.threads)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     stop = threading.Event()
