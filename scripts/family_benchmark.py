@@ -313,6 +313,13 @@ def main(argv=None) -> int:
         label_wall = time.perf_counter() - t
         label_effort = torch.where(found.converged, found.effort, torch.full_like(found.effort, math.inf))
         with_labels_effort = torch.minimum(ref_effort, label_effort)
+        lower = label_effort < ref_effort
+        lowered = Baseline(  # the reference lowered by the labels: the motion the raw error is also measured against
+            torch.where(lower, found.status, reference.status),
+            reference.converged | found.converged,
+            torch.where(lower, found.effort, reference.effort),
+            torch.where(lower[:, None], found.coefficients, reference.coefficients),
+        )
         out["nearest_labels"] = {
             "search": f"MultiStart(k=0) from zero and the {label_starts.shape[1]} nearest converged labels of "
             f"{args.labels.name} ({labels.coefficients.shape[0]} labels at most {bound} between the nodes)",
@@ -382,6 +389,7 @@ def main(argv=None) -> int:
                 **measured(hopped, hop_wall),
             }
         if labels is not None:
+            entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()
             both = HypothesisStart(warm_start).search(tr, problems, label_starts, solver=solver, throw=False).solution
             entry["with_labels"] = {
