@@ -1,11 +1,13 @@
 # @package _global_
 # The lazy monkey, posture to posture (+dataset=monkey_posture: any posture in [-1.5, 1.5] moving at up to 0.2, to q in [-pi, pi], alpha in [-1.5, 1.5] at rest, T in [20, 60]; hip limit [-2.5, 2.5]), N_a = 12, N_p = 120, the paper's power.
 # K hypotheses with a value head (surrogate.hypotheses, docs/surrogate.md: K chosen by measurement),
-# trained on the label-search dataset:
+# trained on the label-search dataset after one sweep of the label exchange (798 of 1360 labels
+# improved, 21 resolved; docs/families.md):
 #   nice -n 10 python -m torch_effort.generate +dataset=monkey_posture output=/work/data/monkey_posture
+#   nice -n 10 python scripts/exchange_labels.py /work/data/monkey_posture /work/data/monkey_posture_exchanged --m 4 --rounds 1
 #   python -m surrogate.train surrogate=monkey_posture
 name: monkey_posture
-data: /work/data/monkey_posture
+data: /work/data/monkey_posture_exchanged
 output: surrogate/artifacts/monkey_posture
 training:
   hidden: [128, 128]
@@ -23,7 +25,7 @@ training:
   effort_weight: 0.0
   predicts_multipliers: false
   multiplier_weight: 1.0
-  hypotheses: 4                 # K coefficient vectors per problem (1: a single network)
+  hypotheses: 1                 # K coefficient vectors per problem; on the exchanged labels K = 1 reached more references than K = 4 (12 and 11 of 16) with a lower raw error (docs/families.md)
   predicts_effort: true         # the value head (always on for K > 1)
   value_weight: 1.0             # its loss: the label's log F for the winner, at least that + value_margin for the others
   relaxation: 0.05              # relaxed winner-takes-all: every hypothesis gets this share of the loss
