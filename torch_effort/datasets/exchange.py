@@ -112,8 +112,9 @@ def _read_all(folder: Path, manifest: Mapping[str, Any]):
 
 
 def _column(table, name: str) -> np.ndarray:
+    """A column as numpy; a fixed-size list column (coefficients) as ``(rows, width)`` float64."""
     col = table.column(name).combine_chunks()
-    if hasattr(col, "flatten") and str(col.type).startswith("fixed_size_list"):
+    if pyarrow().types.is_fixed_size_list(col.type):
         width = col.type.list_size
         return np.asarray(col.flatten().to_numpy(zero_copy_only=False), dtype=np.float64).reshape(-1, width)
     return col.to_numpy(zero_copy_only=False)
