@@ -9,7 +9,8 @@ For one or more surrogates of one family (the same training distribution, e.g. K
   ones), optionally followed by ``--reference-hops`` rounds of ``BasinHopping`` around its best, the
   lower of it and the cold solve kept per problem: the lowest known minimum here;
 - warm, per surrogate: ``surrogate.hypotheses.HypothesisStart(OnnxWarmStart(STEM.onnx))``, the zero
-  start and the K hypotheses in one batch, the lowest converged kept (wall time includes inference);
+  start (the cold solve itself, its own batch) and the K hypotheses (one more batch), the lowest
+  converged kept (wall time includes inference and both batches);
   and, for comparison, the plain warm start of the hypothesis of lowest predicted effort
   (``te.solve(..., warm_start=OnnxWarmStart(...))``: one element per problem, no guarantee); with
   ``--warm-hops R``, also the hypothesis start followed by ``R`` rounds of basin hopping around each
@@ -309,7 +310,10 @@ def main(argv=None) -> int:
         labels = te.datasets.NearestLabels(args.labels, args.label_m, max_dense_residual=bound)
         label_starts = labels.starts(tr, problems)
         t = time.perf_counter()
-        found = te.MultiStart(k=0).search(tr, problems, label_starts, solver=solver, throw=False).solution
+        # the cold solve itself (the zero start as its own batch: never worse than cold, bit for bit), and
+        # the labels in one more batch
+        from_labels = te.MultiStart(k=0, zero=False).search(tr, problems, label_starts, solver=solver, throw=False)
+        found = lowest(te.solve(tr, problems, solver=solver, throw=False), from_labels.solution)
         label_wall = time.perf_counter() - t
         label_effort = torch.where(found.converged, found.effort, torch.full_like(found.effort, math.inf))
         with_labels_effort = torch.minimum(ref_effort, label_effort)
@@ -321,8 +325,9 @@ def main(argv=None) -> int:
             torch.where(lower[:, None], found.coefficients, reference.coefficients),
         )
         out["nearest_labels"] = {
-            "search": f"MultiStart(k=0) from zero and the {label_starts.shape[1]} nearest converged labels of "
-            f"{args.labels.name} ({labels.coefficients.shape[0]} labels at most {bound} between the nodes)",
+            "search": f"the cold solve and MultiStart(k=0, zero=False) from the {label_starts.shape[1]} nearest "
+            f"converged labels of {args.labels.name} ({labels.coefficients.shape[0]} labels at most {bound} "
+            "between the nodes)",
             **measured(found, label_wall),
             "lowers_the_reference": int((label_effort < ref_effort * (1 - REACH)).sum()),
             "starts_per_problem": 1 + label_starts.shape[1],

@@ -16,15 +16,18 @@ others, at least that plus ``value_margin`` (a losing hypothesis stands for a mi
 the label, the lowest known): the lowest predicted effort so points at the winner.
 
 Solving (:class:`HypothesisStart`, a :mod:`torch_effort.search` strategy, and :func:`solve_hypotheses`):
-the ``K`` hypotheses **and the zero start** of every problem are solved in one batched ``te.solve`` of
-``B (K + 1)`` elements, the zero elements exactly as a cold solve starts (zero coefficients, zero
-multipliers: they are the warm start's unused rows), the hypotheses with least-squares multipliers;
-per problem the converged element of lowest effort is kept (elements within ``tie_tolerance``, 1e-9
-relative, of it are the same minimum: the one of fewest iterations is kept). So a warm-started result
-is never worse than a cold zero start: where the cold solve converges, the result converges with an
-effort at most the cold one times ``1 + 1e-9`` (the zero element *is* that solve, inside the batch);
-where it does not, the result is a hypothesis that converged, or a failed element (``throw=False``)
-as the cold solve would be.
+the zero start of every problem is solved as a batch of its own, ``te.solve(transcription, problems)``
+itself (zero coefficients, zero multipliers, the same ``B`` rows in the same order), then the ``K``
+hypotheses (and any extra starts) of every problem in one more batched ``te.solve`` (least-squares
+multipliers); per problem the converged element of lowest effort is kept (elements within
+``tie_tolerance``, 1e-9 relative, of it are the same minimum: the one of fewest iterations is kept).
+So a warm-started result is never worse than a cold zero start: where the cold solve converges, the
+result converges with an effort at most the cold one times ``1 + 1e-9``; where it does not, the result
+is a hypothesis that converged, or the cold solve's failed element (``throw=False``). The zero
+elements *are* the cold solve, bit for bit: a batched solve's rounding depends on the batch it is in
+(the matrix products' kernels change with the number of rows), and on a problem whose paths part at
+rounding level (the monkey's held-out problem 0: 126 iterations alone, 156 in a batch of two copies)
+a zero start solved inside a larger batch is a different solve.
 A problem outside the surrogate's training ranges (or whose prediction is not finite) has only its
 zero start solved, and its note says why.
 """
@@ -105,13 +108,13 @@ class HypothesisSolve:
 
 
 class _Rows:
-    """The warm start of the flat batch: hypothesis rows used, zero rows cold."""
+    """The warm start of the hypothesis and extra rows (every row used)."""
 
-    def __init__(self, initial: torch.Tensor, used: torch.Tensor, reasons: list[str]) -> None:
-        self.initial, self.used, self.reasons = initial, used, reasons
+    def __init__(self, initial: torch.Tensor, used: torch.Tensor) -> None:
+        self.initial, self.used = initial, used
 
     def __call__(self, transcription, problems) -> WarmStart:
-        return WarmStart(self.initial, None, self.used, self.reasons)
+        return WarmStart(self.initial, None, self.used, [""] * self.used.numel())
 
 
 def solve_hypotheses(
@@ -127,8 +130,9 @@ def solve_hypotheses(
     tie_tolerance: float = 1e-9,
     extra_starts: torch.Tensor | None = None,
 ) -> HypothesisSolve:
-    """Solve every problem from its zero start and its surrogate hypotheses in one batch; keep the
-    lowest converged effort (module docstring: never worse than a cold zero start).
+    """Solve every problem from its zero start (one batch: the cold solve itself) and from its
+    surrogate hypotheses (a second batch); keep the lowest converged effort (module docstring: never
+    worse than a cold zero start).
 
     Args:
         transcription: the problems' transcription (checked against the surrogate's spec).
@@ -141,8 +145,8 @@ def solve_hypotheses(
         tie_tolerance: converged elements whose efforts are within this (relative) of the lowest are
             the same minimum; the one of fewest iterations is kept (the zero start first among
             equals), so the kept effort is at most the lowest times ``1 + tie_tolerance``.
-        extra_starts: ``(B, E, n)`` more starts per problem, solved in the same batch after the
-            hypotheses (also where the surrogate is not used), e.g. the nearest labels of a dataset
+        extra_starts: ``(B, E, n)`` more starts per problem, solved in the hypotheses' batch after
+            them (also where the surrogate is not used), e.g. the nearest labels of a dataset
             (:class:`torch_effort.datasets.NearestLabels`); a row that is not finite is refused.
 
     Returns:
@@ -185,8 +189,9 @@ def solve_hypotheses(
         if not bool(torch.isfinite(extra_starts).all()):
             raise ValueError("extra_starts: expected finite coefficients, got NaN or inf")
         E = extra_starts.shape[1]
-    # the flat batch: per problem its zero start (cold), its K hypotheses (only where used), then
-    # its E extra starts
+    # the flat layout: per problem its zero start (cold), its K hypotheses (only where used), then its
+    # E extra starts; the zero starts are solved as a batch of their own, the very call a cold solve
+    # of these problems is (so its rounding is that solve's, not that of a batch with other starts)
     hyps = torch.where(used[:, None, None], coefficients, torch.zeros((), dtype=coefficients.dtype))
     parts = [torch.zeros(B, 1, n, dtype=coefficients.dtype), hyps]
     if E:
@@ -195,24 +200,20 @@ def solve_hypotheses(
     J = K + E + 1  # rows per problem
     j = torch.arange(J)
     row_used = ((used[:, None] & (j[None, :] >= 1) & (j[None, :] <= K)) | (j[None, :] > K)).reshape(-1)
-    row_reasons = ["" if u else "the zero start" for u in row_used.tolist()]
     wanted = row_used | (j == 0).repeat(B)  # zero rows, used problems' hypotheses, the extra starts
     rows = wanted.nonzero().squeeze(1)
-    flat_problems = problems.repeat_interleave(J).take(rows.to(device))
-    warm = _Rows(
-        initial.reshape(-1, n)[rows].to(device),
-        row_used[rows].to(device),
-        [row_reasons[r] for r in rows.tolist()],
-    )
-    solved = te.solve(
-        transcription,
-        flat_problems,
-        solver=solver,
-        throw=False,
-        interrupt=interrupt,
-        callback=callback,
-        warm_start=warm,
-    )
+    is_zero = rows % J == 0
+    options = dict(solver=solver, throw=False, interrupt=interrupt, callback=callback)
+    cold = te.solve(transcription, problems, **options)
+    pieces, order = [cold], [is_zero.nonzero().squeeze(1)]
+    started = rows[~is_zero]
+    if started.numel():
+        count = started.numel()
+        warm = _Rows(initial.reshape(-1, n)[started].to(device), torch.ones(count, dtype=torch.bool, device=device))
+        flat = problems.take(torch.div(started, J, rounding_mode="floor").to(device))
+        pieces.append(te.solve(transcription, flat, warm_start=warm, **options))
+        order.append((~is_zero).nonzero().squeeze(1))
+    solved = te.Solution.cat(pieces, order)
     owner = torch.div(rows, J, rounding_mode="floor")
     slot = rows % J - 1  # -1: the zero start; 0 .. K - 1 the hypotheses; K .. K + E - 1 the extra starts
     effort = torch.where(solved.converged.cpu(), solved.effort.detach().cpu().to(torch.float64), math.inf)
@@ -245,9 +246,10 @@ def solve_hypotheses(
 
 @dataclasses.dataclass(frozen=True)
 class HypothesisStart:
-    """A :mod:`torch_effort.search` strategy: the zero start and the surrogate's hypotheses of every
-    problem in one batch, the lowest converged kept (:func:`solve_hypotheses`). Usable wherever a
-    strategy is (``strategy.search(tr, problems)``, ``te.datasets.generate(search=...)``).
+    """A :mod:`torch_effort.search` strategy: the zero start of every problem (the cold solve itself)
+    and the surrogate's hypotheses (one more batch), the lowest converged kept
+    (:func:`solve_hypotheses`). Usable wherever a strategy is (``strategy.search(tr, problems)``,
+    ``te.datasets.generate(search=...)``).
 
     Attributes:
         surrogate: a :class:`surrogate.warm_start.SurrogateWarmStart`.
@@ -273,8 +275,8 @@ class HypothesisStart:
         self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
     ) -> SearchResult:
         """See :class:`torch_effort.search.Strategy`; ``starts`` (``(B, n)`` or ``(B, E, n)``, e.g.
-        :meth:`torch_effort.datasets.NearestLabels.starts`) are solved in the same batch beside the
-        zero start and the hypotheses (``extra_starts`` of :func:`solve_hypotheses`)."""
+        :meth:`torch_effort.datasets.NearestLabels.starts`) are solved after the hypotheses, in their
+        batch (``extra_starts`` of :func:`solve_hypotheses`)."""
         clock = time.perf_counter()
         if starts is not None:
             starts = torch.as_tensor(starts)

@@ -151,10 +151,10 @@ def test_warm_start_is_never_worse_than_a_cold_zero_start(family):
     assert bool(found.solution.converged.all())
     assert bool((found.solution.effort <= cold.effort * (1 + 1e-9)).all())
     assert torch.allclose(found.solution.effort, cold.effort, rtol=1e-10, atol=0)
-    # the zero start inside the batch is the cold solve: same iterations, same effort to rounding
+    # the zero starts are the cold solve itself, bit for bit
     zero = found.elements[(torch.arange(found.owner.numel()) % 3 == 0).nonzero().squeeze(1)]
-    assert torch.equal(zero.iterations, cold.iterations)
-    assert float(((zero.effort - cold.effort) / cold.effort).abs().max()) < 1e-12
+    for name in ("coefficients", "multipliers", "effort", "status", "iterations"):
+        assert torch.equal(getattr(zero, name), getattr(cold, name)), name
     assert found.elements.batch_size == 3 * 16 and found.predicted.shape == (16, 2)
     # only the hypothesis of lowest predicted effort (HIGHER): still never worse
     one = solve_hypotheses(tr, problems, warm, hypotheses=1)

@@ -680,6 +680,11 @@ class MultiStart:
     The starts of problem ``b``, in this order: the zero start (``zero=True``), the caller's starts
     (``starts[b]``, ``(K', n)``), then ``k`` random ones, ``random_starts(tr, B, k, scale, decay,
     seed)[b]`` (``b_j ~ N(0, (scale / k_j^decay)^2)`` for mode number ``k_j``): ``K = zero + K' + k``.
+    The zero start is one element of that batch, started like every other (least-squares multipliers
+    at zero coefficients), so it is not the cold solve ``te.solve(tr, problems)``: a batched solve's
+    rounding depends on the rows beside it, and on a problem whose paths part at rounding level the
+    two end apart. Where a result must never be worse than the cold solve, solve that and keep the
+    lower of the two (the surrogate's hypothesis start solves its zero starts as that very call).
 
     Attributes:
         k: random starts per problem, ``>= 0``.
