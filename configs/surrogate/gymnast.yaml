@@ -1,13 +1,15 @@
 # @package _global_
 # The 3-link gymnast (+dataset=gymnast: hanging at rest to theta1 in [pi/2, pi], phi2, phi3 in [-0.5, 0.5] at rest, T in [20, 40]), N_a = 10, N_p = 100.
 # K hypotheses with a value head (surrogate.hypotheses, docs/surrogate.md: K chosen by measurement),
-# trained on the label-search dataset after its problems lent each other their labels (8 sweeps of the
-# 4 nearest converged labels: 39 of 39 UNRESOLVED resolved, 198 of 217 labels lowered; docs/families.md):
+# trained on the label-search dataset after its problems lent each other their labels: the first 26
+# shards (416 problems) copied aside, then 8 sweeps of the 4 nearest converged labels (73 of 73
+# UNRESOLVED resolved, 317 of 343 labels lowered; docs/families.md, sixth session):
 #   nice -n 10 python -m torch_effort.generate +dataset=gymnast output=/work/data/gymnast
-#   nice -n 10 python scripts/exchange_labels.py /work/data/gymnast /work/data/gymnast_exchanged --m 4 --rounds 10
+#   cp -a /work/data/gymnast /work/data/gymnast_s6   # when it had 26 shards
+#   nice -n 10 python scripts/exchange_labels.py /work/data/gymnast_s6 /work/data/gymnast_exchanged_s6 --m 4 --rounds 8
 #   python -m surrogate.train surrogate=gymnast
 name: gymnast
-data: /work/data/gymnast_exchanged
+data: /work/data/gymnast_exchanged_s6
 output: surrogate/artifacts/gymnast
 training:
   hidden: [128, 128]
