@@ -396,9 +396,11 @@ def main(argv=None) -> int:
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()
-            both = HypothesisStart(warm_start).search(tr, problems, label_starts, solver=solver, throw=False).solution
+            lent = HypothesisStart(warm_start, labels=labels)
+            both = lent.search(tr, problems, solver=solver, throw=False).solution
             entry["with_labels"] = {
-                "search": f"HypothesisStart with the {label_starts.shape[1]} nearest labels beside the hypotheses",
+                "search": f"HypothesisStart(labels=NearestLabels(m={args.label_m})): the nearest labels beside the "
+                "hypotheses",
                 **measured(both, time.perf_counter() - t),
             }
         out["surrogates"].append(entry)

@@ -256,31 +256,53 @@ class HypothesisStart:
         hypotheses: solve only the this many of lowest predicted effort (default all).
         tie_tolerance: see :func:`solve_hypotheses`.
         tolerance: how minima are told apart in the report.
+        labels: ``None``, or starts lent by solved problems: an object whose ``starts(transcription,
+            problems)`` returns ``(B, E, n)`` coefficients, e.g.
+            ``te.datasets.NearestLabels(folder, m=4)`` (the ``m`` nearest converged labels of a
+            dataset of the family), solved beside the hypotheses (after the caller's ``starts``) in
+            their batch. On the gymnast's 16 held-out problems the 4 nearest labels of its 416
+            exchanged problems beside the checked-in K = 4 reach the lowest known minimum on 14 of 16
+            (11 without), kept median 9 iterations (17) (docs/families.md).
     """
 
     surrogate: Any
     hypotheses: int | None = None
     tie_tolerance: float = 1e-9
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
+    labels: Any = None
+
+    def __post_init__(self) -> None:
+        if self.labels is not None and not callable(getattr(self.labels, "starts", None)):
+            raise ValueError(
+                "labels: expected None or an object with starts(transcription, problems) (e.g. "
+                f"te.datasets.NearestLabels), got {type(self.labels).__name__}"
+            )
 
     def describe(self) -> dict[str, Any]:
         spec = self.surrogate.spec
-        return {
+        out = {
             "kind": "hypotheses",
             "hypotheses": self.hypotheses or int(spec.get("hypotheses", 1)),
             "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
         }
+        if self.labels is not None:
+            describe = getattr(self.labels, "describe", None)
+            out["labels"] = describe() if callable(describe) else {"kind": type(self.labels).__name__}
+        return out
 
     def search(
         self, transcription, problems, starts=None, *, solver=None, throw=True, interrupt=None, callback=None
     ) -> SearchResult:
         """See :class:`torch_effort.search.Strategy`; ``starts`` (``(B, n)`` or ``(B, E, n)``, e.g.
-        :meth:`torch_effort.datasets.NearestLabels.starts`) are solved after the hypotheses, in their
-        batch (``extra_starts`` of :func:`solve_hypotheses`)."""
+        :meth:`torch_effort.datasets.NearestLabels.starts`) and then :attr:`labels`' starts are solved
+        after the hypotheses, in their batch (``extra_starts`` of :func:`solve_hypotheses`)."""
         clock = time.perf_counter()
         if starts is not None:
             starts = torch.as_tensor(starts)
             starts = starts[:, None, :] if starts.ndim == 2 else starts
+        if self.labels is not None:
+            lent = torch.as_tensor(self.labels.starts(transcription, problems)).cpu()
+            starts = lent if starts is None else torch.cat([starts.cpu().to(lent.dtype), lent], dim=1)
         found = solve_hypotheses(
             transcription,
             problems,

@@ -130,6 +130,7 @@ def test_nearest_labels_are_the_closest_converged_rows(capped_dataset, toy2_smal
     keep = spread > 0
     d = torch.cdist(X[:, keep] / spread[keep], Y[:, keep] / spread[keep])
     torch.testing.assert_close(starts, data.coefficients[ok][d.argsort(dim=1)[:, :2]], rtol=0, atol=0)
+    assert labels.describe() == {"kind": "nearest_labels", "m": 2, "labels": int(ok.sum()), "max_dense_residual": None}
     # solved from them and zero: never worse than cold, converged where the cold solve is capped
     found = te.MultiStart(k=0).search(toy2_small_transcription, problems, starts, solver=solver, throw=False)
     cold = te.solve(toy2_small_transcription, problems, solver=solver, throw=False)

@@ -206,6 +206,23 @@ def test_extra_starts_are_solved_beside_the_hypotheses(family):
     assert found.chosen.tolist() == [2, 2, 2]  # K + 0: the extra start, at the minimum already
     result = HypothesisStart(warm).search(tr, problems, extra[:, 0], throw=False)
     assert [p.path["start"] for p in result.report.problems][0] == "extra:0"
+
+    class Lender:  # what te.datasets.NearestLabels is to the strategy: starts per problem
+        def starts(self, transcription, problems):
+            assert transcription is tr
+            return extra
+
+        def describe(self):
+            return {"kind": "lender"}
+
+    lent = HypothesisStart(warm, labels=Lender())
+    by_field = lent.search(tr, problems, throw=False)
+    assert torch.equal(by_field.solution.coefficients, result.solution.coefficients)
+    assert lent.describe()["labels"] == {"kind": "lender"}
+    both = lent.search(tr, problems, extra[:, 0] * 0.5, throw=False)  # the caller's starts first, then the lent
+    assert [p.path["start"] for p in both.report.problems][0] == "extra:1"
+    with pytest.raises(ValueError, match=r"labels: expected None or an object with starts\(transcription, problems\)"):
+        HypothesisStart(warm, labels=extra)
     for bad, match in ((torch.zeros(3, 1, 5), r"extra_starts: expected \(3, E, 2\)"), (extra * math.nan, "finite")):
         with pytest.raises(ValueError, match=match):
             solve_hypotheses(tr, problems, warm, extra_starts=bad)

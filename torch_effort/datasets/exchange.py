@@ -356,9 +356,10 @@ class NearestLabels:
     standardised by the dataset's spread: :func:`torch_effort.search.nearest_neighbours`).
 
     ``te.MultiStart(k=0).search(tr, problems, NearestLabels(folder).starts(tr, problems))`` solves
-    each problem from its zero start and those labels in one batch, the lowest converged kept (never
-    worse than the cold solve); ``surrogate.hypotheses.solve_hypotheses(..., extra_starts=...)`` adds
-    them to a surrogate's hypotheses.
+    each problem from its zero start and those labels in one batch, the lowest converged kept (its
+    zero start is an element of that batch, not the cold solve itself: keep the lower of it and
+    ``te.solve`` where the result must never be worse than cold); the surrogate's
+    ``HypothesisStart(surrogate, labels=NearestLabels(folder))`` solves them beside its hypotheses.
 
     Args:
         dataset: a dataset folder or a :class:`~torch_effort.datasets.SolutionDataset`.
@@ -381,6 +382,7 @@ class NearestLabels:
         self.model = _models.from_record(config["model"])
         self.transcription_record = config["transcription"]
         self.m = m
+        self.max_dense_residual = max_dense_residual
         tr = Transcription.from_record(self.model, self.transcription_record)
         pool = ProblemBatch.from_columns(self.model, data.input_names, data.inputs.to(tr.dtype))
         ok = data.status == int(Status.CONVERGED)
@@ -393,6 +395,15 @@ class NearestLabels:
         self.key = _problem_key(pool)[ok]
         self.coefficients = data.coefficients[ok].to(tr.dtype)
         self.sample = data.sample[ok]
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: what lends the starts (for a strategy's ``describe()``)."""
+        return {
+            "kind": "nearest_labels",
+            "m": self.m,
+            "labels": int(self.coefficients.shape[0]),
+            "max_dense_residual": self.max_dense_residual,
+        }
 
     def neighbours(self, problems: ProblemBatch) -> torch.Tensor:
         """``(B, m)`` rows of the kept labels, nearest first."""
