@@ -108,13 +108,15 @@ class HypothesisSolve:
 
 
 class _Rows:
-    """The warm start of the hypothesis and extra rows (every row used)."""
+    """The warm start of the hypothesis and extra rows: every row starts from its ``initial`` row."""
 
-    def __init__(self, initial: torch.Tensor, used: torch.Tensor) -> None:
-        self.initial, self.used = initial, used
+    def __init__(self, initial: torch.Tensor) -> None:
+        self.initial = initial
 
     def __call__(self, transcription, problems) -> WarmStart:
-        return WarmStart(self.initial, None, self.used, [""] * self.used.numel())
+        rows = self.initial.shape[0]
+        used = torch.ones(rows, dtype=torch.bool, device=self.initial.device)
+        return WarmStart(self.initial, None, used, [""] * rows)
 
 
 def solve_hypotheses(
@@ -208,8 +210,7 @@ def solve_hypotheses(
     pieces, order = [cold], [is_zero.nonzero().squeeze(1)]
     started = rows[~is_zero]
     if started.numel():
-        count = started.numel()
-        warm = _Rows(initial.reshape(-1, n)[started].to(device), torch.ones(count, dtype=torch.bool, device=device))
+        warm = _Rows(initial.reshape(-1, n)[started].to(device))
         flat = problems.take(torch.div(started, J, rounding_mode="floor").to(device))
         pieces.append(te.solve(transcription, flat, warm_start=warm, **options))
         order.append((~is_zero).nonzero().squeeze(1))
