@@ -25,6 +25,7 @@ import torch
 import torch_effort as te
 from surrogate.network import input_names_for
 from torch_effort.datasets import SolutionDataset
+from torch_effort.problem import BOUNDARY_GROUPS
 from torch_effort.transcription import compare_records
 
 __all__ = [
@@ -47,6 +48,9 @@ def transcription_from_record(model: te.LagrangianModel, record: Mapping[str, An
     """The transcription a manifest's ``config.transcription`` record describes:
     :meth:`torch_effort.Transcription.from_record` (the older name)."""
     return te.Transcription.from_record(model, record)
+
+
+_PER_ROW = ("inputs", "coefficients", "multipliers", "effort", "iterations", "sample", "table_inputs")
 
 
 @dataclass
@@ -85,8 +89,7 @@ class SurrogateData:
 
     def rows(self, index: torch.Tensor) -> SurrogateData:
         """The rows ``index`` (a 1-D index or boolean mask), every per-row field taken alike."""
-        per_row = ("inputs", "coefficients", "multipliers", "effort", "iterations", "sample", "table_inputs")
-        return replace(self, **{name: getattr(self, name)[index] for name in per_row})
+        return replace(self, **{name: getattr(self, name)[index] for name in _PER_ROW})
 
     def dense_residual(self, points_per_interval: int = 20) -> torch.Tensor:
         """``(N,)`` each label's ``max |A_p|`` between the collocation nodes
@@ -132,6 +135,71 @@ class SurrogateData:
         x = self.table_inputs if index is None else self.table_inputs[index]
         tr = self.transcription
         return te.ProblemBatch.from_columns(tr.model, self.manifest["columns"], x, dtype=tr.dtype)
+
+    def mirrored(self, *, check: bool = True) -> SurrogateData:
+        """The mirror images of the rows: every boundary value (posture and velocity, every coordinate)
+        and every coefficient and multiplier negated; durations, parameters and efforts as they are.
+
+        A model whose Lagrangian and power are even in the coordinates (the lazy monkey: gravity and the
+        kinetic energy depend on ``cos`` of the angles, the power on torque times rate) maps each exact
+        solution to the exact solution of the mirrored problem: the constraints are odd in the
+        coefficients, the effort even. With a symmetric joint limit (``[-a, a]``, the transcription's
+        ``cos^2`` map) the mapped variable's mirror is ``pi/2 - x``, which the boundary interpolation
+        carries, so the coefficients still just change sign (measured on `monkey_posture`: the
+        mirrored labels' ``max|C|`` and efforts equal the originals' to rounding).
+
+        Args:
+            check: evaluate the mirrored labels and refuse a model that is not so symmetric.
+
+        Raises:
+            ValueError: with ``check``, a mirrored label whose constraint violation exceeds 10 times the
+                label's plus ``1e-8``, or whose effort differs by more than ``1e-8`` relative (naming the
+                row and both figures).
+        """
+        flip_table = [name.partition(".")[0] in BOUNDARY_GROUPS for name in self.manifest["columns"]]
+        flip_inputs = [name.partition(".")[0] in BOUNDARY_GROUPS for name in self.input_names]
+
+        def signs(flags):
+            return 1.0 - 2.0 * torch.tensor(flags, dtype=self.inputs.dtype)
+
+        out = replace(
+            self,
+            inputs=self.inputs * signs(flip_inputs),
+            table_inputs=self.table_inputs * signs(flip_table).to(self.table_inputs.dtype),
+            coefficients=-self.coefficients,
+            multipliers=-self.multipliers,
+        )
+        if check and len(self):
+            tr = self.transcription
+            pairs = []
+            for data in (self, out):
+                prepared = tr.prepare(data.problems())
+                x = data.coefficients.to(tr.dtype)
+                violation = tr.constraints(prepared, x).abs().amax(dim=1) if tr.n_constraints else None
+                pairs.append((violation, tr.effort(prepared, x)))
+            (v0, f0), (v1, f1) = pairs
+            if v0 is not None:
+                bad = ~(v1 <= 10 * v0 + 1e-8)
+                if bool(bad.any()):
+                    i = int(bad.nonzero()[0])
+                    raise ValueError(
+                        f"mirror: {type(tr.model).__name__} is not symmetric under negating its coordinates: the "
+                        f"mirrored label of row {i} (sample {int(self.sample[i])}) has max|C| = {float(v1[i]):.3e}, "
+                        f"the label {float(v0[i]):.3e}"
+                    )
+            bad = ~((f1 - f0).abs() <= 1e-8 * f0.abs())
+            if bool(bad.any()):
+                i = int(bad.nonzero()[0])
+                raise ValueError(
+                    f"mirror: {type(tr.model).__name__} is not symmetric under negating its coordinates: the "
+                    f"mirrored label of row {i} (sample {int(self.sample[i])}) has effort {float(f1[i])!r}, "
+                    f"the label {float(f0[i])!r}"
+                )
+        return out
+
+    def joined(self, other: SurrogateData) -> SurrogateData:
+        """These rows, then ``other``'s (the same dataset's fields, e.g. :meth:`mirrored` rows)."""
+        return replace(self, **{name: torch.cat([getattr(self, name), getattr(other, name)]) for name in _PER_ROW})
 
     def split(self, validation_fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A seeded random split into training and validation rows.

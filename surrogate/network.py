@@ -442,19 +442,33 @@ class SurrogateNetwork(torch.nn.Module):
 
     @torch.no_grad()
     def set_normalisation(
-        self, inputs: torch.Tensor, coefficients: torch.Tensor, multipliers: torch.Tensor | None = None
+        self,
+        inputs: torch.Tensor,
+        coefficients: torch.Tensor,
+        multipliers: torch.Tensor | None = None,
+        *,
+        output_scale_power: float = 1.0,
     ) -> None:
         """Set the shift/scale buffers to the mean and standard deviation of training data (a column
         that does not vary gets scale 1) and record the inputs' min/max as ``spec["training_ranges"]``.
+
+        The coefficients' scales are ``s_i^p r^(1 - p)`` with ``s_i`` a column's standard deviation,
+        ``r`` the root mean square of the ``s_i`` and ``p = output_scale_power``: ``p = 1`` makes every
+        coefficient count alike in the normalised squared error a network is trained on (the small,
+        high-frequency modes as much as the large ones), ``p = 0`` gives one common scale (the squared
+        error of the coefficients themselves, the large modes dominating), ``p = 1/2`` between the two.
 
         Args:
             inputs: ``(N, F)`` raw inputs.
             coefficients: ``(N, n)`` target coefficients.
             multipliers: ``(N, m)`` target multipliers (used with ``predicts_multipliers``).
+            output_scale_power: ``p`` above, in ``[0, 1]``.
 
         Raises:
-            ValueError: shapes that do not match the network.
+            ValueError: shapes that do not match the network, a power outside ``[0, 1]``.
         """
+        if isinstance(output_scale_power, bool) or not 0.0 <= float(output_scale_power) <= 1.0:
+            raise ValueError(f"output_scale_power: expected a number in [0, 1], got {output_scale_power!r}")
         if inputs.ndim != 2 or inputs.shape[1] != self.n_inputs:
             raise ValueError(f"inputs: expected shape (N, {self.n_inputs}), got {tuple(inputs.shape)}")
         if coefficients.shape != (inputs.shape[0], self.n_variables):
@@ -475,6 +489,9 @@ class SurrogateNetwork(torch.nn.Module):
             std = data.std(dim=0, unbiased=False) if data.shape[0] > 1 else torch.zeros_like(mean)
             level = max(float(std.abs().max()) if std.numel() else 0.0, 1e-300)
             std = torch.where(std > 1e-9 * level, std, torch.ones_like(std))
+            if scale is self.output_scale and float(output_scale_power) != 1.0:
+                p = float(output_scale_power)
+                std = std**p * float(std.square().mean().sqrt()) ** (1.0 - p)
             shift.copy_(mean.to(shift.dtype))
             scale.copy_(std.to(scale.dtype))
         x = inputs.to(torch.float64)

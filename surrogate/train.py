@@ -78,6 +78,17 @@ class TrainOptions:
             labels that obey Newton only at the collocation nodes. On ``monkey_posture`` the 847
             converged labels fall into two groups, at most 0.2 and 10 to 6e4 (the 25 outliers, all 23
             above effort 1000 among them).
+        output_scale_power: how the coefficients are scaled for the loss
+            (:meth:`SurrogateNetwork.set_normalisation`): 1 divides each by its own standard deviation
+            (every mode counts alike), 0 by one common scale, between them the geometric blend. Measured on
+            the gymnast's 416 exchanged labels (K = 4, seeds 0-2; docs/families.md, seventh session): the
+            chosen hypothesis's median coefficient error 0.41 at 1, 0.29 at 0.5, and a median max|A_p|
+            of 2.8 and 2.5; at 0, 0.28 but max|A_p| 38 (the small high-frequency modes, which carry the
+            residual, left to chance; seed 0).
+        mirror: train on every training row and its mirror image too
+            (:meth:`SurrogateData.mirrored`: the boundary values, coefficients and multipliers negated),
+            for a model and family symmetric under negating the coordinates (the lazy monkey posture to
+            posture); the mirrored labels are checked to be exact. The validation rows are not mirrored.
         progress: ``"auto"`` (a bar on a terminal only), ``"always"`` or ``"never"``.
     """
 
@@ -105,6 +116,8 @@ class TrainOptions:
     value_margin: float = 0.1
     max_effort: float | None = None
     max_dense_residual: float | None = None
+    output_scale_power: float = 1.0
+    mirror: bool = False
     progress: str = "auto"
 
     def __post_init__(self) -> None:
@@ -134,6 +147,12 @@ class TrainOptions:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                     raise ValueError(f"{name}: expected a number > 0 or None, got {v!r}")
                 setattr(self, name, float(v))
+        v = self.output_scale_power
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+            raise ValueError(f"output_scale_power: expected a number in [0, 1], got {v!r}")
+        self.output_scale_power = float(v)
+        if not isinstance(self.mirror, bool):
+            raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
         if not 0 <= self.relaxation <= 1:
             raise ValueError(f"relaxation: expected a number in [0, 1], got {self.relaxation!r}")
         if self.hypotheses > 1:
@@ -341,6 +360,11 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         data = data.rows(keep)
     torch.manual_seed(options.seed)
     train_idx, val_idx = data.split(options.validation_fraction, options.seed)
+    original, original_train = data, train_idx
+    if options.mirror:  # the mirror images of the training rows, after them (validation stays as it is)
+        n = len(data)
+        data = data.joined(data.rows(train_idx).mirrored())
+        train_idx = torch.cat([train_idx, n + torch.arange(train_idx.numel())])
     tr = data.transcription
     spec = make_spec(
         tr,
@@ -358,10 +382,10 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         data.inputs[train_idx].float(),
         data.coefficients[train_idx].float(),
         data.multipliers[train_idx].float() if options.predicts_multipliers else None,
+        output_scale_power=options.output_scale_power,
     )
-    net.spec["training_ranges"] = declared_ranges(
-        data.transcription.model, data.input_names, data.inputs, data.manifest["config"].get("distribution")
-    )
+    distribution = original.manifest["config"].get("distribution")
+    net.spec["training_ranges"] = declared_ranges(tr.model, original.input_names, original.inputs, distribution)
     X = data.inputs.float()
     Y = (data.coefficients.float() - net.output_shift) / net.output_scale
     M = None
@@ -442,7 +466,7 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
     net.load_state_dict(best_state)
     net.eval()
     validation = evaluate(net, data, val_idx)
-    training = evaluate(net, data, train_idx)
+    training = evaluate(net, original, original_train)
     wall = time.perf_counter() - start
     log.info("validation: %s", validation.format())
     report = {
@@ -452,13 +476,18 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         "best_epoch": best_epoch,
         "best_validation_loss": best,
         "wall_time_s": wall,
-        "rows": {"training": int(train_idx.numel()), "validation": int(val_idx.numel())},
+        "rows": {
+            "training": int(original_train.numel()),
+            "validation": int(val_idx.numel()),
+            "mirrored": int(train_idx.numel() - original_train.numel()),
+        },
     }
     net.spec["validation"] = validation.to_dict()
     net.spec["training"] = {
         "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(options).items()},
         "dataset": {
-            "rows": len(data),
+            "rows": len(original),
+            "rows_mirrored": int(train_idx.numel() - original_train.numel()),
             "rows_left_out": left_out["left_out"],
             "rows_above_max_effort": left_out["above_max_effort"],
             "rows_above_max_dense_residual": left_out["above_max_dense_residual"],

@@ -292,6 +292,75 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert near["starts_per_problem"] == 3  # zero and two labels
 
 
+def test_output_scale_power_blends_each_modes_scale_with_a_common_one(tiny_dataset):
+    """``s_i^p r^(1-p)``: columns of standard deviation 1 and 4 (r = sqrt(8.5)) and a constant one (1)."""
+    data = load_dataset(tiny_dataset)
+    net = SurrogateNetwork(make_spec(data.transcription, data.varying_parameters, hidden=(4,)))
+    n = net.n_variables
+    base = torch.tensor([-1.0, 1.0]).repeat(4)[:, None]  # 8 rows, mean 0, standard deviation 1
+    coefficients = torch.zeros(8, n)
+    coefficients[:, 0], coefficients[:, 1] = base[:, 0], 4 * base[:, 0] + 3
+    inputs = torch.randn(8, net.n_inputs, generator=torch.Generator().manual_seed(0))
+    std = torch.ones(n, dtype=torch.float64)
+    std[1] = 4.0
+    r = float(std.square().mean().sqrt())
+    for p in (1.0, 0.5, 0.0):
+        net.set_normalisation(inputs, coefficients, output_scale_power=p)
+        torch.testing.assert_close(net.output_scale.double(), std**p * r ** (1 - p), rtol=1e-6, atol=0)
+        torch.testing.assert_close(net.output_shift[:2], torch.tensor([0.0, 3.0]))
+    assert abs(r - (1 + 15 / n) ** 0.5) < 1e-12
+    with pytest.raises(ValueError, match=r"output_scale_power: expected a number in \[0, 1\], got 1.5"):
+        net.set_normalisation(inputs, coefficients, output_scale_power=1.5)
+    with pytest.raises(ValueError, match=r"output_scale_power: expected a number in \[0, 1\], got -0.1"):
+        TrainOptions(output_scale_power=-0.1)
+    options = TrainOptions(hidden=(8,), epochs=2, batch_size=32, progress="never", output_scale_power=0.0)
+    trained, _ = train(data, options)
+    scale = trained.output_scale
+    assert bool((scale == scale[0]).all()) and trained.spec["training"]["options"]["output_scale_power"] == 0.0
+
+
+class _PushedSprings(te.models.SpringMasses):
+    """Toy 2 with a constant force on the passive mass: not symmetric under negating the coordinates."""
+
+    def potential_energy(self, Q, p):
+        return super().potential_energy(Q, p) + 0.5 * Q[0]
+
+
+def test_mirrored_labels_are_exact_solutions_and_an_asymmetric_model_is_refused(tiny_dataset, tmp_path):
+    data = load_dataset(tiny_dataset)
+    mirror = data.rows(torch.arange(6)).mirrored()
+    # toy 2 (U = k (q - alpha)^2 / 2) is even in the coordinates: the negated coefficients solve the
+    # negated problems, to the solver's tolerance, with the same efforts
+    tr = data.transcription
+    problems = mirror.problems()
+    assert torch.equal(problems.start_position, -data.problems(torch.arange(6)).start_position)
+    assert torch.equal(problem_inputs(problems, data.input_names, torch.float64), mirror.inputs)
+    sol = te.solve(tr, problems)
+    assert (sol.coefficients - mirror.coefficients).abs().max() <= 1e-9
+    torch.testing.assert_close(sol.effort, data.effort[:6], rtol=1e-10, atol=0)
+    joined = data.rows(torch.arange(6)).joined(mirror)
+    assert len(joined) == 12 and torch.equal(joined.coefficients[6:], -data.coefficients[:6])
+    # training with mirror: the mirrored rows join the training rows only
+    options = TrainOptions(hidden=(8,), epochs=2, batch_size=32, progress="never", mirror=True)
+    net, report = train(data, options)
+    assert report["rows"] == {"training": 41, "validation": 7, "mirrored": 41}
+    assert net.spec["training"]["dataset"]["rows_mirrored"] == 41
+    # a model with a constant force on q is refused, naming the row and both violations
+    pushed = te.Transcription(_PushedSprings(), 4)
+    folder = tmp_path / "pushed"
+    te.datasets.generate(folder, pushed, toy2_distribution(_PushedSprings()), 4, 1, seed=0)
+    other = load_dataset(folder, transcription=pushed)
+    with pytest.raises(
+        ValueError,
+        match=r"mirror: _PushedSprings is not symmetric under negating its coordinates: "
+        r"the mirrored label of row 0 \(sample 0\) has max\|C\| = [0-9.e+-]+, the label",
+    ):
+        other.mirrored()
+    assert len(other.mirrored(check=False)) == 4
+    with pytest.raises(ValueError, match="mirror: expected true or false, got 1"):
+        TrainOptions(mirror=1)
+
+
 def test_train_options_bad_input():
     with pytest.raises(ValueError, match=r"training: unknown options \['epoch'\]"):
         options_from_mapping({"epoch": 3})
