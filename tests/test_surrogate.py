@@ -394,6 +394,26 @@ def test_train_config_composes_and_runs(tiny_dataset, tmp_path):
         run_config(typo)
 
 
+def test_every_surrogate_config_gives_valid_training_options():
+    """Each ``configs/surrogate/*.yaml`` training block builds its :class:`TrainOptions` (no unknown or
+    bad option), and the families' choices are the documented ones."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from torch_effort.cli import CONFIG_PATH
+
+    names = sorted(p.stem for p in (Path(CONFIG_PATH) / "surrogate").glob("*.yaml"))
+    assert {"toy2", "monkey_handstand", "toy2_wide", "monkey_posture", "gymnast"} <= set(names)
+    options = {}
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+        for name in names:
+            cfg = compose("surrogate_train", overrides=[f"surrogate={name}"])
+            options[name] = options_from_mapping(OmegaConf.to_container(cfg.training, resolve=True))
+    monkey, gymnast = options["monkey_posture"], options["gymnast"]
+    assert monkey.mirror and monkey.output_scale_power == 0.5 and gymnast.output_scale_power == 0.5
+    assert not gymnast.mirror and options["toy2"].output_scale_power == 1.0
+
+
 # ---- the warm-start seam ------------------------------------------------------------------------
 @pytest.mark.slow
 def test_seam_used_elements_start_warm_the_others_exactly_cold(toy2_heldout):

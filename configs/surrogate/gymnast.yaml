@@ -34,5 +34,6 @@ training:
   diversity_weight: 0.1         # the hinge that keeps hypotheses diversity_margin apart
   diversity_margin: 0.05
   value_margin: 0.1
+  output_scale_power: 0.5       # coefficients scaled s_i^0.5 r^0.5 for the loss (1: each by its own deviation): validation error 0.41 -> 0.29 over 3 seeds, kept median 17 -> 13-15 iterations (docs/families.md, seventh session)
   max_dense_residual: 0.25      # leave out labels that obey Newton only at the nodes: no gap as the monkey's; above 0.46 efforts of 22 to 483 begin (docs/families.md)
   progress: auto
