@@ -178,23 +178,17 @@ class SurrogateData:
                 violation = tr.constraints(prepared, x).abs().amax(dim=1) if tr.n_constraints else None
                 pairs.append((violation, tr.effort(prepared, x)))
             (v0, f0), (v1, f1) = pairs
+            checks = [(~((f1 - f0).abs() <= 1e-8 * f0.abs()), "effort", f1, f0, "")]
             if v0 is not None:
-                bad = ~(v1 <= 10 * v0 + 1e-8)
+                checks.insert(0, (~(v1 <= 10 * v0 + 1e-8), "max|C| =", v1, v0, ".3e"))
+            for bad, what, mirrored, label, fmt in checks:
                 if bool(bad.any()):
                     i = int(bad.nonzero()[0])
                     raise ValueError(
                         f"mirror: {type(tr.model).__name__} is not symmetric under negating its coordinates: the "
-                        f"mirrored label of row {i} (sample {int(self.sample[i])}) has max|C| = {float(v1[i]):.3e}, "
-                        f"the label {float(v0[i]):.3e}"
+                        f"mirrored label of row {i} (sample {int(self.sample[i])}) has {what} "
+                        f"{float(mirrored[i]):{fmt}}, the label {float(label[i]):{fmt}}"
                     )
-            bad = ~((f1 - f0).abs() <= 1e-8 * f0.abs())
-            if bool(bad.any()):
-                i = int(bad.nonzero()[0])
-                raise ValueError(
-                    f"mirror: {type(tr.model).__name__} is not symmetric under negating its coordinates: the "
-                    f"mirrored label of row {i} (sample {int(self.sample[i])}) has effort {float(f1[i])!r}, "
-                    f"the label {float(f0[i])!r}"
-                )
         return out
 
     def joined(self, other: SurrogateData) -> SurrogateData:
