@@ -262,8 +262,8 @@ class HypothesisStart:
             ``te.datasets.NearestLabels(folder, m=4)`` (the ``m`` nearest converged labels of a
             dataset of the family), solved beside the hypotheses (after the caller's ``starts``) in
             their batch. On the gymnast's 16 held-out problems the 4 nearest labels of its 416
-            exchanged problems beside the checked-in K = 4 reach the lowest known minimum on 14 of 16
-            (11 without), kept median 9 iterations (17) (docs/families.md).
+            exchanged problems beside the checked-in K = 4 reach the lowest known minimum on 13 of 16
+            (13 without), kept median 9 iterations (13 without) (docs/families.md, seventh session).
     """
 
     surrogate: Any

@@ -360,11 +360,12 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         data = data.rows(keep)
     torch.manual_seed(options.seed)
     train_idx, val_idx = data.split(options.validation_fraction, options.seed)
-    original, original_train = data, train_idx
+    original, original_train, mirrored = data, train_idx, 0
     if options.mirror:  # the mirror images of the training rows, after them (validation stays as it is)
         n = len(data)
         data = data.joined(data.rows(train_idx).mirrored())
-        train_idx = torch.cat([train_idx, n + torch.arange(train_idx.numel())])
+        mirrored = int(train_idx.numel())
+        train_idx = torch.cat([train_idx, n + torch.arange(mirrored)])
     tr = data.transcription
     spec = make_spec(
         tr,
@@ -479,7 +480,7 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         "rows": {
             "training": int(original_train.numel()),
             "validation": int(val_idx.numel()),
-            "mirrored": int(train_idx.numel() - original_train.numel()),
+            "mirrored": mirrored,
         },
     }
     net.spec["validation"] = validation.to_dict()
@@ -487,7 +488,7 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
         "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(options).items()},
         "dataset": {
             "rows": len(original),
-            "rows_mirrored": int(train_idx.numel() - original_train.numel()),
+            "rows_mirrored": mirrored,
             "rows_left_out": left_out["left_out"],
             "rows_above_max_effort": left_out["above_max_effort"],
             "rows_above_max_dense_residual": left_out["above_max_dense_residual"],
