@@ -73,6 +73,20 @@ def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
     return both[rows]
 
 
+def misses(missed: torch.Tensor, effort: torch.Tensor, reference: torch.Tensor) -> dict:
+    """How far above the reference the solves marked ``missed`` end: ``effort / reference - 1`` (median,
+    largest, and how many within 1%)."""
+    excess = (effort[missed] / reference[missed] - 1).double()
+    if excess.numel() == 0:
+        return {"count": 0}
+    return {
+        "count": int(excess.numel()),
+        "excess_median": float(excess.median()),
+        "excess_max": float(excess.max()),
+        "within_1_percent": int((excess <= 0.01).sum()),
+    }
+
+
 def raw_figures(tr, problems, network, exact, points: int = 201) -> dict:
     """The raw hypothesis of lowest predicted effort against the exact (lowest found) motion."""
     from surrogate.network import problem_inputs
@@ -300,6 +314,7 @@ def main(argv=None) -> int:
             ),
             "converged_above_max_dense_residual": int(breaks.sum()),
             "reaches_reference_within_max_dense_residual_fraction": float((reached & ~breaks).double().mean()),
+            "misses": misses(sol.converged & ~reached, effort, ref_effort),
             "worse_than_cold": int((cold.converged & (effort > cold_effort * (1 + 1e-9))).sum()),
             "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
             "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,

@@ -278,6 +278,7 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert record["reference"]["converged_above_max_dense_residual"] == 0
     (entry,) = record["surrogates"]
     assert entry["reaches_reference_fraction"] == 1.0 and entry["same_as_cold_fraction"] == 1.0
+    assert entry["misses"] == {"count": 0}  # nothing converged above the reference
     assert entry["worse_than_cold"] == 0 and entry["converged_above_max_dense_residual"] == 0
     assert entry["plain_warm_start"]["reaches_reference_fraction"] == 1.0
     hop = entry["with_hopping"]
@@ -290,6 +291,12 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     )
     assert entry["with_labels"]["reaches_reference_fraction"] == 1.0 and entry["with_labels"]["worse_than_cold"] == 0
     assert near["starts_per_problem"] == 3  # zero and two labels
+    # the misses' excess on known efforts: 10% and 0.5% above, one reached, one not converged
+    missed = torch.tensor([True, True, False, False])
+    effort = torch.tensor([1.1, 2.01, 3.0, math.inf], dtype=torch.float64)
+    got = family_benchmark.misses(missed, effort, torch.tensor([1.0, 2.0, 3.0, 4.0], dtype=torch.float64))
+    assert got["count"] == 2 and got["within_1_percent"] == 1
+    assert got["excess_max"] == pytest.approx(0.1) and got["excess_median"] == pytest.approx(0.005)
 
 
 def test_output_scale_power_blends_each_modes_scale_with_a_common_one(tiny_dataset):
