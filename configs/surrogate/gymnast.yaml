@@ -1,18 +1,18 @@
 # @package _global_
 # The 3-link gymnast (+dataset=gymnast: hanging at rest to theta1 in [pi/2, pi], phi2, phi3 in [-0.5, 0.5] at rest, T in [20, 40]), N_a = 10, N_p = 100.
 # K hypotheses with a value head (surrogate.hypotheses, docs/surrogate.md: K chosen by measurement),
-# trained on the label-search dataset after its problems lent each other their labels: the first 26
-# shards (416 problems) copied aside, then 8 sweeps of the 4 nearest converged labels (73 of 73
-# UNRESOLVED resolved, 317 of 343 labels lowered; docs/families.md, sixth session):
+# trained on the label-search dataset after its problems lent each other their labels: the first 54
+# shards (864 problems) copied aside, then 8 sweeps of the 4 nearest converged labels (170 of 170
+# UNRESOLVED resolved, 747 labels lowered in the first sweep; docs/families.md, eighth session):
 #   nice -n 10 python -m torch_effort.generate +dataset=gymnast output=/work/data/gymnast
-#   cp -a /work/data/gymnast /work/data/gymnast_s6   # when it had 26 shards
-#   nice -n 10 python scripts/exchange_labels.py /work/data/gymnast_s6 /work/data/gymnast_exchanged_s6 --m 4 --rounds 8
+#   cp -a /work/data/gymnast /work/data/gymnast_s8   # when it had 54 shards
+#   nice -n 10 python scripts/exchange_labels.py /work/data/gymnast_s8 /work/data/gymnast_exchanged_s8 --m 4 --rounds 8
 #   python -m surrogate.train surrogate=gymnast
 name: gymnast
-data: /work/data/gymnast_exchanged_s6
+data: /work/data/gymnast_exchanged_s8
 output: surrogate/artifacts/gymnast
 training:
-  hidden: [128, 128]
+  hidden: [128, 128, 128]       # three layers and weight decay: validation 0.217 -> 0.193 (seed 0; 0.197 over seeds 0-2); on 16 held-out problems 15 of 16 (14 with two layers), kept median 13 (15) (docs/families.md, eighth session)
   activation: tanh
   epochs: 3000
   batch_size: 128
@@ -21,7 +21,7 @@ training:
   lr_patience: 60
   validation_fraction: 0.15
   seed: 0
-  weight_decay: 0.0
+  weight_decay: 1.0e-4
   min_learning_rate: 1.0e-5
   residual_weight: 0.0
   effort_weight: 0.0

@@ -10,7 +10,7 @@ name: monkey_posture
 data: /work/data/monkey_posture_exchanged
 output: surrogate/artifacts/monkey_posture
 training:
-  hidden: [128, 128]
+  hidden: [128, 128, 128]       # three layers and weight decay: validation 0.392 -> 0.351 (chosen), 0.289 -> 0.252 (best of K) over seeds 0, 1; on 64 held-out problems 55, 49 of 64 (50 before), kept median 15 (17) (docs/families.md, eighth session)
   activation: tanh
   epochs: 3000
   batch_size: 128
@@ -19,7 +19,7 @@ training:
   lr_patience: 60
   validation_fraction: 0.15
   seed: 0
-  weight_decay: 0.0
+  weight_decay: 1.0e-4
   min_learning_rate: 1.0e-5
   residual_weight: 0.0
   effort_weight: 0.0
