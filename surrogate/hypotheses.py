@@ -261,9 +261,10 @@ class HypothesisStart:
             problems)`` returns ``(B, E, n)`` coefficients, e.g.
             ``te.datasets.NearestLabels(folder, m=4)`` (the ``m`` nearest converged labels of a
             dataset of the family), solved beside the hypotheses (after the caller's ``starts``) in
-            their batch. On the gymnast's 16 held-out problems the 4 nearest labels of its 416
-            exchanged problems beside the checked-in K = 4 reach the lowest known minimum on 13 of 16
-            (13 without), kept median 9 iterations (13 without) (docs/families.md, seventh session).
+            their batch. On the gymnast's 16 held-out problems the 4 nearest labels of its 864
+            exchanged problems beside the checked-in K = 4 reach the strong reference lowered by
+            those labels on 15 of 16 (12 without), kept median 10 iterations (13 without)
+            (docs/families.md, eighth session).
     """
 
     surrogate: Any
