@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 import torch_effort as te
-from surrogate.hypotheses import HypothesisStart, solve_hypotheses
+from surrogate.hypotheses import HypothesisStart, mirror_signs, solve_hypotheses
 from surrogate.network import SurrogateNetwork
 from surrogate.warm_start import OnnxWarmStart
 from torch_effort.verification import dense_residual_of
@@ -87,13 +87,21 @@ def misses(missed: torch.Tensor, effort: torch.Tensor, reference: torch.Tensor) 
     }
 
 
-def raw_figures(tr, problems, network, exact, points: int = 201) -> dict:
-    """The raw hypothesis of lowest predicted effort against the exact (lowest found) motion."""
+def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = False) -> dict:
+    """The raw hypothesis of lowest predicted effort against the exact (lowest found) motion; with
+    ``mirror``, of lowest predicted effort among the problem's and its mirror image's (negated)."""
     from surrogate.network import problem_inputs
 
     x = problem_inputs(problems, network.input_names, torch.float32)
     with torch.no_grad():
-        chosen = network(x).to(tr.dtype)
+        if mirror:
+            flip = mirror_signs(network.spec).to(torch.float32)
+            c, f = network.hypotheses(x)
+            cm, fm = network.hypotheses(x * flip)
+            c, f = torch.cat([c, -cm], dim=1), torch.cat([f, fm], dim=1)
+            chosen = c[torch.arange(c.shape[0]), f.argmin(dim=1)].to(tr.dtype)
+        else:
+            chosen = network(x).to(tr.dtype)
     data = tr.prepare(problems)
     s = torch.linspace(0, 1, points, dtype=tr.dtype).expand(problems.batch_size, -1)
     ok = exact.converged
@@ -173,6 +181,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         "surrogate's hypotheses with those labels beside them; the reference is also reported lowered by them",
     )
     parser.add_argument("--label-m", type=int, default=4, help="labels per problem with --labels (default 4)")
+    parser.add_argument(
+        "--mirror",
+        action="store_true",
+        help="also measure each surrogate with its mirror images' hypotheses (solve_hypotheses(mirror=True)): "
+        "all 2K, and the K of lowest predicted effort among them (surrogates trained on mirror images only)",
+    )
     parser.add_argument("--max-iterations", type=int, default=None, help="the solver's cap (default the dataset's)")
     parser.add_argument(
         "--reference-cache",
@@ -408,6 +422,21 @@ def main(argv=None) -> int:
                 "first=HypothesisStart)",
                 **measured(hopped, hop_wall),
             }
+        if args.mirror:
+            K = network.n_hypotheses
+            entry["raw_best_hypothesis_with_mirror"] = raw_figures(tr, problems, network, reference, mirror=True)
+            for name, chosen in (("with_mirror", None), ("with_mirror_best_k", K)):
+                t = time.perf_counter()
+                found = solve_hypotheses(
+                    tr, problems, warm_start, solver=solver, throw=False, mirror=True, hypotheses=chosen
+                )
+                entry[name] = {
+                    "search": f"solve_hypotheses(mirror=True, hypotheses={chosen or 2 * K}): the zero start and "
+                    f"{chosen or 2 * K} of the {2 * K} hypotheses of the problem and its mirror image",
+                    **measured(found.solution, time.perf_counter() - t),
+                    "kept_mirror_image": int((found.chosen >= K).sum()) if chosen is None else None,
+                }
+                print(name, json.dumps(entry[name], indent=1), flush=True)
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()

@@ -42,10 +42,11 @@ from typing import Any
 import torch
 
 import torch_effort as te
+from torch_effort.problem import BOUNDARY_GROUPS
 from torch_effort.search import Minimum, MinimumTolerance, ProblemSearch, SearchReport, SearchResult
 from torch_effort.warm_start import WarmStart
 
-__all__ = ["hypothesis_loss", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
+__all__ = ["hypothesis_loss", "mirror_signs", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
 
 
 def hypothesis_loss(z: torch.Tensor, y: torch.Tensor, value: torch.Tensor, target: torch.Tensor, options: Any):
@@ -119,6 +120,24 @@ class _Rows:
         return WarmStart(self.initial, None, used, [""] * rows)
 
 
+def mirror_signs(spec: dict) -> torch.Tensor:
+    """``(F,)`` float64 ``-1`` for the boundary values among a surrogate's inputs (posture and velocity at
+    either end), ``+1`` for the rest (duration, parameters): ``raw * mirror_signs(spec)`` is the mirror
+    image's raw inputs.
+
+    Raises:
+        ValueError: a surrogate not trained on mirror images (``spec.training.options.mirror``).
+    """
+    options = dict(dict(spec.get("training") or {}).get("options") or {})
+    if options.get("mirror") is not True:
+        raise ValueError(
+            "mirror: the surrogate was not trained on mirror images (spec.training.options.mirror is "
+            f"{options.get('mirror')!r}, expected true), so its model is not known to be symmetric"
+        )
+    flags = [name.partition(".")[0] in BOUNDARY_GROUPS for name in spec["input_names"]]
+    return 1.0 - 2.0 * torch.tensor(flags, dtype=torch.float64)
+
+
 def solve_hypotheses(
     transcription: te.Transcription,
     problems: te.ProblemBatch,
@@ -131,6 +150,7 @@ def solve_hypotheses(
     callback: Any = None,
     tie_tolerance: float = 1e-9,
     extra_starts: torch.Tensor | None = None,
+    mirror: bool = False,
 ) -> HypothesisSolve:
     """Solve every problem from its zero start (one batch: the cold solve itself) and from its
     surrogate hypotheses (a second batch); keep the lowest converged effort (module docstring: never
@@ -150,13 +170,20 @@ def solve_hypotheses(
         extra_starts: ``(B, E, n)`` more starts per problem, solved in the hypotheses' batch after
             them (also where the surrogate is not used), e.g. the nearest labels of a dataset
             (:class:`torch_effort.datasets.NearestLabels`); a row that is not finite is refused.
+        mirror: also the hypotheses of every problem's mirror image (every boundary value negated), with
+            their coefficients negated: ``2K`` hypotheses, the mirror image's after the problem's own
+            (``hypotheses`` then chooses among all ``2K``). Only for a surrogate trained on mirror
+            images (``spec.training.options.mirror``, whose training checked that the model maps each
+            solution to the mirrored problem's by negating its coefficients, :meth:`SurrogateData.mirrored`);
+            a problem whose mirror image is outside the training ranges uses only its zero start.
 
     Returns:
         :class:`HypothesisSolve`.
 
     Raises:
         ValueError: a transcription the surrogate was not trained for, ``hypotheses`` outside
-            ``1 .. K``, ``extra_starts`` of another shape or not finite; ``torch_effort.SolveError``
+            ``1 .. K`` (``1 .. 2K`` with ``mirror``), ``extra_starts`` of another shape or not finite,
+            ``mirror`` with a surrogate not trained on mirror images; ``torch_effort.SolveError``
             as above with ``throw=True``.
     """
     from surrogate.warm_start import check_compatible
@@ -166,6 +193,17 @@ def solve_hypotheses(
     raw = surrogate.raw_inputs(problems)
     used, reasons = surrogate.usable(problems, raw)
     coefficients, predicted = surrogate.predict_hypotheses(raw.to(torch.float32))
+    if mirror:
+        flip = mirror_signs(surrogate.spec)
+        image = raw * flip
+        image_used, image_reasons = surrogate.usable(problems, image)
+        for i in (used & ~image_used).nonzero().squeeze(1).tolist():
+            reasons[i] = f"its mirror image: {image_reasons[i]}"
+        used = used & image_used
+        mirrored, predicted_mirrored = surrogate.predict_hypotheses(image.to(torch.float32))
+        coefficients = torch.cat([coefficients, -mirrored], dim=1)
+        if predicted is not None:
+            predicted = torch.cat([predicted, predicted_mirrored], dim=1)
     K = coefficients.shape[1]
     if hypotheses is not None:
         if isinstance(hypotheses, bool) or not isinstance(hypotheses, int) or not 1 <= hypotheses <= K:
@@ -265,6 +303,8 @@ class HypothesisStart:
             exchanged problems beside the checked-in K = 4 reach the strong reference lowered by
             those labels on 15 of 16 (12 without), kept median 10 iterations (13 without)
             (docs/families.md, eighth session).
+        mirror: also solve the hypotheses of each problem's mirror image, negated (``mirror`` of
+            :func:`solve_hypotheses`; a surrogate trained on mirror images only).
     """
 
     surrogate: Any
@@ -272,8 +312,13 @@ class HypothesisStart:
     tie_tolerance: float = 1e-9
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
     labels: Any = None
+    mirror: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.mirror, bool):
+            raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
+        if self.mirror:
+            mirror_signs(self.surrogate.spec)
         if self.labels is not None and not callable(getattr(self.labels, "starts", None)):
             raise ValueError(
                 "labels: expected None or an object with starts(transcription, problems) (e.g. "
@@ -284,7 +329,8 @@ class HypothesisStart:
         spec = self.surrogate.spec
         out = {
             "kind": "hypotheses",
-            "hypotheses": self.hypotheses or int(spec.get("hypotheses", 1)),
+            "hypotheses": self.hypotheses or int(spec.get("hypotheses", 1)) * (2 if self.mirror else 1),
+            **({"mirror": True} if self.mirror else {}),
             "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
         }
         if self.labels is not None:
@@ -316,6 +362,7 @@ class HypothesisStart:
             interrupt=interrupt,
             callback=callback,
             extra_starts=starts,
+            mirror=self.mirror,
         )
         return _result(self, found, problems.batch_size, time.perf_counter() - clock)
 

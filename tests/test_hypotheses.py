@@ -176,6 +176,41 @@ def test_a_hypothesis_that_converges_is_kept_where_the_cold_solve_fails(family):
     assert [len(p.minima) for p in result.report.problems] == [2, 2]
 
 
+def test_mirror_images_hypotheses_solve_the_mirrored_problem(family):
+    """The pendulum is even in its angle. A surrogate that predicts the end-at-pi minimum for every
+    input starts the end-at-minus-pi problem nowhere near its minimum; with ``mirror`` the mirror image's
+    hypotheses (negated) start it at its own minimum (-LOWER), so in three iterations both problems
+    converge, to mirror-image motions of the same effort."""
+    tr, _ = family
+    problems = te.ProblemBatch(tr.model, [0.0], torch.tensor([[math.pi], [-math.pi]]), t0=0.0, t1=8.0)
+    net = fixed_surrogate(tr, problems, [LOWER, LOWER], [0.0, 1.0])
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=3)
+    warm = TorchWarmStart(net)
+    with pytest.raises(ValueError, match=r"mirror: the surrogate was not trained on mirror images \(spec.training"):
+        solve_hypotheses(tr, problems, warm, solver=solver, mirror=True)
+    with pytest.raises(ValueError, match="mirror: the surrogate was not trained on mirror images"):
+        HypothesisStart(warm, mirror=True)
+    net.spec["training"] = {"options": {"mirror": True}}
+    warm = TorchWarmStart(net)
+    plain = solve_hypotheses(tr, problems, warm, solver=solver, throw=False)
+    assert plain.solution.converged.tolist() == [True, False]  # LOWER is no start for the mirrored problem
+    found = solve_hypotheses(tr, problems, warm, solver=solver, mirror=True)
+    assert found.elements.batch_size == 2 * 5 and found.predicted.shape == (2, 4)
+    assert found.chosen.tolist() == [0, 2]  # the problem's own first hypothesis; the mirror image's first
+    effort = found.solution.effort
+    assert effort.tolist() == pytest.approx([0.6938739115966139] * 2, rel=1e-7)  # converged from a float32 start
+    assert float(effort[1]) == pytest.approx(float(effort[0]), rel=1e-12)
+    torch.testing.assert_close(found.solution.coefficients[1], -found.solution.coefficients[0], rtol=0, atol=1e-9)
+    # the two of lowest predicted effort among the four: the first of each (predicted e^0)
+    two = solve_hypotheses(tr, problems, warm, solver=solver, mirror=True, hypotheses=2)
+    assert two.elements.batch_size == 2 * 3 and bool(two.solution.converged.all())
+    result = HypothesisStart(warm, mirror=True).search(tr, problems, solver=solver)
+    assert [p.path["start"] for p in result.report.problems] == ["hypothesis:0", "hypothesis:2"]
+    assert HypothesisStart(warm, mirror=True).describe()["hypotheses"] == 4
+    with pytest.raises(ValueError, match=r"hypotheses: expected an integer in \[1, 4\]"):
+        solve_hypotheses(tr, problems, warm, mirror=True, hypotheses=5)
+
+
 def test_problems_outside_the_ranges_use_only_their_zero_start(family):
     tr, distribution = family
     problems = distribution.sample(4, seed=2)
