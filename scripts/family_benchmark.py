@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 import torch_effort as te
-from surrogate.hypotheses import HypothesisStart, mirror_signs, solve_hypotheses
+from surrogate.hypotheses import HypothesisStart, mirror_signs_for, solve_hypotheses
 from surrogate.network import SurrogateNetwork
 from surrogate.warm_start import OnnxWarmStart
 from torch_effort.verification import dense_residual_of
@@ -95,7 +95,7 @@ def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = 
     x = problem_inputs(problems, network.input_names, torch.float32)
     with torch.no_grad():
         if mirror:
-            flip = mirror_signs(network.spec).to(torch.float32)
+            flip = mirror_signs_for(network.spec).to(torch.float32)
             c, f = network.hypotheses(x)
             cm, fm = network.hypotheses(x * flip)
             c, f = torch.cat([c, -cm], dim=1), torch.cat([f, fm], dim=1)
@@ -172,6 +172,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "(te.BasinHopping(first=HypothesisStart(...)), --warm-hop-k each; 0: not measured)",
     )
     parser.add_argument("--warm-hop-k", type=int, default=4, help="perturbations per round of that hopping")
+    parser.add_argument("--warm-hop-seed", type=int, default=4242, help="the seed of its perturbations (4242)")
     parser.add_argument(
         "--labels",
         type=Path,
@@ -412,14 +413,14 @@ def main(argv=None) -> int:
         }
         if args.warm_hops:
             strategy = te.BasinHopping(
-                rounds=args.warm_hops, k=args.warm_hop_k, seed=4242, first=HypothesisStart(warm_start)
+                rounds=args.warm_hops, k=args.warm_hop_k, seed=args.warm_hop_seed, first=HypothesisStart(warm_start)
             )
             t = time.perf_counter()
             hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
             hop_wall = time.perf_counter() - t
             entry["with_hopping"] = {
                 "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
-                "first=HypothesisStart)",
+                f"seed={args.warm_hop_seed}, first=HypothesisStart)",
                 **measured(hopped, hop_wall),
             }
         if args.mirror:

@@ -23,9 +23,8 @@ from typing import Any
 import torch
 
 import torch_effort as te
-from surrogate.network import input_names_for
+from surrogate.network import input_names_for, mirror_signs
 from torch_effort.datasets import SolutionDataset
-from torch_effort.problem import BOUNDARY_GROUPS
 from torch_effort.transcription import compare_records
 
 __all__ = [
@@ -156,16 +155,10 @@ class SurrogateData:
                 label's plus ``1e-8``, or whose effort differs by more than ``1e-8`` relative (naming the
                 row and both figures).
         """
-        flip_table = [name.partition(".")[0] in BOUNDARY_GROUPS for name in self.manifest["columns"]]
-        flip_inputs = [name.partition(".")[0] in BOUNDARY_GROUPS for name in self.input_names]
-
-        def signs(flags):
-            return 1.0 - 2.0 * torch.tensor(flags, dtype=self.inputs.dtype)
-
         out = replace(
             self,
-            inputs=self.inputs * signs(flip_inputs),
-            table_inputs=self.table_inputs * signs(flip_table).to(self.table_inputs.dtype),
+            inputs=self.inputs * mirror_signs(self.input_names, self.inputs.dtype),
+            table_inputs=self.table_inputs * mirror_signs(self.manifest["columns"], self.table_inputs.dtype),
             coefficients=-self.coefficients,
             multipliers=-self.multipliers,
         )

@@ -42,11 +42,11 @@ from typing import Any
 import torch
 
 import torch_effort as te
-from torch_effort.problem import BOUNDARY_GROUPS
+from surrogate.network import mirror_signs
 from torch_effort.search import Minimum, MinimumTolerance, ProblemSearch, SearchReport, SearchResult
 from torch_effort.warm_start import WarmStart
 
-__all__ = ["hypothesis_loss", "mirror_signs", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
+__all__ = ["hypothesis_loss", "mirror_signs_for", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
 
 
 def hypothesis_loss(z: torch.Tensor, y: torch.Tensor, value: torch.Tensor, target: torch.Tensor, options: Any):
@@ -120,9 +120,9 @@ class _Rows:
         return WarmStart(self.initial, None, used, [""] * rows)
 
 
-def mirror_signs(spec: dict) -> torch.Tensor:
+def mirror_signs_for(spec: dict) -> torch.Tensor:
     """``(F,)`` float64 ``-1`` for the boundary values among a surrogate's inputs (posture and velocity at
-    either end), ``+1`` for the rest (duration, parameters): ``raw * mirror_signs(spec)`` is the mirror
+    either end), ``+1`` for the rest (duration, parameters): ``raw * mirror_signs_for(spec)`` is the mirror
     image's raw inputs.
 
     Raises:
@@ -134,8 +134,7 @@ def mirror_signs(spec: dict) -> torch.Tensor:
             "mirror: the surrogate was not trained on mirror images (spec.training.options.mirror is "
             f"{options.get('mirror')!r}, expected true), so its model is not known to be symmetric"
         )
-    flags = [name.partition(".")[0] in BOUNDARY_GROUPS for name in spec["input_names"]]
-    return 1.0 - 2.0 * torch.tensor(flags, dtype=torch.float64)
+    return mirror_signs(spec["input_names"])
 
 
 def solve_hypotheses(
@@ -194,7 +193,7 @@ def solve_hypotheses(
     used, reasons = surrogate.usable(problems, raw)
     coefficients, predicted = surrogate.predict_hypotheses(raw.to(torch.float32))
     if mirror:
-        flip = mirror_signs(surrogate.spec)
+        flip = mirror_signs_for(surrogate.spec)
         image = raw * flip
         image_used, image_reasons = surrogate.usable(problems, image)
         for i in (used & ~image_used).nonzero().squeeze(1).tolist():
@@ -318,7 +317,7 @@ class HypothesisStart:
         if not isinstance(self.mirror, bool):
             raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
         if self.mirror:
-            mirror_signs(self.surrogate.spec)
+            mirror_signs_for(self.surrogate.spec)
         if self.labels is not None and not callable(getattr(self.labels, "starts", None)):
             raise ValueError(
                 "labels: expected None or an object with starts(transcription, problems) (e.g. "

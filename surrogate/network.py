@@ -51,6 +51,7 @@ __all__ = [
     "INPUT_GROUPS",
     "SurrogateNetwork",
     "input_names_for",
+    "mirror_signs",
     "problem_inputs",
     "check_spec",
     "inputs_in_range",
@@ -124,6 +125,15 @@ def problem_inputs(problems: te.ProblemBatch, input_names: Sequence[str], dtype:
     for name in input_names:
         parse_column(problems.model, name, "input_names")
     return problems.columns(list(input_names)).to(dtype)
+
+
+def mirror_signs(names: Sequence[str], dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``(F,)`` ``-1`` for the columns that are boundary values (posture and velocity at either end),
+    ``+1`` for the rest (times, parameters): columns times these signs are the mirror image's, every
+    coordinate negated (:meth:`surrogate.data.SurrogateData.mirrored`,
+    :func:`surrogate.hypotheses.solve_hypotheses` with ``mirror``)."""
+    flags = [name.partition(".")[0] in BOUNDARY_GROUPS for name in names]
+    return 1.0 - 2.0 * torch.tensor(flags, dtype=dtype)
 
 
 def check_spec(spec: Mapping[str, Any]) -> None:
