@@ -209,6 +209,15 @@ def test_mirror_images_hypotheses_solve_the_mirrored_problem(family):
     assert HypothesisStart(warm, mirror=True).describe()["hypotheses"] == 4
     with pytest.raises(ValueError, match=r"hypotheses: expected an integer in \[1, 4\]"):
         solve_hypotheses(tr, problems, warm, mirror=True, hypotheses=5)
+    # trained on the end-at-pi problem alone: its mirror image is outside the ranges, so with mirror it
+    # has only its zero start, and its note says why
+    one = problems.take(torch.arange(1))
+    lone = fixed_surrogate(tr, one, [LOWER, LOWER], [0.0, 1.0])
+    lone.spec["training"] = {"options": {"mirror": True}}
+    alone = solve_hypotheses(tr, one, TorchWarmStart(lone), solver=solver, mirror=True, throw=False)
+    assert alone.used.tolist() == [False] and alone.chosen.tolist() == [-1]
+    assert alone.solution.warm_start_notes[0].startswith("its mirror image: ")
+    assert "outside the training range" in alone.solution.warm_start_notes[0]
 
 
 def test_problems_outside_the_ranges_use_only_their_zero_start(family):
