@@ -183,6 +183,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument("--label-m", type=int, default=4, help="labels per problem with --labels (default 4)")
     parser.add_argument(
+        "--flip",
+        nargs="+",
+        default=None,
+        metavar="COORDINATE",
+        help="also measure each surrogate with every hypothesis beside it with these coordinates' "
+        "coefficients negated (solve_hypotheses(flip=[...]): 2K hypotheses)",
+    )
+    parser.add_argument(
         "--mirror",
         action="store_true",
         help="also measure each surrogate with its mirror images' hypotheses (solve_hypotheses(mirror=True)): "
@@ -438,6 +446,17 @@ def main(argv=None) -> int:
                     "kept_mirror_image": int((found.chosen >= K).sum()) if chosen is None else None,
                 }
                 print(name, json.dumps(entry[name], indent=1), flush=True)
+        if args.flip:
+            t = time.perf_counter()
+            found = solve_hypotheses(tr, problems, warm_start, solver=solver, throw=False, flip=list(args.flip))
+            K = network.n_hypotheses
+            entry["with_flip"] = {
+                "search": f"solve_hypotheses(flip={list(args.flip)}): the zero start, the {K} hypotheses and the "
+                f"{K} with the coefficients of {', '.join(args.flip)} negated",
+                **measured(found.solution, time.perf_counter() - t),
+                "kept_flipped": int((found.chosen >= K).sum()),
+            }
+            print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()

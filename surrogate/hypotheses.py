@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -137,6 +138,22 @@ def mirror_signs_for(spec: dict) -> torch.Tensor:
     return mirror_signs(spec["input_names"])
 
 
+def _flip_slices(transcription: te.Transcription, flip: Any) -> list[slice]:
+    """The coefficient slices of the coordinates named by ``flip`` (see :func:`solve_hypotheses`)."""
+    if isinstance(flip, str) or not isinstance(flip, (list, tuple)):
+        raise ValueError(f"flip: expected a list of coordinate names (e.g. ['alpha']), got {flip!r}")
+    names = list(flip)
+    if len(set(names)) != len(names):
+        raise ValueError(f"flip: expected distinct coordinate names, got {names!r}")
+    out = []
+    for name in names:
+        try:
+            out.append(transcription.layout.block(name).slice)
+        except ValueError as error:
+            raise ValueError(f"flip: {error}") from None
+    return out
+
+
 def solve_hypotheses(
     transcription: te.Transcription,
     problems: te.ProblemBatch,
@@ -150,6 +167,7 @@ def solve_hypotheses(
     tie_tolerance: float = 1e-9,
     extra_starts: torch.Tensor | None = None,
     mirror: bool = False,
+    flip: Sequence[str] = (),
 ) -> HypothesisSolve:
     """Solve every problem from its zero start (one batch: the cold solve itself) and from its
     surrogate hypotheses (a second batch); keep the lowest converged effort (module docstring: never
@@ -175,6 +193,13 @@ def solve_hypotheses(
             images (``spec.training.options.mirror``, whose training checked that the model maps each
             solution to the mirrored problem's by negating its coefficients, :meth:`SurrogateData.mirrored`);
             a problem whose mirror image is outside the training ranges uses only its zero start.
+        flip: coordinate names: also every hypothesis (after ``mirror`` and ``hypotheses``) with these
+            coordinates' coefficients negated, after the others (``2K`` hypotheses, the flipped ones
+            without a predicted effort: ``NaN`` in :attr:`HypothesisSolve.predicted`). A coordinate's
+            coefficients are its motion's departure from its boundary interpolation (zero at both
+            ends), so negating them bends that coordinate the other way round between the same ends:
+            on the lazy monkey, ``flip=["alpha"]`` swings the hip to the other side, the branch its
+            misses were on (docs/families.md, ninth session).
 
     Returns:
         :class:`HypothesisSolve`.
@@ -182,19 +207,20 @@ def solve_hypotheses(
     Raises:
         ValueError: a transcription the surrogate was not trained for, ``hypotheses`` outside
             ``1 .. K`` (``1 .. 2K`` with ``mirror``), ``extra_starts`` of another shape or not finite,
-            ``mirror`` with a surrogate not trained on mirror images; ``torch_effort.SolveError``
+            ``mirror`` with a surrogate not trained on mirror images, ``flip`` not a list of distinct
+            coordinate names of the transcription; ``torch_effort.SolveError``
             as above with ``throw=True``.
     """
     from surrogate.warm_start import check_compatible
 
     check_compatible(surrogate.spec, transcription)
+    flipped = _flip_slices(transcription, flip)
     B, n = problems.batch_size, transcription.n_variables
     raw = surrogate.raw_inputs(problems)
     used, reasons = surrogate.usable(problems, raw)
     coefficients, predicted = surrogate.predict_hypotheses(raw.to(torch.float32))
     if mirror:
-        flip = mirror_signs_for(surrogate.spec)
-        image = raw * flip
+        image = raw * mirror_signs_for(surrogate.spec)
         image_used, image_reasons = surrogate.usable(problems, image)
         for i in (used & ~image_used).nonzero().squeeze(1).tolist():
             reasons[i] = f"its mirror image: {image_reasons[i]}"
@@ -214,6 +240,14 @@ def solve_hypotheses(
             coefficients = coefficients.gather(1, order[:, :, None].expand(-1, -1, n))
             predicted = predicted.gather(1, order)
             K = hypotheses
+    if flipped:
+        other = coefficients.clone()
+        for part in flipped:
+            other[:, :, part] = -other[:, :, part]
+        coefficients = torch.cat([coefficients, other], dim=1)
+        if predicted is not None:
+            predicted = torch.cat([predicted, torch.full_like(predicted, math.nan)], dim=1)
+        K = coefficients.shape[1]
     coefficients = coefficients.to(transcription.dtype)
     finite = torch.isfinite(coefficients).flatten(1).all(dim=1)
     for i in (used & ~finite).nonzero().squeeze(1).tolist():
@@ -304,6 +338,8 @@ class HypothesisStart:
             (docs/families.md, eighth session).
         mirror: also solve the hypotheses of each problem's mirror image, negated (``mirror`` of
             :func:`solve_hypotheses`; a surrogate trained on mirror images only).
+        flip: coordinate names: also solve every hypothesis with their coefficients negated (``flip``
+            of :func:`solve_hypotheses`).
     """
 
     surrogate: Any
@@ -312,12 +348,16 @@ class HypothesisStart:
     tolerance: MinimumTolerance = dataclasses.field(default_factory=MinimumTolerance)
     labels: Any = None
     mirror: bool = False
+    flip: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.mirror, bool):
             raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
         if self.mirror:
             mirror_signs_for(self.surrogate.spec)
+        if isinstance(self.flip, str) or not isinstance(self.flip, (list, tuple)):
+            raise ValueError(f"flip: expected a list of coordinate names (e.g. ['alpha']), got {self.flip!r}")
+        object.__setattr__(self, "flip", tuple(self.flip))
         if self.labels is not None and not callable(getattr(self.labels, "starts", None)):
             raise ValueError(
                 "labels: expected None or an object with starts(transcription, problems) (e.g. "
@@ -328,8 +368,10 @@ class HypothesisStart:
         spec = self.surrogate.spec
         out = {
             "kind": "hypotheses",
-            "hypotheses": self.hypotheses or int(spec.get("hypotheses", 1)) * (2 if self.mirror else 1),
+            "hypotheses": (self.hypotheses or int(spec.get("hypotheses", 1)) * (2 if self.mirror else 1))
+            * (2 if self.flip else 1),
             **({"mirror": True} if self.mirror else {}),
+            **({"flip": list(self.flip)} if self.flip else {}),
             "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
         }
         if self.labels is not None:
@@ -362,6 +404,7 @@ class HypothesisStart:
             callback=callback,
             extra_starts=starts,
             mirror=self.mirror,
+            flip=self.flip,
         )
         return _result(self, found, problems.batch_size, time.perf_counter() - clock)
 

@@ -220,6 +220,40 @@ def test_mirror_images_hypotheses_solve_the_mirrored_problem(family):
     assert "outside the training range" in alone.solution.warm_start_notes[0]
 
 
+def test_flipped_hypotheses_bend_a_coordinate_the_other_way(family):
+    """Hypotheses with the coordinate's coefficients negated: a surrogate that predicts -LOWER (the
+    lower motion bent the other way between the same ends) does not converge in three iterations;
+    its flipped hypothesis is LOWER itself, which does."""
+    tr, _ = family
+    problems = te.ProblemBatch(tr.model, [0.0], [math.pi], t0=0.0, t1=torch.tensor([8.0, 8.0]))
+    net = fixed_surrogate(tr, problems, [[-v for v in LOWER], [-2 * v for v in LOWER]], [0.0, 1.0])
+    solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=3)
+    warm = TorchWarmStart(net)
+    plain = solve_hypotheses(tr, problems, warm, solver=solver, throw=False)
+    assert not bool(plain.solution.converged.any())
+    found = solve_hypotheses(tr, problems, warm, solver=solver, flip=["alpha"])
+    assert found.chosen.tolist() == [2, 2]  # the first hypothesis, flipped
+    assert found.solution.effort.tolist() == pytest.approx([0.6938739115966139] * 2, rel=1e-7)
+    assert found.elements.batch_size == 2 * 5 and found.predicted.shape == (2, 4)
+    assert bool(found.predicted[:, :2].isfinite().all()) and bool(found.predicted[:, 2:].isnan().all())
+    strategy = HypothesisStart(warm, flip=["alpha"])
+    assert strategy.flip == ("alpha",) and strategy.describe()["hypotheses"] == 4
+    assert [p.path["start"] for p in strategy.search(tr, problems, solver=solver).report.problems] == [
+        "hypothesis:2"
+    ] * 2
+    one = solve_hypotheses(tr, problems, warm, solver=solver, flip=("alpha",), hypotheses=1)
+    assert one.elements.batch_size == 2 * 3 and one.chosen.tolist() == [1, 1]
+    for bad, match in (
+        ("alpha", r"flip: expected a list of coordinate names \(e.g. \['alpha'\]\), got 'alpha'"),
+        (["alpha", "alpha"], "flip: expected distinct coordinate names"),
+        (["beta"], r"flip: coordinate: expected one of \['alpha'\], got 'beta'"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            solve_hypotheses(tr, problems, warm, flip=bad)
+    with pytest.raises(ValueError, match="flip: expected a list of coordinate names"):
+        HypothesisStart(warm, flip="alpha")
+
+
 def test_problems_outside_the_ranges_use_only_their_zero_start(family):
     tr, distribution = family
     problems = distribution.sample(4, seed=2)
