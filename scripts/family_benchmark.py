@@ -457,6 +457,21 @@ def main(argv=None) -> int:
                 "kept_flipped": int((found.chosen >= K).sum()),
             }
             print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
+            if args.warm_hops:  # the flipped hypotheses, then the hopping
+                strategy = te.BasinHopping(
+                    rounds=args.warm_hops,
+                    k=args.warm_hop_k,
+                    seed=args.warm_hop_seed,
+                    first=HypothesisStart(warm_start, flip=tuple(args.flip)),
+                )
+                t = time.perf_counter()
+                hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
+                entry["with_flip_and_hopping"] = {
+                    "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
+                    f"seed={args.warm_hop_seed}, first=HypothesisStart(flip={list(args.flip)}))",
+                    **measured(hopped, time.perf_counter() - t),
+                }
+                print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()
