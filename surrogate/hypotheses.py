@@ -138,15 +138,19 @@ def mirror_signs_for(spec: dict) -> torch.Tensor:
     return mirror_signs(spec["input_names"])
 
 
-def _flip_slices(transcription: te.Transcription, flip: Any) -> list[slice]:
-    """The coefficient slices of the coordinates named by ``flip`` (see :func:`solve_hypotheses`)."""
+def _flip_names(flip: Any) -> tuple[str, ...]:
+    """``flip`` (see :func:`solve_hypotheses`) as a tuple of distinct names, or ``ValueError``."""
     if isinstance(flip, str) or not isinstance(flip, (list, tuple)):
         raise ValueError(f"flip: expected a list of coordinate names (e.g. ['alpha']), got {flip!r}")
-    names = list(flip)
-    if len(set(names)) != len(names):
-        raise ValueError(f"flip: expected distinct coordinate names, got {names!r}")
+    if len(set(flip)) != len(flip):
+        raise ValueError(f"flip: expected distinct coordinate names, got {list(flip)!r}")
+    return tuple(flip)
+
+
+def _flip_slices(transcription: te.Transcription, flip: Any) -> list[slice]:
+    """The coefficient slices of the coordinates named by ``flip`` (see :func:`solve_hypotheses`)."""
     out = []
-    for name in names:
+    for name in _flip_names(flip):
         try:
             out.append(transcription.layout.block(name).slice)
         except ValueError as error:
@@ -214,6 +218,8 @@ def solve_hypotheses(
     from surrogate.warm_start import check_compatible
 
     check_compatible(surrogate.spec, transcription)
+    if not isinstance(mirror, bool):
+        raise ValueError(f"mirror: expected true or false, got {mirror!r}")
     flipped = _flip_slices(transcription, flip)
     B, n = problems.batch_size, transcription.n_variables
     raw = surrogate.raw_inputs(problems)
@@ -355,9 +361,7 @@ class HypothesisStart:
             raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
         if self.mirror:
             mirror_signs_for(self.surrogate.spec)
-        if isinstance(self.flip, str) or not isinstance(self.flip, (list, tuple)):
-            raise ValueError(f"flip: expected a list of coordinate names (e.g. ['alpha']), got {self.flip!r}")
-        object.__setattr__(self, "flip", tuple(self.flip))
+        object.__setattr__(self, "flip", _flip_names(self.flip))
         if self.labels is not None and not callable(getattr(self.labels, "starts", None)):
             raise ValueError(
                 "labels: expected None or an object with starts(transcription, problems) (e.g. "
