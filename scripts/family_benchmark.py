@@ -371,6 +371,18 @@ def main(argv=None) -> int:
             "starts_per_problem": 1 + label_starts.shape[1],
         }
         print("nearest labels", json.dumps(out["nearest_labels"], indent=1), flush=True)
+
+    def hopping(first: HypothesisStart, described: str) -> dict:
+        """``--warm-hops`` rounds of basin hopping after ``first``, measured."""
+        strategy = te.BasinHopping(rounds=args.warm_hops, k=args.warm_hop_k, seed=args.warm_hop_seed, first=first)
+        t = time.perf_counter()
+        hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
+        return {
+            "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
+            f"seed={args.warm_hop_seed}, first={described})",
+            **measured(hopped, time.perf_counter() - t),
+        }
+
     out["surrogates"] = []
     for stem in args.stems:
         stem = Path(stem)
@@ -420,17 +432,7 @@ def main(argv=None) -> int:
             "training_rows": network.spec["training"]["dataset"]["rows"],
         }
         if args.warm_hops:
-            strategy = te.BasinHopping(
-                rounds=args.warm_hops, k=args.warm_hop_k, seed=args.warm_hop_seed, first=HypothesisStart(warm_start)
-            )
-            t = time.perf_counter()
-            hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
-            hop_wall = time.perf_counter() - t
-            entry["with_hopping"] = {
-                "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
-                f"seed={args.warm_hop_seed}, first=HypothesisStart)",
-                **measured(hopped, hop_wall),
-            }
+            entry["with_hopping"] = hopping(HypothesisStart(warm_start), "HypothesisStart")
         if args.mirror:
             K = network.n_hypotheses
             entry["raw_best_hypothesis_with_mirror"] = raw_figures(tr, problems, network, reference, mirror=True)
@@ -458,19 +460,9 @@ def main(argv=None) -> int:
             }
             print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
             if args.warm_hops:  # the flipped hypotheses, then the hopping
-                strategy = te.BasinHopping(
-                    rounds=args.warm_hops,
-                    k=args.warm_hop_k,
-                    seed=args.warm_hop_seed,
-                    first=HypothesisStart(warm_start, flip=tuple(args.flip)),
+                entry["with_flip_and_hopping"] = hopping(
+                    HypothesisStart(warm_start, flip=tuple(args.flip)), f"HypothesisStart(flip={list(args.flip)})"
                 )
-                t = time.perf_counter()
-                hopped = strategy.search(tr, problems, solver=solver, throw=False).solution
-                entry["with_flip_and_hopping"] = {
-                    "search": f"BasinHopping(rounds={args.warm_hops}, k={args.warm_hop_k}, scale=0.3, "
-                    f"seed={args.warm_hop_seed}, first=HypothesisStart(flip={list(args.flip)}))",
-                    **measured(hopped, time.perf_counter() - t),
-                }
                 print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
