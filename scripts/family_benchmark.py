@@ -191,6 +191,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         "coefficients negated (solve_hypotheses(flip=[...]): 2K hypotheses)",
     )
     parser.add_argument(
+        "--flip-hypotheses",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --flip: only the N hypotheses of lowest predicted effort and their N flipped ones "
+        "(solve_hypotheses(hypotheses=N, flip=[...]); default all K)",
+    )
+    parser.add_argument(
         "--mirror",
         action="store_true",
         help="also measure each surrogate with its mirror images' hypotheses (solve_hypotheses(mirror=True)): "
@@ -206,7 +214,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         "are this run's (so a retrained surrogate is measured against the same reference)",
     )
     parser.add_argument("--json", type=Path, default=None)
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.flip_hypotheses is not None and not args.flip:
+        parser.error("--flip-hypotheses: only with --flip")
+    return args
 
 
 @dataclasses.dataclass
@@ -450,18 +461,27 @@ def main(argv=None) -> int:
                 print(name, json.dumps(entry[name], indent=1), flush=True)
         if args.flip:
             t = time.perf_counter()
-            found = solve_hypotheses(tr, problems, warm_start, solver=solver, throw=False, flip=list(args.flip))
-            K = network.n_hypotheses
+            chosen = args.flip_hypotheses
+            found = solve_hypotheses(
+                tr, problems, warm_start, solver=solver, throw=False, flip=list(args.flip), hypotheses=chosen
+            )
+            K = chosen or network.n_hypotheses
+            which = (
+                f"the {K} hypotheses"
+                if chosen is None
+                else f"the {K} of {network.n_hypotheses} hypotheses of lowest predicted effort"
+            )
             entry["with_flip"] = {
-                "search": f"solve_hypotheses(flip={list(args.flip)}): the zero start, the {K} hypotheses and the "
-                f"{K} with the coefficients of {', '.join(args.flip)} negated",
+                "search": f"solve_hypotheses(flip={list(args.flip)}, hypotheses={chosen}): the zero start, {which} "
+                f"and those {K} with the coefficients of {', '.join(args.flip)} negated",
                 **measured(found.solution, time.perf_counter() - t),
                 "kept_flipped": int((found.chosen >= K).sum()),
             }
             print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
             if args.warm_hops:  # the flipped hypotheses, then the hopping
                 entry["with_flip_and_hopping"] = hopping(
-                    HypothesisStart(warm_start, flip=tuple(args.flip)), f"HypothesisStart(flip={list(args.flip)})"
+                    HypothesisStart(warm_start, hypotheses=chosen, flip=tuple(args.flip)),
+                    f"HypothesisStart(hypotheses={chosen}, flip={list(args.flip)})",
                 )
                 print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
         if labels is not None:

@@ -272,6 +272,7 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     te.datasets.generate(labels, te.Transcription.from_record(model, spec["transcription"]), distribution, 6, 1, 5)
     argv = [stem, "--problems", "3", "--start", "1", "--step", "1.5", "--reference-k", "1"]
     argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--labels", str(labels), "--label-m", "2", "--json", str(out)]
+    argv += ["--flip", "alpha", "--flip-hypotheses", "1"]
     assert family_benchmark.main(argv) == 0
     record = json.loads(out.read_text())
     assert record["cold"]["converged_fraction"] == 1.0
@@ -285,6 +286,13 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert hop["reaches_reference_fraction"] == 1.0 and hop["worse_than_cold"] == 0
     assert hop["converged_fraction"] == 1.0 and hop["converged_above_max_dense_residual"] == 0
     assert 0 < entry["raw_best_hypothesis"]["angle_error_median"] < 1.0
+    for name in ("with_flip", "with_flip_and_hopping"):  # the flipped hypothesis beside the one of K = 1
+        flipped = entry[name]
+        assert "hypotheses=1" in flipped["search"] and flipped["reaches_reference_fraction"] == 1.0
+        assert flipped["worse_than_cold"] == 0 and flipped["converged_above_max_dense_residual"] == 0
+    assert 0 <= entry["with_flip"]["kept_flipped"] <= 3
+    with pytest.raises(SystemExit):  # --flip-hypotheses without --flip
+        family_benchmark.parse_args([stem, "--start", "1", "--step", "1", "--flip-hypotheses", "1"])
     near = record["nearest_labels"]
     assert (
         near["reaches_reference_fraction"] == 1.0 and near["worse_than_cold"] == 0 and near["lowers_the_reference"] == 0
