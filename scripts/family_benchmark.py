@@ -108,7 +108,8 @@ def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = 
     raw = tr.evaluate(data, chosen, s)["position"]
     ref = tr.evaluate(data, exact.coefficients, s)["position"]
     angle = (raw - ref).abs().amax(dim=(1, 2))[ok]
-    violation = tr.constraints(data, chosen).abs().amax(dim=1)
+    C = tr.constraints(data, chosen)  # max |A_p| at the nodes (none without passive coordinates)
+    violation = C.abs().amax(dim=1) if C.shape[1] else C.new_zeros(C.shape[0])
     q = torch.tensor([0.5, 0.95], dtype=torch.float64)
     return {
         "rows": int(ok.sum()),
@@ -118,6 +119,25 @@ def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = 
         "violation_median": float(violation.double().quantile(q[0])),
         "violation_p95": float(violation.double().quantile(q[1])),
     }
+
+
+def own_minima(found, network, problems) -> Baseline:
+    """Per problem the solve that started from its raw best hypothesis (the one of lowest predicted
+    effort, :func:`raw_figures`) in the hypothesis batch ``found`` (a :class:`HypothesisSolve` of all K
+    hypotheses, no mirror or flip): the local minimum that raw motion lies next to. A problem whose
+    hypotheses were not solved (outside the ranges) counts as not converged."""
+    from surrogate.network import problem_inputs
+
+    B, K = problems.batch_size, found.n_hypotheses
+    if K != network.n_hypotheses:
+        raise ValueError(f"found: expected the solve of all {network.n_hypotheses} hypotheses, got {K}")
+    with torch.no_grad():
+        _, predicted = network.hypotheses(problem_inputs(problems, network.input_names, torch.float32))
+    slot = torch.zeros(B, dtype=torch.long) if predicted is None else predicted.argmin(dim=1)
+    first = torch.searchsorted(found.owner, torch.arange(B))  # every problem's zero start (rows by owner)
+    rows = torch.where(found.used, first + 1 + slot, first)
+    el = found.elements[rows]
+    return Baseline(el.status, el.converged & found.used.to(el.converged.device), el.effort, el.coefficients)
 
 
 def batch1_us(path: Path, spec: dict, repeats: int = 5000) -> dict:
@@ -438,6 +458,11 @@ def main(argv=None) -> int:
             ),
             "elements_solved": solved.elements.batch_size,
             "raw_best_hypothesis": raw_figures(tr, problems, network, reference),
+            # the same raw motion against the minimum its own solve reached (a motion that obeys Newton,
+            # not always the lowest): how far what an engine shows is from some least-effort motion
+            "raw_best_hypothesis_vs_its_own_solve": raw_figures(
+                tr, problems, network, own_minima(solved, network, problems)
+            ),
             "onnx_batch1": batch1_us(stem.with_suffix(".onnx"), network.spec),
             "validation": network.spec.get("validation"),
             "training_rows": network.spec["training"]["dataset"]["rows"],

@@ -254,6 +254,33 @@ def test_flipped_hypotheses_bend_a_coordinate_the_other_way(family):
         HypothesisStart(warm, flip="alpha")
 
 
+def test_the_benchmark_finds_the_minimum_next_to_the_raw_best_hypothesis(family):
+    """scripts/family_benchmark.py's own_minima: per problem the solve that started from the hypothesis
+    of lowest predicted effort (HIGHER here, predicted 0 against LOWER's 1), not the kept one (LOWER);
+    a problem outside the ranges (its hypotheses not solved) counts as not converged."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import family_benchmark
+    finally:
+        sys.path.pop(0)
+    tr, _ = family
+    problems = te.ProblemBatch(tr.model, [[0.0], [0.0], [0.3]], [math.pi], t0=0.0, t1=torch.tensor([8.0, 8.0, 8.0]))
+    net = fixed_surrogate(tr, problems.take(torch.arange(2)), [LOWER, HIGHER], [1.0, 0.0])
+    found = solve_hypotheses(tr, problems, TorchWarmStart(net))
+    assert found.used.tolist() == [True, True, False]
+    assert found.solution.effort[:2].tolist() == pytest.approx([0.693874] * 2, rel=1e-6)  # LOWER kept
+    own = family_benchmark.own_minima(found, net, problems)
+    assert own.converged.tolist() == [True, True, False]
+    assert own.effort[:2].tolist() == pytest.approx([1.232513] * 2, rel=1e-6)  # HIGHER's minimum
+    figures = family_benchmark.raw_figures(tr, problems, net, own)
+    assert figures["rows"] == 2 and figures["angle_error_max"] < 1e-5  # HIGHER is that minimum already
+    flipped = solve_hypotheses(tr, problems, TorchWarmStart(net), flip=["alpha"])
+    with pytest.raises(ValueError, match="found: expected the solve of all 2 hypotheses, got 4"):
+        family_benchmark.own_minima(flipped, net, problems)
+
+
 def test_problems_outside_the_ranges_use_only_their_zero_start(family):
     tr, distribution = family
     problems = distribution.sample(4, seed=2)
