@@ -260,6 +260,7 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
     try:
         import family_benchmark
+        import hypothesis_budget
     finally:
         sys.path.pop(0)
     out = tmp_path / "bench.json"
@@ -272,7 +273,8 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     te.datasets.generate(labels, te.Transcription.from_record(model, spec["transcription"]), distribution, 6, 1, 5)
     argv = [stem, "--problems", "3", "--start", "1", "--step", "1.5", "--reference-k", "1"]
     argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--labels", str(labels), "--label-m", "2", "--json", str(out)]
-    argv += ["--flip", "alpha", "--flip-hypotheses", "1"]
+    cache = tmp_path / "reference.pt"
+    argv += ["--flip", "alpha", "--flip-hypotheses", "1", "--reference-cache", str(cache)]
     assert family_benchmark.main(argv) == 0
     record = json.loads(out.read_text())
     assert record["cold"]["converged_fraction"] == 1.0
@@ -299,6 +301,15 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     )
     assert entry["with_labels"]["reaches_reference_fraction"] == 1.0 and entry["with_labels"]["worse_than_cold"] == 0
     assert near["starts_per_problem"] == 3  # zero and two labels
+    # scripts/hypothesis_budget.py on the same problems and the reference cache just written
+    budget = tmp_path / "budget.json"
+    argv = [stem, "--problems", "3", "--seed", "424242", "--reference-cache", str(cache), "--flip", "alpha"]
+    assert hypothesis_budget.main(argv + ["--hop-k", "1", "--caps", "1", "1000", "--json", str(budget)]) == 0
+    spent = json.loads(budget.read_text())
+    assert spent["hypotheses_per_problem"] == 2 and spent["hypothesis_elements"] == 6
+    assert spent["reach"] == {"zero_start": 3, "hypothesis_start": 3, "then_hopping": 3}  # one minimum each
+    assert spent["caps"][0]["reach_hypothesis_start"] == 3  # the zero starts are never capped
+    assert spent["caps"][1]["iterations"] == sum(spent["iterations"].values())
     # the misses' excess on known efforts: 10% and 0.5% above, one reached, one not converged
     missed = torch.tensor([True, True, False, False])
     effort = torch.tensor([1.1, 2.01, 3.0, math.inf], dtype=torch.float64)
