@@ -219,6 +219,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         "(solve_hypotheses(hypotheses=N, flip=[...]); default all K)",
     )
     parser.add_argument(
+        "--flip-max-iterations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --flip: the hypotheses' solves stop at N iterations (solve_hypotheses(max_iterations=N); "
+        "the zero starts keep the solver's cap)",
+    )
+    parser.add_argument(
         "--mirror",
         action="store_true",
         help="also measure each surrogate with its mirror images' hypotheses (solve_hypotheses(mirror=True)): "
@@ -235,8 +243,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    if args.flip_hypotheses is not None and not args.flip:
-        parser.error("--flip-hypotheses: only with --flip")
+    for name in ("flip_hypotheses", "flip_max_iterations"):
+        if getattr(args, name) is not None and not args.flip:
+            parser.error(f"--{name.replace('_', '-')}: only with --flip")
     return args
 
 
@@ -488,7 +497,14 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             chosen = args.flip_hypotheses
             found = solve_hypotheses(
-                tr, problems, warm_start, solver=solver, throw=False, flip=list(args.flip), hypotheses=chosen
+                tr,
+                problems,
+                warm_start,
+                solver=solver,
+                throw=False,
+                flip=list(args.flip),
+                hypotheses=chosen,
+                max_iterations=args.flip_max_iterations,
             )
             K = chosen or network.n_hypotheses
             which = (
@@ -497,7 +513,8 @@ def main(argv=None) -> int:
                 else f"the {K} of {network.n_hypotheses} hypotheses of lowest predicted effort"
             )
             entry["with_flip"] = {
-                "search": f"solve_hypotheses(flip={list(args.flip)}, hypotheses={chosen}): the zero start, {which} "
+                "search": f"solve_hypotheses(flip={list(args.flip)}, hypotheses={chosen}, "
+                f"max_iterations={args.flip_max_iterations}): the zero start, {which} "
                 f"and those {K} with the coefficients of {', '.join(args.flip)} negated",
                 **measured(found.solution, time.perf_counter() - t),
                 "kept_flipped": int((found.chosen >= K).sum()),
@@ -505,8 +522,11 @@ def main(argv=None) -> int:
             print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
             if args.warm_hops:  # the flipped hypotheses, then the hopping
                 entry["with_flip_and_hopping"] = hopping(
-                    HypothesisStart(warm_start, hypotheses=chosen, flip=tuple(args.flip)),
-                    f"HypothesisStart(hypotheses={chosen}, flip={list(args.flip)})",
+                    HypothesisStart(
+                        warm_start, hypotheses=chosen, flip=tuple(args.flip), max_iterations=args.flip_max_iterations
+                    ),
+                    f"HypothesisStart(hypotheses={chosen}, flip={list(args.flip)}, "
+                    f"max_iterations={args.flip_max_iterations})",
                 )
                 print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
         if labels is not None:

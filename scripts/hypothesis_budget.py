@@ -8,9 +8,10 @@ ones in one more) and one round of ``--hop-k`` perturbations around each problem
 ``te.BasinHopping(rounds=1)`` does, seed ``--hop-seed``), and print the element-iterations of each
 part, the hypotheses' iteration quantiles, how many distinct minima their converged solves reach per
 problem, the iterations spent reaching a minimum another hypothesis of the problem also reached, and,
-for a cap on the hypotheses' and hopping's iterations, the share of the problems that would still
-reach the reference (from these solves: an element past the cap counts as not converged; the
-hopping's starts are those of the uncapped incumbent, so the figure is an upper bound)::
+for a cap on the hypotheses' iterations (``max_iterations`` of ``solve_hypotheses``; the zero starts
+and the hopping keep the solver's), how many problems would still reach the reference (from these
+solves: a hypothesis past the cap counts as not converged; the hopping's starts are those of the
+uncapped incumbent, so with hopping the figure is an estimate)::
 
     PYTHONPATH=. python scripts/hypothesis_budget.py surrogate/artifacts/monkey_posture --seed 515151 \\
         --reference-cache build/benchmarks/monkey_posture-reference-64-strong.pt --flip alpha
@@ -129,15 +130,14 @@ def main(argv=None) -> int:
     }
     for c in args.caps:
         kept = torch.where(zero | (it <= c), effort, math.inf)
-        hopped = torch.where(hop_it <= c, hop_effort, math.inf)
         out["caps"].append(
             {
                 "cap": c,
                 "reach_hypothesis_start": reach(per_problem(kept, owner)),
-                "reach_then_hopping_at_most": reach(
-                    torch.minimum(per_problem(kept, owner), per_problem(hopped, hop_owner))
+                "reach_then_hopping": reach(
+                    torch.minimum(per_problem(kept, owner), per_problem(hop_effort, hop_owner))
                 ),
-                "iterations": int(it[zero].sum() + it[hyp].clamp(max=c).sum() + hop_it.clamp(max=c).sum()),
+                "iterations": int(it[zero].sum() + it[hyp].clamp(max=c).sum() + hop_it.sum()),
             }
         )
     print(json.dumps(out, indent=1))

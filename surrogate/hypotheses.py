@@ -138,6 +138,13 @@ def mirror_signs_for(spec: dict) -> torch.Tensor:
     return mirror_signs(spec["input_names"])
 
 
+def _check_max_iterations(max_iterations: Any) -> None:
+    if max_iterations is not None and (
+        isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1
+    ):
+        raise ValueError(f"max_iterations: expected None or an integer >= 1, got {max_iterations!r}")
+
+
 def _flip_names(flip: Any) -> tuple[str, ...]:
     """``flip`` (see :func:`solve_hypotheses`) as a tuple of distinct names, or ``ValueError``."""
     if isinstance(flip, str) or not isinstance(flip, (list, tuple)):
@@ -172,6 +179,7 @@ def solve_hypotheses(
     extra_starts: torch.Tensor | None = None,
     mirror: bool = False,
     flip: Sequence[str] = (),
+    max_iterations: int | None = None,
 ) -> HypothesisSolve:
     """Solve every problem from its zero start (one batch: the cold solve itself) and from its
     surrogate hypotheses (a second batch); keep the lowest converged effort (module docstring: never
@@ -204,6 +212,11 @@ def solve_hypotheses(
             ends), so negating them bends that coordinate the other way round between the same ends:
             on the lazy monkey, ``flip=["alpha"]`` swings the hip to the other side, the branch its
             misses were on (docs/families.md, ninth session).
+        max_iterations: the iteration limit of the hypotheses' (and extra starts') solves, at most the
+            solver's; the zero starts keep the solver's own (they are the cold solve, so the guarantee
+            holds). A hypothesis stopped there is ``MAX_ITERATIONS`` and not kept. On the monkey, 5% of
+            the hypotheses take more than 40 iterations, the kept ones rarely (docs/families.md, tenth
+            session); their long tail is solved in small batches, the costliest iterations per element.
 
     Returns:
         :class:`HypothesisSolve`.
@@ -212,7 +225,8 @@ def solve_hypotheses(
         ValueError: a transcription the surrogate was not trained for, ``hypotheses`` outside
             ``1 .. K`` (``1 .. 2K`` with ``mirror``), ``extra_starts`` of another shape or not finite,
             ``mirror`` with a surrogate not trained on mirror images, ``flip`` not a list of distinct
-            coordinate names of the transcription; ``torch_effort.SolveError``
+            coordinate names of the transcription, ``max_iterations`` not a positive integer;
+            ``torch_effort.SolveError``
             as above with ``throw=True``.
     """
     from surrogate.warm_start import check_compatible
@@ -221,6 +235,7 @@ def solve_hypotheses(
     if not isinstance(mirror, bool):
         raise ValueError(f"mirror: expected true or false, got {mirror!r}")
     flipped = _flip_slices(transcription, flip)
+    _check_max_iterations(max_iterations)
     B, n = problems.batch_size, transcription.n_variables
     raw = surrogate.raw_inputs(problems)
     used, reasons = surrogate.usable(problems, raw)
@@ -289,6 +304,10 @@ def solve_hypotheses(
     if started.numel():
         warm = _Rows(initial.reshape(-1, n)[started].to(device))
         flat = problems.take(torch.div(started, J, rounding_mode="floor").to(device))
+        if max_iterations is not None:  # the hypotheses' limit; the zero starts' solve above kept the solver's
+            base = solver if solver is not None else te.Solver.for_dtype(transcription.dtype)
+            limit = min(base.max_iterations, max_iterations)
+            options = {**options, "solver": dataclasses.replace(base, max_iterations=limit)}
         pieces.append(te.solve(transcription, flat, warm_start=warm, **options))
         order.append((~is_zero).nonzero().squeeze(1))
     solved = te.Solution.cat(pieces, order)
@@ -346,6 +365,8 @@ class HypothesisStart:
             :func:`solve_hypotheses`; a surrogate trained on mirror images only).
         flip: coordinate names: also solve every hypothesis with their coefficients negated (``flip``
             of :func:`solve_hypotheses`).
+        max_iterations: the iteration limit of the hypotheses' solves (``max_iterations`` of
+            :func:`solve_hypotheses`; the zero starts keep the solver's).
     """
 
     surrogate: Any
@@ -355,8 +376,10 @@ class HypothesisStart:
     labels: Any = None
     mirror: bool = False
     flip: tuple[str, ...] = ()
+    max_iterations: int | None = None
 
     def __post_init__(self) -> None:
+        _check_max_iterations(self.max_iterations)
         if not isinstance(self.mirror, bool):
             raise ValueError(f"mirror: expected true or false, got {self.mirror!r}")
         if self.mirror:
@@ -376,6 +399,7 @@ class HypothesisStart:
             * (2 if self.flip else 1),
             **({"mirror": True} if self.mirror else {}),
             **({"flip": list(self.flip)} if self.flip else {}),
+            **({"max_iterations": self.max_iterations} if self.max_iterations is not None else {}),
             "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
         }
         if self.labels is not None:
@@ -409,6 +433,7 @@ class HypothesisStart:
             extra_starts=starts,
             mirror=self.mirror,
             flip=self.flip,
+            max_iterations=self.max_iterations,
         )
         return _result(self, found, problems.batch_size, time.perf_counter() - clock)
 

@@ -176,6 +176,39 @@ def test_a_hypothesis_that_converges_is_kept_where_the_cold_solve_fails(family):
     assert [len(p.minima) for p in result.report.problems] == [2, 2]
 
 
+def test_max_iterations_limits_the_hypotheses_not_the_zero_start(family):
+    """From zero and from half of LOWER the pendulum takes 4 iterations, from HIGHER 1: with the
+    hypotheses limited to 3, half of LOWER stops at the limit and is not kept, the zero start (the cold
+    solve) still converges in 4; the limit is at most the solver's own."""
+    tr, _ = family
+    problems = te.ProblemBatch(tr.model, [0.0], [math.pi], t0=0.0, t1=torch.tensor([8.0, 8.0]))
+    warm = TorchWarmStart(fixed_surrogate(tr, problems, [HIGHER, [0.5 * v for v in LOWER]], [0.0, 1.0]))
+    free = solve_hypotheses(tr, problems, warm)
+    assert free.elements.iterations.tolist() == [4, 1, 4] * 2 and bool(free.elements.converged.all())
+    capped = solve_hypotheses(tr, problems, warm, max_iterations=3)
+    assert capped.elements.iterations.tolist() == [4, 1, 3] * 2
+    assert capped.elements.status.tolist() == [int(te.Status.CONVERGED)] * 2 + [int(te.Status.MAX_ITERATIONS)] + [
+        int(te.Status.CONVERGED)
+    ] * 2 + [int(te.Status.MAX_ITERATIONS)]
+    cold = te.solve(tr, problems)
+    for name in ("coefficients", "effort", "status", "iterations"):
+        assert torch.equal(getattr(capped.solution, name), getattr(cold, name)), name
+    assert capped.chosen.tolist() == [-1, -1]
+    # a solver limited to 2: the zero start fails there, HIGHER (1 iteration) is kept; 3 does not raise it
+    two = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=2)
+    short = solve_hypotheses(tr, problems, warm, solver=two, max_iterations=3, throw=False)
+    assert short.elements.iterations.tolist() == [2, 1, 2] * 2 and short.chosen.tolist() == [0, 0]
+    assert short.solution.effort.tolist() == pytest.approx([1.2325131820595623] * 2, rel=1e-9)
+    strategy = HypothesisStart(warm, max_iterations=3)
+    assert strategy.describe()["max_iterations"] == 3
+    assert strategy.search(tr, problems).solution.iterations.tolist() == [4, 4]
+    for bad in (0, True, 2.5, "3"):
+        with pytest.raises(ValueError, match=r"max_iterations: expected None or an integer >= 1, got"):
+            solve_hypotheses(tr, problems, warm, max_iterations=bad)
+        with pytest.raises(ValueError, match=r"max_iterations: expected None or an integer >= 1, got"):
+            HypothesisStart(warm, max_iterations=bad)
+
+
 def test_mirror_images_hypotheses_solve_the_mirrored_problem(family):
     """The pendulum is even in its angle. A surrogate that predicts the end-at-pi minimum for every
     input starts the end-at-minus-pi problem nowhere near its minimum; with ``mirror`` the mirror image's

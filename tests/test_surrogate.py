@@ -274,7 +274,16 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     argv = [stem, "--problems", "3", "--start", "1", "--step", "1.5", "--reference-k", "1"]
     argv += ["--warm-hops", "1", "--warm-hop-k", "1", "--labels", str(labels), "--label-m", "2", "--json", str(out)]
     cache = tmp_path / "reference.pt"
-    argv += ["--flip", "alpha", "--flip-hypotheses", "1", "--reference-cache", str(cache)]
+    argv += [
+        "--flip",
+        "alpha",
+        "--flip-hypotheses",
+        "1",
+        "--flip-max-iterations",
+        "50",
+        "--reference-cache",
+        str(cache),
+    ]
     assert family_benchmark.main(argv) == 0
     record = json.loads(out.read_text())
     assert record["cold"]["converged_fraction"] == 1.0
@@ -290,7 +299,8 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert 0 < entry["raw_best_hypothesis"]["angle_error_median"] < 1.0
     for name in ("with_flip", "with_flip_and_hopping"):  # the flipped hypothesis beside the one of K = 1
         flipped = entry[name]
-        assert "hypotheses=1" in flipped["search"] and flipped["reaches_reference_fraction"] == 1.0
+        assert "hypotheses=1" in flipped["search"] and "max_iterations=50" in flipped["search"]
+        assert flipped["reaches_reference_fraction"] == 1.0
         assert flipped["worse_than_cold"] == 0 and flipped["converged_above_max_dense_residual"] == 0
     assert 0 <= entry["with_flip"]["kept_flipped"] <= 3
     with pytest.raises(SystemExit):  # --flip-hypotheses without --flip
