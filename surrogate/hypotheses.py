@@ -214,9 +214,10 @@ def solve_hypotheses(
             misses were on (docs/families.md, ninth session).
         max_iterations: the iteration limit of the hypotheses' (and extra starts') solves, at most the
             solver's; the zero starts keep the solver's own (they are the cold solve, so the guarantee
-            holds). A hypothesis stopped there is ``MAX_ITERATIONS`` and not kept. On the monkey, 5% of
-            the hypotheses take more than 40 iterations, the kept ones rarely (docs/families.md, tenth
-            session); their long tail is solved in small batches, the costliest iterations per element.
+            holds). A hypothesis stopped there is ``MAX_ITERATIONS`` and not kept: a bounded cost per
+            hypothesis. On the monkey about 5% of the hypotheses take more than 40 iterations; a limit
+            of 60 gave no measurable gain in wall time there and changed the kept solve of a few
+            problems (docs/families.md, tenth session).
 
     Returns:
         :class:`HypothesisSolve`.
