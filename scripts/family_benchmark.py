@@ -22,7 +22,9 @@ ratios, where warm is worse than cold (never, by construction), the raw best hyp
 lowest predicted effort, what an engine shows without a solve) against the exact motion (the lowest
 found: the largest angle error over a dense grid) and its max|A_p| at the nodes (median, 95th
 percentile), how many converged solves break Newton between the nodes (max |A_p| on a dense grid above
-``--max-dense-residual``: points of the transcription that are no motion), and the batch-1 ONNX
+``--max-dense-residual``: points of the transcription that are no motion; with
+``--dense-bound-in-solver`` every solve runs with that bound, so such points are ``UNRESOLVED`` and
+no search keeps them), and the batch-1 ONNX
 inference time (one thread; all K and their efforts)::
 
     PYTHONPATH=. python scripts/family_benchmark.py surrogate/artifacts/toy2_wide --problems 256 \\
@@ -111,11 +113,13 @@ def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = 
     C = tr.constraints(data, chosen)  # max |A_p| at the nodes (none without passive coordinates)
     violation = C.abs().amax(dim=1) if C.shape[1] else C.new_zeros(C.shape[0])
     q = torch.tensor([0.5, 0.95], dtype=torch.float64)
+    # no converged exact motion (e.g. none obeys the solver's dense bound): no angle error to give
+    some = bool(ok.any())
     return {
         "rows": int(ok.sum()),
-        "angle_error_median": float(angle.double().quantile(q[0])),
-        "angle_error_p95": float(angle.double().quantile(q[1])),
-        "angle_error_max": float(angle.max()),
+        "angle_error_median": float(angle.double().quantile(q[0])) if some else None,
+        "angle_error_p95": float(angle.double().quantile(q[1])) if some else None,
+        "angle_error_max": float(angle.max()) if some else None,
         "violation_median": float(violation.double().quantile(q[0])),
         "violation_p95": float(violation.double().quantile(q[1])),
     }
@@ -175,6 +179,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         type=float,
         default=1.0,
         help="count the converged solves whose max |A_p| between the nodes exceeds this (default 1.0)",
+    )
+    parser.add_argument(
+        "--dense-bound-in-solver",
+        action="store_true",
+        help="every solve (cold, reference, warm) runs with Solver(max_dense_residual=--max-dense-residual): "
+        "a converged point that obeys Newton only at the nodes is UNRESOLVED, and each search keeps the "
+        "lowest that obeys it between them too (default: the bound only counts)",
     )
     parser.add_argument("--reference-k", type=int, default=16, help="random starts of the reference multi-start")
     parser.add_argument(
@@ -272,6 +283,7 @@ def _cache_key(args, spec: dict, cap: int) -> dict:
         "reference_k": args.reference_k,
         **({"reference_hops": [args.reference_hops, args.reference_hop_k]} if args.reference_hops else {}),
         "max_iterations": cap,
+        **({"solver_max_dense_residual": args.max_dense_residual} if args.dense_bound_in_solver else {}),
         "model": json.dumps(spec["model"], sort_keys=True),
         "transcription": json.dumps(spec["transcription"], sort_keys=True),
         "distribution": json.dumps(spec["training"]["dataset"]["distribution"], sort_keys=True),
@@ -339,6 +351,8 @@ def main(argv=None) -> int:
     distribution = te.ProblemDistribution.from_dict(model, spec["training"]["dataset"]["distribution"])
     cap = args.max_iterations or int(spec["training"]["dataset"].get("max_iterations") or 1000)
     solver = dataclasses.replace(te.Solver.for_dtype(torch.float64), max_iterations=cap)
+    if args.dense_bound_in_solver:
+        solver = dataclasses.replace(solver, max_dense_residual=args.max_dense_residual)
     problems = distribution.sample(args.problems, args.seed)
     out: dict = {
         "surrogate": args.stems[0],
@@ -346,6 +360,7 @@ def main(argv=None) -> int:
         "problems": args.problems,
         "seed": args.seed,
         "max_iterations": cap,
+        "solver_max_dense_residual": solver.max_dense_residual,
         "threads": 1,
         "load_average_start": list(__import__("os").getloadavg()),
     }

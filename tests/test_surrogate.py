@@ -328,6 +328,34 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert got["excess_max"] == pytest.approx(0.1) and got["excess_median"] == pytest.approx(0.005)
 
 
+@pytest.mark.slow
+def test_family_benchmark_with_the_dense_bound_in_the_solver(tmp_path):
+    """--dense-bound-in-solver: every solve runs with Solver(max_dense_residual=...). Converged wide
+    toy-2 solves have max |A_p| of 1e-4 to 0.1 between the nodes (the label-quality card above), so a
+    bound of 1e-6 makes every one UNRESOLVED: nothing converges, and nothing is counted above it."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        import family_benchmark
+    finally:
+        sys.path.pop(0)
+    stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    out = tmp_path / "bench.json"
+    argv = [stem, "--problems", "1", "--start", "1", "--step", "1.5", "--reference-k", "1", "--json", str(out)]
+    assert family_benchmark.main(argv + ["--max-dense-residual", "1e-6", "--dense-bound-in-solver"]) == 0
+    record = json.loads(out.read_text())
+    assert record["solver_max_dense_residual"] == 1e-6
+    assert record["cold"]["converged_fraction"] == 0.0 and record["reference"]["converged_fraction"] == 0.0
+    (entry,) = record["surrogates"]
+    assert entry["warm"]["converged_fraction"] == 0.0 and entry["converged_above_max_dense_residual"] == 0
+    raw = entry["raw_best_hypothesis"]  # no exact motion to compare with, but the nodes' max |A_p|
+    assert raw["rows"] == 0 and raw["angle_error_median"] is None and raw["violation_median"] > 0
+    # without the flag the same bound only counts: the cold solve converges and is counted above it
+    assert family_benchmark.main(argv + ["--max-dense-residual", "1e-6"]) == 0
+    record = json.loads(out.read_text())
+    assert record["solver_max_dense_residual"] is None
+    assert record["cold"]["converged_fraction"] == 1.0 and record["cold"]["converged_above_max_dense_residual"] == 1
+
+
 def test_output_scale_power_blends_each_modes_scale_with_a_common_one(tiny_dataset):
     """``s_i^p r^(1-p)``: columns of standard deviation 1 and 4 (r = sqrt(8.5)) and a constant one (1)."""
     data = load_dataset(tiny_dataset)
