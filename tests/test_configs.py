@@ -520,6 +520,8 @@ def test_family_datasets_compose_with_the_label_search(name):
     assert "basis" not in record  # generated on the default Appendix A basis
     assert isinstance(built.search, te.Then) and isinstance(built.search.first, te.search.NeighbourContinuation)
     assert isinstance(built.search.second, te.MultiStart) and built.search.second.zero
+    # labels obey Newton between the nodes too where the family has such points (the many-minima ones)
+    assert built.solver.max_dense_residual == {"monkey_posture": 1.0, "gymnast": 1.0, "toy2_wide": None}[name]
     problems = built.distribution.sample(512, seed=3)
     for q, (lo, hi) in limits.items():  # boundary values strictly inside the joint's range
         for group in ("start", "end"):

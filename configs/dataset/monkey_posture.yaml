@@ -26,6 +26,11 @@ solver:
   # ran 300 and 446 before the solver called them infeasible; the cap bounds a batch's cost (the
   # label is the lowest converged start; a problem none of whose starts converges keeps its status)
   max_iterations: 200
+  options:
+    # a converged start that obeys Newton only at the nodes is UNRESOLVED, not a label (as the
+    # gymnast's): 25 of the first 847 labels made without it had max |A_p| of 10 to 6e4 between the
+    # nodes, the rest <= 0.2; one converged cold solve in each of the held-out sets of 64 (docs/families.md)
+    max_dense_residual: 1.0
 distribution:
   start: {q: [-1.5, 1.5], alpha: [-1.5, 1.5]}
   start_velocity: {q: [-0.2, 0.2], alpha: [-0.2, 0.2]}
