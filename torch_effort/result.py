@@ -149,7 +149,8 @@ class Solution:
         effort_converged: ``(B,)`` effort of the same coefficients under a converged Gauss-Legendre rule.
         constraint_violation: ``(B,)`` ``max |C|`` (at the collocation nodes: ``max |A_p(t_i)|``).
         stationarity: ``(B,)`` ``|| grad_x (F + lambda . C) ||_inf``.
-        iterations: ``(B,)`` Newton iterations.
+        iterations: ``(B,)`` Newton iterations, with those of any feasibility check the solver ran (so a
+            count can exceed ``Solver.max_iterations`` by the last check's own iterations).
         status: ``(B,)`` integer :class:`Status` codes.
         penalty: ``(B,)`` final augmented-Lagrangian penalty.
         reduced_hessian_min_eigenvalue: ``(B,)`` smallest eigenvalue of the Hessian of the Lagrangian

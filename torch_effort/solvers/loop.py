@@ -179,7 +179,9 @@ class Solver:
             :data:`~torch_effort.solvers.METHODS`.
         constraint_tolerance: default 1e-10 (float64); see :meth:`for_dtype` for float32.
         stationarity_tolerance: default 1e-8, relative to ``max(1, |F|)``.
-        max_iterations: iterations per element.
+        max_iterations: iterations per element: an element whose count has reached it stops before the
+            next pass; a feasibility check's iterations count too, and the check that runs last may take
+            the count past the limit (seen: 252 at a limit of 200 on the monkey).
         max_multiplier: multipliers are clipped to this magnitude.
         stall_after: consecutive rejected steps before ``STALLED``.
         saddle_tolerance: see above.
