@@ -498,6 +498,8 @@ def train(data: SurrogateData, options: TrainOptions | None = None) -> tuple[Sur
             "anchor": data.manifest["config"].get("anchor"),
             "search": data.manifest["config"].get("search"),
             "max_iterations": (data.manifest["config"].get("solver") or {}).get("max_iterations"),
+            # the whole solver record of the labels (surrogate.warm_start.SurrogateWarmStart.labels_solver)
+            "solver": data.manifest["config"].get("solver"),
         },
         "training_figures": training.to_dict(),
         "epochs": epoch,

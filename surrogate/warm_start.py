@@ -28,6 +28,7 @@ import torch
 
 import torch_effort as te
 from surrogate.network import SurrogateNetwork, check_spec, inputs_in_range, problem_inputs
+from torch_effort.datasets.exchange import solver_from_record
 from torch_effort.io import jsonable
 from torch_effort.transcription import compare_records
 from torch_effort.warm_start import WarmStart
@@ -118,6 +119,39 @@ class SurrogateWarmStart:
 
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:  # pragma: no cover
         raise NotImplementedError
+
+    def labels_solver(self, dtype: torch.dtype | None = None) -> te.Solver:
+        """The :class:`~torch_effort.Solver` the surrogate's training labels were solved with.
+
+        Solving with it (``te.solve(..., warm_start=warm, solver=warm.labels_solver())``, or
+        ``solver=`` of :func:`surrogate.hypotheses.solve_hypotheses`) gives the statuses and the
+        iteration cap the labels had: on the many-minima families a dense bound
+        (``max_dense_residual``) that makes a point obeying Newton only at the nodes ``UNRESOLVED``,
+        and the cap that bounds a batch's cost. The record is the dataset manifest's
+        ``config.solver`` (every field, nested method options too), kept by training in
+        ``spec["training"]["dataset"]["solver"]``.
+
+        Args:
+            dtype: the tolerances' dtype (:meth:`torch_effort.Solver.for_dtype`) under the recorded
+                fields; default the surrogate's transcription dtype.
+
+        Raises:
+            ValueError: a spec without the record: not trained by :func:`surrogate.train.train`, or
+                trained before the record was kept (it may record ``max_iterations`` alone, which is
+                not the whole solver: pass ``solver=`` yourself).
+        """
+        dataset = (self.spec.get("training") or {}).get("dataset") or {}
+        record = dataset.get("solver")
+        if not isinstance(record, Mapping):
+            cap = dataset.get("max_iterations")
+            known = "" if cap is None else f" (it records max_iterations={cap} only)"
+            raise ValueError(
+                "spec.training.dataset.solver: absent: this surrogate does not record the solver of its labels"
+                f"{known}; pass solver=te.Solver(...) yourself (docs/families.md gives the checked-in surrogates')"
+            )
+        if dtype is None:
+            dtype = getattr(torch, str(self.spec["transcription"].get("dtype", "float64")))
+        return solver_from_record(record, dtype)
 
     def predict_hypotheses(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``(B, F)`` raw inputs -> ``(B, K, n)`` every hypothesis and ``(B, K)`` predicted efforts

@@ -186,6 +186,33 @@ def test_multiplier_head_round_trip_and_warm_start(tiny_dataset, tmp_path):
     assert float(((warm.effort - cold.effort).abs() / cold.effort).max()) <= 1e-9
 
 
+def test_labels_solver_is_the_solver_the_labels_were_made_with(tmp_path):
+    """Training keeps the dataset's whole solver record (a nested method option too); both warm starts
+    rebuild that solver (the ONNX file from its metadata), and its solve of a problem is the problem's
+    label; a spec without the record (the checked-in monkey's records max_iterations alone) is
+    refused, naming the field."""
+    from surrogate.export import export_onnx
+
+    distribution = toy2_distribution()
+    tr = te.Transcription(distribution.model, 4)
+    base = te.Solver(max_iterations=40, max_dense_residual=0.5)
+    solver = dataclasses.replace(base, method=dataclasses.replace(base.method, initial_penalty=3.0))
+    te.datasets.generate(tmp_path / "ds", tr, distribution, 12, 2, seed=5, solver=solver)
+    data = load_dataset(tmp_path / "ds")
+    net, _ = train(data, TrainOptions(hidden=(8,), epochs=2, batch_size=8, progress="never"))
+    warm = TorchWarmStart(net)
+    assert warm.labels_solver() == solver and warm.labels_solver() != base
+    export_onnx(net, tmp_path / "s.onnx")
+    assert OnnxWarmStart(tmp_path / "s.onnx").labels_solver() == solver
+    again = te.solve(data.transcription, data.problems(torch.arange(4)), solver=warm.labels_solver())
+    assert (again.coefficients - data.coefficients[:4]).abs().max() <= 1e-12
+    with pytest.raises(ValueError, match=r"dataset.solver: absent: .* \(it records max_iterations=200 only\); pass"):
+        OnnxWarmStart(ARTIFACTS / "monkey_posture.onnx").labels_solver()
+    warm.spec = {**net.spec, "training": None}
+    with pytest.raises(ValueError, match=r"dataset.solver: absent: this surrogate does not record .* labels; pass"):
+        warm.labels_solver()
+
+
 def test_train_max_effort_leaves_out_the_rows_above_it(tiny_dataset):
     data = load_dataset(tiny_dataset)
     bound = float(data.effort.median())
