@@ -40,6 +40,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=424242, help="held-out draw (not a dataset seed)")
     parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.5, 0.25, 0.1, 0.03, 0.01])
     parser.add_argument("--noise", type=float, nargs="+", default=[0.1, 0.01, 1e-3, 1e-4])
+    parser.add_argument(
+        "--method",
+        default=None,
+        help="a key of te.METHODS for the solves from the perturbed starts (the exact minima are the default "
+        "method's cold solves either way)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     return parser.parse_args(argv)
 
@@ -91,6 +97,10 @@ def main(argv=None) -> int:
     with torch.no_grad():
         predicted = net(problem_inputs(problems, net.input_names, torch.float32)).to(tr.dtype)
     x, error = exact.coefficients, predicted - exact.coefficients
+    if args.method is not None:
+        if args.method not in te.METHODS:
+            raise SystemExit(f"--method: expected one of {sorted(te.METHODS)}, got {args.method!r}")
+        solver = dataclasses.replace(solver, method=te.METHODS[args.method]().for_dtype(tr.dtype))
     rows = [_row("cold (zero)", tr, problems, solver, exact, torch.zeros_like(x))]
     rows += [_row(f"surrogate error x {s:g}", tr, problems, solver, exact, x + s * error) for s in args.scales]
     g = torch.Generator().manual_seed(args.seed)
@@ -104,6 +114,7 @@ def main(argv=None) -> int:
         "seed": args.seed,
         "cold_converged": int(exact.converged.sum()),
         "max_iterations": cap,
+        "method": args.method or "augmented-lagrangian",
         "threads": 1,
         "load_average": list(os.getloadavg()),
         "rows": rows,

@@ -238,9 +238,9 @@ def _surrogate_benchmark(words: list[str]) -> None:
 
 def _family_script(script: str, words: list[str]) -> None:
     """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``, ``warm_iterations.py``,
-    ``exchange_labels.py``, ``hypothesis_budget.py``: their parsers accept the documented options and the
-    files they name in the checkout exist (the runs take hours on the datasets outside the tree,
-    /work/data; docs/families.md has their figures)."""
+    ``exchange_labels.py``, ``hypothesis_budget.py``, ``hypothesis_pruning.py``: their parsers accept
+    the documented options and the files they name in the checkout exist (the runs take hours on the
+    datasets outside the tree, /work/data; docs/families.md has their figures)."""
     sys.path.insert(0, str(REPO / "scripts"))
     try:
         module = __import__(script)
@@ -297,6 +297,7 @@ def _bash_line(line: str, tmp: Path) -> None:
             ["scripts/warm_iterations.py"],
             ["scripts/exchange_labels.py"],
             ["scripts/hypothesis_budget.py"],
+            ["scripts/hypothesis_pruning.py"],
         )
     ):
         return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])

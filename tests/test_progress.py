@@ -38,6 +38,20 @@ def test_the_callback_gets_the_solves_progress(toy2_shard):
     assert seen[0].running == 12 and seen[0].worst_violation == float(start.constraint_violation.max()) > 1e-3
 
 
+def test_the_progress_has_every_elements_effort_and_violation(toy2_shard):
+    """Per pass the (B,) effort and max |C| of each element at its last evaluation: at the first pass
+    those of the starts, at the last those of the solution."""
+    tr, _, pb = toy2_shard
+    trace = []
+    sol = te.solve(tr, pb, callback=lambda p: trace.append((p.effort.clone(), p.violation.clone(), p.status.clone())))
+    start = te.solve(tr, pb, throw=False, solver=te.Solver(max_iterations=0))
+    assert torch.equal(trace[0][1], start.constraint_violation) and torch.equal(trace[0][0], start.effort)
+    effort, violation, status = trace[-1]
+    assert torch.equal(status, sol.status)
+    assert torch.allclose(effort, sol.effort, rtol=1e-12, atol=0) and torch.equal(violation, sol.constraint_violation)
+    assert any(not torch.equal(a[0], b[0]) for a, b in zip(trace, trace[1:]))  # it moves between passes
+
+
 def test_an_old_two_argument_callback_gets_passes_and_status(toy2_shard):
     tr, _, pb = toy2_shard
     calls = []

@@ -355,6 +355,30 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert got["excess_max"] == pytest.approx(0.1) and got["excess_median"] == pytest.approx(0.005)
 
 
+def test_hypothesis_pruning_replays_rules_on_the_recorded_traces(tmp_path):
+    """scripts/hypothesis_pruning.py on 4 wide toy-2 problems (one minimum each, every zero start
+    converges): a rule that can never fire stops nothing; one that fires on any hypothesis of a
+    problem with a converged zero start stops them all at the first pass, saves every hypothesis
+    iteration and changes no kept effort (the zero starts reach the same minimum)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        import hypothesis_pruning
+    finally:
+        sys.path.pop(0)
+    stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    out = tmp_path / "pruning.json"
+    argv = [stem, "--problems", "4", "--seed", "424242", "--flip", "alpha", "--max-dense-residual", "1.0"]
+    argv += ["--violations", "1e300", "--margins", "1e300", "-1", "--after", "0", "--json", str(out)]
+    assert hypothesis_pruning.main(argv) == 0
+    record = json.loads(out.read_text())
+    assert record["hypothesis_rows"] == 8 and record["solver_max_dense_residual"] == 1.0
+    never, always = record["rules"]
+    assert never["margin"] == 1e300 and never["stopped"] == 0 and never["saved_iterations"] == 0
+    assert never["problems_changed"] == 0
+    assert always["stopped"] == 8 and always["saved_iterations"] == record["iterations"]["hypotheses"] > 0
+    assert always["problems_changed"] == 0 and always["saved_share_of_hypotheses"] == 1.0
+
+
 @pytest.mark.slow
 def test_family_benchmark_with_the_dense_bound_in_the_solver(tmp_path):
     """--dense-bound-in-solver: every solve runs with Solver(max_dense_residual=...). Converged wide

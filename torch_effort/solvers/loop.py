@@ -82,6 +82,9 @@ class Progress:
             (``nan`` when none is running).
         elapsed_s: seconds since the solve started.
         status: ``(B,)`` status codes (the loop's own tensor: read it, do not change it).
+        effort: ``(B,)`` each element's effort at its last evaluation (the loop's own tensor, as
+            ``status``; an element that stopped keeps the value it stopped at).
+        violation: ``(B,)`` each element's ``max |C|`` there (the loop's own tensor).
     """
 
     iteration: int
@@ -92,6 +95,8 @@ class Progress:
     worst_violation: float
     elapsed_s: float
     status: torch.Tensor
+    effort: torch.Tensor | None = None
+    violation: torch.Tensor | None = None
 
     @property
     def done(self) -> int:
@@ -115,6 +120,8 @@ def _progress(passes: int, it: IterationState, start: float) -> Progress:
         worst_violation=worst_value if n_running else math.nan,
         elapsed_s=time.perf_counter() - start,
         status=it.status,
+        effort=it.effort,
+        violation=it.violation,
     )
 
 
