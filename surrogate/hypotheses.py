@@ -47,7 +47,14 @@ from surrogate.network import mirror_signs
 from torch_effort.search import Minimum, MinimumTolerance, ProblemSearch, SearchReport, SearchResult
 from torch_effort.warm_start import WarmStart
 
-__all__ = ["hypothesis_loss", "mirror_signs_for", "solve_hypotheses", "HypothesisSolve", "HypothesisStart"]
+__all__ = [
+    "hypothesis_loss",
+    "mirror_signs_for",
+    "solve_hypotheses",
+    "HypothesisSolve",
+    "HypothesisStart",
+    "hypothesis_search",
+]
 
 
 def hypothesis_loss(z: torch.Tensor, y: torch.Tensor, value: torch.Tensor, target: torch.Tensor, options: Any):
@@ -401,7 +408,12 @@ class HypothesisStart:
             **({"mirror": True} if self.mirror else {}),
             **({"flip": list(self.flip)} if self.flip else {}),
             **({"max_iterations": self.max_iterations} if self.max_iterations is not None else {}),
-            "surrogate": {"model": spec["model"]["class"], "input_names": spec["input_names"]},
+            # the surrogate's own record (its sha256 tells one network from another), else what its spec says
+            "surrogate": (
+                self.surrogate.describe()
+                if callable(getattr(self.surrogate, "describe", None))
+                else {"model": spec["model"]["class"], "input_names": spec["input_names"]}
+            ),
         }
         if self.labels is not None:
             describe = getattr(self.labels, "describe", None)
@@ -437,6 +449,70 @@ class HypothesisStart:
             max_iterations=self.max_iterations,
         )
         return _result(self, found, problems.batch_size, time.perf_counter() - clock)
+
+
+def hypothesis_search(
+    surrogate: str,
+    *,
+    kind: str = "hypotheses",
+    hypotheses: int | None = None,
+    flip: Sequence[str] = (),
+    max_iterations: int | None = None,
+    margin: float = 0.0,
+    hop_rounds: int = 1,
+    hop_k: int = 4,
+    hop_scale: float = 0.3,
+    hop_decay: float = 1.0,
+    seed: int = 0,
+    effort_tolerance: float = 1e-6,
+    coefficient_tolerance: float = 1e-3,
+    **others: Any,
+) -> Any:
+    """The ``search=hypotheses`` choice of the Hydra search group (``configs/search/hypotheses.yaml``):
+    ``te.BasinHopping(rounds=hop_rounds, k=hop_k, first=HypothesisStart(OnnxWarmStart(surrogate), ...))``,
+    or the :class:`HypothesisStart` alone with ``hop_rounds=0``.
+
+    Args:
+        surrogate: the surrogate's ``.onnx`` file (its spec is checked against the transcription when
+            it first solves; the dataset manifest records the file's sha256, not its path).
+        kind: ``"hypotheses"`` (the search group's key).
+        hypotheses, flip, max_iterations: as :class:`HypothesisStart`.
+        margin: as :class:`surrogate.warm_start.OnnxWarmStart`.
+        hop_rounds, hop_k, hop_scale, hop_decay, seed: the :class:`torch_effort.BasinHopping` after it
+            (``rounds``, ``k``, ``scale``, ``decay``, ``seed``; generation replaces the seed by the shard's).
+        effort_tolerance, coefficient_tolerance: how minima are told apart in the report.
+
+    Raises:
+        ValueError: another ``kind``, a negative ``hop_rounds``, an option of another strategy (e.g. the
+            ``first``/``second`` a dataset config sets for ``search=labels``), and what the strategies refuse;
+        FileNotFoundError: no such file.
+    """
+    from surrogate.warm_start import OnnxWarmStart
+
+    if others:
+        names = sorted(others)
+        removal = " ".join(f"~search.{n}" for n in names)
+        raise ValueError(
+            f"search: unknown options {names} for kind 'hypotheses' (set for another search, e.g. by a dataset "
+            f"config for search=labels): remove them ({removal})"
+        )
+    if kind != "hypotheses":
+        raise ValueError(f"search.kind: expected 'hypotheses' for surrogate.hypotheses.hypothesis_search, got {kind!r}")
+    if isinstance(hop_rounds, bool) or not isinstance(hop_rounds, int) or hop_rounds < 0:
+        raise ValueError(f"search.hop_rounds: expected an integer >= 0 (0: no hopping), got {hop_rounds!r}")
+    tolerance = MinimumTolerance(effort=effort_tolerance, coefficients=coefficient_tolerance)
+    first = HypothesisStart(
+        OnnxWarmStart(surrogate, margin=margin),
+        hypotheses=hypotheses,
+        tolerance=tolerance,
+        flip=tuple(flip),
+        max_iterations=max_iterations,
+    )
+    if hop_rounds == 0:
+        return first
+    return te.BasinHopping(
+        rounds=hop_rounds, k=hop_k, scale=hop_scale, decay=hop_decay, seed=seed, first=first, tolerance=tolerance
+    )
 
 
 def _result(strategy: HypothesisStart, found: HypothesisSolve, B: int, wall: float) -> SearchResult:

@@ -17,6 +17,7 @@ Example::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -119,6 +120,26 @@ class SurrogateWarmStart:
 
     def predict(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:  # pragma: no cover
         raise NotImplementedError
+
+    kind = "surrogate"
+
+    def fingerprint(self) -> str:  # pragma: no cover - every subclass has one
+        """The sha256 (hex) of what makes the predictions: see the subclasses."""
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """The record of this warm start in a dataset manifest (``te.datasets.generate(warm_start=...)``,
+        and :class:`surrogate.hypotheses.HypothesisStart`'s): ``{"kind", "model", "input_names",
+        "hypotheses", "margin", "sha256"}``. The sha256 (:meth:`fingerprint`) tells one network from
+        another, so a folder generated with one refuses to resume with another; no path is recorded."""
+        return {
+            "kind": self.kind,
+            "model": self.spec["model"]["class"],
+            "input_names": list(self.spec["input_names"]),
+            "hypotheses": int(self.spec.get("hypotheses", 1)),
+            "margin": self.margin,
+            "sha256": self.fingerprint(),
+        }
 
     def labels_solver(self, dtype: torch.dtype | None = None) -> te.Solver:
         """The :class:`~torch_effort.Solver` the surrogate's training labels were solved with.
@@ -232,6 +253,18 @@ class TorchWarmStart(SurrogateWarmStart):
         super().__init__(network.spec, margin=margin)
         self.network = network.eval()
 
+    kind = "torch_surrogate"
+
+    def fingerprint(self) -> str:
+        """sha256 of the network's spec (canonical JSON) and of every tensor of its state dict (name,
+        dtype, shape and bytes, in order): the same for the same weights in any process or file."""
+        digest = hashlib.sha256(json.dumps(jsonable(self.network.spec), sort_keys=True).encode())
+        for name, tensor in self.network.state_dict().items():
+            t = tensor.detach().cpu().contiguous()
+            digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+            digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        return digest.hexdigest()
+
     @classmethod
     def load(cls, stem: str | os.PathLike, *, margin: float = 0.0) -> TorchWarmStart:
         """From the files of :meth:`SurrogateNetwork.save` (``<stem>.json``, ``<stem>.pt``)."""
@@ -298,6 +331,7 @@ class OnnxWarmStart(SurrogateWarmStart):
         spec = self._read_spec(path, session)
         super().__init__(spec, margin=margin)
         self.path = path
+        self._sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
         self.session = session
         inputs = session.get_inputs()
         if len(inputs) != 1:
@@ -323,6 +357,13 @@ class OnnxWarmStart(SurrogateWarmStart):
         self._outputs = ["coefficients"] if "coefficients" in names else names[:1]
         if self.spec["predicts_multipliers"] and "multipliers" in names:
             self._outputs.append("multipliers")
+
+    kind = "onnx_surrogate"
+
+    def fingerprint(self) -> str:
+        """sha256 of the ONNX file's bytes (read when the warm start was made; the file's sidecar gives
+        the same figure, ``sha256``)."""
+        return self._sha256
 
     @staticmethod
     def _read_spec(path: Path, session) -> dict[str, Any]:

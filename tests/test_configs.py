@@ -3,6 +3,7 @@ library objects they describe (lightning-hydra-template's test_configs.py, for o
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import shutil
@@ -457,6 +458,7 @@ def test_search_group_builds_its_strategies():
         "basin_hopping",
         "continuation",
         "fallback",
+        "hypotheses",
         "labels",
         "multi_start",
         "neighbour_continuation",
@@ -489,6 +491,28 @@ def test_search_group_builds_its_strategies():
     run = build_run(compose_config([*SMALL, "search=neighbour_exchange", "search.m=3"]))
     labels = te.Then(te.search.NeighbourContinuation(root=te.MultiStart(k=4)), te.MultiStart(k=4), keep=1)
     assert run.search == te.search.NeighbourExchange(first=labels, m=3, rounds=2)
+
+
+def test_the_hypotheses_search_is_the_surrogates_strategy():
+    """search=hypotheses (surrogate.hypotheses.hypothesis_search): basin hopping after the surrogate's
+    hypothesis start, its record naming the ONNX file's sha256; hop_rounds=0 the start alone; a
+    missing file and the options a dataset config sets for search=labels are refused, naming them."""
+    from surrogate.hypotheses import HypothesisStart
+
+    onnx = Path(__file__).resolve().parents[1] / "surrogate" / "artifacts" / "toy2_wide.onnx"
+    sidecar = json.loads(onnx.with_name(onnx.name + ".json").read_text())
+    run = build_run(compose_config([*SMALL, "search=hypotheses", f"search.surrogate={onnx}", "search.hop_k=2"]))
+    assert isinstance(run.search, te.BasinHopping) and (run.search.rounds, run.search.k) == (1, 2)
+    assert isinstance(run.search.first, HypothesisStart)
+    assert run.search.describe()["first"]["surrogate"]["sha256"] == sidecar["sha256"]
+    run = build_run(compose_config([*SMALL, "search=hypotheses", f"search.surrogate={onnx}", "search.hop_rounds=0"]))
+    assert isinstance(run.search, HypothesisStart) and run.search.flip == ()
+    with pytest.raises((ValueError, InstantiationException), match="search.surrogate"):
+        build_run(compose_config([*SMALL, "search=hypotheses"]))
+    with pytest.raises((FileNotFoundError, InstantiationException), match="no such ONNX surrogate file"):
+        build_run(compose_config([*SMALL, "search=hypotheses", "search.surrogate=missing.onnx"]))
+    with pytest.raises((ValueError, InstantiationException), match=r"remove them \(~search.first\)"):
+        build_run(compose_config([*SMALL, "search=hypotheses", f"search.surrogate={onnx}", "+search.first=null"]))
 
 
 def test_a_then_search_without_its_second_stage_is_refused():

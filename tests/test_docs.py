@@ -128,7 +128,13 @@ def _generate(words: list[str], tmp: Path) -> None:
         with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3", job_name="test_docs"):
             job = compose(config_name="generate", overrides=words)
         built = build_generation(job)
-        assert isinstance(built.search, te.Then) and job.output.startswith("/work/data/")
+        assert job.output.startswith("/work/data/")
+        if "search=hypotheses" in words:  # the surrogate's own label search (configs/search/hypotheses.yaml)
+            from surrogate.hypotheses import HypothesisStart
+
+            assert isinstance(built.search, te.BasinHopping) and isinstance(built.search.first, HypothesisStart)
+        else:
+            assert isinstance(built.search, te.Then)
         return None
     small = ["n_shards=2", "shard_size=4", "transcription.n_active_modes=4", "transcription.n_passive_modes=40"]
     # an absolute output folder (a dataset outside the tree, /work/data/<family>) goes to tmp instead
@@ -238,9 +244,9 @@ def _surrogate_benchmark(words: list[str]) -> None:
 
 def _family_script(script: str, words: list[str]) -> None:
     """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``, ``warm_iterations.py``,
-    ``exchange_labels.py``, ``hypothesis_budget.py``, ``hypothesis_pruning.py``: their parsers accept
-    the documented options and the files they name in the checkout exist (the runs take hours on the
-    datasets outside the tree, /work/data; docs/families.md has their figures)."""
+    ``exchange_labels.py``, ``hypothesis_budget.py``, ``hypothesis_pruning.py``, ``surrogate_labels.py``:
+    their parsers accept the documented options and the files they name in the checkout exist (the runs
+    take hours on the datasets outside the tree, /work/data; docs/families.md has their figures)."""
     sys.path.insert(0, str(REPO / "scripts"))
     try:
         module = __import__(script)
@@ -298,6 +304,7 @@ def _bash_line(line: str, tmp: Path) -> None:
             ["scripts/exchange_labels.py"],
             ["scripts/hypothesis_budget.py"],
             ["scripts/hypothesis_pruning.py"],
+            ["scripts/surrogate_labels.py"],
         )
     ):
         return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])

@@ -52,6 +52,18 @@ def toy2_heldout(toy2_net):
 
 
 # ---- layout and data --------------------------------------------------------------------------------
+def test_the_library_never_imports_the_surrogate_package():
+    """surrogate/ imports torch_effort, never the reverse: no module of torch_effort imports surrogate
+    (the search group's hypotheses choice names it only in its config's _target_)."""
+    import re
+
+    pattern = re.compile(r"^\s*(from|import)\s+surrogate\b", re.MULTILINE)
+    offenders = [
+        str(f.relative_to(REPO)) for f in (REPO / "torch_effort").rglob("*.py") if pattern.search(f.read_text())
+    ]
+    assert offenders == []
+
+
 def test_input_layout_names_and_problem_inputs():
     names = input_names_for(["q", "alpha"], ["m"])
     assert names == [
@@ -379,6 +391,43 @@ def test_hypothesis_pruning_replays_rules_on_the_recorded_traces(tmp_path):
     assert always["problems_changed"] == 0 and always["saved_share_of_hypotheses"] == 1.0
 
 
+def test_surrogate_labels_generates_both_searches_on_the_same_shards(tmp_path):
+    """scripts/surrogate_labels.py on 4 wide toy-2 problems: the label search is rebuilt from the
+    surrogate's dataset record, both folders hold the same samples, and (one minimum each) every
+    problem has the same effort from both; a second run resumes both folders, solving nothing."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        import surrogate_labels
+    finally:
+        sys.path.pop(0)
+    stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    out = tmp_path / "record.json"
+    argv = [
+        stem,
+        "--shards",
+        "1",
+        "--shard-size",
+        "4",
+        "--seed",
+        "3",
+        "--out",
+        str(tmp_path / "ds"),
+        "--json",
+        str(out),
+    ]
+    assert surrogate_labels.main(argv) == 0
+    record = json.loads(out.read_text())
+    spec = SurrogateNetwork.load(stem).spec
+    assert record["searches"]["labels"]["search"] == spec["training"]["dataset"]["search"]
+    hop = record["searches"]["hypotheses"]["search"]
+    assert hop["kind"] == "basin_hopping" and hop["first"]["kind"] == "hypotheses"
+    assert hop["first"]["surrogate"]["kind"] == "onnx_surrogate"
+    assert record["comparison"]["converged"] == {"labels": 4, "hypotheses": 4} and record["comparison"]["same"] == 4
+    before = {f.name: f.read_bytes() for f in (tmp_path / "ds").rglob("*.parquet")}
+    assert surrogate_labels.main(argv) == 0
+    assert {f.name: f.read_bytes() for f in (tmp_path / "ds").rglob("*.parquet")} == before
+
+
 @pytest.mark.slow
 def test_family_benchmark_with_the_dense_bound_in_the_solver(tmp_path):
     """--dense-bound-in-solver: every solve runs with Solver(max_dense_residual=...). Converged wide
@@ -573,6 +622,50 @@ def test_seam_bad_input(toy2_heldout):
     # a non-finite proposal on an unused row is ignored
     unused = te.WarmStart(nan, None, torch.arange(B) != 2, [""] * B)
     assert not bool(te.solve(tr, problems, warm_start=lambda t, p: unused).warm_started[2])
+
+
+def test_a_surrogate_warm_start_records_its_network_and_a_folder_refuses_another(toy2_net, tmp_path):
+    """describe(): the ONNX file's sha256 (its sidecar's figure) or the torch network's (spec and
+    weights); generation with the surrogate as warm start records it, a re-run with the same network
+    resumes, one with other weights or the other engine is refused before any solve."""
+    import copy
+
+    from surrogate.hypotheses import HypothesisStart
+
+    tr = transcription_of(toy2_net.spec)
+    onnx_start = OnnxWarmStart(TOY2.with_suffix(".onnx"))
+    sidecar = json.loads(TOY2.with_suffix(".onnx.json").read_text())
+    record = onnx_start.describe()
+    assert record["kind"] == "onnx_surrogate" and record["sha256"] == sidecar["sha256"]
+    assert record["model"] == "SpringMasses" and record["input_names"] == toy2_net.spec["input_names"]
+    torch_start = TorchWarmStart(toy2_net)
+    assert torch_start.describe()["sha256"] == TorchWarmStart.load(TOY2).describe()["sha256"]  # same weights
+    other = copy.deepcopy(toy2_net)
+    with torch.no_grad():
+        next(other.parameters()).view(-1)[0] += 1e-3
+    assert TorchWarmStart(other).describe()["sha256"] != torch_start.describe()["sha256"]
+    distribution = te.ProblemDistribution.from_dict(tr.model, toy2_net.spec["training"]["dataset"]["distribution"])
+    folder = tmp_path / "warm"
+    manifest = te.datasets.generate(folder, tr, distribution, 3, 2, 11, warm_start=onnx_start, shards="0:1")
+    assert manifest["config"]["start_strategy"] == "onnx_surrogate"
+    assert manifest["config"]["onnx_surrogate"]["sha256"] == sidecar["sha256"]
+    from surrogate.export import export_onnx
+
+    export_onnx(other, tmp_path / "other.onnx")
+    for refused, why in (
+        (TorchWarmStart(toy2_net), r"start_strategy \(there 'onnx_surrogate', here 'torch_surrogate'\)"),
+        (OnnxWarmStart(TOY2.with_suffix(".onnx"), margin=0.5), r"onnx_surrogate.margin \(there 0.0, here 0.5\)"),
+        (
+            OnnxWarmStart(tmp_path / "other.onnx"),
+            r"onnx_surrogate.sha256 \(there '[0-9a-f]{64}', here '[0-9a-f]{64}'\)",
+        ),
+    ):
+        with pytest.raises(ValueError, match=f"holds a dataset made with another config: {why}"):
+            te.datasets.generate(folder, tr, distribution, 3, 2, 11, warm_start=refused)
+    done = te.datasets.generate(folder, tr, distribution, 3, 2, 11, warm_start=onnx_start)
+    assert done["totals"]["CONVERGED"] == 6
+    # the hypothesis start records the surrogate the same way
+    assert HypothesisStart(torch_start).describe()["surrogate"] == torch_start.describe()
 
 
 # ---- surrogate warm starts: toy 2 ---------------------------------------------------------------
