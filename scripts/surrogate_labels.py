@@ -30,7 +30,7 @@ import torch
 
 import torch_effort as te
 from surrogate.hypotheses import HypothesisStart
-from surrogate.network import SurrogateNetwork
+from surrogate.network import SurrogateNetwork, family_of
 from surrogate.warm_start import OnnxWarmStart
 
 SAME = 1e-6  # relative: two efforts within this are the same minimum
@@ -89,10 +89,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(1)
     spec = SurrogateNetwork.load(args.stem).spec
-    model = te.models.from_record(spec["model"])
-    tr = te.Transcription.from_record(model, spec["transcription"])
-    distribution = te.ProblemDistribution.from_dict(model, spec["training"]["dataset"]["distribution"])
-    cap = int(spec["training"]["dataset"].get("max_iterations") or 1000)
+    model, tr, distribution, cap = family_of(spec)
     solver = dataclasses.replace(
         te.Solver.for_dtype(torch.float64), max_iterations=cap, max_dense_residual=args.max_dense_residual or None
     )

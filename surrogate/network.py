@@ -43,6 +43,7 @@ from torch_effort.io import write_json
 from torch_effort.problem import BOUNDARY_GROUPS, column_names, parse_column
 
 __all__ = [
+    "family_of",
     "FORMAT",
     "FORMAT_VERSION",
     "FORMAT_VERSIONS",
@@ -688,3 +689,18 @@ def make_spec(
         spec["hypotheses"], spec["predicts_effort"] = hypotheses, bool(predicts_effort)
     check_spec(spec)
     return spec
+
+
+def family_of(spec: Mapping[str, Any]) -> tuple[te.LagrangianModel, te.Transcription, te.ProblemDistribution, int]:
+    """The family a trained surrogate's spec describes: its model, its transcription, the distribution
+    of its training problems and the labels' iteration cap (the solver's default, 1000, where the
+    dataset record has none): what the measurement scripts draw held-out problems from and solve with.
+
+    Raises:
+        KeyError: a spec without a training record (``spec["training"]["dataset"]``).
+    """
+    model = te.models.from_record(spec["model"])
+    transcription = te.Transcription.from_record(model, spec["transcription"])
+    dataset = spec["training"]["dataset"]
+    distribution = te.ProblemDistribution.from_dict(model, dataset["distribution"])
+    return model, transcription, distribution, int(dataset.get("max_iterations") or 1000)
