@@ -9,6 +9,7 @@ generator from its anchor). Training runs on a tiny dataset generated in tmp_pat
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import math
 import sys
@@ -30,6 +31,16 @@ ARTIFACTS = REPO / "surrogate" / "artifacts"
 TOY2 = ARTIFACTS / "toy2"
 MONKEY = ARTIFACTS / "monkey_handstand"
 MONKEY_HELDOUT = ARTIFACTS / "monkey_handstand_heldout"
+
+
+def script(name: str):
+    """The module of ``scripts/<name>.py`` (the scripts are not a package: imported with scripts/ on
+    the path for the time of the import)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.pop(0)
 
 
 def transcription_of(spec) -> te.Transcription:
@@ -274,11 +285,7 @@ def test_train_max_dense_residual_leaves_out_labels_that_break_newton_between_th
 def test_label_quality_card_has_the_labels_physics(tiny_dataset, tmp_path):
     """scripts/label_quality.py on a toy-2 dataset: the stronger search finds no lower minimum (one
     minimum per problem), and the card gives every converged label's dense |A_p| (none above 1)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    try:
-        import label_quality
-    finally:
-        sys.path.pop(0)
+    label_quality = script("label_quality")
     out = tmp_path / "card.json"
     argv = [str(tiny_dataset), "--sample", "2", "--start", "1.8", "--step", "0.1", "--output", str(out)]
     assert label_quality.main(argv) == 0
@@ -296,12 +303,8 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     the label-quality card found on 64): the hypothesis start, the plain warm start and the hypothesis
     start with a round of hopping all reach the reference, equal the cold solve, and no converged
     solve breaks Newton between the nodes."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    try:
-        import family_benchmark
-        import hypothesis_budget
-    finally:
-        sys.path.pop(0)
+    family_benchmark = script("family_benchmark")
+    hypothesis_budget = script("hypothesis_budget")
     out = tmp_path / "bench.json"
     stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
     # a few labels of the family for --labels (the nearest-label start)
@@ -372,11 +375,7 @@ def test_hypothesis_pruning_replays_rules_on_the_recorded_traces(tmp_path):
     converges): a rule that can never fire stops nothing; one that fires on any hypothesis of a
     problem with a converged zero start stops them all at the first pass, saves every hypothesis
     iteration and changes no kept effort (the zero starts reach the same minimum)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    try:
-        import hypothesis_pruning
-    finally:
-        sys.path.pop(0)
+    hypothesis_pruning = script("hypothesis_pruning")
     stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
     out = tmp_path / "pruning.json"
     argv = [stem, "--problems", "4", "--seed", "424242", "--flip", "alpha", "--max-dense-residual", "1.0"]
@@ -395,11 +394,7 @@ def test_surrogate_labels_generates_both_searches_on_the_same_shards(tmp_path):
     """scripts/surrogate_labels.py on 4 wide toy-2 problems: the label search is rebuilt from the
     surrogate's dataset record, both folders hold the same samples, and (one minimum each) every
     problem has the same effort from both; a second run resumes both folders, solving nothing."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    try:
-        import surrogate_labels
-    finally:
-        sys.path.pop(0)
+    surrogate_labels = script("surrogate_labels")
     stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
     out = tmp_path / "record.json"
     argv = [
@@ -433,11 +428,7 @@ def test_family_benchmark_with_the_dense_bound_in_the_solver(tmp_path):
     """--dense-bound-in-solver: every solve runs with Solver(max_dense_residual=...). Converged wide
     toy-2 solves have max |A_p| of 1e-4 to 0.1 between the nodes (the label-quality card above), so a
     bound of 1e-6 makes every one UNRESOLVED: nothing converges, and nothing is counted above it."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-    try:
-        import family_benchmark
-    finally:
-        sys.path.pop(0)
+    family_benchmark = script("family_benchmark")
     stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
     out = tmp_path / "bench.json"
     argv = [stem, "--problems", "1", "--start", "1", "--step", "1.5", "--reference-k", "1", "--json", str(out)]
