@@ -37,6 +37,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -73,6 +74,16 @@ def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
     B = a.batch_size
     rows = torch.where(pick_b, torch.arange(B) + B, torch.arange(B))
     return both[rows]
+
+
+def per_problem(sol: te.Solution, reached: torch.Tensor | None = None) -> dict:
+    """One solve's figures per problem, for :mod:`scripts.held_out` to pool sets of problems: effort
+    (``None`` where not converged), iterations, status and, against the reference, whether it reached it."""
+    effort = [float(e) if c else None for e, c in zip(sol.effort.tolist(), sol.converged.tolist())]
+    out = {"effort": effort, "iterations": sol.iterations.tolist(), "status": sol.status.tolist()}
+    if reached is not None:
+        out["reached"] = reached.tolist()
+    return out
 
 
 def misses(missed: torch.Tensor, effort: torch.Tensor, reference: torch.Tensor) -> dict:
@@ -115,8 +126,12 @@ def raw_figures(tr, problems, network, exact, points: int = 201, mirror: bool = 
     q = torch.tensor([0.5, 0.95], dtype=torch.float64)
     # no converged exact motion (e.g. none obeys the solver's dense bound): no angle error to give
     some = bool(ok.any())
+    every = torch.full((problems.batch_size,), math.nan, dtype=torch.float64)
+    every[ok] = angle.double()
     return {
         "rows": int(ok.sum()),
+        "angle_error_per_problem": [None if math.isnan(a) else a for a in every.tolist()],
+        "violation_per_problem": violation.double().tolist(),
         "angle_error_median": float(angle.double().quantile(q[0])) if some else None,
         "angle_error_p95": float(angle.double().quantile(q[1])) if some else None,
         "angle_error_max": float(angle.max()) if some else None,
@@ -238,6 +253,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         "the zero starts keep the solver's cap)",
     )
     parser.add_argument(
+        "--only-composition",
+        action="store_true",
+        help="with --flip and --warm-hops: measure the hypotheses and the flipped hypotheses followed by the "
+        "hopping (with_flip_and_hopping), not the flip and the hopping each alone (a set of a pooled held-out "
+        "benchmark, scripts/held_out.py, at about three quarters of the cost)",
+    )
+    parser.add_argument(
         "--mirror",
         action="store_true",
         help="also measure each surrogate with its mirror images' hypotheses (solve_hypotheses(mirror=True)): "
@@ -254,6 +276,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
+    if args.only_composition and not (args.flip and args.warm_hops):
+        parser.error("--only-composition: only with --flip and --warm-hops")
     for name in ("flip_hypotheses", "flip_max_iterations"):
         if getattr(args, name) is not None and not args.flip:
             parser.error(f"--{name.replace('_', '-')}: only with --flip")
@@ -372,6 +396,13 @@ def main(argv=None) -> int:
         return converged & ~(dense_residual_of(tr, problems, coefficients.detach()) <= bound)
 
     out["max_dense_residual"] = bound
+    out["per_problem"] = {
+        name: {
+            "effort": [float(e) if c else None for e, c in zip(base.effort.tolist(), base.converged.tolist())],
+            "status": base.status.tolist(),
+        }
+        for name, base in (("cold", cold), ("reference", reference))
+    }
     for name, base in (("cold", cold), ("reference", reference)):
         out[name]["converged_above_max_dense_residual"] = int(breaks_newton(base.converged, base.coefficients).sum())
     ref_effort = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
@@ -396,6 +427,7 @@ def main(argv=None) -> int:
             "worse_than_cold": int((cold.converged & (effort > cold_effort * (1 + 1e-9))).sum()),
             "wall_ratio_reference_over_warm": out["reference"]["wall_s"] / wall,
             "wall_ratio_cold_over_warm": out["cold"]["wall_s"] / wall,
+            "per_problem": per_problem(sol, reached),
         }
 
     labels = None
@@ -491,7 +523,7 @@ def main(argv=None) -> int:
             "validation": network.spec.get("validation"),
             "training_rows": network.spec["training"]["dataset"]["rows"],
         }
-        if args.warm_hops:
+        if args.warm_hops and not args.only_composition:
             entry["with_hopping"] = hopping(HypothesisStart(warm_start), "HypothesisStart")
         if args.mirror:
             K = network.n_hypotheses
@@ -508,9 +540,9 @@ def main(argv=None) -> int:
                     "kept_mirror_image": int((found.chosen >= K).sum()) if chosen is None else None,
                 }
                 print(name, json.dumps(entry[name], indent=1), flush=True)
-        if args.flip:
+        chosen = args.flip_hypotheses  # None without --flip
+        if args.flip and not args.only_composition:
             t = time.perf_counter()
-            chosen = args.flip_hypotheses
             found = solve_hypotheses(
                 tr,
                 problems,
@@ -535,15 +567,15 @@ def main(argv=None) -> int:
                 "kept_flipped": int((found.chosen >= K).sum()),
             }
             print("with_flip", json.dumps(entry["with_flip"], indent=1), flush=True)
-            if args.warm_hops:  # the flipped hypotheses, then the hopping
-                entry["with_flip_and_hopping"] = hopping(
-                    HypothesisStart(
-                        warm_start, hypotheses=chosen, flip=tuple(args.flip), max_iterations=args.flip_max_iterations
-                    ),
-                    f"HypothesisStart(hypotheses={chosen}, flip={list(args.flip)}, "
-                    f"max_iterations={args.flip_max_iterations})",
-                )
-                print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
+        if args.flip and args.warm_hops:  # the flipped hypotheses, then the hopping
+            entry["with_flip_and_hopping"] = hopping(
+                HypothesisStart(
+                    warm_start, hypotheses=chosen, flip=tuple(args.flip), max_iterations=args.flip_max_iterations
+                ),
+                f"HypothesisStart(hypotheses={chosen}, flip={list(args.flip)}, "
+                f"max_iterations={args.flip_max_iterations})",
+            )
+            print("with_flip_and_hopping", json.dumps(entry["with_flip_and_hopping"], indent=1), flush=True)
         if labels is not None:
             entry["raw_best_hypothesis_vs_lowered"] = raw_figures(tr, problems, network, lowered)
             t = time.perf_counter()
@@ -559,7 +591,9 @@ def main(argv=None) -> int:
     out["load_average_end"] = list(__import__("os").getloadavg())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        partial = args.json.with_name(args.json.name + ".partial")  # a stop while writing leaves no record
+        partial.write_text(json.dumps(out, indent=2) + "\n")
+        os.replace(partial, args.json)
     return 0
 
 

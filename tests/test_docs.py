@@ -263,6 +263,25 @@ def _family_script(script: str, words: list[str]) -> None:
         assert (REPO / args.config).is_file(), args.config
 
 
+def _held_out(words: list[str]) -> None:
+    """``scripts/held_out.py run|pool ...``: its parser accepts the options; for ``run``, the benchmark's
+    parser accepts those after ``--`` (the surrogates exist); for ``pool``, the folder is in the checkout
+    with its settings (the sets take hours; docs/families.md has their figures)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        held_out = __import__("held_out")
+    finally:
+        sys.path.pop(0)
+    try:
+        args, passed = held_out.parse_args(words)
+    except SystemExit as e:
+        pytest.fail(f"scripts/held_out.py {shlex.join(words)}: its parser refused the documented options ({e})")
+    if args.command == "run":
+        _family_script("family_benchmark", passed)
+    else:
+        assert (REPO / args.folder / held_out.SETTINGS).is_file(), f"{args.folder}: no sets to pool"
+
+
 def _static_server(words: list[str]) -> None:
     """``python -m http.server PORT --directory web``: the folder it serves has the page."""
     folder = words[words.index("--directory") + 1] if "--directory" in words else "."
@@ -308,6 +327,8 @@ def _bash_line(line: str, tmp: Path) -> None:
         )
     ):
         return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])
+    if words and words[0].endswith("python") and words[1:2] == ["scripts/held_out.py"]:
+        return _held_out(words[2:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "http.server"]:
         return _static_server(words[3:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:

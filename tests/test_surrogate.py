@@ -370,6 +370,120 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
     assert got["excess_max"] == pytest.approx(0.1) and got["excess_median"] == pytest.approx(0.005)
 
 
+def _held_out_record(seed: int, reference, cold, warm, composed, walls=(100.0, 10.0, 5.0, 8.0)) -> dict:
+    """A record as scripts/family_benchmark.py writes it, of known per-problem efforts (``None``: not
+    converged) and walls (reference, cold, hypotheses, composition); iterations 10, 20, ... a problem."""
+
+    def entry(efforts, wall, search=None):
+        reached = [e is not None and f is not None and e <= f * (1 + 1e-6) for e, f in zip(efforts, reference)]
+        record = {"effort": efforts, "iterations": [10 * (i + 1) for i in range(len(efforts))], "reached": reached}
+        return {"wall_s": wall, "per_problem": record, **({"search": search} if search else {})}
+
+    hypotheses = entry(warm, walls[2])
+    raw = {
+        "angle_error_per_problem": [0.5 * (i + 1) for i in range(len(warm))],
+        "violation_per_problem": [1.0] * len(warm),
+    }
+    surrogate = {
+        "stem": "net",
+        "warm": {"wall_s": walls[2]},
+        "per_problem": hypotheses["per_problem"],
+        "with_flip_and_hopping": entry(composed, walls[3], "BasinHopping(...)"),
+        "raw_best_hypothesis": raw,
+        "raw_best_hypothesis_vs_its_own_solve": raw,
+        "onnx_batch1": {"median_us": 20.0},
+    }
+    return {
+        "seed": seed,
+        "model": "LazyMonkey",
+        "problems": len(reference),
+        "max_iterations": 200,
+        "solver_max_dense_residual": 1.0,
+        "max_dense_residual": 1.0,
+        "load_average_start": [1.0, 1.0, 1.0],
+        "reference": {"search": "strong", "starts": 50, "wall_s": walls[0]},
+        "cold": {"wall_s": walls[1]},
+        "per_problem": {"reference": {"effort": reference}, "cold": {"effort": cold}},
+        "surrogates": [surrogate],
+    }
+
+
+def test_held_out_pools_sets_by_their_per_problem_records():
+    """scripts/held_out.py pool on two sets of known efforts: the counts, medians, misses and walls of
+    the four problems together; sets measured otherwise, or without per-problem records, are refused."""
+    held_out = script("held_out")
+    a = _held_out_record(1, [1.0, 2.0], [1.0, None], [1.0, 2.2], [0.9, 2.0])
+    b = _held_out_record(2, [3.0, 4.0], [3.5, 4.0], [3.0, None], [3.0, 4.4], walls=(300.0, 30.0, 15.0, 32.0))
+    pooled = held_out.pool({1: a, 2: b})
+    assert pooled["problems"] == 4 and pooled["sets"] == [1, 2]
+    assert pooled["reference"] == {"search": "strong", "converged": 4, "starts": 100, "wall_s": 400.0}
+    assert pooled["cold"] == {"converged": 3, "wall_s": 40.0}
+    (s,) = pooled["surrogates"]
+    warm, composed = s["warm"], s["with_flip_and_hopping"]
+    # hypotheses: 1.0 and 3.0 reach, 2.2 is 10% above, the fourth did not converge (its cold solve did)
+    assert warm["reaches_reference"] == 2 and warm["converged"] == 3 and warm["worse_than_cold"] == 1
+    assert warm["misses"] == {
+        "count": 2,
+        "converged": 1,
+        "excess_median": pytest.approx(0.1),
+        "excess_max": pytest.approx(0.1),
+    }
+    assert warm["iterations_median"] == 15.0 and warm["iterations_max"] == 20
+    assert warm["wall_ratio_reference_over_warm"] == pytest.approx(400 / 20)
+    assert warm["wall_ratio_reference_over_warm_per_set"] == {"min": 20.0, "max": 20.0}
+    # the composition: 0.9 is lower than the reference, 4.4 is 10% above it and above its cold solve
+    assert composed["reaches_reference"] == 3 and composed["strictly_lower_than_reference"] == 1
+    assert composed["worse_than_cold"] == 1 and composed["search"] == "BasinHopping(...)"
+    assert composed["wall_ratio_reference_over_warm"] == pytest.approx(400 / 40)
+    assert composed["wall_ratio_reference_over_warm_per_set"] == {"min": pytest.approx(300 / 32), "max": 12.5}
+    assert composed["wall_ratio_cold_over_warm"] == pytest.approx(1.0)
+    assert s["raw_best_hypothesis"]["angle_error"]["median"] == pytest.approx(0.75)
+    assert "3 of 4 (75.0%)" in held_out.table(pooled)
+    other = _held_out_record(3, [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0])
+    other["reference"]["search"] = "weak"
+    with pytest.raises(ValueError, match="the reference search is 'weak', other sets have 'strong'"):
+        held_out.pool({1: a, 3: other})
+    del other["per_problem"]
+    with pytest.raises(ValueError, match="set 3: no per-problem record"):
+        held_out.pool({3: other})
+    with pytest.raises(ValueError, match="set 2: its record is of seed 1"):
+        held_out.pool({2: a})
+
+
+@pytest.mark.slow
+def test_held_out_runs_sets_resumes_and_pools_them(tmp_path):
+    """scripts/held_out.py run on two sets of two wide toy-2 problems (one minimum each): one record a
+    set with per-problem figures; a second run skips both; other arguments into the folder and the
+    script's own per-set arguments are refused; pooled, the four problems reach the reference."""
+    held_out = script("held_out")
+    stem = str(Path(__file__).resolve().parent.parent / "surrogate" / "artifacts" / "toy2_wide")
+    folder = tmp_path / "toy2"
+    args = [stem, "--problems", "2", "--start", "1", "--step", "1.5", "--reference-k", "1"]
+    args += ["--flip", "alpha", "--warm-hops", "1", "--warm-hop-k", "1", "--only-composition"]
+    assert held_out.run(folder, [11, 12], args, tmp_path / "cache") == 2
+    assert sorted(p.name for p in folder.iterdir()) == ["11.json", "12.json", "settings.json"]
+    record = json.loads((folder / "11.json").read_text())
+    (entry,) = record["surrogates"]
+    assert "with_flip" not in entry and "with_hopping" not in entry  # --only-composition
+    assert entry["with_flip_and_hopping"]["per_problem"]["reached"] == [True, True]
+    assert len(entry["raw_best_hypothesis"]["angle_error_per_problem"]) == 2
+    assert (tmp_path / "cache" / "toy2" / "11.pt").is_file()
+    assert held_out.run(folder, [12, 11], args, tmp_path / "cache") == 0  # both sets have records
+    with pytest.raises(SystemExit, match="holds sets measured with"):
+        held_out.run(folder, [13], [*args[:-1]], tmp_path / "cache")
+    with pytest.raises(SystemExit, match="--seed is set per set by this script"):
+        held_out.run(folder, [13], [*args, "--seed", "3"], tmp_path / "cache")
+    out = tmp_path / "pooled.json"
+    assert held_out.main(["pool", str(folder), "--json", str(out)]) == 0
+    pooled = json.loads(out.read_text())
+    assert pooled["problems"] == 4 and pooled["benchmark_args"] == args
+    (s,) = pooled["surrogates"]
+    assert s["warm"]["reaches_reference"] == 4 and s["with_flip_and_hopping"]["reaches_reference"] == 4
+    assert s["warm"]["worse_than_cold"] == 0 and s["warm"]["converged"] == 4
+    with pytest.raises(SystemExit):  # --only-composition needs --flip and --warm-hops
+        script("family_benchmark").parse_args([stem, "--start", "1", "--step", "1", "--only-composition"])
+
+
 def test_hypothesis_pruning_replays_rules_on_the_recorded_traces(tmp_path):
     """scripts/hypothesis_pruning.py on 4 wide toy-2 problems (one minimum each, every zero start
     converges): a rule that can never fire stops nothing; one that fires on any hypothesis of a
