@@ -173,6 +173,7 @@ def pool(records: dict[int, dict]) -> dict:
                     f"{stem} {name}",
                 ),
                 "reaches_reference": sum(reached),
+                "reaches_reference_per_set": [sum(p["per_problem"]["reached"]) for _, p in parts],
                 "reaches_reference_fraction": sum(reached) / len(reached),
                 "strictly_lower_than_reference": lower,
                 "converged": sum(e is not None for e in effort),
@@ -237,7 +238,11 @@ def table(pooled: dict) -> str:
             excess = (
                 "-" if m["excess_median"] is None else f"{100 * m['excess_median']:.1f}% / {100 * m['excess_max']:.0f}%"
             )
-            reach = f"{e['reaches_reference']} of {n} ({100 * e['reaches_reference_fraction']:.1f}%)"
+            per_set = e["reaches_reference_per_set"]
+            reach = (
+                f"{e['reaches_reference']} of {n} ({100 * e['reaches_reference_fraction']:.1f}%; sets "
+                f"{min(per_set)}-{max(per_set)})"
+            )
             lines.append(
                 f"| {s['stem']} | {name} | {reach} "
                 f"| {e['converged']} ({100 * e['converged_fraction']:.1f}%) | {e['iterations_median']:g} / "

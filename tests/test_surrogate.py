@@ -422,6 +422,7 @@ def test_held_out_pools_sets_by_their_per_problem_records():
     warm, composed = s["warm"], s["with_flip_and_hopping"]
     # hypotheses: 1.0 and 3.0 reach, 2.2 is 10% above, the fourth did not converge (its cold solve did)
     assert warm["reaches_reference"] == 2 and warm["converged"] == 3 and warm["worse_than_cold"] == 1
+    assert warm["reaches_reference_per_set"] == [1, 1]
     assert warm["misses"] == {
         "count": 2,
         "converged": 1,
@@ -438,7 +439,7 @@ def test_held_out_pools_sets_by_their_per_problem_records():
     assert composed["wall_ratio_reference_over_warm_per_set"] == {"min": pytest.approx(300 / 32), "max": 12.5}
     assert composed["wall_ratio_cold_over_warm"] == pytest.approx(1.0)
     assert s["raw_best_hypothesis"]["angle_error"]["median"] == pytest.approx(0.75)
-    assert "3 of 4 (75.0%)" in held_out.table(pooled)
+    assert "3 of 4 (75.0%; sets 1-2)" in held_out.table(pooled)
     other = _held_out_record(3, [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0])
     other["reference"]["search"] = "weak"
     with pytest.raises(ValueError, match="the reference search is 'weak', other sets have 'strong'"):
