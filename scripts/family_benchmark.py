@@ -76,10 +76,15 @@ def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
     return both[rows]
 
 
+def converged_efforts(effort: torch.Tensor, converged: torch.Tensor) -> list:
+    """Per problem the effort, ``None`` where not converged (a JSON list)."""
+    return [float(e) if c else None for e, c in zip(effort.tolist(), converged.tolist())]
+
+
 def per_problem(sol: te.Solution, reached: torch.Tensor | None = None) -> dict:
     """One solve's figures per problem, for :mod:`scripts.held_out` to pool sets of problems: effort
     (``None`` where not converged), iterations, status and, against the reference, whether it reached it."""
-    effort = [float(e) if c else None for e, c in zip(sol.effort.tolist(), sol.converged.tolist())]
+    effort = converged_efforts(sol.effort, sol.converged)
     out = {"effort": effort, "iterations": sol.iterations.tolist(), "status": sol.status.tolist()}
     if reached is not None:
         out["reached"] = reached.tolist()
@@ -386,7 +391,7 @@ def main(argv=None) -> int:
         "max_iterations": cap,
         "solver_max_dense_residual": solver.max_dense_residual,
         "threads": 1,
-        "load_average_start": list(__import__("os").getloadavg()),
+        "load_average_start": list(os.getloadavg()),
     }
     cold, reference, out["cold"], out["reference"] = baselines(args, tr, problems, solver, spec, cap)
     bound = args.max_dense_residual
@@ -398,7 +403,7 @@ def main(argv=None) -> int:
     out["max_dense_residual"] = bound
     out["per_problem"] = {
         name: {
-            "effort": [float(e) if c else None for e, c in zip(base.effort.tolist(), base.converged.tolist())],
+            "effort": converged_efforts(base.effort, base.converged),
             "status": base.status.tolist(),
         }
         for name, base in (("cold", cold), ("reference", reference))
@@ -588,7 +593,7 @@ def main(argv=None) -> int:
             }
         out["surrogates"].append(entry)
         print(json.dumps(entry, indent=1), flush=True)
-    out["load_average_end"] = list(__import__("os").getloadavg())
+    out["load_average_end"] = list(os.getloadavg())
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         partial = args.json.with_name(args.json.name + ".partial")  # a stop while writing leaves no record
