@@ -130,7 +130,7 @@ def pool(records: dict[int, dict]) -> dict:
             )
     for key in ("model", "problems", "max_iterations", "solver_max_dense_residual", "max_dense_residual"):
         _same(records, lambda r: r.get(key), key)
-    _same(records, lambda r: r["reference"]["search"], "the reference search")
+    search = _same(records, lambda r: r["reference"]["search"], "the reference search")
     stems = _same(records, lambda r: [s["stem"] for s in r["surrogates"]], "the surrogates")
     ref = [e for r in records.values() for e in r["per_problem"]["reference"]["effort"]]
     cold = [e for r in records.values() for e in r["per_problem"]["cold"]["effort"]]
@@ -138,9 +138,9 @@ def pool(records: dict[int, dict]) -> dict:
     out = {
         "sets": sorted(records),
         "problems": len(ref),
-        "model": _same(records, lambda r: r["model"], "model"),
+        "model": next(iter(records.values()))["model"],  # the same in every set (checked above)
         "reference": {
-            "search": _same(records, lambda r: r["reference"]["search"], "the reference search"),
+            "search": search,
             "converged": sum(e is not None for e in ref),
             "starts": sum(r["reference"]["starts"] for r in records.values()),
             "wall_s": wall["reference"],
