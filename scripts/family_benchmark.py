@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -74,6 +75,10 @@ def lowest(a: te.Solution, b: te.Solution) -> te.Solution:
     B = a.batch_size
     rows = torch.where(pick_b, torch.arange(B) + B, torch.arange(B))
     return both[rows]
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def converged_efforts(effort: torch.Tensor, converged: torch.Tensor) -> list:
@@ -496,6 +501,8 @@ def main(argv=None) -> int:
         plain_effort = torch.where(plain.converged, plain.effort, torch.full_like(plain.effort, math.inf))
         entry = {
             "stem": str(stem),
+            # the files measured (a stem is a path: a network retrained in place keeps it)
+            "sha256": {"onnx": warm_start.fingerprint(), "pt": file_sha256(stem.with_suffix(".pt"))},
             "plain_warm_start": {
                 **figures(plain, plain_wall),
                 "reaches_reference_fraction": float(

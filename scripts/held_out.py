@@ -17,12 +17,15 @@ problems together, from the per-problem records of each set::
 ``run`` passes everything after ``--`` to the benchmark, adding ``--seed``, ``--json`` (the folder's
 ``<seed>.json``) and ``--reference-cache`` (``build/held-out/<folder name>/<seed>.pt``, so a set stopped
 after its reference resumes at its warm solves). The folder's ``settings.json`` holds those arguments;
-a run with other arguments into the same folder is refused (its sets would not pool).
+a run with other arguments into the same folder is refused (its sets would not pool), and so is one
+whose surrogate files (``<stem>.onnx``, ``<stem>.pt``) differ from those the folder's sets were measured
+with (their sha256, also in settings.json; a network retrained in place keeps its path).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -54,17 +57,30 @@ def run(folder: Path, seeds: list[int], benchmark_args: list[str], cache_root: P
         raise SystemExit(f"held_out run: --seeds must be distinct, got {seeds}")
     folder.mkdir(parents=True, exist_ok=True)
     settings = folder / SETTINGS
+    files = surrogate_files(benchmark_args)
     if settings.is_file():
-        saved = json.loads(settings.read_text())["benchmark_args"]
-        if saved != benchmark_args:
+        saved = json.loads(settings.read_text())
+        if saved["benchmark_args"] != benchmark_args:
             raise SystemExit(
-                f"held_out run: {folder} holds sets measured with {' '.join(saved)}; this run has "
-                f"{' '.join(benchmark_args)} (use another folder)"
+                f"held_out run: {folder} holds sets measured with {' '.join(saved['benchmark_args'])}; this run "
+                f"has {' '.join(benchmark_args)} (use another folder)"
+            )
+        if "files_sha256" not in saved:  # a folder begun before the files were recorded
+            print(f"held_out run: {settings} gains the surrogates' sha256 of now", flush=True)
+            _write_settings(settings, {**saved, "files_sha256": files})
+        elif saved["files_sha256"] != files:
+            changed = sorted(
+                f"{stem}.{ext}"
+                for stem in files
+                for ext in files[stem]
+                if saved["files_sha256"].get(stem, {}).get(ext) != files[stem][ext]
+            )
+            raise SystemExit(
+                f"held_out run: {folder}'s sets were measured with other surrogate files than these "
+                f"({', '.join(changed)} changed since; use another folder)"
             )
     else:
-        partial = settings.with_name(SETTINGS + ".partial")
-        partial.write_text(json.dumps({"benchmark_args": benchmark_args}, indent=2) + "\n")
-        os.replace(partial, settings)
+        _write_settings(settings, {"benchmark_args": benchmark_args, "files_sha256": files})
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import family_benchmark
 
@@ -81,6 +97,31 @@ def run(folder: Path, seeds: list[int], benchmark_args: list[str], cache_root: P
         )
         done += 1
     return done
+
+
+def surrogate_files(benchmark_args: list[str]) -> dict[str, dict[str, str]]:
+    """The sha256 of each surrogate's ``.onnx`` and ``.pt`` (the stems: the benchmark's arguments
+    before its first option), as ``{stem: {"onnx": ..., "pt": ...}}``."""
+    stems = []
+    for arg in benchmark_args:
+        if arg.startswith("-"):
+            break
+        stems.append(arg)
+    out = {}
+    for stem in stems:
+        out[stem] = {}
+        for ext in ("onnx", "pt"):
+            path = Path(f"{stem}.{ext}")
+            if not path.is_file():
+                raise SystemExit(f"held_out run: surrogate {stem!r}: no file {path}")
+            out[stem][ext] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return out
+
+
+def _write_settings(settings: Path, record: dict) -> None:
+    partial = settings.with_name(SETTINGS + ".partial")
+    partial.write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(partial, settings)
 
 
 def _entry(surrogate: dict, name: str) -> dict:
@@ -132,6 +173,16 @@ def pool(records: dict[int, dict]) -> dict:
         _same(records, lambda r: r.get(key), key)
     search = _same(records, lambda r: r["reference"]["search"], "the reference search")
     stems = _same(records, lambda r: [s["stem"] for s in r["surrogates"]], "the surrogates")
+    # the same networks, not only the same paths: their validation figures and training rows, and the
+    # files' sha256 in the sets that record them (the benchmark has since the sixteenth session)
+    _same(
+        records,
+        lambda r: [(s.get("validation"), s.get("training_rows")) for s in r["surrogates"]],
+        "the surrogates' validation figures and training rows",
+    )
+    hashed = {seed: r for seed, r in records.items() if all("sha256" in s for s in r["surrogates"])}
+    if hashed:
+        _same(hashed, lambda r: [s["sha256"] for s in r["surrogates"]], "the surrogates' sha256")
     ref = [e for r in records.values() for e in r["per_problem"]["reference"]["effort"]]
     cold = [e for r in records.values() for e in r["per_problem"]["cold"]["effort"]]
     wall = {name: sum(r[name]["wall_s"] for r in records.values()) for name in ("reference", "cold")}
@@ -299,7 +350,9 @@ def main(argv=None) -> int:
         pooled = pool(read_folder(args.folder))
     except ValueError as e:
         raise SystemExit(f"held_out pool: {e}") from None
-    pooled["benchmark_args"] = json.loads((args.folder / SETTINGS).read_text())["benchmark_args"]
+    settings = json.loads((args.folder / SETTINGS).read_text())
+    pooled["benchmark_args"] = settings["benchmark_args"]
+    pooled["files_sha256"] = settings.get("files_sha256")
     print(table(pooled))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -449,6 +449,16 @@ def test_held_out_pools_sets_by_their_per_problem_records():
         held_out.pool({3: other})
     with pytest.raises(ValueError, match="set 2: its record is of seed 1"):
         held_out.pool({2: a})
+    # another network at the same path: its validation figures, or its files' sha256, differ
+    retrained = _held_out_record(3, [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0])
+    retrained["surrogates"][0]["validation"] = {"rows": 10}
+    with pytest.raises(ValueError, match="set 3: the surrogates' validation figures and training rows"):
+        held_out.pool({1: a, 3: retrained})
+    a["surrogates"][0]["sha256"] = {"onnx": "1", "pt": "2"}
+    assert held_out.pool({1: a, 2: b})["problems"] == 4  # a set without the sha256 pools by the rest
+    b["surrogates"][0]["sha256"] = {"onnx": "1", "pt": "3"}
+    with pytest.raises(ValueError, match="set 2: the surrogates' sha256 is"):
+        held_out.pool({1: a, 2: b})
 
 
 @pytest.mark.slow
@@ -474,10 +484,23 @@ def test_held_out_runs_sets_resumes_and_pools_them(tmp_path):
         held_out.run(folder, [13], [*args[:-1]], tmp_path / "cache")
     with pytest.raises(SystemExit, match="--seed is set per set by this script"):
         held_out.run(folder, [13], [*args, "--seed", "3"], tmp_path / "cache")
+    # the folder keeps the sha256 of the files its sets were measured with; other files are refused
+    settings = json.loads((folder / "settings.json").read_text())
+    assert settings["files_sha256"] == held_out.surrogate_files(args)
+    assert set(settings["files_sha256"][stem]) == {"onnx", "pt"}
+    changed = {**settings, "files_sha256": {stem: {**settings["files_sha256"][stem], "pt": "0" * 64}}}
+    (folder / "settings.json").write_text(json.dumps(changed))
+    with pytest.raises(SystemExit, match=r"toy2_wide\.pt changed since"):
+        held_out.run(folder, [13], args, tmp_path / "cache")
+    (folder / "settings.json").write_text(json.dumps({"benchmark_args": args}))  # begun before the files were kept
+    assert held_out.run(folder, [11, 12], args, tmp_path / "cache") == 0
+    assert json.loads((folder / "settings.json").read_text()) == settings
+    assert record["surrogates"][0]["sha256"] == settings["files_sha256"][stem]
     out = tmp_path / "pooled.json"
     assert held_out.main(["pool", str(folder), "--json", str(out)]) == 0
     pooled = json.loads(out.read_text())
     assert pooled["problems"] == 4 and pooled["benchmark_args"] == args
+    assert pooled["files_sha256"] == settings["files_sha256"]
     (s,) = pooled["surrogates"]
     assert s["warm"]["reaches_reference"] == 4 and s["with_flip_and_hopping"]["reaches_reference"] == 4
     assert s["warm"]["worse_than_cold"] == 0 and s["warm"]["converged"] == 4
