@@ -221,6 +221,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument("--reference-hop-k", type=int, default=8, help="perturbations per round of the hopping")
     parser.add_argument(
+        "--reference-hypothesis-hops",
+        type=int,
+        default=0,
+        metavar="R",
+        help="also lower the reference by R rounds of basin hopping (--reference-hop-k each) after the first "
+        "surrogate's hypotheses (and, with --flip, the flipped ones): a family whose strong search the "
+        "hypotheses beat needs a reference that searches where they start; its wall is recorded apart, the "
+        "wall ratios stay against the strong search's (0: not done)",
+    )
+    parser.add_argument(
         "--warm-hops",
         type=int,
         default=0,
@@ -316,6 +326,17 @@ def _cache_key(args, spec: dict, cap: int) -> dict:
         "step": args.step,
         "reference_k": args.reference_k,
         **({"reference_hops": [args.reference_hops, args.reference_hop_k]} if args.reference_hops else {}),
+        **(
+            {
+                "reference_hypothesis_hops": [
+                    args.reference_hypothesis_hops,
+                    args.flip,
+                    file_sha256(Path(args.stems[0]).with_suffix(".onnx")),
+                ]
+            }
+            if args.reference_hypothesis_hops
+            else {}
+        ),
         "max_iterations": cap,
         **({"solver_max_dense_residual": args.max_dense_residual} if args.dense_bound_in_solver else {}),
         "model": json.dumps(spec["model"], sort_keys=True),
@@ -360,6 +381,31 @@ def baselines(args, tr, problems, solver, spec: dict, cap: int) -> tuple[Baselin
         "solves": found.report.solves,
         "starts": found.report.starts,
     }
+    if args.reference_hypothesis_hops:
+        stem = Path(args.stems[0])
+        flip = tuple(args.flip or ())
+        through = te.BasinHopping(
+            rounds=args.reference_hypothesis_hops,
+            k=args.reference_hop_k,
+            seed=9002,
+            first=HypothesisStart(OnnxWarmStart(stem.with_suffix(".onnx"), intra_op_num_threads=1), flip=flip),
+        )
+        t = time.perf_counter()
+        hyp = through.search(tr, problems, solver=solver, throw=False)
+        hyp_wall = time.perf_counter() - t
+        before = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
+        reference = lowest(reference, hyp.solution)
+        after = torch.where(reference.converged, reference.effort, torch.full_like(reference.effort, math.inf))
+        reference_figures["search"] += (
+            f", lowered by BasinHopping(rounds={args.reference_hypothesis_hops}, k={args.reference_hop_k}, "
+            f"first=HypothesisStart({stem.name}, flip={list(flip)}))"
+        )
+        reference_figures["converged_fraction_with_cold"] = float(reference.converged.double().mean())
+        reference_figures["hypothesis_search"] = {
+            **figures(hyp.solution, hyp_wall),
+            "starts": hyp.report.starts,
+            "lowers": int((after < before * (1 - REACH)).sum()),
+        }
     print("reference", reference_figures, flush=True)
     cold, reference = Baseline.of(cold), Baseline.of(reference)
     if cache is not None:

@@ -325,10 +325,19 @@ def test_family_benchmark_on_the_wide_toy2_surrogate(tmp_path):
         "50",
         "--reference-cache",
         str(cache),
+        "--reference-hypothesis-hops",
+        "1",
+        "--reference-hop-k",
+        "2",
     ]
     assert family_benchmark.main(argv) == 0
     record = json.loads(out.read_text())
     assert record["cold"]["converged_fraction"] == 1.0
+    # the reference also searched from the hypotheses (K = 1, its flipped one and the zero start, then
+    # 2 perturbations a problem): one minimum each, so it lowers none
+    through = record["reference"]["hypothesis_search"]
+    assert through["starts"] == 3 * 3 + 3 * 2 and through["lowers"] == 0 and through["converged_fraction"] == 1.0
+    assert "lowered by BasinHopping(rounds=1, k=2, first=HypothesisStart(toy2_wide" in record["reference"]["search"]
     assert record["reference"]["converged_above_max_dense_residual"] == 0
     (entry,) = record["surrogates"]
     assert entry["reaches_reference_fraction"] == 1.0 and entry["same_as_cold_fraction"] == 1.0
