@@ -28,12 +28,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import math
 import struct
 import sys
 import tempfile
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -47,7 +45,7 @@ sys.path.insert(0, str(REPO))
 import torch_effort as te  # noqa: E402
 from surrogate import ARTIFACTS  # noqa: E402
 from surrogate.data import model_from_record, transcription_from_record  # noqa: E402
-from surrogate.export import export_pose_onnx  # noqa: E402
+from surrogate.export import export_pose_onnx, quiet_onnx_export  # noqa: E402
 from surrogate.network import SurrogateNetwork, problem_inputs  # noqa: E402
 from surrogate.warm_start import TorchWarmStart  # noqa: E402
 from torch_effort import motion  # noqa: E402
@@ -163,36 +161,6 @@ class _Points(torch.nn.Module):
         return self.model.points(position, values)
 
 
-def _quiet_export(module, args, input_names, output_names, dynamic_shapes, opset):
-    """``torch.onnx.export`` (dynamo) to a ``ModelProto``, without the exporter's notes about itself:
-    its logging and torch's own deprecation warning about a pytree class it uses inside."""
-    loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "onnxscript")]
-    levels = [lg.level for lg in loggers]
-    try:
-        for lg in loggers:
-            lg.setLevel(logging.ERROR)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=FutureWarning)
-            warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=DeprecationWarning)
-            warnings.filterwarnings("ignore", message=r"# The axis name: .* will not be used", category=UserWarning)
-            program = torch.onnx.export(
-                module,
-                args,
-                input_names=list(input_names),
-                output_names=list(output_names),
-                dynamic_shapes=dynamic_shapes,
-                opset_version=opset,
-                dynamo=True,
-                external_data=False,
-                optimize=True,
-                verbose=False,
-            )
-    finally:
-        for lg, level in zip(loggers, levels):
-            lg.setLevel(level)
-    return program.model_proto
-
-
 def export_points_onnx(network: SurrogateNetwork, path: str | Path) -> Path:
     """Write the geometry of a surrogate's model, ``model.points``, as an ONNX graph.
 
@@ -236,7 +204,7 @@ def export_points_onnx(network: SurrogateNetwork, path: str | Path) -> Path:
         names.append("parameters")
     with torch.no_grad():
         dimension = int(model.points(position).shape[-1])
-    proto = _quiet_export(_Points(model, varying).eval(), args, names, ["points"], shapes, POINTS_OPSET)
+    proto = quiet_onnx_export(_Points(model, varying).eval(), args, names, ["points"], shapes, POINTS_OPSET)
     proto.producer_name = "torch-effort scripts/web_assets.py"
     proto.doc_string = (
         f"torch-effort geometry of {type(model).__name__}: position (batch, frames, {D}) -> points "

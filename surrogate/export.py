@@ -61,6 +61,7 @@ __all__ = [
     "main",
     "metadata",
     "parse_args",
+    "quiet_onnx_export",
     "sidecar_path",
     "time_graphs",
     "verify_export",
@@ -256,7 +257,7 @@ def _example_inputs(spec: Mapping[str, Any], batch: int) -> torch.Tensor:
     return mid.to(torch.float32).expand(batch, n).clone()
 
 
-def _torch_export(module, args, input_names, output_names, dynamic_shapes, opset):
+def quiet_onnx_export(module, args, input_names, output_names, dynamic_shapes, opset):
     """``torch.onnx.export`` (the dynamo exporter) to an in-memory ``ModelProto``, quietly.
 
     The exporter logs that it builds opset 18 and converts down, and torch's pytree warns about a
@@ -438,7 +439,7 @@ def export_onnx(network: torch.nn.Module, path: str | os.PathLike, *, opset: int
     if spec.get("predicts_effort"):
         outputs += list(HYPOTHESIS_OUTPUTS)
     batch = torch.export.Dim("batch", min=1)
-    model = _torch_export(
+    model = quiet_onnx_export(
         _Coefficients(module, multipliers).eval(),
         (_example_inputs(spec, 3),),
         COEFFICIENT_INPUTS,
@@ -494,7 +495,7 @@ def export_pose_onnx(
     times = duration[:, None] * torch.linspace(0, 1, 5)[None, :]
     batch, frames = torch.export.Dim("batch", min=1), torch.export.Dim("frames", min=1)
     outputs = list(POSE_OUTPUTS) + (["effort"] if module.predicts_effort else [])
-    model = _torch_export(
+    model = quiet_onnx_export(
         module,
         (inputs, times),
         POSE_INPUTS,
