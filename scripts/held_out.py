@@ -44,6 +44,7 @@ ENTRIES = (
     "with_mirror",
     "with_mirror_best_k",
     "with_labels",
+    "with_fallback",  # not the benchmark's: scripts/fallback_study.py adds it to records it pools
 )
 OWN_ARGS = ("--seed", "--json", "--reference-cache")
 

@@ -13,6 +13,7 @@ import importlib
 import json
 import math
 import sys
+import types
 from pathlib import Path
 
 import pytest
@@ -415,6 +416,36 @@ def _held_out_record(seed: int, reference, cold, warm, composed, walls=(100.0, 1
         "per_problem": {"reference": {"effort": reference}, "cold": {"effort": cold}},
         "surrogates": [surrogate],
     }
+
+
+def test_fallback_study_adds_the_fallbacks_converged_results_to_a_set():
+    """scripts/fallback_study.py: the composition's result where it converged, the fallback's where
+    that converged (reaching the reference or not), the composition's failure where neither did; the
+    wall is both; the set's own record is not changed; the pooled entry counts it."""
+    fallback_study = script("fallback_study")
+    a = _held_out_record(
+        1, [1.0, 2.0, 3.0, None], [1.0, None, 3.0, None], [1.0, 2.2, 3.0, 4.0], [0.9, None, None, None]
+    )
+    found = types.SimpleNamespace(
+        converged=torch.tensor([True, True, False]),
+        effort=torch.tensor([2.0, 3.3, math.nan], dtype=torch.float64),
+        iterations=torch.tensor([7, 9, 200]),
+        status=torch.tensor([0, 0, 1]),
+    )
+    got = fallback_study.with_fallback(a, "with_flip_and_hopping", found, [1, 2, 3], 2.0, "MultiStart(k=8)")
+    entry = got["surrogates"][0]["with_fallback"]
+    assert entry["per_problem"]["effort"] == [0.9, 2.0, 3.3, None]
+    assert entry["per_problem"]["reached"] == [True, True, False, False]  # 3.3 is 10% above the reference
+    assert entry["per_problem"]["iterations"] == [10, 7, 9, 40]
+    assert entry["wall_s"] == 10.0 and entry["fallback_converged"] == 2 and entry["fallback_problems"] == 3
+    assert entry["search"] == "Fallback(BasinHopping(...), MultiStart(k=8))"
+    assert "with_fallback" not in a["surrogates"][0] and a["surrogates"][0]["with_flip_and_hopping"]["per_problem"][
+        "effort"
+    ] == [0.9, None, None, None]
+    pooled = script("held_out").pool({1: got})["surrogates"][0]
+    assert pooled["with_fallback"]["converged"] == 3 and pooled["with_flip_and_hopping"]["converged"] == 1
+    assert pooled["with_fallback"]["reaches_reference"] == 2
+    assert pooled["with_fallback"]["wall_ratio_reference_over_warm"] == pytest.approx(100 / 10)
 
 
 def test_held_out_pools_sets_by_their_per_problem_records():
