@@ -282,6 +282,23 @@ def _held_out(words: list[str]) -> None:
         assert (REPO / args.folder / held_out.SETTINGS).is_file(), f"{args.folder}: no sets to pool"
 
 
+def _fallback_study(words: list[str]) -> None:
+    """``scripts/fallback_study.py FOLDER ...``: its parser accepts the options and the folder is in the
+    checkout with its settings and sets (the replay takes minutes a set; docs/families.md has its
+    figures; tests/test_surrogate.py checks what it adds to a set)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        study = __import__("fallback_study")
+    finally:
+        sys.path.pop(0)
+    try:
+        args = study.parse_args(words)
+    except SystemExit as e:
+        pytest.fail(f"scripts/fallback_study.py {shlex.join(words)}: its parser refused the documented options ({e})")
+    assert (REPO / args.folder / "settings.json").is_file(), f"{args.folder}: no held-out sets"
+    assert study.held_out.read_folder(REPO / args.folder), f"{args.folder}: no held-out sets"
+
+
 def _static_server(words: list[str]) -> None:
     """``python -m http.server PORT --directory web``: the folder it serves has the page."""
     folder = words[words.index("--directory") + 1] if "--directory" in words else "."
@@ -329,6 +346,8 @@ def _bash_line(line: str, tmp: Path) -> None:
         return _family_script(words[1][len("scripts/") : -len(".py")], words[2:])
     if words and words[0].endswith("python") and words[1:2] == ["scripts/held_out.py"]:
         return _held_out(words[2:])
+    if words and words[0].endswith("python") and words[1:2] == ["scripts/fallback_study.py"]:
+        return _fallback_study(words[2:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "http.server"]:
         return _static_server(words[3:])
     if words and words[0].endswith("python") and words[1:3] == ["-m", "pytest"]:
