@@ -242,16 +242,21 @@ def _surrogate_benchmark(words: list[str]) -> None:
     assert (REPO / f"{args.stem}.json").is_file(), args.stem
 
 
+def _script(name: str):
+    """The module of ``scripts/<name>.py`` (imported with scripts/ on the path for the import)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.pop(0)
+
+
 def _family_script(script: str, words: list[str]) -> None:
     """``scripts/label_quality.py``, ``family_benchmark.py``, ``learning_curve.py``, ``warm_iterations.py``,
     ``exchange_labels.py``, ``hypothesis_budget.py``, ``hypothesis_pruning.py``, ``surrogate_labels.py``:
     their parsers accept the documented options and the files they name in the checkout exist (the runs
     take hours on the datasets outside the tree, /work/data; docs/families.md has their figures)."""
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        module = __import__(script)
-    finally:
-        sys.path.pop(0)
+    module = _script(script)
     try:
         args = module.parse_args(words)
     except SystemExit as e:
@@ -267,11 +272,7 @@ def _held_out(words: list[str]) -> None:
     """``scripts/held_out.py run|pool ...``: its parser accepts the options; for ``run``, the benchmark's
     parser accepts those after ``--`` (the surrogates exist); for ``pool``, the folder is in the checkout
     with its settings (the sets take hours; docs/families.md has their figures)."""
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        held_out = __import__("held_out")
-    finally:
-        sys.path.pop(0)
+    held_out = _script("held_out")
     try:
         args, passed = held_out.parse_args(words)
     except SystemExit as e:
@@ -286,11 +287,7 @@ def _fallback_study(words: list[str]) -> None:
     """``scripts/fallback_study.py FOLDER ...``: its parser accepts the options and the folder is in the
     checkout with its settings and sets (the replay takes minutes a set; docs/families.md has its
     figures; tests/test_surrogate.py checks what it adds to a set)."""
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        study = __import__("fallback_study")
-    finally:
-        sys.path.pop(0)
+    study = _script("fallback_study")
     try:
         args = study.parse_args(words)
     except SystemExit as e:
